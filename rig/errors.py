@@ -1,0 +1,39 @@
+"""Typed errors of the bench's devices: each names the port, and carries the device's own code and text."""
+
+from __future__ import annotations
+
+
+class DeviceError(Exception):
+    """A device ended or refused what the controller asked. `port` names it; `last_exchange`
+    holds the last request and reply seen on that port."""
+
+    def __init__(self, message: str, *, port: str = "?", last_exchange: str = "") -> None:
+        self.port = port
+        self.last_exchange = last_exchange
+        detail = f" (last exchange: {last_exchange})" if last_exchange else ""
+        super().__init__(f"{port}: {message}{detail}")
+
+
+class DeviceTimeout(DeviceError):
+    """No (complete) reply within the read timeout."""
+
+
+class PortLost(DeviceError):
+    """The port vanished or could not be opened."""
+
+
+class ProtocolError(DeviceError):
+    """A reply arrived that does not parse as the device's protocol."""
+
+
+class DeviceReportedError(DeviceError):
+    """The device answered with its own error; `code` and `text` are the device's."""
+
+    def __init__(self, message: str, *, code: str | int, text: str, port: str = "?", last_exchange: str = "") -> None:
+        self.code = code
+        self.text = text
+        super().__init__(message, port=port, last_exchange=last_exchange)
+
+
+class SafetyLimitError(DeviceError):
+    """A command was refused before it left the driver because it breaks a safety limit."""
