@@ -13,6 +13,7 @@ import sys
 from typing import Sequence
 
 from orient import __version__
+from orient.errors import InputError
 
 EXIT_OK, EXIT_GOAL_NOT_MET, EXIT_BAD_INPUT, EXIT_DEVICE = 0, 1, 2, 3
 
@@ -30,10 +31,6 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "experiment": ("experiment", "the paper's protocol over many oocytes and controllers"),
     "bench": ("bench", "the performance figures beside their references"),
 }
-
-
-class InputError(Exception):
-    """Bad usage or bad input (exit status 2); the message names what was wrong and where."""
 
 
 def _load(module_name: str):
