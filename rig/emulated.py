@@ -8,6 +8,8 @@ through ports, the camera interface and the clock, as it would the real one.
 
 from __future__ import annotations
 
+from firmware_emulator.clock import SimClock
+
 # --- clock and ports (wire) -------------------------------------------------
 
 # --- bench and camera -------------------------------------------------------
