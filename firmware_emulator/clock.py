@@ -109,6 +109,13 @@ class SimClock:
                 self.settle()
             self._now = max(self._now, t_s)
 
+    def next_event_s(self) -> float | None:
+        """When the next event falls due, or None: lets a waiter jump straight to it."""
+        with self._qlock:
+            while self._queue and self._queue[0].cancelled:
+                heapq.heappop(self._queue)
+            return self._queue[0].t_s if self._queue else None
+
     def pending_events(self) -> int:
         with self._qlock:
             return sum(1 for t in self._queue if not t.cancelled)

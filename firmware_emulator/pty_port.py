@@ -73,18 +73,24 @@ class PtyPort:
                 return b""
             raise
 
-    def write(self, data: bytes) -> None:
-        """Write to the client; bytes that do not fit the pty buffer are lost, as on an overrun UART."""
+    def write(self, data: bytes) -> int:
+        """Write to the client; bytes that do not fit the pty buffer are lost, as on an
+        overrun UART. Returns how many bytes went out."""
         if self.closed:
-            return
+            return 0
         view = memoryview(data)
+        sent = 0
         while view:
             try:
                 n = os.write(self.master_fd, view)
             except BlockingIOError:
                 self.overrun_bytes += len(view)
-                return
+                break
+            except OSError:
+                break
+            sent += n
             view = view[n:]
+        return sent
 
     def close(self) -> None:
         if self.closed:
@@ -294,8 +300,7 @@ class DeviceServer:
         with self.firmware.lock:
             if self.port.closed:
                 return
-            self.port.write(data)
-            self.bytes_sent += len(data)
+            self.bytes_sent += self.port.write(data)
 
     def _serve(self) -> None:
         while not self._stop.is_set():

@@ -1,0 +1,219 @@
+"""One device's serial port as the drivers see it: pyserial underneath, one lock, clock-timed reads.
+
+Every read has a timeout measured on the rig's clock, so a driver never hangs and never
+calls `time.sleep`: on the wall clock the transport blocks in pyserial; on the emulated
+bench (where the wiring module installs `emulated_sync`) it looks at what has arrived,
+then lets simulated time pass in small poll steps until the reply is due.
+
+Taps see every byte each way (one call per write and per line/frame read), for the
+recorder. `last_exchange` keeps the last request and reply for error messages.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Callable
+
+import serial
+
+from .clock import Clock
+from .errors import DeviceTimeout, PortLost, ProtocolError
+
+Tap = Callable[[str, str, bytes, float], None]
+"""tap(port_name, direction 'tx' | 'rx' | 'discard', data, clock time)"""
+
+
+class SerialTransport:
+    """A serial port (device path or pyserial URL) with clock-timed, never-hanging reads."""
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        name: str,
+        baudrate: int,
+        clock: Clock,
+        timeout_s: float = 1.0,
+        poll_s: float = 0.001,
+        max_buffer: int = 65536,
+        **serial_kwargs: object,
+    ) -> None:
+        if baudrate <= 0:
+            raise ValueError(f"{name}: baud rate must be positive, got {baudrate}")
+        if timeout_s <= 0 or poll_s <= 0:
+            raise ValueError(f"{name}: timeout_s and poll_s must be positive")
+        self.name = name
+        self.url = url
+        self.baudrate = baudrate
+        self.clock = clock
+        self.timeout_s = timeout_s
+        self.poll_s = poll_s
+        self.max_buffer = max_buffer
+        self.lock = threading.RLock()
+        self.taps: list[Tap] = []
+        # Installed by the wiring module on an emulated bench: `emulated_sync` makes what
+        # has arrived exact; `emulated_wait(deadline)` lets simulated time pass towards it.
+        self.emulated_sync: Callable[["SerialTransport"], None] | None = None
+        self.emulated_wait: Callable[[float], None] | None = None
+        self.bytes_written = 0
+        self.bytes_pulled = 0
+        self._buffer = bytearray()
+        self._last_request = b""
+        self._last_reply = b""
+        try:
+            self._serial = serial.serial_for_url(
+                url, baudrate=baudrate, timeout=0, write_timeout=timeout_s, **serial_kwargs
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise PortLost(f"cannot open serial port {url!r}: {exc}", port=name) from exc
+
+    # -- what went on ------------------------------------------------------
+
+    @property
+    def last_exchange(self) -> str:
+        if not self._last_request and not self._last_reply:
+            return "none yet"
+        return f"sent {self._last_request!r}, got {self._last_reply!r}"
+
+    def _tap(self, direction: str, data: bytes) -> None:
+        for tap in self.taps:
+            tap(self.name, direction, data, self.clock.now())
+
+    # -- writing -----------------------------------------------------------
+
+    def write(self, data: bytes) -> None:
+        """Send bytes; they leave at once (pyserial blocks at most `timeout_s` of wall time)."""
+        try:
+            n = self._serial.write(data)
+            self._serial.flush()
+        except (serial.SerialException, OSError) as exc:
+            raise PortLost(f"port vanished while writing: {exc}", port=self.name,
+                           last_exchange=self.last_exchange) from exc
+        if n is not None and n != len(data):
+            raise PortLost(f"only {n} of {len(data)} bytes could be written", port=self.name,
+                           last_exchange=self.last_exchange)
+        self.bytes_written += len(data)
+        self._last_request = bytes(data)
+        self._last_reply = b""
+        self._tap("tx", bytes(data))
+
+    # -- reading -----------------------------------------------------------
+
+    def _pull(self, block_s: float = 0.0) -> None:
+        """Move whatever the port holds into the buffer; block up to `block_s` of wall time for the first byte."""
+        try:
+            if self.emulated_sync is not None:
+                self.emulated_sync(self)
+                block_s = 0.0
+            waiting = self._serial.in_waiting
+            if not waiting and block_s > 0:
+                self._serial.timeout = block_s
+                try:
+                    first = self._serial.read(1)
+                finally:
+                    self._serial.timeout = 0
+                if not first:
+                    return
+                self._buffer += first
+                self.bytes_pulled += len(first)
+                waiting = self._serial.in_waiting
+            if waiting:
+                chunk = self._serial.read(waiting)
+                self._buffer += chunk
+                self.bytes_pulled += len(chunk)
+        except (serial.SerialException, OSError, TypeError) as exc:
+            # pyserial raises TypeError from a closed fd in some versions
+            raise PortLost(f"port vanished while reading: {exc}", port=self.name,
+                           last_exchange=self.last_exchange) from exc
+        if len(self._buffer) > self.max_buffer:
+            junk = bytes(self._buffer)
+            self._buffer.clear()
+            raise ProtocolError(f"{len(junk)} bytes arrived without a frame end", port=self.name,
+                                last_exchange=self.last_exchange)
+
+    def _wait(self, deadline_s: float) -> None:
+        """Let time pass towards the deadline, the clock's way (raises nothing)."""
+        remaining = deadline_s - self.clock.now()
+        if remaining <= 0:
+            return
+        if self.emulated_wait is not None:
+            self.emulated_wait(deadline_s)
+        elif self.emulated_sync is not None:
+            self.clock.sleep(min(self.poll_s, remaining))
+        else:
+            before = self.clock.now()
+            self._pull(block_s=min(remaining, 0.05))
+            if self.clock.now() == before:  # a clock that does not follow the wall (tests)
+                self.clock.sleep(min(self.poll_s, remaining))
+
+    def _take(self, n: int) -> bytes:
+        out = bytes(self._buffer[:n])
+        del self._buffer[:n]
+        self._last_reply = out
+        self._tap("rx", out)
+        return out
+
+    def _timeout(self, what: str, timeout_s: float) -> DeviceTimeout:
+        partial = bytes(self._buffer)
+        exc = DeviceTimeout(f"no {what} within {timeout_s:g} s (got {partial!r})", port=self.name,
+                            last_exchange=self.last_exchange)
+        exc.partial = partial  # type: ignore[attr-defined]
+        return exc
+
+    def read_until(self, terminator: bytes, timeout_s: float | None = None) -> bytes:
+        """The bytes up to and including `terminator`, waiting at most `timeout_s` of clock time."""
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        deadline = self.clock.now() + timeout
+        while True:
+            index = self._buffer.find(terminator)
+            if index >= 0:
+                return self._take(index + len(terminator))
+            self._pull()
+            index = self._buffer.find(terminator)
+            if index >= 0:
+                return self._take(index + len(terminator))
+            if self.clock.now() >= deadline:
+                raise self._timeout(f"reply ending in {terminator!r}", timeout)
+            self._wait(deadline)
+
+    def read_exact(self, n_bytes: int, timeout_s: float | None = None) -> bytes:
+        """Exactly `n_bytes`, waiting at most `timeout_s` of clock time."""
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        deadline = self.clock.now() + timeout
+        while True:
+            if len(self._buffer) >= n_bytes:
+                return self._take(n_bytes)
+            self._pull()
+            if len(self._buffer) >= n_bytes:
+                return self._take(n_bytes)
+            if self.clock.now() >= deadline:
+                raise self._timeout(f"{n_bytes} bytes", timeout)
+            self._wait(deadline)
+
+    def read_available(self) -> bytes:
+        """Whatever has arrived by now, without waiting."""
+        self._pull()
+        if not self._buffer:
+            return b""
+        return self._take(len(self._buffer))
+
+    def discard_input(self) -> bytes:
+        """Drop stale or garbage bytes before a request (resynchronisation); returns them."""
+        self._pull()
+        junk = bytes(self._buffer)
+        self._buffer.clear()
+        if junk:
+            self._tap("discard", junk)
+        return junk
+
+    def close(self) -> None:
+        try:
+            self._serial.close()
+        except (serial.SerialException, OSError):
+            pass
+
+    def __enter__(self) -> "SerialTransport":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
