@@ -1,0 +1,207 @@
+"""The rig configuration file (TOML): each device's port, baud rate, units and limits.
+
+One file shape serves the real bench and the emulated one; on the emulated bench a port
+may be given as "emulated" and the wiring module puts its pty there. Errors name the
+file and the key, and unknown keys are refused (a typo must not silently become a
+default on a real bench).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import Any, get_type_hints
+
+EMULATED = "emulated"
+
+
+class ConfigError(ValueError):
+    """The rig configuration is malformed; the message names the file and the key."""
+
+
+@dataclass
+class Range:
+    min: float
+    max: float
+
+    def __post_init__(self) -> None:
+        if self.min > self.max:
+            raise ValueError(f"range min {self.min} is above max {self.max}")
+
+    def contains(self, value: float) -> bool:
+        return self.min <= value <= self.max
+
+
+@dataclass
+class StageConfig:
+    """Prior ProScan III with an H117 stage."""
+
+    port: str = EMULATED
+    baudrate: int = 9600
+    timeout_s: float = 1.0
+    resolution_um: float = 1.0  # µm per user unit (RES,s)
+    speed_percent: int = 100  # SMS
+    travel_x_um: Range = field(default_factory=lambda: Range(-57000.0, 57000.0))
+    travel_y_um: Range = field(default_factory=lambda: Range(-37000.0, 37000.0))
+
+
+@dataclass
+class ManipulatorConfig:
+    """A Siskiyou MX7600 on an MC-2000 (MicroMo MVP 2001 nodes)."""
+
+    port: str = EMULATED
+    baudrate: int = 38400
+    timeout_s: float = 1.0
+    counts_per_um: float = 198.472  # 198472 counts per mm (Siskiyou client)
+    echo: bool = True
+    leading_terminator: bool = True
+    node_t: int = 1  # approach (diagonal) axis
+    node_x: int = 2
+    node_y: int = 3
+    node_z: int = 4
+    speed: int = 1000  # SP
+    acceleration: int = 25  # AC
+    # where the manipulator's zero sits in the bench frame, and its approach angle
+    origin_um: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    approach_angle_deg: float = 30.0
+    # workspace box in the bench frame (never into the holding pipette or the dish)
+    workspace_x_um: Range = field(default_factory=lambda: Range(-2000.0, 2000.0))
+    workspace_y_um: Range = field(default_factory=lambda: Range(-2000.0, 2000.0))
+    workspace_z_um: Range = field(default_factory=lambda: Range(-200.0, 500.0))
+
+
+@dataclass
+class SuctionCalibrationConfig:
+    """Holding-line suction from the pump's withdrawn volume (the pump knows only volumes)."""
+
+    pa_per_ul: float = 2000.0
+    leak_tau_s: float = 120.0
+
+
+@dataclass
+class PumpConfig:
+    """New Era NE-1000 in Basic mode, on the holding pipette."""
+
+    port: str = EMULATED
+    baudrate: int = 19200
+    timeout_s: float = 1.0
+    address: int = 0
+    syringe_diameter_mm: float = 4.61
+    suction: SuctionCalibrationConfig = field(default_factory=SuctionCalibrationConfig)
+
+
+@dataclass
+class CameraConfig:
+    backend: str = EMULATED  # emulated | opencv | basler | files
+    device: str = "0"  # OpenCV index or path; Basler serial; file glob
+    um_per_px: float = 0.36  # 20x objective: 10 px = 3.6 µm
+    fps: float = 30.0
+    width_px: int = 1296
+    height_px: int = 966
+
+
+@dataclass
+class SafetyConfig:
+    indentation_ceiling_um: float = 5.0  # well under the ~8 µm zona thickness
+    speed_ceiling_um_s: float = 500.0
+    suction_pa: Range = field(default_factory=lambda: Range(0.0, 3000.0))
+
+
+@dataclass
+class RigConfig:
+    name: str = "emulated bench"
+    stage: StageConfig = field(default_factory=StageConfig)
+    holding: ManipulatorConfig = field(
+        default_factory=lambda: ManipulatorConfig(origin_um=[-150.0, 0.0, 0.0], approach_angle_deg=-30.0)
+    )
+    injection: ManipulatorConfig = field(
+        default_factory=lambda: ManipulatorConfig(origin_um=[150.0, 0.0, 0.0], approach_angle_deg=30.0)
+    )
+    pump: PumpConfig = field(default_factory=PumpConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+    @property
+    def is_emulated(self) -> bool:
+        ports = (self.stage.port, self.holding.port, self.injection.port, self.pump.port)
+        return all(p == EMULATED for p in ports) and self.camera.backend == EMULATED
+
+
+def _build(cls: type, values: Any, where: str, source: str) -> Any:
+    if not isinstance(values, dict):
+        raise ConfigError(f"{source}: [{where}] must be a table, got {type(values).__name__}")
+    hints = get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        table = where or "top level"
+        raise ConfigError(f"{source}: unknown key(s) in [{table}]: {', '.join(unknown)}")
+    defaults = cls()
+    kwargs: dict[str, Any] = {}
+    for name, value in values.items():
+        key = f"{where}.{name}" if where else name
+        target = hints[name]
+        default = getattr(defaults, name)
+        if is_dataclass(default):
+            if target is Range or isinstance(default, Range):
+                kwargs[name] = _range(value, key, source)
+            else:
+                kwargs[name] = _build(type(default), value, key, source)
+        else:
+            kwargs[name] = _scalar(value, default, key, source)
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{source}: [{where}] {exc}") from exc
+
+
+def _range(value: Any, key: str, source: str) -> Range:
+    if isinstance(value, list) and len(value) == 2 and all(isinstance(v, (int, float)) for v in value):
+        lo, hi = value
+    elif isinstance(value, dict) and set(value) == {"min", "max"}:
+        lo, hi = value["min"], value["max"]
+    else:
+        raise ConfigError(f"{source}: {key} must be [min, max], got {value!r}")
+    try:
+        return Range(float(lo), float(hi))
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {key}: {exc}") from exc
+
+
+def _scalar(value: Any, default: Any, key: str, source: str) -> Any:
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif isinstance(default, float):
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif isinstance(default, str):
+        ok = isinstance(value, str)
+    elif isinstance(default, list):
+        ok = isinstance(value, list) and all(isinstance(v, (int, float)) for v in value) and len(value) == len(default)
+        value = [float(v) for v in value] if ok else value
+    else:
+        ok = True
+    if not ok:
+        raise ConfigError(f"{source}: {key} must be like {default!r}, got {value!r}")
+    return value
+
+
+def load_rig_config(path: str | Path) -> RigConfig:
+    """Read a rig configuration; a missing key keeps the emulated bench's default."""
+    source = str(path)
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(f"{source}: cannot read rig configuration: {exc.strerror or exc}") from exc
+    try:
+        values = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
+    return _build(RigConfig, values, "", source)
+
+
+def rig_config_from_dict(values: dict, source: str = "<dict>") -> RigConfig:
+    return _build(RigConfig, values, "", source)
