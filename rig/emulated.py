@@ -59,4 +59,63 @@ def connect_emulated_port(
     make_exact(transport, server, clock)
     return transport
 
+DEVICE_NAMES = ("stage", "holding", "injection", "pump")
+
+
+def build_firmware(name: str, clock, options: dict | None = None):
+    """The emulated firmware of one bench device, by its rig name."""
+    options = dict(options or {})
+    if name == "stage":
+        from firmware_emulator.prior_proscan import ProScanFirmware, ProScanOptions
+
+        return ProScanFirmware(clock, ProScanOptions(**options))
+    if name in ("holding", "injection"):
+        from firmware_emulator.mc2000 import MC2000Firmware
+
+        return MC2000Firmware(clock, **options)
+    if name == "pump":
+        from firmware_emulator.ne1000 import NE1000Firmware
+
+        return NE1000Firmware(clock, **options)
+    raise ValueError(f"no emulated device named {name!r}; known: {', '.join(DEVICE_NAMES)}")
+
+
+def serve_devices(
+    clock,
+    *,
+    link_dir: str | None = None,
+    faults: dict[str, dict] | None = None,
+    options: dict[str, dict] | None = None,
+    seed: int = 0,
+) -> dict[str, DeviceServer]:
+    """Start every emulated device behind its own pty; fault plans and options per device name."""
+    from firmware_emulator.pty_port import FaultPlan
+
+    faults = faults or {}
+    options = options or {}
+    unknown = sorted((set(faults) | set(options)) - set(DEVICE_NAMES))
+    if unknown:
+        raise ValueError(f"no emulated device named {', '.join(unknown)}; known: {', '.join(DEVICE_NAMES)}")
+    servers: dict[str, DeviceServer] = {}
+    try:
+        for index, name in enumerate(DEVICE_NAMES):
+            firmware = build_firmware(name, clock, options.get(name))
+            plan = dict(faults.get(name, {}))
+            plan.setdefault("seed", seed * 16 + index)
+            firmware.faults = FaultPlan.from_dict(plan)
+            servers[name] = DeviceServer(name, firmware, link_dir=link_dir)
+    except Exception:
+        for server in servers.values():
+            server.close()
+        raise
+    return servers
+
+
+def real_time_scheduler():
+    """A wall-clock scheduler for emulators that serve outside programs (`orient emulate`)."""
+    from firmware_emulator.clock import RealTimeScheduler
+
+    return RealTimeScheduler()
+
+
 # --- bench and camera -------------------------------------------------------

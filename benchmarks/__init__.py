@@ -1,0 +1,1 @@
+"""Performance figures: printed (median and spread of repeated runs), never asserted."""
