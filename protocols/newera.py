@@ -392,7 +392,7 @@ def choose_rate_units(rate_ul_min: float) -> tuple[str, str]:
     if rate_ul_min <= 0:
         raise NewEraCodecError(f"rate must be > 0 µL/min, got {rate_ul_min!r}")
     best: tuple[float, str, str] | None = None
-    for units in ("UH", "UM", "MH", "MM"):
+    for units in ("UM", "UH", "MM", "MH"):
         value = rate_ul_min / RATE_UNITS_UL_MIN[units]
         try:
             text = format_number(value)
