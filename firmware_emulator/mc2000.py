@@ -15,7 +15,9 @@ Switches [INFERRED where the manual is silent, see §2.2 and §2.5]: `echo` (the
 controller repeats each request line before anything else), `leading_terminator`
 (each reply is preceded by CRLF), `banner` (`MVP2001 READY` at power-up and after
 `RN`; off by default, its framing is unknown). Unknown or malformed commands are
-ignored silently, as the protocol documents no error syntax.
+ignored silently, as the protocol documents no error syntax. The loaded target (`LA`;
+`LR` adds to it) changes only by `LA`, `LR`, `HO` and `RN`: a move stopped short
+(abort, limit, fault) leaves it, so `M` resumes towards it.
 
 Faults (`self.faults`, a pty_port.FaultPlan):
 - `stall_moves`: a move starts (move-in-progress set) but the axis never moves and the
@@ -324,7 +326,6 @@ class MC2000Firmware(LineFirmware):
             nd.enabled = False
         nd.in_position = m.end_in_position
         nd.velocity_mode = False
-        nd.target = int(round(nd.phys - nd.zero))
         nd.motion = None
 
     def _state(self, nd: _Node) -> tuple[float, float]:
@@ -349,7 +350,6 @@ class MC2000Firmware(LineFirmware):
         nd.phys = self._phys(nd)
         nd.motion = None
         nd.velocity_mode = False
-        nd.target = int(round(nd.phys - nd.zero))
 
     def _speed(self, nd: _Node, units: float) -> float:
         return units * self.sp_unit_counts_s * 500.0 / max(nd.sr, 1)
@@ -380,7 +380,6 @@ class MC2000Firmware(LineFirmware):
                 nd.velocity_mode = False
                 nd.latched |= flag
                 nd.in_position = True
-                nd.target = int(round(p0 - nd.zero))
                 return
         end_t: float | None = segments[-1].t1 if segments else now
         if end_t == math.inf:
