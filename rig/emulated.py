@@ -119,3 +119,33 @@ def real_time_scheduler():
 
 
 # --- bench and camera -------------------------------------------------------
+# The simulated bench and its camera live in firmware_emulator; these are the names the
+# rest of the project uses. `render_frame` is the still renderer for the polar-body
+# detector (training and evaluation): every seed varies the oocyte (size, ellipticity,
+# orientation), the polar body (size, shape, texture, focus), debris and the pipettes.
+
+from typing import Any as _Any
+
+import numpy as _np
+
+from firmware_emulator.bench.scenario import Scenario, draw_scenario, load_scenario_file  # noqa: F401
+from firmware_emulator.bench.world import BenchInputs, StaticInputs, World  # noqa: F401
+from firmware_emulator.camera.emulator import CameraEmulator, render_still  # noqa: F401
+
+
+def render_frame(seed: int, scenario: dict | None = None, **overrides: _Any) -> tuple[_np.ndarray, dict]:
+    """One emulated camera frame (966×1296 uint8) and its ground truth, for a seed.
+
+    `scenario` is a raw scenario dict (as read from TOML) or None; `overrides` are
+    scenario sections merged over it (`polar_body={"elevation_deg": 0.0}`), plus
+    `injection_tip_um=(x, y, z)`, `suction_pa`, `stage_um=(x, y)`, `frame_index`.
+    Truth keys: `um_per_px` (0.36), `polar_body_px` ([x, y] or None when not visible at
+    all), `polar_body_in_focus`, `polar_body_visible`, `polar_body_radius_px`,
+    `zona` {cx_px, cy_px, a_px, b_px, angle_deg} (outer contour, a ≥ b, angle of the
+    major axis from image +x towards +y, i.e. clockwise on screen, cv2.ellipse
+    convention), `cytoplasm` {cx_px, cy_px, r_px, ...}, `indentation_um`,
+    `orientation_deg` (polar body about the zona centre, counter-clockwise on screen
+    from 3 o'clock: 12 o'clock = +90, 9 o'clock = 180, 6 o'clock = −90), and more
+    (see firmware_emulator.camera.emulator). Deterministic: same arguments, same frame.
+    """
+    return render_still(seed, scenario, **overrides)

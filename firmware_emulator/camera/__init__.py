@@ -1,0 +1,1 @@
+"""The camera emulator: renders what a 20x bright-field camera would see of the bench."""

@@ -1,0 +1,431 @@
+"""Bright-field frames of the bench, as the paper's 20x camera would see them.
+
+The image model is transmitted light: `frame = illumination × transmittance + noise`,
+with the transmittance 1 on clear medium and every object a small change of it (dark
+edges, bright halos, granular cytoplasm). Static layers are built once per world
+(illumination with vignetting, the holding pipette, textures, sprites, a pool of noise);
+each frame only recomputes the oocyte's region of interest, the injection pipette's
+strip and the debris sprites, and adds noise: vectorised numpy/OpenCV only.
+
+`Scene` is the renderer's whole input, in image pixels (x right, y down); the world
+builds it from its truth (see `firmware_emulator.bench.world.World.scene`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from firmware_emulator.bench.scenario import Scenario
+
+F32 = np.float32
+
+
+@dataclass(frozen=True)
+class EllipsePx:
+    """An ellipse in image pixels: centre, semi-axes a ≥ b, angle of a from +x towards +y (rad)."""
+
+    cx: float
+    cy: float
+    a: float
+    b: float
+    angle_rad: float
+
+    def quadratic(self) -> tuple[float, float, float]:
+        """(qxx, qxy, qyy) with qxx x² + 2 qxy x y + qyy y² = 1 on the contour (offsets from centre)."""
+        c, s = math.cos(self.angle_rad), math.sin(self.angle_rad)
+        ia, ib = 1.0 / self.a**2, 1.0 / self.b**2
+        return c * c * ia + s * s * ib, c * s * (ia - ib), s * s * ia + c * c * ib
+
+
+@dataclass(frozen=True)
+class Dent:
+    """A local displacement of the zona contour: depth > 0 pushes it in, < 0 bulges it out."""
+
+    x_px: float
+    y_px: float
+    depth_px: float
+    width_px: float
+
+
+@dataclass
+class Scene:
+    """What is in front of the camera at one instant, in image pixels."""
+
+    zona: EllipsePx | None
+    cytoplasm: EllipsePx | None
+    texture_angle_rad: float = 0.0  # on-screen counter-clockwise turn of the oocyte
+    dents: list[Dent] = field(default_factory=list)
+    pb_px: tuple[float, float] | None = None
+    pb_defocus_um: float = 0.0
+    pb_angle_rad: float = 0.0
+    injection_tip_px: tuple[float, float] | None = None
+    injection_axis_rad: float = 0.0  # direction from the tip towards the shaft (image)
+    injection_defocus_um: float = 0.0
+    holding_tip_px: tuple[float, float] = (0.0, 0.0)
+    holding_defocus_um: float = 0.0
+    stage_px: tuple[float, float] = (0.0, 0.0)  # dish shift in the image
+    debris_defocus_um: float = 0.0  # extra defocus of the dish (focal plane moved)
+    frame_index: int = 0
+
+
+def defocus_sigma_px(dz_um: float, um_per_px: float) -> float:
+    """Gaussian blur (px) of an object `dz_um` from the focal plane (NA ≈ 0.4, DOF ≈ 3 µm)."""
+    return math.sqrt(0.3**2 + (0.35 * dz_um) ** 2) / um_per_px
+
+
+def defocus_contrast(dz_um: float) -> float:
+    """Fraction of an object's contrast left at `dz_um` from focus (vanishes far out)."""
+    return math.exp(-((dz_um / 14.0) ** 2))
+
+
+def _band_noise(rng: np.random.Generator, shape: tuple[int, int], sigma: float) -> np.ndarray:
+    n = rng.standard_normal(shape).astype(F32)
+    n = cv2.GaussianBlur(n, (0, 0), sigma)
+    return n / (n.std() + 1e-6)
+
+
+def _tri(x: np.ndarray, w: float) -> np.ndarray:
+    """Compact bump 1 at 0, 0 beyond |x| ≥ w (squared triangle, cheap)."""
+    t = np.clip(1.0 - np.abs(x) * (1.0 / w), 0.0, 1.0)
+    return t * t
+
+
+def _clip_box(x0: int, y0: int, w: int, h: int, W: int, H: int) -> tuple[int, int, int, int, int, int] | None:
+    """Intersect a box with the frame: (fx0, fy0, fx1, fy1, px0, py0) or None."""
+    fx0, fy0, fx1, fy1 = max(x0, 0), max(y0, 0), min(x0 + w, W), min(y0 + h, H)
+    if fx1 <= fx0 or fy1 <= fy0:
+        return None
+    return fx0, fy0, fx1, fy1, fx0 - x0, fy0 - y0
+
+
+class Sprite:
+    """A small object image: alpha and premultiplied transmittance (alpha × value)."""
+
+    def __init__(self, alpha: np.ndarray, value: np.ndarray) -> None:
+        self.alpha = alpha.astype(F32)
+        self.premul = (alpha * value).astype(F32)
+        self.size = alpha.shape[0]
+
+    def placed(self, x: float, y: float, angle_rad: float, sigma_px: float, contrast: float) -> tuple[int, int, np.ndarray, np.ndarray]:
+        """Sprite turned, blurred and faded, resampled at sub-pixel position (x, y): (x0, y0, alpha, premul)."""
+        pad = int(math.ceil(3.0 * sigma_px)) + 2
+        n = self.size + 2 * pad
+        x0, y0 = int(math.floor(x)) - n // 2, int(math.floor(y)) - n // 2
+        c = (self.size - 1) / 2.0
+        # patch pixel (u, v) shows sprite point R(-angle)·((u, v) - (x - x0, y - y0)) + c
+        ca, sa = math.cos(angle_rad), math.sin(angle_rad)
+        ox, oy = x - x0, y - y0
+        m = np.array([[ca, -sa, c - ca * ox + sa * oy], [sa, ca, c - sa * ox - ca * oy]], dtype=np.float64)
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        a = cv2.warpAffine(self.alpha, m, (n, n), flags=flags, borderValue=0.0)
+        p = cv2.warpAffine(self.premul, m, (n, n), flags=flags, borderValue=0.0)
+        if sigma_px > 0.5:
+            a = cv2.GaussianBlur(a, (0, 0), sigma_px)
+            p = cv2.GaussianBlur(p, (0, 0), sigma_px)
+        if contrast < 1.0:
+            a *= contrast
+            p *= contrast
+        return x0, y0, a, p
+
+
+def _composite(dst: np.ndarray, ox: int, oy: int, x0: int, y0: int, alpha: np.ndarray, premul: np.ndarray) -> None:
+    """dst = dst (1 − α) + α V over the overlap; (ox, oy) is dst's own origin in the frame."""
+    h, w = alpha.shape
+    H, W = dst.shape
+    box = _clip_box(x0 - ox, y0 - oy, w, h, W, H)
+    if box is None:
+        return
+    fx0, fy0, fx1, fy1, px, py = box
+    a = alpha[py : py + fy1 - fy0, px : px + fx1 - fx0]
+    p = premul[py : py + fy1 - fy0, px : px + fx1 - fx0]
+    region = dst[fy0:fy1, fx0:fx1]
+    region *= 1.0 - a
+    region += p
+
+
+class Renderer:
+    """Renders `Scene`s of one world. Static layers and textures come from (scenario, seed)."""
+
+    def __init__(self, scenario: Scenario, seed: int) -> None:
+        cam = scenario.camera
+        self.cam = cam
+        self.s = cam.um_per_px
+        self.W, self.H = int(cam.width_px), int(cam.height_px)
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xCA3E]))
+        self._rng_seed = int(seed)
+        self._build_illumination(rng)
+        self._build_noise(rng)
+        o = scenario.oocyte
+        self.zona_t_px = o.zona_thickness_um / self.s
+        self._build_cytoplasm_texture(rng, (o.radius_um / math.sqrt(1 - o.ellipticity)) / self.s)
+        self.pb_sprite = self._polar_body_sprite(rng, scenario)
+        self._build_debris(rng, scenario)
+        inj = scenario.injection
+        self.inj_tip_px = inj.tip_radius_um / self.s
+        self.inj_shaft_px = inj.shaft_radius_um / self.s
+        self.inj_tan = math.tan(math.radians(inj.half_apex_deg))
+        self.hold_ri_px = scenario.holding.inner_radius_um / self.s
+        self.hold_ro_px = scenario.holding.outer_radius_um / self.s
+        self._static_key: tuple | None = None
+        self._static_T: np.ndarray | None = None
+        self._static_I: np.ndarray | None = None
+        # look of the oocyte: per oocyte, from the camera parameters
+        zc, pol, halo = cam.zona_contrast, cam.zona_polarity, cam.halo
+        self.k_edge_out = 0.12 + 0.30 * zc
+        self.k_edge_in = 0.08 + 0.22 * zc
+        self.k_band = 0.07 * pol * (0.5 + zc)
+        self.k_halo = 0.10 * halo
+        self.k_cyto_dark = 0.06 + 0.22 * cam.cytoplasm_darkness
+        self.k_cyto_grain = 0.05 + 0.14 * cam.cytoplasm_granularity
+        self.k_cyto_edge = 0.05 + 0.12 * zc
+        grids = np.mgrid[0 : self.H, 0 : self.W].astype(F32)
+        self._gy, self._gx = grids[0], grids[1]
+
+    # --- static layers -------------------------------------------------------------
+    def _build_illumination(self, rng: np.random.Generator) -> None:
+        H, W = self.H, self.W
+        y, x = np.mgrid[0:H, 0:W].astype(F32)
+        cx = W / 2 + rng.uniform(-0.12, 0.12) * W
+        cy = H / 2 + rng.uniform(-0.12, 0.12) * H
+        r2 = ((x - cx) ** 2 + (y - cy) ** 2) / (0.25 * (W * W + H * H))
+        vig = np.clip(1.0 - self.cam.vignetting * r2 * (1.0 + 0.3 * r2), 0.05, None)
+        gx, gy = rng.uniform(-0.06, 0.06, size=2)
+        grad = 1.0 + gx * (x / W - 0.5) + gy * (y / H - 0.5)
+        mottle = 1.0 + 0.015 * cv2.resize(rng.standard_normal((12, 16)).astype(F32), (W, H), interpolation=cv2.INTER_CUBIC)
+        self.illum = (self.cam.brightness_dn * vig * grad * mottle).astype(F32)
+
+    def _build_noise(self, rng: np.random.Generator) -> None:
+        self.noise_pad = 24
+        self.noise_pool = rng.standard_normal((self.H + self.noise_pad, self.W + self.noise_pad), dtype=F32)
+        g = max(self.cam.gain_e_per_dn, 0.1)
+        self.noise_std = np.sqrt(self.cam.read_noise_dn**2 + self.illum / g).astype(F32)
+
+    def _build_cytoplasm_texture(self, rng: np.random.Generator, a_px: float) -> None:
+        n = int(2 * a_px + 40) | 1
+        t = 0.45 * _band_noise(rng, (n, n), 1.0) + 0.6 * _band_noise(rng, (n, n), 2.6) + 0.45 * _band_noise(rng, (n, n), 7.0)
+        # sparse granules, dark and bright, 1-3 µm
+        k = int(n * n / 900)
+        gx, gy = rng.uniform(0, n, k), rng.uniform(0, n, k)
+        rad = rng.uniform(1.0, 3.5, k)
+        sign = np.where(rng.random(k) < 0.65, -1.0, 1.0)
+        gran = np.zeros((n, n), F32)
+        for x, y, r, sg in zip(gx, gy, rad, sign):
+            cv2.circle(gran, (int(x), int(y)), int(r), float(sg), -1, lineType=cv2.LINE_AA)
+        gran = cv2.GaussianBlur(gran, (0, 0), 0.8)
+        t = t + 1.3 * gran
+        self.cyto_tex = ((t - t.mean()) / (t.std() + 1e-6)).astype(F32)
+        self.zona_tex = _band_noise(rng, (n, n), 1.5)
+
+    def _polar_body_sprite(self, rng: np.random.Generator, sc: Scenario) -> Sprite:
+        pb = sc.polar_body
+        r = pb.radius_um / self.s
+        size = int(2 * r * pb.aspect + 12) | 1
+        c = (size - 1) / 2
+        y, x = np.mgrid[0:size, 0:size].astype(F32)
+        dx, dy = x - c, y - c
+        phi = np.arctan2(dy, dx)
+        ph1, ph2 = rng.uniform(0, 2 * math.pi, 2)
+        # outline: ellipse of aspect `aspect` with a little lobing
+        ell = 1.0 / np.sqrt((np.cos(phi) / pb.aspect) ** 2 + np.sin(phi) ** 2)
+        R = r * np.sqrt(pb.aspect) * ell / pb.aspect**0.5 * (1 + pb.lobes * (0.35 * np.cos(2 * phi + ph1) + 0.25 * np.cos(3 * phi + ph2)))
+        rho = np.sqrt(dx * dx + dy * dy)
+        d = rho - R  # < 0 inside
+        alpha = np.clip(0.5 - d / 1.2, 0.0, 1.0)
+        tex = 0.6 * _band_noise(rng, (size, size), 0.9) + 0.5 * _band_noise(rng, (size, size), 2.0)
+        base = 1.04 - 0.30 * pb.darkness
+        val = base + 0.09 * (0.2 + pb.texture) * tex
+        # rim: dark membrane line and a bright inner halo (refraction of the round body)
+        val -= (0.22 + 0.18 * (1 - pb.darkness)) * _tri(d + 0.8, 2.2)
+        val += 0.10 * _tri(d + 3.2, 2.5)
+        # the rim extends the alpha a little outside (dark line straddles the edge)
+        alpha = np.maximum(alpha, 0.9 * _tri(d, 2.0))
+        return Sprite(alpha, val)
+
+    def _build_debris(self, rng: np.random.Generator, sc: Scenario) -> None:
+        self.debris: list[tuple[float, float, Sprite, float, float]] = []
+        n, k = sc.debris.count, sc.debris.lookalikes
+        for i in range(n + k):
+            look = i >= n
+            rad_um = rng.uniform(4.5, 7.0) if look else rng.uniform(0.6, 3.5)
+            rad = rad_um / self.s
+            size = int(2 * rad + 10) | 1
+            c = (size - 1) / 2
+            y, x = np.mgrid[0:size, 0:size].astype(F32)
+            d = np.sqrt((x - c) ** 2 + ((y - c) * rng.uniform(0.8, 1.2)) ** 2) - rad
+            alpha = np.clip(0.5 - d / 1.0, 0.0, 1.0)
+            kind = rng.random()
+            if look:
+                val = 0.95 - 0.2 * rng.random() + 0.07 * _band_noise(rng, (size, size), 1.0) - 0.3 * _tri(d + 0.8, 2.0)
+                alpha = np.maximum(alpha, 0.9 * _tri(d, 2.0))
+            elif kind < 0.5:  # dark speck
+                val = np.full((size, size), 0.55 + 0.3 * rng.random(), F32)
+            else:  # bright refractile bead with a dark rim
+                val = 1.18 - 0.5 * _tri(d + 0.5, 1.5)
+                alpha = np.maximum(alpha, _tri(d, 1.5))
+            dz = rng.uniform(-6.0, 6.0)
+            # debris sits in the dish around the oocyte: position in image px at stage 0
+            x_px = rng.uniform(0.04, 0.96) * self.W
+            y_px = rng.uniform(0.04, 0.96) * self.H
+            self.debris.append((x_px, y_px, Sprite(alpha, val), dz, rng.uniform(0, 2 * math.pi)))
+
+    def _holding_layer(self, tip: tuple[float, float], defocus_um: float) -> np.ndarray:
+        """Transmittance of the holding pipette (a thick glass tube from the left edge)."""
+        T = np.ones((self.H, self.W), F32)
+        hx, hy = tip
+        ro, ri = self.hold_ro_px, self.hold_ri_px
+        x0, x1 = 0, int(min(self.W, max(0, hx + 8)))
+        y0, y1 = int(max(0, hy - ro - 8)), int(min(self.H, hy + ro + 8))
+        if x1 <= x0 or y1 <= y0:
+            return T
+        l = hx - self._gx[y0:y1, x0:x1]  # distance back from the tip along the pipette
+        r = np.abs(self._gy[y0:y1, x0:x1] - hy)
+        hw, rm = (ro - ri) / 2, (ro + ri) / 2
+        lc = np.minimum(l - hw, 0.0)
+        d = np.sqrt(lc * lc + (r - rm) ** 2) - hw  # rounded (fire-polished) wall, < 0 in glass
+        inside = np.clip(0.5 - d / 1.5, 0.0, 1.0)
+        t = 1.0 + inside * (0.06 - 0.10 * _tri(d + hw, hw * 0.8))  # lens shading of the wall
+        t -= 0.38 * _tri(d, 3.5)  # dark edge of the glass
+        t += 0.10 * _tri(d + 5.0, 3.5) * inside
+        sigma = defocus_sigma_px(defocus_um, self.s)
+        if sigma > 0.6:
+            t = cv2.GaussianBlur(t, (0, 0), sigma)
+        T[y0:y1, x0:x1] = t
+        return T
+
+    def _static(self, scene: Scene) -> np.ndarray:
+        key = (round(scene.holding_tip_px[0] * 4), round(scene.holding_tip_px[1] * 4), round(scene.holding_defocus_um, 1))
+        if key != self._static_key:
+            self._static_T = self._holding_layer(scene.holding_tip_px, scene.holding_defocus_um)
+            self._static_I = (self.illum * self._static_T).astype(F32)
+            self._static_key = key
+        return self._static_I  # type: ignore[return-value]
+
+    # --- per-frame layers ----------------------------------------------------------
+    def _oocyte_roi(self, scene: Scene, T: np.ndarray, ox: int, oy: int) -> None:
+        """Zona ring, perivitelline space, granular cytoplasm, into T (whose origin is (ox, oy))."""
+        z = scene.zona
+        assert z is not None
+        h, w = T.shape
+        X = self._gx[oy : oy + h, ox : ox + w] - F32(z.cx)
+        Y = self._gy[oy : oy + h, ox : ox + w] - F32(z.cy)
+        qxx, qxy, qyy = z.quadratic()
+        rho = np.sqrt(qxx * X * X + (2 * qxy) * X * Y + qyy * Y * Y) + F32(1e-6)
+        r = np.sqrt(X * X + Y * Y)
+        s = r - r / rho  # radial signed distance to the outer contour (px), < 0 inside
+        sc = None
+        cy = scene.cytoplasm
+        if cy is not None:
+            Xc = X - F32(cy.cx - z.cx)
+            Yc = Y - F32(cy.cy - z.cy)
+            cxx, cxy, cyy = cy.quadratic()
+            rc = np.sqrt(Xc * Xc + Yc * Yc)
+            sc = rc - rc / (np.sqrt(cxx * Xc * Xc + (2 * cxy) * Xc * Yc + cyy * Yc * Yc) + F32(1e-6))
+        for dent in scene.dents:
+            wnd = int(3 * dent.width_px + 4)
+            bx0, by0 = int(dent.x_px - wnd) - ox, int(dent.y_px - wnd) - oy
+            box = _clip_box(bx0, by0, 2 * wnd, 2 * wnd, w, h)
+            if box is None:
+                continue
+            fx0, fy0, fx1, fy1, _, _ = box
+            dx = self._gx[oy + fy0 : oy + fy1, ox + fx0 : ox + fx1] - F32(dent.x_px)
+            dy = self._gy[oy + fy0 : oy + fy1, ox + fx0 : ox + fx1] - F32(dent.y_px)
+            D = F32(dent.depth_px) * np.exp((dx * dx + dy * dy) * F32(-0.5 / dent.width_px**2))
+            s[fy0:fy1, fx0:fx1] += D
+            if sc is not None and dent.depth_px > 0:
+                sc[fy0:fy1, fx0:fx1] += F32(0.6) * D
+        t_px = self.zona_t_px
+        # textures turn with the oocyte
+        n = self.cyto_tex.shape[0]
+        c = (n - 1) / 2
+        ang = scene.texture_angle_rad
+        ca, sa = math.cos(ang), math.sin(ang)
+        cx_roi, cy_roi = z.cx - ox, z.cy - oy
+        m = np.array([[ca, -sa, c - ca * cx_roi + sa * cy_roi], [sa, ca, c - sa * cx_roi - ca * cy_roi]])
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        tex = cv2.warpAffine(self.cyto_tex, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
+        ztex = cv2.warpAffine(self.zona_tex, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
+        band = np.clip(0.5 - s, 0.0, 1.0) * np.clip(0.5 + (s + t_px), 0.0, 1.0)
+        T += band * (F32(self.k_band) + F32(0.025) * ztex)
+        T -= F32(self.k_edge_out) * _tri(s, 3.2)
+        T += F32(self.k_halo) * _tri(s - 5.0, 4.5)
+        T -= F32(self.k_edge_in) * _tri(s + t_px, 2.6)
+        T += F32(0.6 * self.k_halo) * _tri(s + t_px + 3.5, 3.0)
+        if sc is not None:
+            inside = np.clip(0.5 - sc * F32(0.6), 0.0, 1.0)
+            T += inside * (F32(self.k_cyto_grain) * tex - F32(self.k_cyto_dark))
+            T -= F32(self.k_cyto_edge) * _tri(sc, 2.5)
+
+    def _injection(self, scene: Scene, T: np.ndarray) -> None:
+        """The tapered injection pipette, from its tip to the frame edge, into the frame-sized T."""
+        tip = scene.injection_tip_px
+        if tip is None:
+            return
+        tx, ty = tip
+        ux, uy = math.cos(scene.injection_axis_rad), math.sin(scene.injection_axis_rad)
+        L = 2.0 * (self.W + self.H)
+        ex, ey = tx + ux * L, ty + uy * L
+        R = self.inj_shaft_px + 6
+        sigma = defocus_sigma_px(scene.injection_defocus_um, self.s)
+        m = int(R + 3 * sigma + 2)
+        x0, x1 = int(max(0, min(tx, ex) - m)), int(min(self.W, max(tx, ex) + m))
+        y0, y1 = int(max(0, min(ty, ey) - m)), int(min(self.H, max(ty, ey) + m))
+        if x1 <= x0 or y1 <= y0:
+            return
+        X = self._gx[y0:y1, x0:x1] - F32(tx)
+        Y = self._gy[y0:y1, x0:x1] - F32(ty)
+        l = X * F32(ux) + Y * F32(uy)
+        r = np.abs(Y * F32(ux) - X * F32(uy))
+        Rl = np.minimum(F32(self.inj_tip_px) + np.maximum(l, 0.0) * F32(self.inj_tan), F32(self.inj_shaft_px))
+        d = np.where(l >= 0, r - Rl, np.sqrt(l * l + r * r) - F32(self.inj_tip_px))
+        wall = np.maximum(F32(0.28) * Rl, F32(0.45 / self.s))
+        inside = np.clip(0.5 - d, 0.0, 1.0)
+        t = np.ones_like(d)
+        t += inside * F32(0.10)
+        t -= F32(0.42) * _tri(d, 2.2)
+        lumen = np.where(l > 3 * self.inj_tip_px, _tri(d + wall, 1.6), 0.0)
+        t -= F32(0.22) * lumen
+        if sigma > 0.6:
+            t = cv2.GaussianBlur(t, (0, 0), sigma)
+        T[y0:y1, x0:x1] *= t
+
+    def render(self, scene: Scene) -> np.ndarray:
+        """One 8-bit mono frame (H × W) of the scene."""
+        W, H = self.W, self.H
+        self._static(scene)
+        boxes: list[tuple[int, int, int, int]] = []
+        z = scene.zona
+        if z is not None:
+            ext = z.a + 16
+            boxes.append((int(z.cx - ext), int(z.cy - ext), int(2 * ext) + 1, int(2 * ext) + 1))
+        T = self._static_T.copy()  # type: ignore[union-attr]
+        if z is not None:
+            bx, by, bw, bh = boxes[0]
+            box = _clip_box(bx, by, bw, bh, W, H)
+            if box is not None:
+                fx0, fy0, fx1, fy1, _, _ = box
+                roi = T[fy0:fy1, fx0:fx1]
+                self._oocyte_roi(scene, roi, fx0, fy0)
+                if scene.pb_px is not None:
+                    contrast = defocus_contrast(scene.pb_defocus_um)
+                    if contrast > 0.02:
+                        sig = defocus_sigma_px(scene.pb_defocus_um, self.s)
+                        x0, y0, a, p = self.pb_sprite.placed(scene.pb_px[0], scene.pb_px[1], scene.pb_angle_rad, sig, contrast)
+                        _composite(roi, fx0, fy0, x0, y0, a, p)
+        self._injection(scene, T)
+        for x_px, y_px, spr, dz, ang in self.debris:
+            x, y = x_px + scene.stage_px[0], y_px + scene.stage_px[1]
+            if -40 < x < W + 40 and -40 < y < H + 40:
+                dzt = dz + scene.debris_defocus_um
+                x0, y0, a, p = spr.placed(x, y, ang, defocus_sigma_px(dzt, self.s), defocus_contrast(dzt))
+                _composite(T, 0, 0, x0, y0, a, p)
+        I = cv2.multiply(self.illum, T)
+        k = scene.frame_index
+        rng = np.random.default_rng([self._rng_seed, 0x401E, k])
+        oy, ox = rng.integers(0, self.noise_pad, size=2)
+        noise = cv2.multiply(self.noise_pool[oy : oy + H, ox : ox + W], self.noise_std)
+        I = cv2.add(I, noise)
+        return cv2.convertScaleAbs(I)
