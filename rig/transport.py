@@ -19,6 +19,11 @@ import serial
 from .clock import Clock
 from .errors import DeviceTimeout, PortLost, ProtocolError
 
+try:  # pyserial's flush() on a vanished POSIX port raises termios.error, not OSError
+    from termios import error as _TermiosError
+except ImportError:  # pragma: no cover - Windows
+    _TermiosError = OSError
+
 Tap = Callable[[str, str, bytes, float], None]
 """tap(port_name, direction 'tx' | 'rx' | 'discard', data, clock time)"""
 
@@ -86,7 +91,7 @@ class SerialTransport:
         try:
             n = self._serial.write(data)
             self._serial.flush()
-        except (serial.SerialException, OSError) as exc:
+        except (serial.SerialException, OSError, _TermiosError) as exc:  # flush() → tcdrain: termios.error
             raise PortLost(f"port vanished while writing: {exc}", port=self.name,
                            last_exchange=self.last_exchange) from exc
         if n is not None and n != len(data):
