@@ -252,7 +252,14 @@ class PriorStage:
                 self._owed_r += 1
                 return
             try:
-                line = t.read_until(P.TERMINATOR, timeout_s=timeout)
+                # Moves sent earlier with wait=False end first: their R's come before ours.
+                while True:
+                    remaining = max(self._move_deadline_s - self.clock.now(), 0.0)
+                    line = t.read_until(P.TERMINATOR, timeout_s=remaining)
+                    if line == b"R\r" and self._owed_r > 0:
+                        self._owed_r -= 1
+                        continue
+                    break
             except DeviceTimeout:
                 self._emergency_stop()
                 raise

@@ -273,3 +273,15 @@ def test_bad_arguments_are_named(rig) -> None:
         rig.stage.move_by(float("inf"), 0.0)
     with pytest.raises(ValueError, match="resolution_um"):
         PriorStage(rig.transport, resolution_um=0.0)
+
+
+def test_a_waited_move_after_queued_ones_waits_for_its_own_R(make_rig) -> None:
+    r = make_rig(confirm_idle_after_move=False)
+    r.stage.initialise()
+    r.stage.position()
+    r.stage.move_to(1000.0, 0.0, wait=False)
+    r.stage.move_to(2000.0, 0.0, wait=False)
+    t0 = r.clock.now()
+    r.stage.move_to(3000.0, 0.0)
+    assert r.clock.now() - t0 >= 3 * move_time_s(1000.0) - 1e-9
+    assert r.stage._owed_r == 0 and r.fw.position_um()[0] == pytest.approx(3000.0)
