@@ -96,8 +96,8 @@ class World:
 
     `World(scenario, seed, clock, inputs)`: scenario is a `Scenario`, a raw dict (from a
     TOML file) or None (all drawn from the seed). `advance_to(t_s)` integrates in fixed
-    substeps up to `t_s` (inputs are sampled at the call and interpolated linearly over
-    the interval); `truth()` is the ground truth, for the emulator and evaluation only.
+    substeps up to `t_s` (positions are sampled at the call and interpolated linearly
+    over the interval since the last call; the suction is taken as sampled); `truth()` is the ground truth, for the emulator and evaluation only.
     """
 
     SUBSTEP_S = 0.002
@@ -180,7 +180,8 @@ class World:
         while self.t_s + dt <= t_s + 1e-9:
             self.t_s += dt
             w = min(1.0, (self.t_s - t0) / span)
-            cur = {k: (start[k] + (end[k] - start[k]) * w if k != "suction" else start[k] + (end[k] - start[k]) * w) for k in end}
+            # positions move continuously: interpolate; the pump's pressure is taken as is
+            cur = {k: (start[k] + (end[k] - start[k]) * w if k != "suction" else end[k]) for k in end}
             self._step(cur, dt)
         self._sample = end
 
