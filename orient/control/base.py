@@ -23,7 +23,8 @@ stays raised (Fig. 8(b), (d)). With the per-step error alone d' would fall back
 to d as soon as the oocyte moved, and the pipette would slip again.
 
 Anti-windup: when the unclipped output lies beyond a limit and this step's
-state update would push it further out, the state (lag, integral) is held.
+state update would push it further out, the output is the limit and the state
+(lag, integral) is held, so d' leaves the limit as soon as the error turns.
 """
 
 from __future__ import annotations
@@ -95,10 +96,11 @@ class IndentationController(ABC):
         raw = self._law(new, *args)
         held = False
         if raw > self.limits.ceiling_um or raw < self.limits.floor_um:
+            # the output is saturated either way; hold the state if advancing it pushes further out
             raw_hold = self._law(old, *args)
             if (raw > self.limits.ceiling_um and raw > raw_hold) or (
                     raw < self.limits.floor_um and raw < raw_hold):
-                new, raw, held = old, raw_hold, True
+                new, held = old, True
         if not math.isfinite(raw):
             raise ValueError(f"{self.name} produced a non-finite indentation from {args!r}")
         self._state = new
