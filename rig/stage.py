@@ -20,12 +20,15 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Callable, Sequence, TypeVar
+from typing import TYPE_CHECKING, Callable, Sequence, TypeVar
 
 from protocols import prior as P
 
 from .errors import DeviceError, DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
 from .transport import SerialTransport
+
+if TYPE_CHECKING:
+    from .config import StageConfig
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -95,6 +98,15 @@ class PriorStage:
         self._deferred: DeviceError | None = None
         self._known_um: tuple[float, float] | None = None
         self._move_deadline_s = -math.inf
+
+    @classmethod
+    def from_config(cls, transport: SerialTransport, config: "StageConfig", *, limits: object | None = None,
+                    **kwargs: object) -> "PriorStage":
+        """A driver set up from the rig configuration's `[stage]` table."""
+        return cls(transport, resolution_um=config.resolution_um, speed_percent=config.speed_percent,
+                   travel_um=((config.travel_x_um.min, config.travel_x_um.max),
+                              (config.travel_y_um.min, config.travel_y_um.max)),
+                   limits=limits, **kwargs)
 
     # ------------------------------------------------------------------ set-up
 

@@ -3,6 +3,7 @@ pyserial on the simulated clock for timing, and opened by an independent client.
 
 from __future__ import annotations
 
+import re
 
 import pytest
 import serial
@@ -404,9 +405,29 @@ def test_python_microscope_ProScanIII_opens_the_emulator(tmp_path) -> None:
 
 
 
+_VALUE = re.compile(rb"0|R|E,\d+|ERROR \d+|-?\d+(,-?\d+){0,2}|[0-9A-F]{2}|\d+(\.\d+)?")
+
+
+FUZZ_OPTIONS = dict(x_limits_um=(-5000.0, 5000.0), y_limits_um=(-5000.0, 5000.0))
+
+
+def _block_lines() -> set[bytes]:
+    """Every line the identity blocks and DATE may send (the text replies)."""
+    bench = Bench(**FUZZ_OPTIONS)
+    lines: set[bytes] = set()
+    for command in ("?", "H", "?", "J", "STAGE", "FOCUS", "FILTER,1", "FILTER,2", "FILTER,3", "ERRORSTAT", "DATE"):
+        lines |= set(bench.cmd(command).split(b"\r"))
+    return lines - {b""}
+
+
+_TEXT_LINES = _block_lines()
+
+
 def _well_formed(data: bytes) -> bool:
-    return all(line and all(0x20 <= b <= 0x7E for b in line) for line in data.split(b"\r")[:-1]) \
-        and (not data or data.endswith(b"\r"))
+    """CR-terminated lines, each a reply class (0, R, E,n, a number or position) or a block line."""
+    if data and not data.endswith(b"\r"):
+        return False
+    return all(_VALUE.fullmatch(line) or line in _TEXT_LINES for line in data.split(b"\r")[:-1])
 
 
 _commands = st.sampled_from(["G", "GR", "GX", "GY", "M", "P", "PS", "PX", "PY", "$", "K", "I", "Z",
@@ -423,7 +444,7 @@ _chunk = st.one_of(_line.map(lambda b: b + b"\r"), st.binary(max_size=20))
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(chunks=st.lists(_chunk, max_size=12), steps=st.lists(st.floats(0, 2.0), max_size=12))
 def test_fuzz_handler_in_process(chunks: list[bytes], steps: list[float]) -> None:
-    bench = Bench(x_limits_um=(-5000.0, 5000.0), y_limits_um=(-5000.0, 5000.0))
+    bench = Bench(**FUZZ_OPTIONS)
     replies = b""
     for i, chunk in enumerate(chunks):
         with bench.fw.lock:

@@ -285,3 +285,14 @@ def test_a_waited_move_after_queued_ones_waits_for_its_own_R(make_rig) -> None:
     r.stage.move_to(3000.0, 0.0)
     assert r.clock.now() - t0 >= 3 * move_time_s(1000.0) - 1e-9
     assert r.stage._owed_r == 0 and r.fw.position_um()[0] == pytest.approx(3000.0)
+
+
+def test_from_config(rig) -> None:
+    from rig.config import Range, StageConfig
+
+    config = StageConfig(resolution_um=0.1, speed_percent=50, travel_x_um=Range(-10.0, 10.0))
+    stage = PriorStage.from_config(rig.transport, config)
+    state = stage.initialise()
+    assert state.resolution_um == pytest.approx(0.1) and state.speed_percent == 50 and rig.fw.sms == 50
+    with pytest.raises(SafetyLimitError):
+        stage.move_to(20.0, 0.0)
