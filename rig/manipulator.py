@@ -1,0 +1,305 @@
+"""Driver for a Siskiyou MC-2000 micromanipulator controller (MicroMo MVP 2001 nodes) over a SerialTransport.
+
+One controller per manipulator (the rig has two, holding and injection, each on its
+own port), four axes: `t` (the diagonal approach axis, node 1), `x` (2), `y` (3),
+`z` (4). Positions are in micrometres at this API and encoder counts on the wire
+(`counts_per_um`, 198.472 by default: the manufacturer's 198 472 counts per mm).
+
+The wire's two framing details are switches matching the controller's (design/
+protocols.md §2.2): `echo` (the controller repeats each request; the driver reads it
+back and checks it, which also keeps silent set commands in step) and
+`leading_terminator` (each reply is preceded by CRLF). With `acknowledgements` the
+driver turns on `OK 1` and expects `ok` after every set command.
+
+Error policy: before each request, stale bytes are discarded (resynchronisation).
+Queries (`pos`, `st`) and idempotent settings (`la`, `sp`, `ac`, `ab`, `en`) are retried
+once after a garbled or missing reply; `m` (start motion) is never resent: if its echo
+does not come back the driver raises and leaves it to the caller to look (`status`).
+A node that trips (following error, drive disabled) or stops at a limit during
+`wait_idle` raises DeviceReportedError with the status word; a move that does not end
+in time is aborted (`ab`) and raises DeviceTimeout.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Iterable, Mapping
+
+from protocols import mvp2001 as mvp
+from protocols.mvp2001 import Status
+
+from .clock import Clock
+from .errors import DeviceError, DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
+from .transport import SerialTransport
+
+log = logging.getLogger(__name__)
+
+DEFAULT_NODES: dict[str, int] = {"t": 1, "x": 2, "y": 3, "z": 4}
+COUNTS_PER_UM = 198.472
+_FAULT_BITS = {
+    Status.FOLLOWING_ERROR: "following error",
+    Status.DRIVE_DISABLED: "drive disabled",
+    Status.E_STOP: "emergency stop",
+    Status.RANGE_LIMIT: "range limit",
+    Status.POSITIVE_LIMIT: "positive limit switch",
+    Status.NEGATIVE_LIMIT: "negative limit switch",
+}
+
+
+@dataclass(frozen=True)
+class AxisStatus:
+    """One axis's status word, decoded."""
+
+    axis: str
+    status: Status
+
+    @property
+    def moving(self) -> bool:
+        return bool(self.status & Status.MOVE_IN_PROGRESS)
+
+    @property
+    def enabled(self) -> bool:
+        return not self.status & Status.DRIVE_DISABLED
+
+    def faults(self) -> list[str]:
+        return [name for bit, name in _FAULT_BITS.items() if self.status & bit]
+
+
+class SiskiyouManipulator:
+    """A 4-axis MX7600 manipulator on an MC-2000 controller; µm in, µm out."""
+
+    def __init__(
+        self,
+        transport: SerialTransport,
+        *,
+        clock: Clock | None = None,
+        counts_per_um: float = COUNTS_PER_UM,
+        nodes: Mapping[str, int] | None = None,
+        echo: bool = True,
+        leading_terminator: bool = True,
+        terminator: bytes = mvp.CRLF,
+        acknowledgements: bool = False,
+        speed_sp: int = 1000,
+        accel_ac: int = 25,
+        max_speed_sp: int = 4000,
+        poll_s: float = 0.02,
+        approach_axis: str = "t",
+        withdraw_sign: int = -1,
+        workspace_um: Mapping[str, tuple[float, float]] | None = None,
+        move_timeout_s: float = 120.0,
+    ) -> None:
+        self.transport = transport
+        self.clock = clock if clock is not None else transport.clock
+        if counts_per_um <= 0:
+            raise ValueError(f"{transport.name}: counts_per_um must be > 0, got {counts_per_um}")
+        self.counts_per_um = float(counts_per_um)
+        self.nodes = dict(DEFAULT_NODES if nodes is None else nodes)
+        if not self.nodes or any(not 1 <= n <= mvp.MAX_NODE for n in self.nodes.values()):
+            raise ValueError(f"{transport.name}: node numbers must be 1..{mvp.MAX_NODE}, got {self.nodes}")
+        if approach_axis not in self.nodes:
+            raise ValueError(f"{transport.name}: approach axis {approach_axis!r} is not one of {sorted(self.nodes)}")
+        if withdraw_sign not in (-1, 1):
+            raise ValueError(f"{transport.name}: withdraw_sign must be -1 or +1, got {withdraw_sign}")
+        if not 0 < speed_sp <= max_speed_sp:
+            raise SafetyLimitError(f"speed SP {speed_sp} outside 1..{max_speed_sp}", port=transport.name)
+        self.echo = echo
+        self.leading_terminator = leading_terminator
+        self.terminator = terminator
+        self.acknowledgements = acknowledgements
+        self.speed_sp = int(speed_sp)
+        self.accel_ac = int(accel_ac)
+        self.max_speed_sp = int(max_speed_sp)
+        self.poll_s = float(poll_s)
+        self.approach_axis = approach_axis
+        self.withdraw_sign = withdraw_sign
+        self.workspace_um = dict(workspace_um or {})
+        self.move_timeout_s = float(move_timeout_s)
+
+    @property
+    def name(self) -> str:
+        return self.transport.name
+
+    # -- public API ----------------------------------------------------------------
+
+    def initialise(self) -> None:
+        """Abort, enable each node (AB, 33 ms, EN, as EPICS does), set speed and acceleration, check."""
+        all_nodes = tuple(self.nodes.values())
+        if self.acknowledgements:
+            self._command(all_nodes, "ok", 1, retry=True, acknowledged=False)
+        self._command(all_nodes, "ab", retry=True)
+        self.clock.sleep(0.033)
+        self._command(all_nodes, "en", retry=True)
+        self._command(all_nodes, "sp", self.speed_sp, retry=True)
+        self._command(all_nodes, "ac", self.accel_ac, retry=True)
+        self._command(all_nodes, "dc", self.accel_ac, retry=True)
+        for axis in self.nodes:
+            status = self.status(axis)
+            if not status.enabled or status.faults():
+                raise DeviceReportedError(
+                    f"axis {axis} did not come up: {', '.join(status.faults())} (status 0x{int(status.status):04X})",
+                    code=status.faults()[0], text=f"0x{int(status.status):04X}", port=self.name,
+                    last_exchange=self.transport.last_exchange)
+
+    def position(self) -> dict[str, float]:
+        """Every axis's position in µm."""
+        return {axis: self._query(node, "pos") / self.counts_per_um for axis, node in self.nodes.items()}
+
+    def status(self, axis: str) -> AxisStatus:
+        return AxisStatus(axis, Status(self._query(self._node(axis), "st") & 0xFFFF))
+
+    def move_to(self, axes_um: Mapping[str, float] | None = None, *, x: float | None = None, y: float | None = None,
+                z: float | None = None, t: float | None = None, wait: bool = True,
+                timeout_s: float | None = None) -> None:
+        """Move the named axes to absolute positions (µm), all starting together; wait unless told not to."""
+        targets = dict(axes_um or {})
+        for axis, value in (("x", x), ("y", y), ("z", z), ("t", t)):
+            if value is not None:
+                if axis in targets:
+                    raise ValueError(f"{self.name}: axis {axis} given twice")
+                targets[axis] = value
+        if not targets:
+            return
+        counts = {}
+        for axis, um in targets.items():
+            self._node(axis)
+            self._check_workspace(axis, um)
+            counts[axis] = int(round(um * self.counts_per_um))
+        for axis, c in counts.items():
+            self._command((self.nodes[axis],), "la", c, retry=True)
+        self._command(tuple(self.nodes[a] for a in counts), "m", retry=False)
+        if wait:
+            self.wait_idle(list(counts), timeout_s=timeout_s)
+
+    def move_by(self, axes_um: Mapping[str, float] | None = None, *, wait: bool = True,
+                timeout_s: float | None = None, **deltas: float) -> None:
+        """Move the named axes by relative distances (µm) from where they are now."""
+        steps = dict(axes_um or {}, **deltas)
+        here = {axis: self._query(self._node(axis), "pos") / self.counts_per_um for axis in steps}
+        self.move_to({axis: here[axis] + d for axis, d in steps.items()}, wait=wait, timeout_s=timeout_s)
+
+    def withdraw(self, distance_um: float, *, wait: bool = True, timeout_s: float | None = None) -> None:
+        """Back off along the approach axis by `distance_um` (≥ 0), away from the cell."""
+        if distance_um < 0:
+            raise ValueError(f"{self.name}: withdraw distance must be >= 0 µm, got {distance_um}")
+        self.move_by({self.approach_axis: self.withdraw_sign * distance_um}, wait=wait, timeout_s=timeout_s)
+
+    def stop(self, axes: Iterable[str] | None = None) -> None:
+        """Abort motion (`ab`: the nodes ramp down); does not wait."""
+        nodes = tuple(self._node(a) for a in (axes or self.nodes))
+        self._command(nodes, "ab", retry=True)
+
+    def wait_idle(self, axes: Iterable[str] | None = None, timeout_s: float | None = None) -> None:
+        """Poll `st` through the clock until no axis moves. Faults raise; a timeout aborts, then raises."""
+        names = list(axes or self.nodes)
+        timeout = self.move_timeout_s if timeout_s is None else timeout_s
+        deadline = self.clock.now() + timeout
+        while True:
+            still = []
+            for axis in names:
+                st = self.status(axis)
+                bad = st.faults()
+                if bad:
+                    raise DeviceReportedError(
+                        f"axis {axis} stopped: {', '.join(bad)} (status 0x{int(st.status):04X})",
+                        code=bad[0], text=f"0x{int(st.status):04X}", port=self.name,
+                        last_exchange=self.transport.last_exchange)
+                if st.moving:
+                    still.append(axis)
+            if not still:
+                return
+            if self.clock.now() >= deadline:
+                try:
+                    self.stop(still)
+                except DeviceError:
+                    log.exception("%s: abort after a move timeout failed", self.name)
+                raise DeviceTimeout(f"axes {still} still moving after {timeout:g} s; aborted", port=self.name,
+                                    last_exchange=self.transport.last_exchange)
+            self.clock.sleep(self.poll_s)
+
+    # -- wire ------------------------------------------------------------------------
+
+    def _node(self, axis: str) -> int:
+        try:
+            return self.nodes[axis]
+        except KeyError:
+            raise ValueError(f"{self.name}: no axis {axis!r} (axes {sorted(self.nodes)})") from None
+
+    def _check_workspace(self, axis: str, um: float) -> None:
+        box = self.workspace_um.get(axis)
+        if box is not None and not box[0] <= um <= box[1]:
+            raise SafetyLimitError(f"axis {axis} target {um:.1f} µm outside the workspace {box[0]:g}..{box[1]:g} µm",
+                                   port=self.name)
+
+    def _request(self, nodes: tuple[int, ...], command: str, argument: int | None) -> bytes:
+        request = mvp.encode_request(nodes, command, argument, terminator=self.terminator)
+        stale = self.transport.discard_input()
+        if stale:
+            log.warning("%s: discarded %r before %r", self.name, stale, request)
+        self.transport.write(request)
+        if self.echo:
+            echo = self.transport.read_exact(len(request))
+            if echo != request:
+                raise ProtocolError(f"echo {echo!r} does not match the request {request!r}", port=self.name,
+                                    last_exchange=self.transport.last_exchange)
+        return request
+
+    def _read_line(self) -> bytes:
+        """The next reply line, skipping the leading terminator (and any blank line)."""
+        for _ in range(3):
+            line = self.transport.read_until(b"\n")
+            if line.strip(b"\r\n"):
+                return line
+        raise ProtocolError("only blank lines where a reply was due", port=self.name,
+                            last_exchange=self.transport.last_exchange)
+
+    def _command(self, nodes: tuple[int, ...], command: str, argument: int | None = None, *, retry: bool,
+                 acknowledged: bool | None = None) -> None:
+        """A set command (silent, or `ok` per node with acknowledgements)."""
+        if command == "sp" and argument is not None and argument > self.max_speed_sp:
+            raise SafetyLimitError(f"speed SP {argument} above the ceiling {self.max_speed_sp}", port=self.name)
+        acks = self.acknowledgements if acknowledged is None else acknowledged
+        attempts = 2 if retry else 1
+        with self.transport.lock:
+            for attempt in range(attempts):
+                try:
+                    self._request(nodes, command, argument)
+                    if acks:
+                        for _ in (self.nodes.values() if mvp.BROADCAST in nodes else nodes):
+                            reply = mvp.parse_reply(self._read_line())
+                            if not isinstance(reply, mvp.Ack):
+                                raise ProtocolError(f"expected ok, got {reply}", port=self.name,
+                                                    last_exchange=self.transport.last_exchange)
+                    return
+                except (ProtocolError, DeviceTimeout, mvp.MVPCodecError) as exc:
+                    if attempt + 1 < attempts:
+                        log.warning("%s: %s %s failed (%s); retrying once", self.name, nodes, command, exc)
+                        continue
+                    if not retry:
+                        raise ProtocolError(f"{command!r} to node(s) {nodes} not confirmed ({exc}); not resent",
+                                            port=self.name, last_exchange=self.transport.last_exchange) from exc
+                    if isinstance(exc, DeviceError):
+                        raise
+                    raise ProtocolError(str(exc), port=self.name, last_exchange=self.transport.last_exchange) from exc
+
+    def _query(self, node: int, command: str) -> int:
+        """A query's value (signed), retried once after a garbled or missing reply."""
+        digits = mvp.value_digits(command)
+        with self.transport.lock:
+            for attempt in range(2):
+                try:
+                    self._request((node,), command, None)
+                    reply = mvp.parse_reply(self._read_line(), digits)
+                    if not isinstance(reply, mvp.Reply) or reply.node != node:
+                        raise ProtocolError(f"reply {reply} is not node {node}'s answer to {command!r}",
+                                            port=self.name, last_exchange=self.transport.last_exchange)
+                    return reply.value
+                except (ProtocolError, DeviceTimeout, mvp.MVPCodecError) as exc:
+                    if attempt == 0:
+                        log.warning("%s: %d %s failed (%s); retrying once", self.name, node, command, exc)
+                        continue
+                    if isinstance(exc, DeviceError):
+                        raise
+                    raise ProtocolError(str(exc), port=self.name, last_exchange=self.transport.last_exchange) from exc
+        raise AssertionError("unreachable")
+

@@ -1,0 +1,157 @@
+"""SiskiyouManipulator against the emulated MC-2000, over real ptys on the simulated clock."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware_emulator.clock import SimClock
+from firmware_emulator.mc2000 import MC2000Firmware
+from firmware_emulator.pty_port import DeviceServer, FaultPlan
+from rig.emulated import connect_emulated_port
+from rig.errors import DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
+from rig.manipulator import SiskiyouManipulator
+
+
+@pytest.fixture
+def bench(tmp_path):
+    made = []
+
+    def make(driver_options: dict | None = None, **firmware_options):
+        clock = SimClock()
+        fw = MC2000Firmware(clock, **firmware_options)
+        server = DeviceServer(f"injection-{len(made)}", fw, link_dir=tmp_path)
+        transport = connect_emulated_port(server, clock, name="injection", baudrate=38400)
+        made.append((server, transport))
+        options = {"echo": firmware_options.get("echo", True),
+                   "leading_terminator": firmware_options.get("leading_terminator", True)}
+        options.update(driver_options or {})
+        return clock, fw, server, SiskiyouManipulator(transport, **options)
+
+    yield make
+    for server, transport in made:
+        transport.close()
+        server.close()
+
+
+def test_initialise_move_and_read_back(bench) -> None:
+    clock, fw, server, m = bench()
+    m.initialise()
+    assert all(m.status(a).enabled for a in "txyz")
+    t0 = clock.now()
+    m.move_to(x=100.0, y=-50.0, z=25.0)
+    assert clock.now() - t0 == pytest.approx(0.62, abs=0.1)  # 100 µm at ~168 µm/s, simulated
+    pos = m.position()
+    assert pos["x"] == pytest.approx(100.0, abs=0.01) and pos["y"] == pytest.approx(-50.0, abs=0.01)
+    assert pos["z"] == pytest.approx(25.0, abs=0.01) and pos["t"] == 0.0
+    assert fw.positions_um() == pytest.approx({1: 0.0, 2: 100.0, 3: -50.0, 4: 25.0}, abs=0.01)
+    m.move_by(x=-20.0)
+    assert m.position()["x"] == pytest.approx(80.0, abs=0.01)
+    m.move_to({"t": 300.0})
+    m.withdraw(120.0)
+    assert m.position()["t"] == pytest.approx(180.0, abs=0.01)
+    assert server.errors == []
+
+
+@pytest.mark.parametrize("echo,leading", [(True, True), (True, False), (False, True), (False, False)])
+def test_framing_switches(bench, echo: bool, leading: bool) -> None:
+    clock, fw, server, m = bench(echo=echo, leading_terminator=leading)
+    m.initialise()
+    m.move_to(y=10.0)
+    assert m.position()["y"] == pytest.approx(10.0, abs=0.01)
+
+
+def test_epics_style_cr_terminator(bench) -> None:
+    clock, fw, server, m = bench(driver_options={"terminator": b"\r"})
+    m.initialise()
+    m.move_to(z=5.0)
+    assert fw.position_um(4) == pytest.approx(5.0, abs=0.01)
+
+
+def test_acknowledgements_mode(bench) -> None:
+    clock, fw, server, m = bench(driver_options={"acknowledgements": True})
+    m.initialise()
+    m.move_to(x=3.0)
+    assert m.position()["x"] == pytest.approx(3.0, abs=0.01)
+
+
+def test_mismatched_echo_switch_is_a_clean_error(bench) -> None:
+    clock, fw, server, m = bench(driver_options={"echo": True}, echo=False)
+    with pytest.raises((ProtocolError, DeviceTimeout)):
+        m.position()
+
+
+def test_stalled_move_times_out_and_is_aborted(bench) -> None:
+    clock, fw, server, m = bench()
+    m.initialise()
+    server.set_faults(FaultPlan(stall_moves=True))
+    t0 = clock.now()
+    with pytest.raises(DeviceTimeout, match="aborted"):
+        m.move_to(x=50.0, timeout_s=2.0)
+    assert clock.now() - t0 == pytest.approx(2.0, abs=0.1)
+    assert not fw.is_moving(2)
+
+
+def test_a_tripped_node_raises_with_its_status(bench) -> None:
+    clock, fw, server, m = bench()
+    m.initialise()
+    server.set_faults(FaultPlan(error_replies=1))
+    with pytest.raises(DeviceReportedError) as err:
+        m.move_to(x=500.0)
+    assert err.value.code == "following error" and err.value.text.startswith("0x")
+    m.initialise()  # AB clears the latch, EN re-enables
+    m.move_to(x=500.0)
+    assert m.position()["x"] == pytest.approx(500.0, abs=0.01)
+
+
+def test_limit_stop_raises(bench) -> None:
+    clock, fw, server, m = bench(hard_limits_counts=(-10_000, 10_000))
+    m.initialise()
+    with pytest.raises(DeviceReportedError, match="positive limit"):
+        m.move_to(x=100.0)  # 19 847 counts, beyond the switch at 10 000
+    assert fw.position_um(2) == pytest.approx(10_000 / 198.472)
+
+
+def test_workspace_and_speed_limits_refuse_before_the_wire(bench) -> None:
+    clock, fw, server, m = bench(driver_options={"workspace_um": {"x": (-1000.0, 1000.0)}})
+    m.initialise()
+    before = m.transport.bytes_written
+    with pytest.raises(SafetyLimitError, match="workspace"):
+        m.move_to(x=1500.0)
+    assert m.transport.bytes_written == before
+    with pytest.raises(SafetyLimitError):
+        bench(driver_options={"speed_sp": 9000})
+
+
+def test_resynchronises_after_garbage(bench) -> None:
+    clock, fw, server, m = bench()
+    m.initialise()
+    m.move_to(x=7.0)
+    with fw.lock:
+        fw.send(b"\x00garbage\r\n\r\n0002 00000001\r\n")  # stale bytes on the line
+    assert m.position()["x"] == pytest.approx(7.0, abs=0.01)
+
+
+def test_queries_are_retried_once_motion_never(bench) -> None:
+    import random
+
+    clock, fw, server, m = bench()
+    m.initialise()
+    # A seeded drop plan whose first reply (the `la` echo) passes and second (the `m` echo) is lost.
+    seed = next(s for s in range(1000) if (lambda r: r.random() >= 0.5 > r.random())(random.Random(s)))
+    server.set_faults(FaultPlan(drop_prob=0.5, seed=seed))
+    before = m.transport.bytes_written
+    with pytest.raises(ProtocolError, match="not resent"):
+        m.move_to(x=40.0, wait=False)
+    assert m.transport.bytes_written - before == len(b"2 la 7939\r\n") + len(b"2 m\r\n")
+    server.set_faults(FaultPlan())
+    clock.sleep(1.0)
+    assert m.position()["x"] == pytest.approx(40.0, abs=0.01)  # the single `m` did arrive
+    server.set_faults(FaultPlan(drop_prob=1.0))
+    before = m.transport.bytes_written
+    with pytest.raises(DeviceTimeout):
+        m.status("x")
+    assert m.transport.bytes_written - before == 2 * len(b"2 st\r\n")  # a query: retried once
+    before = m.transport.bytes_written
+    with pytest.raises(DeviceTimeout):
+        m.move_to(x=41.0)
+    assert m.transport.bytes_written - before == 2 * len(b"2 la 8137\r\n")  # `la` retried, no `m`
