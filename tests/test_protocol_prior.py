@@ -25,6 +25,7 @@ class Vector:
     encode_reply: Callable[[], bytes]  # emulator side
     parse_reply: Callable[[bytes], Any]  # driver side (one line, or the list of lines)
     value: Any  # the typed result the driver must get
+    canonical: bytes | None = None  # what the driver sends when the literal uses other delimiters
 
 
 def _lines(data: bytes) -> list[bytes]:
@@ -46,7 +47,7 @@ DATE_LINES = ("Prior Scientific Instruments ProScan H31XYZEF controller",
 VECTORS = [
     # §1.6
     Vector("1 COMP 0", b"COMP 0\r", P.Command("COMP", ("0",)), b"0\r",
-           lambda: b"COMP 0\r", P.encode_ack, P.parse_ack, P.Ack()),
+           lambda: P.encode_command("COMP", 0), P.encode_ack, P.parse_ack, P.Ack(), canonical=b"COMP,0\r"),
     Vector("2 SMS query", b"SMS\r", P.Command("SMS"), b"100\r",
            lambda: P.encode_command("SMS"), lambda: P.encode_int(100), P.parse_int, 100),
     Vector("2 SMS set", b"SMS,100\r", P.Command("SMS", ("100",)), b"0\r",
@@ -128,7 +129,8 @@ VECTORS = [
 
 @pytest.mark.parametrize("v", VECTORS, ids=lambda v: v.label)
 def test_driver_side_encodes_the_request(v: Vector) -> None:
-    assert v.encode_request() == v.request
+    assert v.encode_request() == (v.canonical or v.request)
+    assert P.parse_command(v.encode_request()) == v.command
 
 
 @pytest.mark.parametrize("v", VECTORS, ids=lambda v: v.label)
