@@ -128,7 +128,7 @@ from typing import Any as _Any
 
 import numpy as _np
 
-from firmware_emulator.bench.scenario import Scenario, draw_scenario, load_scenario_file  # noqa: F401
+from firmware_emulator.bench.scenario import Scenario, ScenarioError, draw_scenario, load_scenario_file  # noqa: F401
 from firmware_emulator.bench.world import BenchInputs, StaticInputs, World  # noqa: F401
 from firmware_emulator.camera.emulator import CameraEmulator, render_still  # noqa: F401
 
@@ -149,3 +149,24 @@ def render_frame(seed: int, scenario: dict | None = None, **overrides: _Any) -> 
     (see firmware_emulator.camera.emulator). Deterministic: same arguments, same frame.
     """
     return render_still(seed, scenario, **overrides)
+
+
+class EmulatedCamera:
+    """The camera emulator behind the `rig.camera.Camera` interface.
+
+    `grab()` waits on the simulated clock until the next frame time (30 frames/s of
+    simulated time), advances the world, renders, and returns a `rig.camera.Frame`
+    whose `truth` is the emulator's ground truth (for recordings and evaluation only).
+    """
+
+    def __init__(self, world: World, clock: _Any, fps: float = 30.0) -> None:
+        self.emulator = CameraEmulator(world, clock, fps=fps)
+
+    def grab(self):
+        from rig.camera import Frame
+
+        image, t_s, truth = self.emulator.grab()
+        return Frame(image, t_s, truth)
+
+    def close(self) -> None:
+        pass
