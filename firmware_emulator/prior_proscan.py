@@ -63,6 +63,8 @@ class ProScanOptions:
     step_size: tuple[int, int] = (1000, 1000)  # X: L/R/F/B step, user units (firmware 1.03)
     backlash: tuple[int, int] = (1, 125)  # BLSH on real hardware; stored, not modelled
     baud: int = 9600
+    # Commands answered E,5 as on other models/firmware (e.g. ("SCS",) for an OptiScan II).
+    unsupported_commands: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         def bad(what: str) -> ValueError:
@@ -186,6 +188,7 @@ class ProScanFirmware(LineFirmware):
         self._end_timer = None
         self._queue: deque[_Queued] = deque()
         self.commands_handled = 0
+        self._unsupported = {name.upper() for name in o.unsupported_commands}
         self._handlers: dict[str, Callable[[P.Command], None]] = {
             "": self._cmd_position, "P": self._cmd_p, "PS": self._cmd_ps, "PX": self._cmd_px,
             "PY": self._cmd_py, "G": self._cmd_g, "GR": self._cmd_gr, "GX": self._cmd_gx,
@@ -227,7 +230,7 @@ class ProScanFirmware(LineFirmware):
             self._error(P.ErrorCode.STRING_PARSE)
             return
         handler = self._handlers.get(command.name)
-        if handler is None:
+        if handler is None or command.name in self._unsupported:
             self._error(P.ErrorCode.COMMAND_NOT_FOUND)
             return
         try:

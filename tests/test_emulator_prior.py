@@ -304,6 +304,12 @@ def test_fault_error_replies_and_stall() -> None:
     assert bench.cmd("K") == b"R\r" and bench.cmd("$") == b"0\r"
 
 
+def test_unsupported_commands_answer_E5() -> None:
+    bench = Bench(unsupported_commands=("scs",))
+    assert bench.cmd("SCS") == b"E,5\r" and bench.cmd("SAS") == b"100\r"
+    assert Bench().cmd("SCS") == b"100\r"
+
+
 def test_bad_options_are_named() -> None:
     with pytest.raises(ValueError, match="resolution_um"):
         ProScanOptions(resolution_um=0)
