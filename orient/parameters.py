@@ -14,7 +14,8 @@ Force unit: µN. Stress: 1 kPa = 1e-3 µN/µm². Torque: µN·µm.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Mapping
 
 
 def _check_range(name: str, value: float, low: float, high: float, *, low_open: bool = False,
@@ -194,6 +195,27 @@ class Parameters:
     lqr: LqrWeights = field(default_factory=LqrWeights)
     pid: PidGains = field(default_factory=PidGains)
     planning: PlanningParameters = field(default_factory=PlanningParameters)
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, Mapping[str, Any]]) -> "Parameters":
+        """Parameters from {section: {field: value}} (e.g. a TOML table); unknown names are refused."""
+        sections = {f.name: f for f in fields(cls)}
+        kwargs = {}
+        for section, values in mapping.items():
+            if section not in sections:
+                raise ValueError(f"unknown parameter section {section!r}; known: {', '.join(sections)}")
+            section_type = sections[section].default_factory
+            known = {f.name for f in fields(section_type)}
+            unknown = set(values) - known
+            if unknown:
+                raise ValueError(f"unknown parameter(s) {', '.join(sorted(unknown))} in [{section}]; "
+                                 f"known: {', '.join(sorted(known))}")
+            kwargs[section] = section_type(**{k: float(v) for k, v in values.items()})
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict[str, dict[str, float]]:
+        """{section: {field: value}}, for recordings and reports."""
+        return asdict(self)
 
     def __post_init__(self) -> None:
         if self.limits.ceiling_um >= self.oocyte.zona_thickness_um:

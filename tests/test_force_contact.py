@@ -149,3 +149,16 @@ def test_contact_refuses_bad_input() -> None:
     with pytest.raises(ValueError, match="force_un"):
         indentation_for_force_um(-1.0, 10.0, 0.5, 0.2, 0.5)
     assert replace(DEFAULT.oocyte, radius_um=50.0).radius_um == 50.0
+
+
+def test_parameters_from_mapping_round_trip_and_refuse_unknown_names() -> None:
+    params = Parameters.from_mapping({"oocyte": {"young_modulus_kpa": 12}, "limits": {"ceiling_um": 4.0}})
+    assert params.oocyte.young_modulus_kpa == 12.0 and params.limits.ceiling_um == 4.0
+    assert params.friction == DEFAULT.friction
+    assert Parameters.from_mapping(params.to_dict()) == params
+    with pytest.raises(ValueError, match="young_modulus"):
+        Parameters.from_mapping({"oocyte": {"young_modulus": 12}})
+    with pytest.raises(ValueError, match="section 'cell'"):
+        Parameters.from_mapping({"cell": {}})
+    with pytest.raises(ValueError, match="ceiling_um"):
+        Parameters.from_mapping({"limits": {"ceiling_um": 12}})

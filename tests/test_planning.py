@@ -120,6 +120,9 @@ def test_next_cycle_never_reuses_the_start_point() -> None:
     plan = choose_start(e)
     again = next_cycle(e, plan)                 # the oocyte did not turn at all
     assert abs(wrap_angle_rad(again.gamma_rad - plan.gamma_rad)) >= DEFAULT.planning.start_separation_rad - 1e-9
+    flipped = next_cycle(e.rotated(math.pi), plan)   # same oocyte, θ reported the other way round
+    assert abs(math.remainder(flipped.gamma_rad - plan.gamma_rad, math.pi)) \
+        >= DEFAULT.planning.start_separation_rad - 1e-9
     turned = next_cycle(e.rotated(plan.range_rad), plan)
     assert turned.range_rad > 0 and turned.start.theta_rad == pytest.approx(e.theta_rad + plan.range_rad)
 

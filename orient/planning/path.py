@@ -191,8 +191,9 @@ def choose_start(ellipse: Ellipse, params: Parameters = DEFAULT, direction: int 
     last = math.pi / 2 - params.step.step_rad
     while polar <= last + 1e-12:
         gamma = polar - el.theta_rad
+        # modulo π: vision's θ is defined only modulo π, so γ and γ + π may be the same point
         separated = avoid_gamma_rad is None or abs(
-            wrap_angle_rad(gamma - avoid_gamma_rad)) >= pl.start_separation_rad
+            math.remainder(gamma - avoid_gamma_rad, math.pi)) >= pl.start_separation_rad
         if separated and _admissible(el, polar, params, out_of_plane):
             return CyclePlan(el, gamma, direction, params.step.step_rad, out_of_plane, params)
         polar += pl.start_search_step_rad
