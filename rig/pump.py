@@ -1,0 +1,318 @@
+"""Driver for the New Era NE-1000 syringe pump on the holding-pipette line (Basic mode), and
+the calibration that turns its commanded volumes into an estimate of the holding suction.
+
+The pump knows only volumes and rates. How much suction a withdrawn volume makes at the
+pipette tip is a property of the line, measured on the bench and kept in a
+`SuctionCalibration` (pascal per microlitre of net withdrawn volume, and the time
+constant of the leak through the tip); the driver logs every commanded flow with its
+clock time and the calibration integrates that history.
+
+Error policy: before each request, stale bytes are discarded and anything before the
+reply's STX is dropped (resynchronisation). The device's errors become
+DeviceReportedError with its own code (`?OOR`, `?NA`, `?`, `?COM`, `?IGN`); alarms
+(`A?R`, `A?S`, `A?T`, ...) become PumpAlarm. A garbled or missing reply is retried
+once for queries and idempotent settings, and a `?COM` (the pump saw a bad packet and
+did nothing) is resent once for any command; `RUN`, `PUR` and `STP` are never resent
+after a missing reply.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+from protocols import newera as ne
+from protocols.newera import Alarm, PumpStatus, ReplyError
+
+from .clock import Clock
+from .errors import DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
+from .transport import SerialTransport
+
+log = logging.getLogger(__name__)
+
+_ETX = bytes([ne.ETX])
+_STX = bytes([ne.STX])
+
+
+class PumpAlarm(DeviceReportedError):
+    """The pump answered with an alarm (`A?S` motor stalled, ...); the reply acknowledged it."""
+
+    def __init__(self, alarm: Alarm, *, port: str, last_exchange: str) -> None:
+        self.alarm = alarm
+        super().__init__(f"pump alarm: {ne.ALARM_TEXT[alarm]}", code=f"A?{alarm.value}", text=ne.ALARM_TEXT[alarm],
+                         port=port, last_exchange=last_exchange)
+
+
+@dataclass(frozen=True)
+class PumpState:
+    """What a status poll tells: the prompt letter."""
+
+    status: PumpStatus
+
+    @property
+    def pumping(self) -> bool:
+        return self.status.pumping
+
+
+@dataclass(frozen=True)
+class DispensedVolumes:
+    infused_ul: float
+    withdrawn_ul: float
+
+
+@dataclass(frozen=True)
+class FlowSegment:
+    """A commanded flow: `q_ul_s` (positive = withdraw) from `t_start_s` to `t_end_s` (inf: until stopped)."""
+
+    t_start_s: float
+    q_ul_s: float
+    t_end_s: float
+
+
+@dataclass(frozen=True)
+class SuctionCalibration:
+    """Holding-line calibration: suction = `pa_per_ul` x net withdrawn volume, relaxing through the
+    tip's leak with time constant `leak_tau_s` (math.inf: a tight seal). Positive = suction."""
+
+    pa_per_ul: float = 100.0
+    leak_tau_s: float = 120.0
+
+    def __post_init__(self) -> None:
+        if not self.pa_per_ul > 0 or not self.leak_tau_s > 0:
+            raise ValueError(f"SuctionCalibration needs pa_per_ul > 0 and leak_tau_s > 0, got {self}")
+
+    def suction_pa(self, history: list[FlowSegment], t_s: float, initial_pa: float = 0.0) -> float:
+        """The suction at `t_s` after the commanded flows in `history` (in time order)."""
+        s, t = initial_pa, history[0].t_start_s if history else t_s
+        for seg in history:
+            if seg.t_start_s >= t_s:
+                break
+            s = self._relax(s, max(0.0, seg.t_start_s - t))
+            end = min(seg.t_end_s, t_s)
+            s = self._flow(s, seg.q_ul_s, end - seg.t_start_s)
+            t = end
+        return self._relax(s, max(0.0, t_s - t))
+
+    def volume_for_suction_ul(self, suction_pa: float) -> float:
+        """Net volume to withdraw (µL) for `suction_pa` at once, before the leak relaxes it."""
+        return suction_pa / self.pa_per_ul
+
+    def _relax(self, s: float, dt: float) -> float:
+        return s if math.isinf(self.leak_tau_s) else s * math.exp(-dt / self.leak_tau_s)
+
+    def _flow(self, s: float, q: float, dt: float) -> float:
+        if math.isinf(self.leak_tau_s):
+            return s + self.pa_per_ul * q * dt
+        s_inf = self.pa_per_ul * q * self.leak_tau_s
+        return s_inf + (s - s_inf) * math.exp(-dt / self.leak_tau_s)
+
+
+class NewEraPump:
+    """An NE-1000 (or compatible: AL-1000, LA-100) on its own port."""
+
+    def __init__(
+        self,
+        transport: SerialTransport,
+        *,
+        clock: Clock | None = None,
+        address: int | None = None,
+        diameter_mm: float | None = None,
+        calibration: SuctionCalibration | None = None,
+        max_rate_ul_min: float | None = None,
+        max_suction_pa: float | None = None,
+        poll_s: float = 0.05,
+    ) -> None:
+        if address is not None and not 0 <= address <= ne.MAX_ADDRESS:
+            raise ValueError(f"{transport.name}: address must be 0..{ne.MAX_ADDRESS}, got {address}")
+        if diameter_mm is not None and not 0.1 <= diameter_mm <= 80.0:
+            raise ValueError(f"{transport.name}: syringe diameter must be 0.1..80 mm, got {diameter_mm}")
+        self.transport = transport
+        self.clock = clock if clock is not None else transport.clock
+        self.address = address
+        self.diameter_mm = diameter_mm
+        self.calibration = calibration or SuctionCalibration()
+        self.max_rate_ul_min = max_rate_ul_min
+        self.max_suction_pa = max_suction_pa
+        self.poll_s = float(poll_s)
+        self.version: ne.Version | None = None
+        self.history: list[FlowSegment] = []
+
+    @property
+    def name(self) -> str:
+        return self.transport.name
+
+    # -- public API ------------------------------------------------------------------
+
+    def initialise(self) -> ne.Version:
+        """Acknowledge the power-up reset alarm, read the model, stop, set the syringe diameter."""
+        for _ in range(2):
+            try:
+                self._exchange("", retry=True)
+                break
+            except PumpAlarm as alarm:
+                if alarm.alarm != Alarm.RESET:
+                    log.warning("%s: alarm at start-up acknowledged: %s", self.name, alarm)
+        self.version = self._parse(ne.parse_version, self._exchange("VER", retry=True))
+        self.stop()
+        if self.diameter_mm is not None:
+            self._exchange("DIA", ne.format_number(self.diameter_mm), retry=True)
+        return self.version
+
+    def withdraw(self, volume_ul: float, rate_ul_min: float) -> None:
+        """Withdraw `volume_ul` (0: until stopped) at `rate_ul_min`: suction on the holding line."""
+        self._run("WDR", volume_ul, rate_ul_min)
+
+    def infuse(self, volume_ul: float, rate_ul_min: float) -> None:
+        """Infuse `volume_ul` (0: until stopped) at `rate_ul_min`: releases suction / pushes out."""
+        self._run("INF", volume_ul, rate_ul_min)
+
+    def stop(self) -> None:
+        """Stop the plunger (a pause `P` is stopped once more, so the next run starts afresh)."""
+        reply = self._exchange("STP", retry=False)
+        if reply.status == PumpStatus.PAUSED:
+            reply = self._exchange("STP", retry=False)
+        self._close_flow(self.clock.now())
+
+    def status(self) -> PumpState:
+        reply = self._exchange("", retry=True)
+        assert reply.status is not None
+        if not reply.status.pumping:
+            self._close_flow(self.clock.now())
+        return PumpState(reply.status)
+
+    def dispensed(self) -> DispensedVolumes:
+        """Volumes infused and withdrawn (µL) since the counters were cleared."""
+        d = self._parse(ne.parse_dispensed, self._exchange("DIS", retry=True))
+        return DispensedVolumes(d.infused_ul(), d.withdrawn_ul())
+
+    def clear_dispensed(self) -> None:
+        self._exchange("CLD", "INF", retry=True)
+        self._exchange("CLD", "WDR", retry=True)
+
+    def wait_idle(self, timeout_s: float = 60.0) -> None:
+        """Poll the status through the clock until the plunger stops; DeviceTimeout (after STP) if it does not."""
+        deadline = self.clock.now() + timeout_s
+        while self.status().pumping:
+            if self.clock.now() >= deadline:
+                self.stop()
+                raise DeviceTimeout(f"pump still running after {timeout_s:g} s; stopped", port=self.name,
+                                    last_exchange=self.transport.last_exchange)
+            self.clock.sleep(self.poll_s)
+
+    def suction_estimate_pa(self, t_s: float | None = None) -> float:
+        """Holding suction (positive) estimated from the commanded history with the calibration."""
+        return self.calibration.suction_pa(self.history, self.clock.now() if t_s is None else t_s)
+
+    # -- runs ------------------------------------------------------------------------------
+
+    def _run(self, direction: str, volume_ul: float, rate_ul_min: float) -> None:
+        if self.max_rate_ul_min is not None and rate_ul_min > self.max_rate_ul_min:
+            raise SafetyLimitError(f"rate {rate_ul_min:g} µL/min above the ceiling {self.max_rate_ul_min:g}",
+                                   port=self.name)
+        if volume_ul < 0:
+            raise ValueError(f"{self.name}: volume must be >= 0 µL, got {volume_ul}")
+        if self.max_suction_pa is not None:
+            self._check_suction(direction, volume_ul, rate_ul_min)
+        try:
+            rate_units, rate_text = ne.choose_rate_units(rate_ul_min)
+            volume_units, volume_text = ne.choose_volume_units(volume_ul) if volume_ul > 0 else ("UL", "0")
+        except ne.NewEraCodecError as exc:
+            raise ValueError(f"{self.name}: {exc}") from exc
+        self.stop()
+        self._exchange("DIR", direction, retry=True)
+        self._exchange("RAT", rate_text + rate_units, retry=True)
+        self._exchange("VOL", volume_units, retry=True)
+        self._exchange("VOL", volume_text, retry=True)
+        reply = self._exchange("RUN", retry=False)
+        now = self.clock.now()
+        q = float(rate_text) * ne.RATE_UNITS_UL_MIN[rate_units] / 60.0
+        q = q if direction == "WDR" else -q
+        volume = float(volume_text) * ne.VOLUME_UNITS_UL[volume_units]
+        end = now + volume / abs(q) if volume > 0 else math.inf
+        if reply.status is not None and reply.status.pumping:
+            self.history.append(FlowSegment(now, q, end))
+
+    def _check_suction(self, direction: str, volume_ul: float, rate_ul_min: float) -> None:
+        """Refuse a run whose estimated suction (either sign) would pass `max_suction_pa`."""
+        now = self.clock.now()
+        q = rate_ul_min / 60.0 * (1 if direction == "WDR" else -1)
+        if volume_ul == 0:
+            raise SafetyLimitError("a continuous run cannot be bounded in suction; give a volume", port=self.name)
+        trial = [*self._closed_history(now), FlowSegment(now, q, now + volume_ul / abs(q))]
+        peak = self.calibration.suction_pa(trial, now + volume_ul / abs(q))
+        assert self.max_suction_pa is not None
+        if abs(peak) > self.max_suction_pa:
+            raise SafetyLimitError(f"run would reach {peak:.0f} Pa, beyond ±{self.max_suction_pa:g} Pa",
+                                   port=self.name)
+
+    def _closed_history(self, t_s: float) -> list[FlowSegment]:
+        return [FlowSegment(s.t_start_s, s.q_ul_s, min(s.t_end_s, t_s)) for s in self.history]
+
+    def _close_flow(self, t_s: float) -> None:
+        if self.history and self.history[-1].t_end_s > t_s:
+            last = self.history[-1]
+            self.history[-1] = FlowSegment(last.t_start_s, last.q_ul_s, max(t_s, last.t_start_s))
+
+    # -- wire --------------------------------------------------------------------------------
+
+    def _parse(self, parser, reply: ne.Reply):  # type: ignore[no-untyped-def]
+        """Typed reply data, or ProtocolError naming what did not parse."""
+        try:
+            return parser(reply.data)
+        except ne.NewEraCodecError as exc:
+            raise ProtocolError(str(exc), port=self.name, last_exchange=self.transport.last_exchange) from exc
+
+    def _read_reply(self) -> ne.Reply:
+        frame = self.transport.read_until(_ETX)
+        start = frame.rfind(_STX)
+        if start < 0:
+            raise ProtocolError(f"reply without STX: {frame!r}", port=self.name,
+                                last_exchange=self.transport.last_exchange)
+        if start > 0:
+            log.warning("%s: dropped %r before the reply", self.name, frame[:start])
+        try:
+            reply = ne.parse_reply(frame[start:])
+        except ne.NewEraCodecError as exc:
+            raise ProtocolError(str(exc), port=self.name, last_exchange=self.transport.last_exchange) from exc
+        if self.address is not None and reply.address != self.address:
+            raise ProtocolError(f"reply from address {reply.address}, expected {self.address}", port=self.name,
+                                last_exchange=self.transport.last_exchange)
+        return reply
+
+    def _exchange(self, command: str, data: str = "", *, retry: bool) -> ne.Reply:
+        """One request and its reply; errors and alarms raised as typed exceptions."""
+        request = ne.encode_request(command, data, self.address)
+        resent_com = False
+        attempts = 2 if retry else 1
+        attempt = 0
+        with self.transport.lock:
+            while True:
+                stale = self.transport.discard_input()
+                if stale:
+                    log.warning("%s: discarded %r before %r", self.name, stale, request)
+                self.transport.write(request)
+                try:
+                    reply = self._read_reply()
+                except (ProtocolError, DeviceTimeout) as exc:
+                    attempt += 1
+                    if attempt < attempts:
+                        log.warning("%s: %r failed (%s); retrying once", self.name, request, exc)
+                        continue
+                    raise
+                if reply.alarm is not None:
+                    if reply.alarm == Alarm.STALLED:
+                        self._close_flow(self.clock.now())
+                    raise PumpAlarm(reply.alarm, port=self.name, last_exchange=self.transport.last_exchange)
+                if reply.error == ReplyError.COMMUNICATION and not resent_com:
+                    resent_com = True  # the pump did nothing with a bad packet: resending is safe
+                    log.warning("%s: %r got ?COM; resending once", self.name, request)
+                    continue
+                if reply.error is not None:
+                    raise DeviceReportedError(f"{request!r} refused: {reply.error.text}", code=reply.error.value,
+                                              text=reply.error.text, port=self.name,
+                                              last_exchange=self.transport.last_exchange)
+                return reply
+
+
+__all__ = ["NewEraPump", "PumpAlarm", "PumpState", "DispensedVolumes", "FlowSegment", "SuctionCalibration"]

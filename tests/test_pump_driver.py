@@ -1,0 +1,190 @@
+"""NewEraPump against the emulated NE-1000 and holding line, over real ptys on the simulated clock."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from firmware_emulator.clock import SimClock
+from firmware_emulator.holding_line import HoldingLine
+from firmware_emulator.ne1000 import NE1000Firmware
+from firmware_emulator.pty_port import DeviceServer, FaultPlan
+from protocols.newera import PumpStatus
+from rig.emulated import connect_emulated_port
+from rig.errors import DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
+from rig.pump import FlowSegment, NewEraPump, PumpAlarm, SuctionCalibration
+
+PA_PER_UL, TAU_S = 100.0, 60.0
+
+
+@pytest.fixture
+def bench(tmp_path):
+    made = []
+
+    def make(driver_options: dict | None = None, **firmware_options):
+        clock = SimClock()
+        line = HoldingLine(clock, pa_per_ul=PA_PER_UL, leak_tau_s=TAU_S)
+        fw = NE1000Firmware(clock, line=line, **firmware_options)
+        server = DeviceServer(f"holding-pump-{len(made)}", fw, link_dir=tmp_path)
+        transport = connect_emulated_port(server, clock, name="holding-pump", baudrate=19200)
+        made.append((server, transport))
+        options = {"diameter_mm": 4.699, "calibration": SuctionCalibration(PA_PER_UL, TAU_S)}
+        options.update(driver_options or {})
+        return clock, fw, line, server, NewEraPump(transport, **options)
+
+    yield make
+    for server, transport in made:
+        transport.close()
+        server.close()
+
+
+def test_initialise_acknowledges_the_reset_alarm(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    version = pump.initialise()
+    assert (version.model, version.major, version.minor) == (1000, 3, 928)
+    assert fw.diameter_mm == pytest.approx(4.699) and fw.alarm is None
+    assert pump.status().status == PumpStatus.STOPPED
+
+
+def test_withdraw_makes_suction_and_the_estimate_follows_the_line(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    pump.clear_dispensed()
+    pump.withdraw(20.0, rate_ul_min=120.0)  # 2 µL/s for 10 s
+    assert pump.status().pumping
+    clock.sleep(4.0)
+    assert pump.suction_estimate_pa() == pytest.approx(line.suction_pa(), rel=1e-2)
+    pump.wait_idle(timeout_s=30.0)
+    assert pump.dispensed().withdrawn_ul == pytest.approx(20.0)
+    clock.sleep(30.0)  # the leak relaxes the suction; the estimate knows the model
+    assert pump.suction_estimate_pa() == pytest.approx(line.suction_pa(), rel=1e-2)
+    assert 0 < line.suction_pa() < 20.0 * PA_PER_UL
+    pump.infuse(5.0, rate_ul_min=60.0)
+    pump.wait_idle()
+    assert pump.dispensed().infused_ul == pytest.approx(5.0)
+    assert pump.suction_estimate_pa() == pytest.approx(line.suction_pa(), rel=1e-2)
+
+
+def test_stop_mid_run_closes_the_history(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    pump.withdraw(0, rate_ul_min=60.0)  # continuous
+    clock.sleep(3.0)
+    pump.stop()
+    assert not pump.status().pumping
+    clock.sleep(10.0)
+    assert pump.suction_estimate_pa() == pytest.approx(line.suction_pa(), rel=1e-2)
+    assert pump.dispensed().withdrawn_ul == pytest.approx(3.0, abs=0.01)
+    pump.withdraw(1.0, rate_ul_min=60.0)  # a fresh run after the pause-then-stop
+    pump.wait_idle()
+    assert pump.dispensed().withdrawn_ul == pytest.approx(4.0, abs=0.01)
+
+
+def test_device_errors_keep_their_code(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    with pytest.raises(DeviceReportedError) as err:
+        pump.withdraw(5.0, rate_ul_min=5000.0)  # beyond a 4.7 mm syringe's plunger speed
+    assert err.value.code == "?OOR" and "range" in err.value.text
+    assert not pump.status().pumping
+
+
+def test_stall_surfaces_as_a_typed_alarm(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    server.set_faults(FaultPlan(stall_moves=True))
+    pump.withdraw(5.0, rate_ul_min=60.0)
+    with pytest.raises(PumpAlarm) as err:
+        pump.wait_idle()
+    assert err.value.code == "A?S" and "stalled" in err.value.text
+    assert pump.status().status == PumpStatus.STOPPED  # acknowledged
+
+
+def test_com_errors_are_resent_once(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    server.set_faults(FaultPlan(error_replies=1))
+    assert pump.dispensed().withdrawn_ul == 0.0
+    server.set_faults(FaultPlan(error_replies=2))
+    with pytest.raises(DeviceReportedError) as err:
+        pump.dispensed()
+    assert err.value.code == "?COM"
+
+
+def test_resynchronises_after_garbage(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    with fw.lock:
+        fw.send(b"\x0200W\x03noise\x03")  # a stale reply and junk
+    assert pump.status().status == PumpStatus.STOPPED
+    with fw.lock:
+        fw.send(b"\xff\xfe")  # junk that lands before the next reply's STX
+    assert pump.dispensed().withdrawn_ul == 0.0
+
+
+def test_safety_limits_refuse_before_the_wire(bench) -> None:
+    clock, fw, line, server, pump = bench({"max_rate_ul_min": 200.0, "max_suction_pa": 1000.0})
+    pump.initialise()
+    before = pump.transport.bytes_written
+    with pytest.raises(SafetyLimitError, match="rate"):
+        pump.withdraw(1.0, rate_ul_min=500.0)
+    with pytest.raises(SafetyLimitError, match="Pa"):
+        pump.withdraw(20.0, rate_ul_min=100.0)  # ~2 kPa
+    with pytest.raises(SafetyLimitError, match="continuous"):
+        pump.withdraw(0.0, rate_ul_min=100.0)
+    assert pump.transport.bytes_written == before
+    pump.withdraw(5.0, rate_ul_min=100.0)
+    pump.wait_idle()
+
+
+def test_queries_retried_once_run_never(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    server.set_faults(FaultPlan(drop_prob=1.0))
+    before = pump.transport.bytes_written
+    with pytest.raises(DeviceTimeout):
+        pump.status()
+    assert pump.transport.bytes_written - before == 2 * len(b"\r")
+    # STP, DIR, RAT, VOL, VOL answered; the RUN reply lost
+    seed = next(s for s in range(20000)
+                if (lambda r: all(r.random() >= 0.5 for _ in range(5)) and r.random() < 0.5)(random.Random(s)))
+    server.set_faults(FaultPlan(drop_prob=0.5, seed=seed))
+    before = pump.transport.bytes_written
+    with pytest.raises(DeviceTimeout):
+        pump.withdraw(2.0, rate_ul_min=60.0)
+    sent = pump.transport.bytes_written - before
+    assert sent == len(b"STP\rDIRWDR\rRAT60UM\rVOLUL\rVOL2\rRUN\r")
+    server.set_faults(FaultPlan())
+    assert pump.status().pumping  # the one RUN did arrive
+
+
+def test_addressed_pump(bench) -> None:
+    clock, fw, line, server, pump = bench({"address": 7}, address=7)
+    pump.initialise()
+    pump.withdraw(1.0, rate_ul_min=60.0)
+    pump.wait_idle()
+    assert pump.dispensed().withdrawn_ul == pytest.approx(1.0)
+
+
+def test_calibration_closed_form() -> None:
+    cal = SuctionCalibration(pa_per_ul=50.0, leak_tau_s=math.inf)
+    history = [FlowSegment(0.0, 1.0, 4.0), FlowSegment(10.0, -0.5, 12.0)]
+    assert cal.suction_pa(history, 2.0) == pytest.approx(100.0)
+    assert cal.suction_pa(history, 20.0) == pytest.approx(150.0)
+    assert cal.volume_for_suction_ul(1000.0) == 20.0
+    with pytest.raises(ValueError):
+        SuctionCalibration(pa_per_ul=0.0)
+
+
+def test_bad_configuration_and_garbled_data_are_clean_errors(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    with pytest.raises(ValueError, match="address"):
+        NewEraPump(pump.transport, address=100)
+    with pytest.raises(ValueError, match="diameter"):
+        NewEraPump(pump.transport, diameter_mm=100.0)
+    pump.initialise()
+    fw.version = "SOMETHING ELSE"  # a reply whose data does not parse
+    with pytest.raises(ProtocolError, match="NE<model>"):
+        pump.initialise()
