@@ -67,18 +67,23 @@ class FrictionParameters:
 class PipetteParameters:
     """The two micropipettes: injection tip geometry and holding pipette aspiration."""
 
-    tip_half_apex_angle_rad: float = math.radians(30.0)  # assumption: λ of eq. (6) is not stated;
-    #                                                      a blunt ICSI tip (MIC-50-35) taken as a 30° cone
+    tip_half_apex_angle_rad: float = math.radians(10.0)  # assumption: λ of eq. (6) is not stated; a
+    #                                                      slender drawn-glass ICSI tip (MIC-50-35), ~10°
     holding_inner_radius_um: float = 10.0   # assumption: MPH-SM-35 holding pipette, ~20 µm inner diameter
-    aspiration_force_un: float = 0.05       # assumption: gentle aspiration (~160 Pa at 10 µm radius),
-    #                                         well above Fh,min = (G − Fb)/μH ≈ 0.0024 µN; chosen so that
-    #                                         eq. (5)–(6) give ~2–3 µm at a cycle's start as in Fig. 8(d)
+    aspiration_pressure_pa: float = 40.0    # assumption: "gentle" suction, ~5× the Fh,min = (G − Fb)/μH of
+    #                                         the literature values (~8 Pa); gives the ~2–3 µm at a
+    #                                         cycle's start of Fig. 8(d). Set it to the pump's actual value.
 
     def __post_init__(self) -> None:
         _check_range("tip_half_apex_angle_rad", self.tip_half_apex_angle_rad, 0.0, math.pi / 2,
                      low_open=True, high_open=True)
         _check_range("holding_inner_radius_um", self.holding_inner_radius_um, 0.1, 1000.0)
-        _check_range("aspiration_force_un", self.aspiration_force_un, 0.0, 100.0, low_open=True)
+        _check_range("aspiration_pressure_pa", self.aspiration_pressure_pa, 0.0, 1e5, low_open=True)
+
+    @property
+    def aspiration_force_un(self) -> float:
+        """Fh = Δp · π r² (1 Pa·µm² = 1e-6 µN): the aspiration force eq. (5) uses."""
+        return self.aspiration_pressure_pa * math.pi * self.holding_inner_radius_um ** 2 * 1e-6
 
 
 @dataclass(frozen=True)
