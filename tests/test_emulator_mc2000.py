@@ -272,6 +272,23 @@ def test_fuzzed_input_gives_well_formed_replies_or_silence(chunks: list[bytes], 
     assert _well_formed(reply) and mvp.parse_reply(reply).node == 2  # type: ignore[union-attr]
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.one_of(lines, st.binary(max_size=12)), max_size=10))
+def test_fuzzed_input_with_echo_never_raises_and_echoes_every_line(chunks: list[bytes]) -> None:
+    clock = SimClock()
+    fw = MC2000Firmware(clock, echo=True)
+    out: list[bytes] = []
+    fw.attach(out.append)
+    for chunk in chunks:
+        fw.receive(chunk)
+    fw.receive(b"\r")
+    out.clear()
+    fw.receive(b"2 pos\r\n")
+    stream = b"".join(out)
+    assert stream.startswith(b"2 pos\r\n")
+    assert _well_formed(stream[len(b"2 pos\r\n"):])
+
+
 def test_fuzz_over_a_real_pty_then_it_still_answers(rig) -> None:
     import random
 
@@ -286,5 +303,5 @@ def test_fuzz_over_a_real_pty_then_it_still_answers(rig) -> None:
     junk = c.port.read(100000)
     assert _well_formed(junk)
     c.port.timeout = 1.0
-    assert c.pos() == 0 or isinstance(c.pos(), int)
+    assert isinstance(c.pos(), int)  # it still answers (wherever the fuzz may have sent it)
     assert c.server.errors == []
