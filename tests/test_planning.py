@@ -156,3 +156,28 @@ def test_moves_between_cycles_stay_outside_and_away_from_the_holding_pipette(
     x0, y0 = nxt.tip_position_um(0, 0.0)
     ax, ay = waypoints[-1]
     assert math.hypot(ax - x0, ay - y0) == pytest.approx(DEFAULT.planning.clearance_um)
+
+
+def test_one_cycle_as_the_orchestrator_runs_it() -> None:
+    """Appendix B on a toy oocyte whose true stiffness the model overestimates: the documented
+    loop (setpoint → update → tip) turns it through the whole cycle, always inside the ceiling."""
+    from orient.control import make_controller
+
+    truth_factor = 1.25                                  # the oocyte needs 25 % more d² than modelled
+    e = Ellipse(62.0, 0.0, 62.0, 62.0 * 0.84, 0.0)
+    plan = choose_start(e)
+    controller = make_controller("lqr")
+    controller.reset()
+    theta, measured, tips = e.theta_rad, 0.0, []
+    dt = DEFAULT.step.dt_s
+    for k in range(1, plan.max_steps + 1):
+        sp = plan.setpoint(k)
+        d_prime = controller.update(plan.step_rad, measured, dt, sp.contact_indentation_um,
+                                    sp.torque_coefficient_un_per_um)
+        tips.append(plan.tip_position_um(k, d_prime))
+        measured = plan.step_rad if d_prime ** 2 >= truth_factor * sp.contact_indentation_um ** 2 else 0.0
+        theta += measured
+        assert 0.0 <= d_prime <= DEFAULT.limits.ceiling_um
+    turned = theta - e.theta_rad
+    assert 0.6 * plan.range_rad < turned <= plan.range_rad + 1e-9
+    assert len(tips) == plan.max_steps

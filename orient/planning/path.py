@@ -25,6 +25,9 @@ Orchestrator, per cycle (Appendix B, lines 4–9):
         P = plan.tip_position_um(k, d_prime)                   # eq. (17), desired curve
     waypoints = between_cycles_um(ellipse_now, tip_now, next_plan, params)
 
+`plan.setpoint` raises ValueError where eq. (5) has no finite force (the
+contact fell below the start bound on a measured ellipse): end the cycle there.
+Set `params.pipettes.aspiration_pressure_pa` to the suction actually applied.
 `plan.setpoint(k, ellipse=measured)` and `plan.tip_position_um(k, d', ellipse=measured)`
 place the tip at the same polar angle on a measured contour instead of the
 desired one (safer when the oocyte lags the desired curve).
