@@ -109,6 +109,7 @@ class Sprite:
         self.alpha = alpha.astype(F32)
         self.premul = (alpha * value).astype(F32)
         self.size = alpha.shape[0]
+        self.cache: dict = {}
 
     def placed(self, x: float, y: float, angle_rad: float, sigma_px: float, contrast: float) -> tuple[int, int, np.ndarray, np.ndarray]:
         """Sprite turned, blurred and faded, resampled at sub-pixel position (x, y): (x0, y0, alpha, premul)."""
@@ -171,6 +172,7 @@ class Renderer:
         self.hold_ri_px = scenario.holding.inner_radius_um / self.s
         self.hold_ro_px = scenario.holding.outer_radius_um / self.s
         self._static_key: tuple | None = None
+        self._tex_key: tuple | None = None
         self._static_T: np.ndarray | None = None
         self._static_I: np.ndarray | None = None
         # look of the oocyte: per oocyte, from the camera parameters
@@ -202,21 +204,24 @@ class Renderer:
         self.noise_pad = 24
         self.noise_pool = rng.standard_normal((self.H + self.noise_pad, self.W + self.noise_pad), dtype=F32)
         g = max(self.cam.gain_e_per_dn, 0.1)
-        self.noise_std = np.sqrt(self.cam.read_noise_dn**2 + self.illum / g).astype(F32)
+        std = np.sqrt(self.cam.read_noise_dn**2 + self.illum / g).astype(F32)
+        # shot + read noise, pre-scaled by the (smooth) noise level of the illumination;
+        # each frame takes the pool at a random offset of < noise_pad px
+        self.noise_pool *= cv2.copyMakeBorder(std, 0, self.noise_pad, 0, self.noise_pad, cv2.BORDER_REFLECT)
 
     def _build_cytoplasm_texture(self, rng: np.random.Generator, a_px: float) -> None:
         n = int(2 * a_px + 40) | 1
-        t = 0.45 * _band_noise(rng, (n, n), 1.0) + 0.6 * _band_noise(rng, (n, n), 2.6) + 0.45 * _band_noise(rng, (n, n), 7.0)
-        # sparse granules, dark and bright, 1-3 µm
-        k = int(n * n / 900)
+        t = 0.55 * _band_noise(rng, (n, n), 0.8) + 0.5 * _band_noise(rng, (n, n), 1.8) + 0.25 * _band_noise(rng, (n, n), 6.0)
+        # granules, mostly dark, 0.4-1.2 µm, some clustered
+        k = int(n * n / 260)
         gx, gy = rng.uniform(0, n, k), rng.uniform(0, n, k)
-        rad = rng.uniform(1.0, 3.5, k)
+        rad = rng.uniform(1.0, 3.2, k)
         sign = np.where(rng.random(k) < 0.65, -1.0, 1.0)
         gran = np.zeros((n, n), F32)
         for x, y, r, sg in zip(gx, gy, rad, sign):
             cv2.circle(gran, (int(x), int(y)), int(r), float(sg), -1, lineType=cv2.LINE_AA)
-        gran = cv2.GaussianBlur(gran, (0, 0), 0.8)
-        t = t + 1.3 * gran
+        gran = cv2.GaussianBlur(gran, (0, 0), 0.7)
+        t = t + 1.6 * gran
         self.cyto_tex = ((t - t.mean()) / (t.std() + 1e-6)).astype(F32)
         self.zona_tex = _band_noise(rng, (n, n), 1.5)
 
@@ -237,10 +242,10 @@ class Renderer:
         alpha = np.clip(0.5 - d / 1.2, 0.0, 1.0)
         tex = 0.6 * _band_noise(rng, (size, size), 0.9) + 0.5 * _band_noise(rng, (size, size), 2.0)
         base = 1.04 - 0.30 * pb.darkness
-        val = base + 0.09 * (0.2 + pb.texture) * tex
+        val = base + 0.12 * (0.3 + pb.texture) * tex
         # rim: dark membrane line and a bright inner halo (refraction of the round body)
         val -= (0.22 + 0.18 * (1 - pb.darkness)) * _tri(d + 0.8, 2.2)
-        val += 0.10 * _tri(d + 3.2, 2.5)
+        val += (0.08 + 0.10 * (1 - pb.darkness)) * _tri(d + 3.0, 2.5)
         # the rim extends the alpha a little outside (dark line straddles the edge)
         alpha = np.maximum(alpha, 0.9 * _tri(d, 2.0))
         return Sprite(alpha, val)
@@ -346,8 +351,12 @@ class Renderer:
         cx_roi, cy_roi = z.cx - ox, z.cy - oy
         m = np.array([[ca, -sa, c - ca * cx_roi + sa * cy_roi], [sa, ca, c - sa * cx_roi - ca * cy_roi]])
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        tex = cv2.warpAffine(self.cyto_tex, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
-        ztex = cv2.warpAffine(self.zona_tex, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
+        key = (round(ang, 5), round(cx_roi, 3), round(cy_roi, 3), w, h)
+        if self._tex_key != key:
+            self._tex = cv2.warpAffine(self.cyto_tex, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
+            self._ztex = cv2.warpAffine(self.zona_tex, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
+            self._tex_key = key
+        tex, ztex = self._tex, self._ztex
         band = np.clip(0.5 - s, 0.0, 1.0) * np.clip(0.5 + (s + t_px), 0.0, 1.0)
         T += band * (F32(self.k_band) + F32(0.025) * ztex)
         T -= F32(self.k_edge_out) * _tri(s, 3.2)
@@ -366,7 +375,12 @@ class Renderer:
             return
         tx, ty = tip
         ux, uy = math.cos(scene.injection_axis_rad), math.sin(scene.injection_axis_rad)
-        L = 2.0 * (self.W + self.H)
+        # length of the ray from the tip to the frame's edge (the strip to draw)
+        L = 0.0
+        for t_edge in ((-tx) / ux if ux < -1e-9 else (self.W - tx) / ux if ux > 1e-9 else math.inf,
+                       (-ty) / uy if uy < -1e-9 else (self.H - ty) / uy if uy > 1e-9 else math.inf):
+            L = min(L, t_edge) if L else t_edge
+        L = max(0.0, min(L, 2.0 * (self.W + self.H))) + 4.0
         ex, ey = tx + ux * L, ty + uy * L
         R = self.inj_shaft_px + 6
         sigma = defocus_sigma_px(scene.injection_defocus_um, self.s)
@@ -420,12 +434,15 @@ class Renderer:
             x, y = x_px + scene.stage_px[0], y_px + scene.stage_px[1]
             if -40 < x < W + 40 and -40 < y < H + 40:
                 dzt = dz + scene.debris_defocus_um
-                x0, y0, a, p = spr.placed(x, y, ang, defocus_sigma_px(dzt, self.s), defocus_contrast(dzt))
-                _composite(T, 0, 0, x0, y0, a, p)
+                key = (round(x * 8), round(y * 8), round(dzt, 2))
+                placed = spr.cache.get(key)
+                if placed is None:
+                    placed = spr.placed(x, y, ang, defocus_sigma_px(dzt, self.s), defocus_contrast(dzt))
+                    spr.cache = {key: placed}
+                _composite(T, 0, 0, *placed)
         I = cv2.multiply(self.illum, T)
         k = scene.frame_index
         rng = np.random.default_rng([self._rng_seed, 0x401E, k])
         oy, ox = rng.integers(0, self.noise_pad, size=2)
-        noise = cv2.multiply(self.noise_pool[oy : oy + H, ox : ox + W], self.noise_std)
-        I = cv2.add(I, noise)
+        I = cv2.add(I, self.noise_pool[oy : oy + H, ox : ox + W])
         return cv2.convertScaleAbs(I)
