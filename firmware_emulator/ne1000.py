@@ -1,8 +1,9 @@
 """New Era NE-1000 syringe pump, emulated (Basic mode, and safe-mode packets), driving the holding line.
 
 The plunger follows the commanded rate on the clock, evaluated lazily: the volumes
-infused and withdrawn, the status letter and the line's suction are exact at any
-`clock.now()`. A run (`RUN`) dispenses `VOL` (0 = until stopped); `STP` pauses a run
+infused and withdrawn, the status letter and the holding line's suction (`suction_pa()`,
+positive = aspiration; the line is given, or built from `pa_per_ul` / `leak_tau_s`, see
+holding_line.py) are exact at any `clock.now()`. A run (`RUN`) dispenses `VOL` (0 = until stopped); `STP` pauses a run
 (`P`), a second `STP` stops it (`S`); `RUN` from `P` resumes the rest of the volume.
 
 Behaviour where the manual is silent [INFERRED]:
@@ -63,6 +64,8 @@ class NE1000Firmware(Firmware):
         version: str = "NE1000V3.928",
         diameter_mm: float = 14.43,
         line: HoldingLine | None = None,
+        pa_per_ul: float = 100.0,
+        leak_tau_s: float = 120.0,
         stall_pressure_pa: float = 80_000.0,
         max_plunger_mm_min: float = 45.9,
         min_plunger_mm_min: float = 7.0e-4,
@@ -78,7 +81,9 @@ class NE1000Firmware(Firmware):
             raise ValueError(f"NE1000Firmware: diameter_mm must be 0.1..80, got {diameter_mm}")
         self.address = address
         self.version = version
-        self.line = line
+        # The holding line the plunger drives: given, or built from pa_per_ul / leak_tau_s
+        # (so that a scenario file's plain options can set it).
+        self.line = line if line is not None else HoldingLine(clock, pa_per_ul=pa_per_ul, leak_tau_s=leak_tau_s)
         self.stall_pressure_pa = float(stall_pressure_pa)
         self.max_plunger_mm_min = float(max_plunger_mm_min)
         self.min_plunger_mm_min = float(min_plunger_mm_min)
@@ -105,13 +110,14 @@ class NE1000Firmware(Firmware):
     # -- what the simulated bench reads ------------------------------------------------
 
     def pressure_pa(self) -> float:
-        """The holding line's gauge pressure now (negative = suction); 0 without a line."""
+        """The holding line's gauge pressure now (negative = suction)."""
         with self.lock:
-            return self.line.pressure_pa() if self.line is not None else 0.0
+            return self.line.pressure_pa()
 
     def suction_pa(self) -> float:
+        """The holding line's suction now (positive = aspiration), what the simulated bench reads."""
         with self.lock:
-            return self.line.suction_pa() if self.line is not None else 0.0
+            return self.line.suction_pa()
 
     def dispensed_ul(self) -> tuple[float, float]:
         """(infused, withdrawn) µL now."""
@@ -195,7 +201,7 @@ class NE1000Firmware(Firmware):
 
     def _refresh_line(self) -> None:
         """Tell the line when the present flow ends (a new safe-mode packet moves the deadline)."""
-        if self.line is not None and self._run is not None:
+        if self._run is not None:
             t_stop, _ = self._effective_stop(self._run)
             self.line.set_flow(self._run.q_ul_s, until_s=None if math.isinf(t_stop) else t_stop)
 
@@ -205,8 +211,7 @@ class NE1000Firmware(Firmware):
         self._accumulate(now)
         if self.phase not in (PumpStatus.INFUSING, PumpStatus.WITHDRAWING, PumpStatus.PURGING):
             self._run = None
-            if self.line is not None:
-                self.line.set_flow(0.0)
+            self.line.set_flow(0.0)
             return
         withdraw = self.direction == "WDR"
         if self.phase == PumpStatus.PURGING:
@@ -216,18 +221,16 @@ class NE1000Firmware(Firmware):
         q = q if withdraw else -q
         if stalled:
             self._run = _Run(now, 0.0, now + self.stall_after_s, Alarm.STALLED)
-            if self.line is not None:
-                self.line.set_flow(0.0)
+            self.line.set_flow(0.0)
             return
         t_stop, alarm = math.inf, None
         if self._remaining_ul is not None and self.phase != PumpStatus.PURGING and q != 0:
             t_stop = now + self._remaining_ul / abs(q)
-        if self.line is not None:
-            self.line.set_flow(q, until_s=None if math.isinf(t_stop) else t_stop)
-            t_stall = self.line.time_to_reach(self.stall_pressure_pa)
-            if t_stall is not None and t_stall < t_stop:
-                t_stop, alarm = t_stall, Alarm.STALLED
-                self.line.set_flow(q, until_s=t_stop)
+        self.line.set_flow(q, until_s=None if math.isinf(t_stop) else t_stop)
+        t_stall = self.line.time_to_reach(self.stall_pressure_pa)
+        if t_stall is not None and t_stall < t_stop:
+            t_stop, alarm = t_stall, Alarm.STALLED
+            self.line.set_flow(q, until_s=t_stop)
         self._run = _Run(now, q, t_stop, alarm)
         if self.safe_timeout_s:
             self._refresh_line()

@@ -242,6 +242,17 @@ def test_holding_line_closed_form_matches_integration() -> None:
     assert infusing.pressure_pa(1.25) == pytest.approx(100.0)
 
 
+def test_the_pump_builds_its_line_from_plain_options() -> None:
+    clock = SimClock()
+    fw = NE1000Firmware(clock, pa_per_ul=50.0, leak_tau_s=math.inf, diameter_mm=4.699, power_up_alarm=False)
+    out: list[bytes] = []
+    fw.attach(out.append)
+    for request in (b"RAT 60 UM\r", b"VOL 2\r", b"DIR WDR\r", b"RUN\r"):
+        fw.receive(request)
+    clock.sleep(5.0)
+    assert fw.suction_pa() == pytest.approx(100.0) and fw.pressure_pa() == pytest.approx(-100.0)
+
+
 def test_holding_line_rejects_bad_parameters() -> None:
     with pytest.raises(ValueError, match="pa_per_ul"):
         HoldingLine(SimClock(), pa_per_ul=0)
