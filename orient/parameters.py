@@ -174,6 +174,9 @@ class PlanningParameters:
     start_separation_rad: float = math.radians(5.0)  # paper §V-A: "the starting position is not the
     #                                               same in each cycle": a new start at least this far
     #                                               (on the oocyte's own contour) from the last one
+    normal_limit_rad: float = math.pi / 2         # paper §V-A: the cycle ends where the pipette is tangent
+    #                                               to the contour, i.e. the normal α turns vertical; for a
+    #                                               circle that is the paper's θ + γ = 90°
     clearance_um: float = 15.0                    # safety choice: tip distance outside the zona when moving
     transfer_arc_step_rad: float = math.radians(10.0)
 
@@ -182,6 +185,7 @@ class PlanningParameters:
         _check_range("start_indentation_max_um", self.start_indentation_max_um, 0.0, 8.0, low_open=True)
         _check_range("start_search_step_rad", self.start_search_step_rad, 1e-4, math.radians(5.0))
         _check_range("start_separation_rad", self.start_separation_rad, 0.0, math.radians(45.0))
+        _check_range("normal_limit_rad", self.normal_limit_rad, math.radians(30.0), math.pi / 2)
         _check_range("clearance_um", self.clearance_um, 1.0, 500.0)
         _check_range("transfer_arc_step_rad", self.transfer_arc_step_rad, math.radians(1.0),
                      math.radians(30.0))

@@ -37,6 +37,23 @@ def test_usable_range() -> None:
     assert usable_range_rad(30 * DEG, 60 * DEG) == pytest.approx(0.0, abs=1e-12)   # cycle limit
 
 
+def test_tilted_ellipse_cycle_ends_where_the_normal_turns_vertical() -> None:
+    """0 < γ < 90°: the normal leans past the radius (α > θ + γ), so α reaches 90° first and the
+    cycle is shorter than the paper's 90° − (θ + γ); with γ < 0 the paper's bound is the tighter."""
+    from orient.model.geometry import normal_angle_rad
+    e = Ellipse(62.0, 0.0, 62.0, 50.0, 0.0)
+    plan = choose_start(e)
+    assert plan.gamma_rad > 0
+    paper_steps = math.floor(plan.range_rad / plan.step_rad + 1e-9)
+    assert 0 < plan.max_steps < paper_steps
+    last = plan.desired_ellipse(plan.max_steps)
+    after = plan.desired_ellipse(plan.max_steps + 1)
+    assert normal_angle_rad(last, plan.gamma_rad) <= math.pi / 2 < normal_angle_rad(after, plan.gamma_rad)
+    for other in (Ellipse.circle(60.0), Ellipse(62.0, 0.0, 62.0, 50.0, 60 * DEG)):
+        p = choose_start(other)
+        assert p.max_steps == math.floor(p.range_rad / p.step_rad + 1e-9)
+
+
 def test_circle_start_is_the_first_admissible_polar_angle() -> None:
     """On a circle α = θ + γ, so the start is where d ≤ budget and α clears the eq. (5) bound."""
     circle = Ellipse.circle(60.0, centre_x_um=60.0)
@@ -55,10 +72,10 @@ def test_circle_start_is_the_first_admissible_polar_angle() -> None:
 
 
 def test_fig8_like_ellipse_gets_a_seventy_degree_cycle() -> None:
-    """Ellipticity 0.16 at θ = 0 (Fig. 8): one cycle can turn it ~70°, starting at ~2–3 µm."""
+    """Ellipticity 0.16 at θ = 0 (Fig. 8 turned it 70°): one cycle of 60–75°, starting at ~2–3 µm."""
     e = Ellipse(62.0, 0.0, 62.0, 62.0 * 0.84, 0.0)
     plan = choose_start(e)
-    assert 65 <= plan.max_steps <= 75
+    assert 60 <= plan.max_steps <= 75
     first, last = plan.setpoint(0), plan.setpoint(plan.max_steps)
     assert 2.0 < first.contact_indentation_um <= 3.0
     assert last.contact_indentation_um < first.contact_indentation_um

@@ -2,8 +2,9 @@
 
 A cycle holds one contact point of the oocyte (γ from its major axis) and turns
 the oocyte by Δθd per step, so the contact's bench polar angle ψ = θ + γ grows
-by Δθd per step until the pipette would be tangent (ψ = 90°): the cycle's usable
-range is 90° − (θ + γ). The tip for orientation θ sits d' inside the contour
+by Δθd per step until the pipette would be tangent: the paper's usable range is
+90° − (θ + γ), exact for a circle; on an ellipse the tip is tangent where the
+normal α turns vertical, which `CyclePlan.max_steps` also respects. The tip for orientation θ sits d' inside the contour
 along its outward normal (eq. 17):
 
     P = c + R(θ) [a cos φ, b sin φ]ᵀ − d' [cos α, sin α]ᵀ
@@ -123,8 +124,18 @@ class CyclePlan:
 
     @property
     def max_steps(self) -> int:
-        """Whole Δθd steps that fit in the usable range."""
-        return max(int(math.floor(self.range_rad / self.step_rad + 1e-9)), 0)
+        """Whole Δθd steps in the usable range 90° − (θ + γ) and before the normal α turns vertical.
+
+        On a circle both limits coincide (α = θ + γ). On an ellipse tilted toward
+        the turn (θ > 0) α reaches 90° first: the pipette is tangent there already.
+        """
+        steps = max(int(math.floor(self.range_rad / self.step_rad + 1e-9)), 0)
+        limit = self.params.planning.normal_limit_rad + 1e-12
+        for k in range(1, steps + 1):
+            el = self.desired_ellipse(k)
+            if normal_angle_rad(el, self.gamma_rad) > limit:
+                return k - 1
+        return steps
 
     def polar_angle_rad(self, step: int) -> float:
         """ψk = ψ0 + k·Δθd (counter-clockwise frame)."""
