@@ -209,3 +209,5 @@ def test_orient_gains_text_goes_to_stderr_and_bad_weight_is_exit_2(capsys) -> No
     assert captured.out == "" and "kp" in captured.err
     assert main(["gains", "--w2", "0"]) == 2
     assert "--w2" in capsys.readouterr().err
+    assert main(["gains", "--lag-s", "0"]) == 2
+    assert "lag_time_constant_s" in capsys.readouterr().err
