@@ -125,8 +125,14 @@ class Oocyte:
     # --- shapes in the bench frame -------------------------------------------------
     def shape_matrix(self, semi_axes_um: np.ndarray | None = None) -> np.ndarray:
         """M with (x - c)ᵀ M (x - c) = 1 on the surface, in the bench frame."""
-        s = self.semi_axes_um if semi_axes_um is None else semi_axes_um
-        return self.rot @ np.diag(1.0 / np.asarray(s) ** 2) @ self.rot.T
+        if semi_axes_um is None:
+            cached = getattr(self, "_shape_cache", None)
+            if cached is not None and cached[0] is self.rot:
+                return cached[1]
+            m = self.rot @ np.diag(1.0 / self.semi_axes_um**2) @ self.rot.T
+            self._shape_cache = (self.rot, m)
+            return m
+        return self.rot @ np.diag(1.0 / np.asarray(semi_axes_um) ** 2) @ self.rot.T
 
     def cytoplasm_centre_um(self) -> np.ndarray:
         return self.centre_um + self.rot @ self.cyto_offset_body_um

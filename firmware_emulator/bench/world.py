@@ -49,6 +49,11 @@ from firmware_emulator.bench.scenario import Scenario, draw_scenario
 X_HAT = np.array([1.0, 0.0, 0.0])
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross is slow on single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 @runtime_checkable
 class BenchInputs(Protocol):
     """What the world reads from the emulated devices (implemented by the wiring module).
@@ -276,7 +281,7 @@ class World:
         ft = delta * (ft_mag / dl) if dl > 1e-12 else np.zeros(3)
         f_tip = ft - N * n  # force of the tip on the oocyte
         r = sp.point_um - ooc.centre_um
-        tau = np.cross(r, f_tip)
+        tau = _cross(r, f_tip)
         fn_h = fh + max(0.0, -float(f_tip @ X_HAT))
         mu_h = m.mu_holding_static if self._rest else m.mu_holding_kinetic
         lever_perp = ooc.extent_along_um(-X_HAT)
