@@ -75,7 +75,7 @@ class ManipulatorConfig:
 class SuctionCalibrationConfig:
     """Holding-line suction from the pump's withdrawn volume (the pump knows only volumes)."""
 
-    pa_per_ul: float = 2000.0
+    pa_per_ul: float = 100.0  # the emulated holding line's default (firmware_emulator/holding_line.py)
     leak_tau_s: float = 120.0
 
 

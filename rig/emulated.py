@@ -111,6 +111,162 @@ def serve_devices(
     return servers
 
 
+class DeviceInputs:
+    """The simulated bench's inputs, read from the emulated devices' own states.
+
+    A manipulator's tip in the bench frame is its calibration origin plus its X/Y/Z
+    axes plus its approach (T) axis along the pipette's direction, as on the real rig.
+    """
+
+    def __init__(self, firmware: dict, origins_um: dict[str, tuple[float, float, float]],
+                 approach_dirs: dict[str, tuple[float, float, float]], nodes: dict[str, int]) -> None:
+        self.firmware = firmware
+        self.origins_um = origins_um
+        self.approach_dirs = approach_dirs
+        self.nodes = nodes
+
+    def _tip(self, name: str) -> tuple[float, float, float]:
+        positions = self.firmware[name].positions_um()
+        t_um = positions.get(self.nodes["t"], 0.0)
+        origin, direction = self.origins_um[name], self.approach_dirs[name]
+        return tuple(  # type: ignore[return-value]
+            o + positions.get(self.nodes[axis], 0.0) + t_um * d
+            for axis, o, d in zip("xyz", origin, direction)
+        )
+
+    def injection_tip_um(self) -> tuple[float, float, float]:
+        return self._tip("injection")
+
+    def holding_tip_um(self) -> tuple[float, float, float]:
+        return self._tip("holding")
+
+    def stage_um(self) -> tuple[float, float]:
+        x, y, _ = self.firmware["stage"].position_um()
+        return (x, y)
+
+    def suction_pa(self) -> float:
+        return self.firmware["pump"].suction_pa()
+
+
+class EmulatedBench:
+    """An emulated bench, running: the `Rig` the controller drives, and the hidden world.
+
+    `rig` is the same `rig.rig.Rig` a real bench gives; `world.truth()` is for
+    evaluation and recordings only. Close it to stop the emulators.
+    """
+
+    def __init__(self, rig, world, clock: SimClock, servers: dict[str, DeviceServer], scenario) -> None:
+        self.rig = rig
+        self.world = world
+        self.clock = clock
+        self.servers = servers
+        self.scenario = scenario
+
+    def truth(self) -> dict:
+        return self.world.truth()
+
+    def close(self) -> None:
+        self.rig.close()
+        for server in self.servers.values():
+            server.close()
+
+    def __enter__(self) -> "EmulatedBench":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_emulated_rig(
+    seed: int,
+    scenario: dict | str | None = None,
+    *,
+    faults: dict[str, dict] | None = None,
+    config=None,
+    world_step_s: float = 0.002,
+    link_dir: str | None = None,
+) -> EmulatedBench:
+    """Start the emulated bench for `seed` (and a scenario dict or TOML path) on one simulated clock.
+
+    The oocyte starts held at the scenario's suction; the injection manipulator's
+    calibration origin is the scenario's tip start (what a calibration would find).
+    """
+    import math
+    from pathlib import Path
+
+    from firmware_emulator.bench.oocyte import Oocyte
+    from firmware_emulator.holding_line import HoldingLine
+
+    from .config import RigConfig
+    from .rig import ManipulatorFrame, Rig, build_drivers
+    from .safety import SafetyLimits
+
+    if isinstance(scenario, (str, Path)):
+        scenario = load_scenario_file(scenario)
+    drawn = scenario if isinstance(scenario, Scenario) else draw_scenario(scenario, seed)
+    config = config or RigConfig()
+    clock = SimClock()
+    start = drawn.injection.start_um or (Oocyte(drawn).a_um * 2 + 60.0, 0.0, 0.0)
+    axis = math.radians(drawn.injection.axis_deg)
+    config.injection.origin_um = [float(v) for v in start]
+    config.holding.origin_um = [0.0, 0.0, 0.0]
+    # the workspace boxes follow the calibration: around the oocyte, never behind the holder
+    from .config import Range
+
+    config.injection.workspace_x_um = Range(-20.0, start[0] + 400.0)
+    config.injection.workspace_y_um = Range(-250.0, 250.0)
+    config.injection.workspace_z_um = Range(-120.0, 120.0)
+    line = HoldingLine(clock, pa_per_ul=config.pump.suction.pa_per_ul, leak_tau_s=config.pump.suction.leak_tau_s,
+                       initial_suction_pa=drawn.holding.suction_pa)
+    servers = serve_devices(clock, faults=faults, seed=seed, link_dir=link_dir,
+                            options={"pump": {"line": line, "diameter_mm": config.pump.syringe_diameter_mm}})
+    try:
+        nodes = {"t": config.injection.node_t, "x": config.injection.node_x,
+                 "y": config.injection.node_y, "z": config.injection.node_z}
+        inputs = DeviceInputs(
+            {name: server.firmware for name, server in servers.items()},
+            origins_um={"injection": tuple(config.injection.origin_um), "holding": (0.0, 0.0, 0.0)},
+            approach_dirs={"injection": (math.cos(axis), math.sin(axis), 0.0), "holding": (1.0, 0.0, 0.0)},
+            nodes=nodes,
+        )
+        world = World(drawn, seed, clock, inputs)
+
+        def step() -> None:
+            world.advance_to(clock.now())
+            clock.call_later(world_step_s, step)
+
+        clock.call_later(world_step_s, step)
+        transports = {}
+        for name, server in servers.items():
+            section = getattr(config, name)
+            transports[name] = connect_emulated_port(server, clock, name=name, baudrate=section.baudrate,
+                                                     timeout_s=section.timeout_s)
+        limits = SafetyLimits.from_config(config)
+        drivers = build_drivers(config, transports, limits)
+        frames = {name: ManipulatorFrame(tuple(getattr(config, name).origin_um)) for name in ("holding", "injection")}
+        rig = Rig(config=config, clock=clock, camera=EmulatedCamera(world, clock, fps=config.camera.fps),
+                  limits=limits, frames=frames, transports=transports, **drivers)
+    except Exception:
+        for server in servers.values():
+            server.close()
+        raise
+    return EmulatedBench(rig, world, clock, servers, drawn)
+
+
+def probe_emulated_wire(seed: int) -> dict:
+    """Bring up the emulated bench and talk to every device through its driver once (a smoke run)."""
+    with open_emulated_rig(seed) as bench:
+        rig = bench.rig
+        report = {name: repr(value) for name, value in rig.initialise().items()}
+        rig.stage.move_by(10.0, -5.0)
+        report["stage"] += f"; after move_by(10, -5): {rig.stage.position()}"
+        frame = rig.camera.grab() if rig.camera is not None else None
+        if frame is not None:
+            report["camera"] = f"{frame.image.shape[1]}x{frame.image.shape[0]} frame at t = {frame.t_s:.3f} s"
+        report["sim_time_s"] = f"{bench.clock.now():.3f}"
+        return report
+
+
 def real_time_scheduler():
     """A wall-clock scheduler for emulators that serve outside programs (`orient emulate`)."""
     from firmware_emulator.clock import RealTimeScheduler

@@ -15,7 +15,7 @@ def test_the_example_real_bench_loads() -> None:
     config = load_rig_config(EXAMPLE)
     assert config.stage.port == "/dev/ttyUSB0"
     assert config.injection.workspace_y_um.max == 300.0
-    assert config.pump.suction.pa_per_ul == 2000.0
+    assert config.pump.suction.pa_per_ul == 100.0
     assert not config.is_emulated
 
 
