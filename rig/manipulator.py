@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Iterable, Mapping
+from typing import TYPE_CHECKING, Callable, Iterable, Mapping
 
 from protocols import mvp2001 as mvp
 from protocols.mvp2001 import Status
@@ -33,10 +33,16 @@ from .clock import Clock
 from .errors import DeviceError, DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
 from .transport import SerialTransport
 
+if TYPE_CHECKING:
+    from .config import ManipulatorConfig
+    from .safety import SafetyLimits
+
 log = logging.getLogger(__name__)
 
 DEFAULT_NODES: dict[str, int] = {"t": 1, "x": 2, "y": 3, "z": 4}
 COUNTS_PER_UM = 198.472
+SP_UNIT_COUNTS_S = 2000.0 / 60.0
+"""Counts/s per SP unit [INFERRED]: 1 rpm of a 500-line quadrature encoder at SR = 500 µs (§2.3)."""
 _FAULT_BITS = {
     Status.FOLLOWING_ERROR: "following error",
     Status.DRIVE_DISABLED: "drive disabled",
@@ -88,6 +94,10 @@ class SiskiyouManipulator:
         withdraw_sign: int = -1,
         workspace_um: Mapping[str, tuple[float, float]] | None = None,
         move_timeout_s: float = 120.0,
+        sp_unit_counts_s: float = SP_UNIT_COUNTS_S,
+        limits: "SafetyLimits | None" = None,
+        device: str | None = None,
+        check_target: Callable[[dict[str, float]], None] | None = None,
     ) -> None:
         self.transport = transport
         self.clock = clock if clock is not None else transport.clock
@@ -115,6 +125,30 @@ class SiskiyouManipulator:
         self.withdraw_sign = withdraw_sign
         self.workspace_um = dict(workspace_um or {})
         self.move_timeout_s = float(move_timeout_s)
+        self.sp_unit_counts_s = float(sp_unit_counts_s)
+        self.limits = limits
+        self.device = device or transport.name
+        # Called with every move's targets (µm, this manipulator's own axes) before any byte
+        # leaves; the composition root maps them to the bench frame for the safety limits.
+        self.check_target = check_target
+        if limits is not None:
+            limits.check_speed(self.device, self.speed_um_s)
+
+    @classmethod
+    def from_config(cls, transport: SerialTransport, config: "ManipulatorConfig", *,
+                    limits: "SafetyLimits | None" = None, device: str | None = None,
+                    **kwargs: object) -> "SiskiyouManipulator":
+        """A driver set up from the rig configuration's `[holding]` / `[injection]` table."""
+        return cls(transport, counts_per_um=config.counts_per_um, echo=config.echo,
+                   leading_terminator=config.leading_terminator,
+                   nodes={"t": config.node_t, "x": config.node_x, "y": config.node_y, "z": config.node_z},
+                   speed_sp=config.speed, accel_ac=config.acceleration, limits=limits, device=device,
+                   **kwargs)  # type: ignore[arg-type]
+
+    @property
+    def speed_um_s(self) -> float:
+        """The profile speed SP in µm/s (with the inferred SP scale)."""
+        return self.speed_sp * self.sp_unit_counts_s / self.counts_per_um
 
     @property
     def name(self) -> str:
@@ -165,6 +199,8 @@ class SiskiyouManipulator:
             self._node(axis)
             self._check_workspace(axis, um)
             counts[axis] = int(round(um * self.counts_per_um))
+        if self.check_target is not None:
+            self.check_target(dict(targets))
         for axis, c in counts.items():
             self._command((self.nodes[axis],), "la", c, retry=True)
         self._command(tuple(self.nodes[a] for a in counts), "m", retry=False)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from protocols import newera as ne
 from protocols.newera import Alarm, PumpStatus, ReplyError
@@ -28,6 +29,10 @@ from protocols.newera import Alarm, PumpStatus, ReplyError
 from .clock import Clock
 from .errors import DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
 from .transport import SerialTransport
+
+if TYPE_CHECKING:
+    from .config import PumpConfig
+    from .safety import SafetyLimits
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +126,8 @@ class NewEraPump:
         calibration: SuctionCalibration | None = None,
         max_rate_ul_min: float | None = None,
         max_suction_pa: float | None = None,
+        limits: "SafetyLimits | None" = None,
+        device: str | None = None,
         poll_s: float = 0.05,
     ) -> None:
         if address is not None and not 0 <= address <= ne.MAX_ADDRESS:
@@ -135,8 +142,18 @@ class NewEraPump:
         self.max_rate_ul_min = max_rate_ul_min
         self.max_suction_pa = max_suction_pa
         self.poll_s = float(poll_s)
+        self.limits = limits
+        self.device = device or transport.name
         self.version: ne.Version | None = None
         self.history: list[FlowSegment] = []
+
+    @classmethod
+    def from_config(cls, transport: SerialTransport, config: "PumpConfig", *, limits: "SafetyLimits | None" = None,
+                    **kwargs: object) -> "NewEraPump":
+        """A driver set up from the rig configuration's `[pump]` table."""
+        calibration = SuctionCalibration(config.suction.pa_per_ul, config.suction.leak_tau_s)
+        return cls(transport, address=config.address, diameter_mm=config.syringe_diameter_mm,
+                   calibration=calibration, limits=limits, **kwargs)  # type: ignore[arg-type]
 
     @property
     def name(self) -> str:
@@ -212,7 +229,7 @@ class NewEraPump:
                                    port=self.name)
         if volume_ul < 0:
             raise ValueError(f"{self.name}: volume must be >= 0 µL, got {volume_ul}")
-        if self.max_suction_pa is not None:
+        if self.max_suction_pa is not None or self.limits is not None:
             self._check_suction(direction, volume_ul, rate_ul_min)
         try:
             rate_units, rate_text = ne.choose_rate_units(rate_ul_min)
@@ -234,17 +251,20 @@ class NewEraPump:
             self.history.append(FlowSegment(now, q, end))
 
     def _check_suction(self, direction: str, volume_ul: float, rate_ul_min: float) -> None:
-        """Refuse a run whose estimated suction (either sign) would pass `max_suction_pa`."""
+        """Refuse a run whose estimated suction at its end would pass `max_suction_pa` (either sign)
+        or the safety limits' suction range. Under a constant flow the suction moves
+        monotonically, so the end of the run is its extreme."""
         now = self.clock.now()
         q = rate_ul_min / 60.0 * (1 if direction == "WDR" else -1)
         if volume_ul == 0:
             raise SafetyLimitError("a continuous run cannot be bounded in suction; give a volume", port=self.name)
         trial = [*self._closed_history(now), FlowSegment(now, q, now + volume_ul / abs(q))]
         peak = self.calibration.suction_pa(trial, now + volume_ul / abs(q))
-        assert self.max_suction_pa is not None
-        if abs(peak) > self.max_suction_pa:
+        if self.max_suction_pa is not None and abs(peak) > self.max_suction_pa:
             raise SafetyLimitError(f"run would reach {peak:.0f} Pa, beyond ±{self.max_suction_pa:g} Pa",
                                    port=self.name)
+        if self.limits is not None:
+            self.limits.check_suction(peak, self.device)
 
     def _closed_history(self, t_s: float) -> list[FlowSegment]:
         return [FlowSegment(s.t_start_s, s.q_ul_s, min(s.t_end_s, t_s)) for s in self.history]

@@ -155,3 +155,34 @@ def test_queries_are_retried_once_motion_never(bench) -> None:
     with pytest.raises(DeviceTimeout):
         m.move_to(x=41.0)
     assert m.transport.bytes_written - before == 2 * len(b"2 la 8137\r\n")  # `la` retried, no `m`
+
+
+def test_from_config_with_safety_limits(bench) -> None:
+    from rig.config import ManipulatorConfig, RigConfig
+    from rig.safety import SafetyLimits
+
+    clock, fw, server, _ = bench()
+    limits = SafetyLimits.from_config(RigConfig())
+    checked: list[dict[str, float]] = []
+    m = SiskiyouManipulator.from_config(_.transport, ManipulatorConfig(), limits=limits, device="injection",
+                                        check_target=checked.append)
+    assert m.speed_um_s == pytest.approx(168.0, abs=0.5)  # SP 1000
+    m.initialise()
+    m.move_to(x=12.0)
+    assert checked == [{"x": 12.0}] and fw.position_um(2) == pytest.approx(12.0, abs=0.01)
+    with pytest.raises(SafetyLimitError, match="speed"):
+        SiskiyouManipulator.from_config(_.transport, ManipulatorConfig(speed=3999), limits=limits)
+
+
+def test_a_refusing_target_check_stops_the_move_before_the_wire(bench) -> None:
+    clock, fw, server, _ = bench()
+
+    def refuse(targets: dict[str, float]) -> None:
+        raise SafetyLimitError(f"refused: {targets}", port="injection")
+
+    m = SiskiyouManipulator(_.transport, check_target=refuse)
+    m.initialise()
+    before = m.transport.bytes_written
+    with pytest.raises(SafetyLimitError, match="refused"):
+        m.withdraw(50.0)
+    assert m.transport.bytes_written - before == len(b"1 pos\r\n")  # the position query only

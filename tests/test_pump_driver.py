@@ -188,3 +188,23 @@ def test_bad_configuration_and_garbled_data_are_clean_errors(bench) -> None:
     fw.version = "SOMETHING ELSE"  # a reply whose data does not parse
     with pytest.raises(ProtocolError, match="NE<model>"):
         pump.initialise()
+
+
+def test_from_config_with_safety_limits(bench) -> None:
+    from rig.config import PumpConfig, RigConfig, SuctionCalibrationConfig
+    from rig.safety import SafetyLimits
+
+    clock, fw, line, server, _ = bench()
+    limits = SafetyLimits.from_config(RigConfig())  # suction 0..3000 Pa
+    config = PumpConfig(suction=SuctionCalibrationConfig(pa_per_ul=PA_PER_UL, leak_tau_s=TAU_S))
+    pump = NewEraPump.from_config(_.transport, config, limits=limits)
+    pump.initialise()
+    assert fw.diameter_mm == pytest.approx(4.61)
+    pump.withdraw(0.4, rate_ul_min=6.0)  # ~40 Pa: the scenario's holding suction
+    pump.wait_idle()
+    assert pump.suction_estimate_pa() == pytest.approx(line.suction_pa(), rel=1e-2)
+    assert 35.0 < line.suction_pa() < 40.0
+    with pytest.raises(SafetyLimitError, match="suction"):
+        pump.withdraw(60.0, rate_ul_min=60.0)  # ~3.8 kPa after the leak
+    with pytest.raises(SafetyLimitError, match="suction"):
+        pump.infuse(5.0, rate_ul_min=60.0)  # would push the line into over-pressure
