@@ -244,3 +244,40 @@ def test_packaged_scenarios_load_and_bad_keys_are_refused() -> None:
         draw_scenario({"oocyte": {"radius": 60}}, 1)
     with pytest.raises(ScenarioError):
         draw_scenario({"mechanics": {"mu_injection_static": 0.1, "mu_injection_kinetic": 0.3}}, 1)
+
+
+def test_rotation_lags_a_moving_tip_and_keeps_a_small_offset() -> None:
+    truths = in_plane_run(depth_um=3.5, degrees=20)
+    turned = [truths[0]["orientation_deg"] - t["orientation_deg"] for t in truths]
+    lag = [k - turned[k] for k in range(5, 20)]
+    assert all(0.1 < x < 1.5 for x in lag)  # viscous/elastic lag behind the 1°/step tip
+
+
+def test_faults_suction_drop_release_and_focus_drift() -> None:
+    raw = {**BASE, "faults": [{"kind": "suction_drop", "at_s": 0.5, "factor": 0.01}]}
+    world, inputs, clock = make_world(raw)
+    clock.sleep(0.4)
+    world.advance_to(clock.now())
+    assert world.truth()["hold"] == "held"
+    clock.sleep(0.6)
+    world.advance_to(clock.now())
+    assert world.truth()["hold"] == "drifting"
+
+    world, inputs, clock = make_world({**BASE, "faults": [{"kind": "release", "at_s": 0.2}]})
+    clock.sleep(0.3)
+    world.advance_to(clock.now())
+    assert world.truth()["hold"] == "drifting"
+
+    world, inputs, clock = make_world({**BASE, "faults": [{"kind": "focus_drift", "at_s": 0.0, "rate_um_s": 5.0}]})
+    assert world.truth()["polar_body_in_focus"]
+    z0 = world.truth()["focal_plane_z_um"]
+    clock.sleep(2.0)
+    world.advance_to(clock.now())
+    assert not world.truth()["polar_body_in_focus"]
+    assert world.truth()["focal_plane_z_um"] - z0 == pytest.approx(10.0, abs=0.01)
+
+
+def test_world_accepts_a_packaged_scenario_name() -> None:
+    world = World("soft_slippery", 2, SimClock(), Inputs())
+    assert world.scenario.name == "soft_slippery"
+    assert world.scenario.mechanics.young_modulus_kpa == 7.0

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -44,7 +45,7 @@ from firmware_emulator.bench.holding import (
     net_weight_nn,
 )
 from firmware_emulator.bench.oocyte import Oocyte, section
-from firmware_emulator.bench.scenario import Scenario, draw_scenario
+from firmware_emulator.bench.scenario import Scenario, draw_scenario, load_scenario_file
 
 X_HAT = np.array([1.0, 0.0, 0.0])
 
@@ -100,7 +101,9 @@ class World:
     """One oocyte on the bench, integrated on the simulated clock.
 
     `World(scenario, seed, clock, inputs)`: scenario is a `Scenario`, a raw dict (from a
-    TOML file) or None (all drawn from the seed). `advance_to(t_s)` integrates in fixed
+    TOML file), a TOML path or packaged name ("default", "soft_slippery", ...), or None
+    (all drawn from the seed). `inputs=None` holds the tip away and the suction at the
+    scenario's `holding.suction_pa`. `advance_to(t_s)` integrates in fixed
     substeps up to `t_s` (positions are sampled at the call and interpolated linearly
     over the interval since the last call; the suction is taken as sampled); `truth()` is the ground truth, for the emulator and evaluation only.
     """
@@ -109,7 +112,9 @@ class World:
     IN_FOCUS_UM = 4.0  # |defocus| of the polar body centre at which it counts as in focus
     VISIBLE_UM = 12.0  # |defocus| beyond which a person would not see it
 
-    def __init__(self, scenario: Scenario | dict | None, seed: int, clock: Any, inputs: BenchInputs | None = None) -> None:
+    def __init__(self, scenario: Scenario | dict | str | Path | None, seed: int, clock: Any, inputs: BenchInputs | None = None) -> None:
+        if isinstance(scenario, (str, Path)):
+            scenario = load_scenario_file(scenario)
         self.scenario = scenario if isinstance(scenario, Scenario) else draw_scenario(scenario, seed)
         self.seed = int(seed)
         self.clock = clock

@@ -182,7 +182,7 @@ class Renderer:
         self.k_band = 0.07 * pol * (0.5 + zc)
         self.k_halo = 0.10 * halo
         self.k_cyto_dark = 0.06 + 0.22 * cam.cytoplasm_darkness
-        self.k_cyto_grain = 0.05 + 0.14 * cam.cytoplasm_granularity
+        self.k_cyto_grain = 0.07 + 0.17 * cam.cytoplasm_granularity
         self.k_cyto_edge = 0.05 + 0.12 * zc
         grids = np.mgrid[0 : self.H, 0 : self.W].astype(F32)
         self._gy, self._gx = grids[0], grids[1]
@@ -216,7 +216,7 @@ class Renderer:
         k = int(n * n / 260)
         gx, gy = rng.uniform(0, n, k), rng.uniform(0, n, k)
         rad = rng.uniform(1.0, 3.2, k)
-        sign = np.where(rng.random(k) < 0.65, -1.0, 1.0)
+        sign = np.where(rng.random(k) < 0.6, -1.0, 1.3)
         gran = np.zeros((n, n), F32)
         for x, y, r, sg in zip(gx, gy, rad, sign):
             cv2.circle(gran, (int(x), int(y)), int(r), float(sg), -1, lineType=cv2.LINE_AA)
@@ -244,7 +244,7 @@ class Renderer:
         base = 1.04 - 0.30 * pb.darkness
         val = base + 0.12 * (0.3 + pb.texture) * tex
         # rim: dark membrane line and a bright inner halo (refraction of the round body)
-        val -= (0.22 + 0.18 * (1 - pb.darkness)) * _tri(d + 0.8, 2.2)
+        val -= (0.30 + 0.20 * (1 - pb.darkness)) * _tri(d + 0.8, 2.4)
         val += (0.08 + 0.10 * (1 - pb.darkness)) * _tri(d + 3.0, 2.5)
         # the rim extends the alpha a little outside (dark line straddles the edge)
         alpha = np.maximum(alpha, 0.9 * _tri(d, 2.0))
@@ -358,7 +358,7 @@ class Renderer:
             self._tex_key = key
         tex, ztex = self._tex, self._ztex
         band = np.clip(0.5 - s, 0.0, 1.0) * np.clip(0.5 + (s + t_px), 0.0, 1.0)
-        T += band * (F32(self.k_band) + F32(0.025) * ztex)
+        T += band * (F32(self.k_band) + F32(0.045) * ztex)
         T -= F32(self.k_edge_out) * _tri(s, 3.2)
         T += F32(self.k_halo) * _tri(s - 5.0, 4.5)
         T -= F32(self.k_edge_in) * _tri(s + t_px, 2.6)
