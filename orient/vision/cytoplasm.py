@@ -1,0 +1,116 @@
+"""Cytoplasm: threshold segmentation inside the zona, its centroid, and the exclusion circle.
+
+The cytoplasm is granular: its local standard deviation, averaged over ~8 um, is high
+where the perivitelline space and the zona's interior are smooth. Inside the zona
+(shrunk by the zona's thickness) that map is thresholded (Otsu), opened with a disc
+larger than a polar body (so a polar body touching the cytoplasm does not join it) and
+the largest component kept. Its centroid is the cytoplasm's centre. The exclusion
+circle, where the detector may not put a polar body, is the component's largest
+inscribed circle (distance transform) shrunk by EXCLUSION_MARGIN_UM: an in-focus polar
+body sits at the cytoplasm's rim, so the margin keeps it out of the circle while the
+granular interior (which looks like a polar body to the CNN) stays in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from orient.vision.geometry import WORK_UM_PER_PX, Circle, Ellipse
+
+ZONA_THICKNESS_UM = 6.0        # the zona is 6.5-9.5 um; the rest of the rim is left to the opening
+BLUR_UM = 8.0
+OPEN_UM = 8.0                  # > a polar body's radius (5-7.5 um)
+EXCLUSION_MARGIN_UM = 4.0
+
+
+@dataclass(frozen=True)
+class Cytoplasm:
+    """Cytoplasm in pixels: area centroid, area and the exclusion circle."""
+
+    cx_px: float
+    cy_px: float
+    area_px: float
+    exclusion: Circle
+
+    def scaled(self, s: float) -> "Cytoplasm":
+        return Cytoplasm((self.cx_px + 0.5) * s - 0.5, (self.cy_px + 0.5) * s - 0.5, self.area_px * s * s,
+                         self.exclusion.scaled(s))
+
+    @property
+    def radius_px(self) -> float:
+        """Equivalent radius sqrt(area / pi)."""
+        return math.sqrt(self.area_px / math.pi)
+
+    def to_dict(self) -> dict:
+        return {"cx_px": self.cx_px, "cy_px": self.cy_px, "area_px": self.area_px,
+                "exclusion": self.exclusion.to_dict()}
+
+
+def radial_profile(img: np.ndarray, zona: Ellipse, depths_px: np.ndarray, n_angles: int = 64) -> np.ndarray:
+    """Median over angles of `img` on the zona's ellipse shrunk by each depth: (len(depths),)."""
+    th = np.linspace(0, 2 * math.pi, n_angles, endpoint=False)
+    t = math.radians(zona.angle_deg)
+    ct, st = math.cos(t), math.sin(t)
+    a = np.maximum(zona.a_px - depths_px, 1.0)[:, None]
+    b = np.maximum(zona.b_px - depths_px, 1.0)[:, None]
+    u, v = a * np.cos(th)[None, :], b * np.sin(th)[None, :]
+    xs = (zona.cx_px + u * ct - v * st).astype(np.float32)
+    ys = (zona.cy_px + u * st + v * ct).astype(np.float32)
+    vals = cv2.remap(img.astype(np.float32), xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+    return np.nanmedian(vals, axis=1)
+
+
+def segment_cytoplasm(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
+    """Segment the cytoplasm inside `zona` (working pixels) from the local-std map; None if nothing plausible.
+
+    The threshold comes from the radial profile of the (lightly smoothed) std map, going
+    in from the zona: its minimum in the perivitelline space and its plateau inside the
+    cytoplasm; the level lies 40 % of the way from the one to the other. The map thresholded there, inside the zona,
+    opened by a disc bigger than a polar body, gives the cytoplasm's component.
+    """
+    h, w = std.shape
+    pad = 4
+    x0 = max(0, int(zona.cx_px - zona.a_px) - pad)
+    y0 = max(0, int(zona.cy_px - zona.a_px) - pad)
+    x1 = min(w, int(zona.cx_px + zona.a_px) + pad + 1)
+    y1 = min(h, int(zona.cy_px + zona.a_px) + pad + 1)
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return None
+    k = max(3, round(BLUR_UM / WORK_UM_PER_PX / 2) | 1)
+    sm = cv2.blur(std[y0:y1, x0:x1], (k, k))
+    local = Ellipse(zona.cx_px - x0, zona.cy_px - y0, zona.a_px, zona.b_px, zona.angle_deg)
+    um = 1.0 / WORK_UM_PER_PX
+    depths = np.arange(0.0, min(40.0 * um, 0.8 * zona.b_px), 1.0)
+    prof = radial_profile(sm, local, depths)
+    band = (depths >= 5.0 * um) & (depths <= 20.0 * um)
+    if band.sum() < 3 or not np.isfinite(prof[band]).all():
+        return None
+    i_min = int(np.flatnonzero(band)[np.argmin(prof[band])])
+    inside = depths >= depths[i_min] + 8.0 * um
+    if inside.sum() < 2:
+        return None
+    p_min, p_cyt = float(prof[i_min]), float(np.nanmedian(prof[inside]))
+    if not p_cyt > 1.25 * p_min:
+        return None  # no granular interior stands out from the perivitelline space
+    level = p_min + 0.4 * (p_cyt - p_min)
+    inner = local.mask((y1 - y0, x1 - x0), grow_px=-ZONA_THICKNESS_UM * um)
+    mask = ((sm > level) & inner).astype(np.uint8)
+    r = max(1, round(OPEN_UM * um))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 1:
+        return None
+    j = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    area = float(stats[j, cv2.CC_STAT_AREA])
+    if area < 0.1 * inner.sum():
+        return None
+    comp = (labels == j).astype(np.uint8)
+    dist = cv2.distanceTransform(np.pad(comp, 1), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    _, rin, _, (mx, my) = cv2.minMaxLoc(dist)
+    excl = Circle(float(mx + x0), float(my + y0), max(0.0, float(rin) - EXCLUSION_MARGIN_UM * um))
+    return Cytoplasm(float(cents[j][0] + x0), float(cents[j][1] + y0), area, excl)

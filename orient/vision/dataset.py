@@ -1,0 +1,199 @@
+"""Training patches for the polar body CNN, cut from camera-emulator frames (rig.emulated.render_frame).
+
+Frames are resampled to the working resolution and normalised by the zona box's mean and
+std (as at inference). The paper's balancing (design/method.md, Vision):
+- positives: every pixel within POS_RADIUS_PX (2 px) of the labelled centre of a polar
+  body that is visible and in focus, each patch in its 8 rotations/reflections;
+- negatives: random centres in the zona's box and anywhere in the frame, farther than
+  NEG_MIN_DIST_PX from the polar body, with low-variance (background) patches dropped;
+  a few hard negatives on a defocused polar body and around the cytoplasm's rim.
+Without balancing (the ablation): the centre pixel alone as positive, no rotations, and
+negatives drawn uniformly over the frame with none dropped.
+
+Seeds: training frames use seeds [seed * 10_000, seed * 10_000 + n), always below
+EVAL_SEED_BASE (1_000_000), where evaluation frames start, so the two never meet.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterator
+
+import numpy as np
+
+from orient.vision.detector import HALF, PATCH_PX, normalise
+from orient.vision.geometry import Ellipse, px_to_work, to_work, work_scale
+
+EVAL_SEED_BASE = 1_000_000
+SEEDS_PER_RUN = 10_000
+POS_RADIUS_PX = 2.0
+NEG_MIN_DIST_PX = 5.0
+NEG_PER_FRAME = 140
+LOW_VARIANCE_FRACTION = 0.2   # negatives with patch std below this x the zona box's std are dropped
+
+
+def training_seeds(seed: int, n_images: int) -> range:
+    """Frame seeds for a training run; refuses ranges that would reach the evaluation seeds."""
+    start = seed * SEEDS_PER_RUN
+    if seed < 0 or n_images > SEEDS_PER_RUN or start + n_images > EVAL_SEED_BASE:
+        raise ValueError(f"training seeds must stay in [0, {EVAL_SEED_BASE}): seed {seed}, {n_images} images")
+    return range(start, start + n_images)
+
+
+def evaluation_seeds(seed: int, n_images: int) -> range:
+    """Frame seeds for an evaluation run, all >= EVAL_SEED_BASE."""
+    start = EVAL_SEED_BASE + seed * SEEDS_PER_RUN
+    return range(start, start + n_images)
+
+
+@dataclass(frozen=True)
+class FrameTruth:
+    """Ground truth of one frame, in working pixels."""
+
+    scale: float
+    zona: Ellipse
+    polar_body: tuple[float, float] | None    # None when not visible
+    in_focus: bool
+    cytoplasm: tuple[float, float, float] | None  # cx, cy, r
+
+    @property
+    def positive(self) -> bool:
+        """The frame shows a polar body the detector must find."""
+        return self.polar_body is not None and self.in_focus
+
+
+def truth_to_work(truth: dict) -> FrameTruth:
+    """Camera-emulator truth (rig pixels) to working pixels."""
+    s = work_scale(float(truth["um_per_px"]))
+    z = truth["zona"]
+    zona = Ellipse(z["cx_px"], z["cy_px"], z["a_px"], z["b_px"], z["angle_deg"]).scaled(s)
+    pb = truth.get("polar_body_px")
+    visible = bool(truth.get("polar_body_visible", pb is not None))
+    pbw = (px_to_work(pb[0], s), px_to_work(pb[1], s)) if (pb is not None and visible) else None
+    c = truth.get("cytoplasm")
+    cw = (px_to_work(c["cx_px"], s), px_to_work(c["cy_px"], s), c["r_px"] * s) if c else None
+    return FrameTruth(s, zona, pbw, bool(truth.get("polar_body_in_focus", False)), cw)
+
+
+def render(seed: int, **overrides) -> tuple[np.ndarray, dict]:
+    """One emulator frame and its truth (imported lazily: rig.emulated is the one wiring module)."""
+    from rig.emulated import render_frame
+
+    return render_frame(seed, **overrides)
+
+
+def zona_box(zona: Ellipse, shape: tuple[int, int], margin: int = 0) -> tuple[int, int, int, int]:
+    """Bounding box (x0, y0, x1, y1) of an ellipse, clipped to the image."""
+    h, w = shape
+    t = math.radians(zona.angle_deg)
+    hx = math.hypot(zona.a_px * math.cos(t), zona.b_px * math.sin(t))
+    hy = math.hypot(zona.a_px * math.sin(t), zona.b_px * math.cos(t))
+    return (max(0, int(zona.cx_px - hx) - 1 - margin), max(0, int(zona.cy_px - hy) - 1 - margin),
+            min(w, int(zona.cx_px + hx) + 2 + margin), min(h, int(zona.cy_px + hy) + 2 + margin))
+
+
+def _cut(padded: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Patches centred at integer (x, y) of the unpadded image from an image padded by HALF."""
+    out = np.empty((len(xs), PATCH_PX, PATCH_PX), padded.dtype)
+    for i, (x, y) in enumerate(zip(xs, ys)):
+        out[i] = padded[y:y + PATCH_PX, x:x + PATCH_PX]
+    return out
+
+
+def _dihedral(p: np.ndarray) -> np.ndarray:
+    """The 8 rotations/reflections of each patch (N,25,25) -> (8N,25,25)."""
+    rots = [np.rot90(p, k, axes=(1, 2)) for k in range(4)]
+    return np.concatenate(rots + [r[:, :, ::-1] for r in rots])
+
+
+def frame_patches(work: np.ndarray, ft: FrameTruth, rng: np.random.Generator,
+                  balanced: bool = True) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """Labelled uint8 patches (N,25,25) of one working-resolution frame, labels (N,), normalisation stats."""
+    h, w = work.shape
+    box = zona_box(ft.zona, work.shape)
+    stats = normalise(work[box[1]:box[3], box[0]:box[2]])
+    padded = np.pad(work, HALF, mode="reflect")
+    pos = np.empty((0, PATCH_PX, PATCH_PX), np.uint8)
+    if ft.positive:
+        px, py = ft.polar_body
+        if balanced:
+            r = int(math.ceil(POS_RADIUS_PX))
+            gx, gy = np.meshgrid(np.arange(round(px) - r, round(px) + r + 1), np.arange(round(py) - r, round(py) + r + 1))
+            keep = (gx - px) ** 2 + (gy - py) ** 2 <= POS_RADIUS_PX ** 2 + 1e-9
+            gx, gy = gx[keep], gy[keep]
+        else:
+            gx, gy = np.array([round(px)]), np.array([round(py)])
+        ok = (gx >= 0) & (gx < w) & (gy >= 0) & (gy < h)
+        pos = _cut(padded, gx[ok], gy[ok])
+        if balanced:
+            pos = _dihedral(pos)
+    n = NEG_PER_FRAME
+    if balanced:
+        nb = int(n * 0.7)
+        xs = np.concatenate([rng.integers(box[0], box[2], nb), rng.integers(0, w, n - nb)])
+        ys = np.concatenate([rng.integers(box[1], box[3], nb), rng.integers(0, h, n - nb)])
+        hard = []
+        if ft.polar_body is not None and not ft.in_focus:    # a defocused polar body is not a detection
+            bx, by = ft.polar_body
+            hard.append((bx + rng.uniform(-3, 3, 24), by + rng.uniform(-3, 3, 24)))
+        if ft.cytoplasm is not None:                        # the cytoplasm's rim looks like a polar body
+            cx, cy, cr = ft.cytoplasm
+            a = rng.uniform(0, 2 * math.pi, 16)
+            rr = cr * rng.uniform(0.6, 1.0, 16)
+            hard.append((cx + rr * np.cos(a), cy + rr * np.sin(a)))
+        for hx, hy in hard:
+            xs = np.concatenate([xs, np.clip(np.round(hx), 0, w - 1).astype(int)])
+            ys = np.concatenate([ys, np.clip(np.round(hy), 0, h - 1).astype(int)])
+    else:
+        xs, ys = rng.integers(0, w, n), rng.integers(0, h, n)
+    if ft.positive:
+        far = (xs - ft.polar_body[0]) ** 2 + (ys - ft.polar_body[1]) ** 2 > NEG_MIN_DIST_PX ** 2
+        xs, ys = xs[far], ys[far]
+    neg = _cut(padded, xs, ys)
+    if balanced:
+        keep = neg.reshape(len(neg), -1).std(axis=1) >= LOW_VARIANCE_FRACTION * stats[1]
+        neg = neg[keep]
+    patches = np.concatenate([pos, neg]).astype(np.uint8)
+    labels = np.concatenate([np.ones(len(pos), np.float32), np.zeros(len(neg), np.float32)])
+    return patches, labels, stats
+
+
+@dataclass
+class PatchSet:
+    """Patches (uint8), labels, and per-patch normalisation (mean, std) and frame index."""
+
+    patches: np.ndarray
+    labels: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    frame: np.ndarray
+
+    def normalised(self, idx: np.ndarray) -> np.ndarray:
+        return (self.patches[idx].astype(np.float32) - self.mean[idx, None, None]) / self.std[idx, None, None]
+
+
+def build_patch_set(seeds: range, balanced: bool = True, seed: int = 0,
+                    renderer: Callable[[int], tuple[np.ndarray, dict]] = render,
+                    progress: Callable[[int, int], None] | None = None) -> PatchSet:
+    """Render every seed's frame and cut its labelled patches."""
+    rng = np.random.default_rng(seed)
+    P, L, M, S, F = [], [], [], [], []
+    for i, s in enumerate(seeds):
+        frame, truth = renderer(s)
+        ft = truth_to_work(truth)
+        work = to_work(frame, ft.scale)
+        p, l, (m, sd) = frame_patches(work, ft, rng, balanced)
+        P.append(p), L.append(l), M.append(np.full(len(p), m, np.float32)), S.append(np.full(len(p), sd, np.float32))
+        F.append(np.full(len(p), i, np.int32))
+        if progress:
+            progress(i + 1, len(seeds))
+    return PatchSet(np.concatenate(P), np.concatenate(L), np.concatenate(M), np.concatenate(S), np.concatenate(F))
+
+
+def iter_frames(seeds: range, renderer: Callable[[int], tuple[np.ndarray, dict]] = render
+                ) -> Iterator[tuple[int, np.ndarray, dict]]:
+    """(seed, frame, truth) for each seed."""
+    for s in seeds:
+        frame, truth = renderer(s)
+        yield s, frame, truth

@@ -1,0 +1,147 @@
+"""Polar body CNN: the paper's shape (conv, max-pool, three fully connected layers), run fully convolutionally.
+
+Patches are PATCH_PX x PATCH_PX = 25x25 working pixels (0.72 um/px): the paper's 50x50
+field of view at the rig's 0.36 um/px, i.e. 18 um. Layers: conv 6x6 (C channels) + ReLU,
+max-pool 2x2, then three fully connected layers. The first is written as a 10x10
+convolution and the other two as 1x1 convolutions, so the same weights classify one
+patch (1x1 output) or a whole region in one pass; the pass yields a map at stride 2
+working px (1.44 um, 4 rig px) whose cell (i, j) is exactly the patch classifier at
+working pixel (2j + 12, 2i + 12). The map is interpolated to every pixel, smoothed by a
+5x5 Gaussian, and its maximum above the threshold (paper: 0.33) is the polar body.
+
+Inputs are normalised by the region's own mean and std (normalise()) in training and at
+inference alike, so brightness and contrast of a real camera do not matter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+PATCH_PX = 25
+HALF = PATCH_PX // 2
+STRIDE = 2
+THRESHOLD = 0.33
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "polar_body_cnn.pt"
+
+
+class PolarBodyNet(nn.Module):
+    """conv(6x6, C) -> ReLU -> maxpool 2 -> FC(H1) -> ReLU -> FC(H2) -> ReLU -> FC(1), FCs as convolutions."""
+
+    def __init__(self, channels: int = 8, hidden1: int = 24, hidden2: int = 16) -> None:
+        super().__init__()
+        self.config = {"channels": channels, "hidden1": hidden1, "hidden2": hidden2}
+        self.conv = nn.Conv2d(1, channels, 6)
+        self.pool = nn.MaxPool2d(2, 2)
+        self.fc1 = nn.Conv2d(channels, hidden1, 10)
+        self.fc2 = nn.Conv2d(hidden1, hidden2, 1)
+        self.fc3 = nn.Conv2d(hidden2, 1, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits: (N,1,25,25) patches -> (N,1,1,1); (N,1,H,W) region -> (N,1,(H-23)//2,(W-23)//2)-ish map."""
+        x = self.pool(torch.relu(self.conv(x)))
+        x = torch.relu(self.fc1(x))
+        x = torch.relu(self.fc2(x))
+        return self.fc3(x)
+
+
+def normalise(region: np.ndarray) -> tuple[float, float]:
+    """Mean and std (floored) that normalise a region's intensities for the CNN."""
+    f = region.astype(np.float32)
+    return float(f.mean()), max(float(f.std()), 4.0)
+
+
+def save_model(model: PolarBodyNet, path: str | Path, meta: dict) -> None:
+    """Save weights (float32 state dict), architecture and training metadata."""
+    torch.save({"config": model.config, "state_dict": model.state_dict(), "meta": meta}, str(path))
+
+
+def load_model(path: str | Path | None = None) -> tuple[PolarBodyNet, dict]:
+    """Load a model saved by save_model (the shipped one by default)."""
+    p = Path(path) if path is not None else DEFAULT_MODEL
+    blob = torch.load(str(p), map_location="cpu", weights_only=True)
+    model = PolarBodyNet(**blob["config"])
+    model.load_state_dict(blob["state_dict"])
+    model.eval()
+    return model, blob.get("meta", {})
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Most probable polar body in working pixels (its smoothed probability p), found if p >= threshold."""
+
+    x_px: float
+    y_px: float
+    p: float
+    found: bool
+
+
+class ProbabilityMapper:
+    """Runs a PolarBodyNet over a region of a working-resolution image in one pass."""
+
+    def __init__(self, model: PolarBodyNet) -> None:
+        self.model = model.eval()
+
+    @torch.inference_mode()
+    def probability_map(self, work: np.ndarray, box: tuple[int, int, int, int],
+                        stats: tuple[float, float] | None = None) -> tuple[np.ndarray, int, int]:
+        """Smoothed P(polar body centre) for every pixel of box=(x0, y0, x1, y1), with the box's origin.
+
+        Pixels whose 25x25 patch would leave the image get probability 0.
+        """
+        h, w = work.shape
+        x0, y0, x1, y1 = max(0, box[0]), max(0, box[1]), min(w, box[2]), min(h, box[3])
+        out = np.zeros((max(0, y1 - y0), max(0, x1 - x0)), np.float32)
+        # input window: patch centres from x0..x1-1 need pixels x0-HALF .. x1-1+HALF
+        ix0, iy0 = max(0, x0 - HALF), max(0, y0 - HALF)
+        ix1, iy1 = min(w, x1 + HALF + STRIDE), min(h, y1 + HALF + STRIDE)
+        if ix1 - ix0 < PATCH_PX or iy1 - iy0 < PATCH_PX or out.size == 0:
+            return out, x0, y0
+        region = work[iy0:iy1, ix0:ix1]
+        mean, std = stats if stats is not None else normalise(region)
+        t = torch.from_numpy((region.astype(np.float32) - mean) / std)[None, None]
+        logits = self.model(t)[0, 0].numpy()
+        prob = 1.0 / (1.0 + np.exp(-logits))
+        gh, gw = prob.shape
+        # grid cell (i, j) is the patch centred at (ix0 + HALF + STRIDE*j, iy0 + HALF + STRIDE*i)
+        xs = np.arange(x0, x1, dtype=np.float32)
+        ys = np.arange(y0, y1, dtype=np.float32)
+        gx = (xs - ix0 - HALF) / STRIDE
+        gy = (ys - iy0 - HALF) / STRIDE
+        mapx, mapy = np.meshgrid(gx, gy)
+        dense = cv2.remap(prob.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=0.0)
+        valid = (mapx >= -0.01) & (mapx <= gw - 0.99) & (mapy >= -0.01) & (mapy <= gh - 0.99)
+        out = np.where(valid, dense, 0.0).astype(np.float32)
+        return cv2.GaussianBlur(out, (5, 5), 0), x0, y0
+
+    @torch.inference_mode()
+    def patch_probability(self, patches: np.ndarray, stats: tuple[float, float]) -> np.ndarray:
+        """Unsmoothed P(polar body) of (N,25,25) uint8/float patches under the given normalisation."""
+        t = torch.from_numpy((patches.astype(np.float32) - stats[0]) / stats[1])[:, None]
+        return torch.sigmoid(self.model(t)).reshape(-1).numpy()
+
+
+def pick_maximum(prob: np.ndarray, x0: int, y0: int, allowed: np.ndarray | None, threshold: float) -> Detection:
+    """Maximum of a probability map where allowed (same shape as prob), as a Detection."""
+    p = prob if allowed is None else np.where(allowed, prob, 0.0)
+    if p.size == 0:
+        return Detection(math.nan, math.nan, 0.0, False)
+    _, pmax, _, (mx, my) = cv2.minMaxLoc(p)
+    # sub-pixel refinement: quadratic peak in x and y
+    fx, fy = float(mx), float(my)
+    if 0 < mx < p.shape[1] - 1:
+        l, c, r = p[my, mx - 1], p[my, mx], p[my, mx + 1]
+        den = l - 2 * c + r
+        fx += 0.5 * (l - r) / den if den < 0 else 0.0
+    if 0 < my < p.shape[0] - 1:
+        u, c, d = p[my - 1, mx], p[my, mx], p[my + 1, mx]
+        den = u - 2 * c + d
+        fy += 0.5 * (u - d) / den if den < 0 else 0.0
+    return Detection(fx + x0, fy + y0, float(pmax), bool(pmax >= threshold))

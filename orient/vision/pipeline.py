@@ -1,0 +1,256 @@
+"""The per-frame vision estimator the orchestrator calls: zona, cytoplasm, polar body, orientation.
+
+    pipe = VisionPipeline()                      # shipped CNN, threshold 0.33
+    est = pipe.estimate(frame_u8, um_per_px)     # tracks the polar body between calls
+    est.zona, est.polar_body, est.orientation_rad, est.orientation_deg
+
+Every stage runs at the working resolution (geometry.WORK_UM_PER_PX); the Estimate is in
+the caller's pixels plus micrometres via um_per_px. The CNN runs only inside the zona's
+bounding box, and its maximum is taken inside the zona and outside the cytoplasm's
+exclusion circle. Between frames the polar body is tracked by Lucas-Kanade and the track
+checked by the CNN on a small window; a lost track falls back to detection.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from orient.vision import cytoplasm as cyto
+from orient.vision import detector as det
+from orient.vision import zona as zn
+from orient.vision.geometry import WORK_UM_PER_PX, Circle, Ellipse, to_work, work_scale
+from orient.vision.orientation import deg_to_oclock, orientation_rad
+from orient.vision.tracking import track_point
+
+TRACK_CHECK_PX = 4
+
+
+@dataclass(frozen=True)
+class PolarBody:
+    """Polar body in the caller's pixels, with the CNN's smoothed probability; tracked or detected."""
+
+    x_px: float
+    y_px: float
+    p: float
+    tracked: bool = False
+
+    def to_dict(self) -> dict:
+        return {"x_px": self.x_px, "y_px": self.y_px, "p": self.p, "tracked": self.tracked}
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What vision saw in one frame, in the caller's pixels (and micrometres through um_per_px)."""
+
+    um_per_px: float
+    zona: Ellipse | None
+    zona_in_view: bool
+    cytoplasm: cyto.Cytoplasm | None
+    polar_body: PolarBody | None
+    best_p: float                      # highest smoothed probability in the search region
+    orientation_rad: float | None      # counter-clockwise from 3 o'clock (orientation.py)
+    timings_ms: dict = field(default_factory=dict)
+    candidate: PolarBody | None = None  # the map's maximum even below threshold (for ROC curves)
+
+    @property
+    def orientation_deg(self) -> float | None:
+        return None if self.orientation_rad is None else math.degrees(self.orientation_rad)
+
+    @property
+    def orientation_oclock(self) -> float | None:
+        d = self.orientation_deg
+        return None if d is None else deg_to_oclock(d)
+
+    @property
+    def polar_body_um(self) -> tuple[float, float] | None:
+        pb = self.polar_body
+        return None if pb is None else (pb.x_px * self.um_per_px, pb.y_px * self.um_per_px)
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (the `orient analyze --json` object, without `file` and `error`)."""
+        cy = None
+        if self.cytoplasm is not None:
+            c = self.cytoplasm
+            cy = {"cx_px": c.cx_px, "cy_px": c.cy_px, "area_px": c.area_px,
+                  "exclusion_cx_px": c.exclusion.cx_px, "exclusion_cy_px": c.exclusion.cy_px,
+                  "exclusion_r_px": c.exclusion.r_px}
+        zona = None
+        if self.zona is not None:
+            zona = self.zona.to_dict() | {"in_view": self.zona_in_view,
+                                          "a_um": self.zona.a_px * self.um_per_px,
+                                          "b_um": self.zona.b_px * self.um_per_px,
+                                          "ellipticity": self.zona.ellipticity}
+        return {
+            "um_per_px": self.um_per_px,
+            "zona": zona,
+            "cytoplasm": cy,
+            "polar_body": None if self.polar_body is None else self.polar_body.to_dict(),
+            "best_p": self.best_p,
+            "orientation_deg": self.orientation_deg,
+            "orientation_oclock": self.orientation_oclock,
+        }
+
+
+class VisionPipeline:
+    """Zona -> cytoplasm -> polar body (CNN, or LK track checked by the CNN) -> orientation, per frame."""
+
+    def __init__(self, model: det.PolarBodyNet | str | Path | None = None, threshold: float = det.THRESHOLD,
+                 exclude_cytoplasm: bool = True, track: bool = True, threads: int | None = 1) -> None:
+        if threads:
+            torch.set_num_threads(threads)
+        if model is None or isinstance(model, (str, Path)):
+            model, _ = det.load_model(model)
+        self.mapper = det.ProbabilityMapper(model)
+        self.threshold = threshold
+        self.exclude_cytoplasm = exclude_cytoplasm
+        self.track = track
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous frame (the next estimate detects from scratch)."""
+        self._prev_work: np.ndarray | None = None
+        self._prev_pb: tuple[float, float] | None = None
+        self._prev_scale: float | None = None
+
+    # --- stages in working pixels -------------------------------------------------
+
+    def _zonae(self, work: np.ndarray) -> tuple[list[zn.ZonaFit], np.ndarray]:
+        std = zn.local_std(work, max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1))
+        return zn.find_zonae(work, std), std
+
+    def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
+        """Probability map over the zona's box, maximum inside the zona and outside the exclusion circle."""
+        box = _box(zona, work.shape)
+        stats = det.normalise(work[box[1]:box[3], box[0]:box[2]])
+        prob, x0, y0 = self.mapper.probability_map(work, box, stats)
+        allowed = _allowed(prob.shape, x0, y0, zona, cp.exclusion if (cp is not None and self.exclude_cytoplasm)
+                           else None)
+        return det.pick_maximum(prob, x0, y0, allowed, self.threshold), stats
+
+    def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray) -> tuple:
+        """Cytoplasm and polar body detection for one zona (working pixels)."""
+        t0 = time.perf_counter()
+        cp = cyto.segment_cytoplasm(std, zona_fit.ellipse)
+        t1 = time.perf_counter()
+        d, _ = self._search(work, zona_fit.ellipse, cp)
+        t2 = time.perf_counter()
+        return cp, d, {"cytoplasm": (t1 - t0) * 1e3, "detection": (t2 - t1) * 1e3}
+
+    # --- public -------------------------------------------------------------------
+
+    def estimate(self, frame: np.ndarray, um_per_px: float) -> Estimate:
+        """Vision on one frame (2-D uint8), tracking the polar body from the previous call when possible."""
+        t_start = time.perf_counter()
+        scale = work_scale(um_per_px)
+        work = to_work(_as_u8(frame), scale)
+        t0 = time.perf_counter()
+        fits, std = self._zonae(work)
+        t1 = time.perf_counter()
+        timings = {"resample": (t0 - t_start) * 1e3, "zona": (t1 - t0) * 1e3}
+        if not fits:
+            self._remember(work, scale, None)
+            timings["total"] = (time.perf_counter() - t_start) * 1e3
+            return Estimate(um_per_px, None, False, None, None, 0.0, None, timings)
+        zf = fits[0]
+        cp = cyto.segment_cytoplasm(std, zf.ellipse)
+        t2 = time.perf_counter()
+        timings["cytoplasm"] = (t2 - t1) * 1e3
+        pb_work, p, tracked = None, 0.0, False
+        if self.track and self._prev_pb is not None and self._prev_work is not None \
+                and self._prev_work.shape == work.shape and self._prev_scale == scale:
+            tr = track_point(self._prev_work, work, *self._prev_pb)
+            if tr.ok and zf.ellipse.radial(np.array([[tr.x_px, tr.y_px]]))[0] < 1.0:
+                d = self._check(work, zf.ellipse, cp, tr.x_px, tr.y_px)
+                if d.found:
+                    pb_work, p, tracked = (tr.x_px, tr.y_px), d.p, True
+            timings["tracking"] = (time.perf_counter() - t2) * 1e3
+        t3 = time.perf_counter()
+        best_p, cand = p, pb_work
+        if pb_work is None:
+            d, _ = self._search(work, zf.ellipse, cp)
+            best_p = d.p
+            cand = (d.x_px, d.y_px) if math.isfinite(d.x_px) else None
+            if d.found:
+                pb_work, p = (d.x_px, d.y_px), d.p
+            timings["detection"] = (time.perf_counter() - t3) * 1e3
+        self._remember(work, scale, pb_work)
+        est = self._to_estimate(um_per_px, scale, zf, cp, pb_work, p, tracked, best_p, cand)
+        timings["total"] = (time.perf_counter() - t_start) * 1e3
+        return Estimate(**{**est.__dict__, "timings_ms": timings})
+
+    def analyze_all(self, image: np.ndarray, um_per_px: float) -> list[Estimate]:
+        """Vision on every zona found in a still image (no tracking), best-supported, wholly-in-view first."""
+        scale = work_scale(um_per_px)
+        work = to_work(_as_u8(image), scale)
+        fits, std = self._zonae(work)
+        out = []
+        for zf in fits:
+            cp, d, _ = self.analyze_work(work, zf, std)
+            pb = (d.x_px, d.y_px) if d.found else None
+            cand = (d.x_px, d.y_px) if math.isfinite(d.x_px) else None
+            out.append(self._to_estimate(um_per_px, scale, zf, cp, pb, d.p if d.found else 0.0, False, d.p, cand))
+        return out
+
+    # --- helpers ------------------------------------------------------------------
+
+    def _check(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None, x: float, y: float) -> det.Detection:
+        """CNN probability on a small window around a tracked point (in the frame's zona normalisation)."""
+        zbox = _box(zona, work.shape)
+        stats = det.normalise(work[zbox[1]:zbox[3], zbox[0]:zbox[2]])
+        r = TRACK_CHECK_PX
+        box = (int(x) - r, int(y) - r, int(x) + r + 2, int(y) + r + 2)
+        prob, x0, y0 = self.mapper.probability_map(work, box, stats)
+        excl = cp.exclusion if (cp is not None and self.exclude_cytoplasm) else None
+        return det.pick_maximum(prob, x0, y0, _allowed(prob.shape, x0, y0, zona, excl), self.threshold)
+
+    def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None) -> None:
+        self._prev_work, self._prev_scale, self._prev_pb = work, scale, pb
+
+    @staticmethod
+    def _to_estimate(um_per_px: float, scale: float, zf: zn.ZonaFit, cp: cyto.Cytoplasm | None,
+                     pb_work: tuple[float, float] | None, p: float, tracked: bool, best_p: float,
+                     cand_work: tuple[float, float] | None = None) -> Estimate:
+        inv = 1.0 / scale
+        zona = zf.ellipse.scaled(inv)
+        cyt = cp.scaled(inv) if cp is not None else None
+        pb = None
+        angle = None
+        if pb_work is not None:
+            x, y = (pb_work[0] + 0.5) * inv - 0.5, (pb_work[1] + 0.5) * inv - 0.5
+            pb = PolarBody(x, y, p, tracked)
+            angle = orientation_rad(x, y, zona.cx_px, zona.cy_px)
+        cand = None
+        if cand_work is not None:
+            cand = PolarBody((cand_work[0] + 0.5) * inv - 0.5, (cand_work[1] + 0.5) * inv - 0.5, best_p, tracked)
+        return Estimate(um_per_px, zona, zf.in_view, cyt, pb, best_p, angle, candidate=cand)
+
+
+def _as_u8(frame: np.ndarray) -> np.ndarray:
+    from orient.vision.imageio import to_gray_u8
+
+    return frame if (frame.dtype == np.uint8 and frame.ndim == 2) else to_gray_u8(frame)
+
+
+def _box(zona: Ellipse, shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    h, w = shape
+    t = math.radians(zona.angle_deg)
+    hx = math.hypot(zona.a_px * math.cos(t), zona.b_px * math.sin(t))
+    hy = math.hypot(zona.a_px * math.sin(t), zona.b_px * math.cos(t))
+    return (max(0, int(zona.cx_px - hx) - 1), max(0, int(zona.cy_px - hy) - 1),
+            min(w, int(zona.cx_px + hx) + 2), min(h, int(zona.cy_px + hy) + 2))
+
+
+def _allowed(shape: tuple[int, int], x0: int, y0: int, zona: Ellipse, exclusion: Circle | None) -> np.ndarray:
+    """Where a polar body centre may be: inside the zona, outside the cytoplasm exclusion circle."""
+    ys, xs = np.mgrid[y0:y0 + shape[0], x0:x0 + shape[1]]
+    pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float64)
+    ok = zona.radial(pts).reshape(shape) < 1.0
+    if exclusion is not None:
+        ok &= (xs - exclusion.cx_px) ** 2 + (ys - exclusion.cy_px) ** 2 > exclusion.r_px ** 2
+    return ok
