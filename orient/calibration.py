@@ -1,0 +1,57 @@
+"""Image (px, x right, y down) ↔ bench frame (µm, origin at the holding pipette tip, y up).
+
+The camera and both pipettes are fixed to the microscope, so one similarity maps the
+image onto the bench's working plane:
+
+    x_um = (x_px − x0_px) · s,      y_um = −(y_px − y0_px) · s
+
+with s = `um_per_px` (rig config `[camera]`) and (x0, y0) the pixel where the holding
+pipette's tip is imaged. On the emulated bench that pixel is drawn per scenario (it is
+hidden rendering truth), so the orchestrator finds it the way a user would on the bench:
+the held oocyte sits in the holding pipette's mouth at 9 o'clock, so the tip is imaged at
+the zona's leftmost extent, level with its centre (`from_held_zona`). A rig that knows
+its calibration can give it in full with `ImageCalibration(um_per_px, x0_px, y0_px)`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from orient.model.geometry import Ellipse
+
+#: where the emulated bench images the holding pipette tip by default (a fallback only)
+DEFAULT_HOLDING_TIP_PX = (420.0, 483.0)
+
+
+@dataclass(frozen=True)
+class ImageCalibration:
+    um_per_px: float
+    x0_px: float = DEFAULT_HOLDING_TIP_PX[0]
+    y0_px: float = DEFAULT_HOLDING_TIP_PX[1]
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.um_per_px) and self.um_per_px > 0):
+            raise ValueError(f"um_per_px must be > 0, got {self.um_per_px!r}")
+
+    def to_bench(self, x_px: float, y_px: float) -> tuple[float, float]:
+        return ((x_px - self.x0_px) * self.um_per_px, -(y_px - self.y0_px) * self.um_per_px)
+
+    def to_image(self, x_um: float, y_um: float) -> tuple[float, float]:
+        return (self.x0_px + x_um / self.um_per_px, self.y0_px - y_um / self.um_per_px)
+
+    def ellipse_to_bench(self, zona) -> Ellipse:
+        """A vision ellipse (px; angle in degrees from image +x towards image +y) in the bench frame."""
+        cx, cy = self.to_bench(zona.cx_px, zona.cy_px)
+        a = max(zona.a_px, zona.b_px) * self.um_per_px
+        b = min(zona.a_px, zona.b_px) * self.um_per_px
+        theta = -math.radians(zona.angle_deg) if zona.a_px >= zona.b_px else -math.radians(zona.angle_deg + 90.0)
+        theta = math.remainder(theta, math.pi)
+        return Ellipse(cx, cy, a, b, theta)
+
+    @classmethod
+    def from_held_zona(cls, zona, um_per_px: float) -> "ImageCalibration":
+        """Holding tip at the held zona's leftmost extent, level with its centre."""
+        t = math.radians(zona.angle_deg)
+        half_width = math.hypot(zona.a_px * math.cos(t), zona.b_px * math.sin(t))
+        return cls(um_per_px, zona.cx_px - half_width, zona.cy_px)

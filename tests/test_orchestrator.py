@@ -1,0 +1,136 @@
+"""Orchestrator (issue 6): sequencing of the state machine, and fault from every state on the emulated rig."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import pytest
+
+from orient.control import make_controller
+from orient.orchestrator import RunContext, run, summarise
+from orient.orchestrator import steps as st
+from orient.orchestrator.machine import STEPS, OrientationMachine
+from rig.emulated import open_emulated_rig
+
+SEED = 6  # polar body in focus at the start
+
+
+class TruthVision:
+    """Test double standing in for vision: reads the emulator frame's truth (tests only, never the run)."""
+
+    def __init__(self, bench) -> None:
+        self.last = None
+        grab = bench.rig.camera.grab
+
+        def tapped():
+            frame = grab()
+            self.last = frame.truth
+            return frame
+
+        bench.rig.camera.grab = tapped
+
+    def estimate(self, image, um_per_px):
+        t = self.last
+        z = t["zona"]
+        zona = None if z is None else SimpleNamespace(**{k: z[k] for k in ("cx_px", "cy_px", "a_px", "b_px", "angle_deg")})
+        pb = t["polar_body_px"] if t.get("polar_body_in_focus") else None
+        return SimpleNamespace(zona=zona, polar_body=None if pb is None else SimpleNamespace(x_px=pb[0], y_px=pb[1]))
+
+
+def scripted(events: dict[str, list[str]]):
+    queues = {k: list(v) for k, v in events.items()}
+    return {state: (lambda ctx, s=state: queues[s].pop(0)) for state in queues}
+
+
+def fake_ctx() -> RunContext:
+    rig = SimpleNamespace(injection=SimpleNamespace(stop=lambda: None, withdraw=lambda d: None),
+                          pump=SimpleNamespace(stop=lambda: None))
+    ctx = RunContext(rig, estimator=None, controller=None, target_rad=0.0)
+    ctx.tip_um = (100.0, 0.0, 0.0)
+    return ctx
+
+
+def test_machine_sequences_states_by_the_events_the_steps_return(monkeypatch) -> None:
+    monkeypatch.setattr(st, "step_done", lambda ctx: setattr(ctx, "reached", True))
+    monkeypatch.setattr(st, "command_tip", lambda ctx, p, d=None: None)
+    steps = scripted({"idle": ["start"], "aspirate": ["held"], "detect": ["search", "found"],
+                      "out_of_plane_search": ["search_again", "found"],
+                      "in_plane_cycle": ["cycle_used_up", "lost", "cycle_used_up", "reached"],
+                      "reset_cycle": ["next_cycle", "next_cycle"]})
+    ctx = run(fake_ctx(), steps=steps)
+    assert ctx.states == ["idle", "aspirate", "detect", "out_of_plane_search", "out_of_plane_search",
+                          "in_plane_cycle", "reset_cycle", "in_plane_cycle", "detect", "in_plane_cycle",
+                          "reset_cycle", "in_plane_cycle", "done"]
+    assert ctx.reached and ctx.fault is None
+
+
+def test_an_event_the_state_does_not_take_ends_in_fault_not_a_hang() -> None:
+    ctx = run(fake_ctx(), steps=scripted({"idle": ["start"], "aspirate": ["reached"]}))
+    assert ctx.states[-1] == "fault" and ctx.fault.startswith("aspirate:")
+
+
+def test_a_looping_run_is_stopped_by_the_transition_budget() -> None:
+    steps = scripted({"idle": ["start"], "aspirate": ["held"], "detect": ["found"] * 50,
+                      "in_plane_cycle": ["lost"] * 50})
+    ctx = run(fake_ctx(), steps=steps, max_transitions=20)
+    assert ctx.states[-1] == "fault" and "budget" in ctx.fault
+
+
+NON_FINAL = [s.id for s in OrientationMachine().states if not s.final]
+
+
+@pytest.mark.parametrize("failing", NON_FINAL)
+def test_fault_from_every_state_retracts_holds_and_says_why(failing: str) -> None:
+    # idle and aspirate do their real work; later states are scripted (no motion) up to the failing one
+    script = {"detect": ["search"], "out_of_plane_search": ["found"], "in_plane_cycle": ["cycle_used_up"]}
+    order = ["idle", "aspirate", "detect", "out_of_plane_search", "in_plane_cycle", "reset_cycle"]
+    with open_emulated_rig(SEED) as bench:
+        steps = {s: STEPS[s] for s in ("idle", "aspirate")} | scripted(script)
+
+        def boom(ctx):
+            raise RuntimeError(f"injected failure in {failing}")
+
+        steps[failing] = boom
+        for later in order[order.index(failing) + 1:]:
+            steps.pop(later, None)
+        ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), math.radians(90))
+        run(ctx, steps=steps)
+        truth = bench.truth()
+    assert ctx.states[-1] == "fault"
+    assert ctx.states[-2] == failing
+    assert ctx.fault == f"{failing}: RuntimeError: injected failure in {failing}"
+    assert any(c.startswith("hold suction") for c in ctx.fault_cleanup)
+    if failing != "idle":  # before initialise the devices are not enabled: cleanup is tried, and fails, but ends
+        assert "hold suction (pump stop): ok" in ctx.fault_cleanup
+        assert "retract injection: ok" in ctx.fault_cleanup
+    assert truth["indentation_um"] == 0.0
+
+
+def test_a_device_fault_on_the_injection_manipulator_ends_in_fault_with_the_device_named() -> None:
+    with open_emulated_rig(SEED, faults={"injection": {"error_replies": 5}}) as bench:
+        ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), math.radians(90))
+        run(ctx)
+    assert ctx.states[-1] == "fault"
+    assert "injection" in ctx.fault
+    assert len(ctx.fault_cleanup) >= 3
+
+
+def test_a_refused_command_ends_in_fault_with_the_refusal_and_the_tip_out_of_contact() -> None:
+    with open_emulated_rig(SEED) as bench:
+        bench.rig.limits.indentation_ceiling_um = 0.5   # below what contact mechanics asks for
+        ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), math.radians(90),
+                         truth_probe=bench.truth)
+        run(ctx)
+        truth = bench.truth()
+        summary = summarise(ctx, seed=SEED, controller="lqr", sim_time_s=bench.clock.now(), wall_time_s=0.0,
+                            final_truth=truth)
+    assert ctx.states[-1] == "fault"
+    assert "SafetyLimitError" in ctx.fault and "ceiling" in ctx.fault
+    assert bench.rig.limits.refusals
+    assert truth["indentation_um"] == 0.0
+    assert summary["reached"] is False and summary["fault"] == ctx.fault
+    for key in ("final_error_deg", "max_deformation_um", "total_deformation_um", "cycles", "sim_time_s",
+                "wall_time_s", "seed", "controller", "tip_path"):
+        assert key in summary
+    assert set(summary["truth"]) >= {"final_error_deg", "max_deformation_um", "total_deformation_um"}
