@@ -21,10 +21,10 @@ BASE = {
     "oocyte": {"radius_um": 60.0, "ellipticity": 0.0, "major_axis_deg": 0.0, "tilt_deg": 0.0},
     "mechanics": {
         "young_modulus_kpa": 13.0,
-        "mu_injection_static": 0.35,
-        "mu_injection_kinetic": 0.25,
-        "mu_holding_static": 0.2,
-        "mu_holding_kinetic": 0.16,
+        "mu_injection_static": 0.22,
+        "mu_injection_kinetic": 0.19,
+        "mu_holding_static": 0.15,
+        "mu_holding_kinetic": 0.13,
         "contact_stiffening": 0.15,
         "contact_exponent": 2.0,
         "rotational_damping_nn_um_s": 100.0,
@@ -84,23 +84,37 @@ def sweep(world: World, inputs: Inputs, clock: SimClock, path, steps: int, speed
     return out
 
 
-def in_plane_run(depth_um: float, start_deg: float = 20.0, degrees: int = 40, raw: dict | None = None) -> list[dict]:
+def approach(world: World, inputs: Inputs, clock: SimClock, tip: tuple[float, float, float]) -> None:
+    """Bring the tip in along the surface normal (as a controller does) and let it settle."""
+    sp = world.oocyte.surface_under(np.array(tip))
+    inputs.tip = tuple(float(v) for v in sp.point_um + sp.normal * 15.0)
+    clock.sleep(0.1)
+    world.advance_to(clock.now())
+    inputs.tip = tip
+    clock.sleep(0.2)
+    world.advance_to(clock.now())
+
+
+def in_plane_run(depth_um: float, start_deg: float = 30.0, degrees: int = 30, raw: dict | None = None) -> list[dict]:
+    """A cycle as the paper plans it: contact above 3 o'clock, pushed towards 12 o'clock
+    (counter-clockwise on screen), 1° per step along the undeformed start contour."""
     world, inputs, clock = make_world(raw)
     centre = world.oocyte.centre_um.copy()
     r = world.oocyte.extent_along_um(np.array([1.0, 0.0, 0.0]))
 
     def path(k: int):
-        a = math.radians(start_deg - k)  # clockwise on screen, as a controller would push
+        a = math.radians(start_deg + k)
         return tuple(float(v) for v in centre + np.array([math.cos(a), math.sin(a), 0.0]) * (r - depth_um))
 
+    approach(world, inputs, clock, path(0))
     return sweep(world, inputs, clock, path, degrees)
 
 
 def test_enough_indentation_oocyte_follows_the_pipette() -> None:
-    truths = in_plane_run(depth_um=3.5)
-    turned = truths[0]["orientation_deg"] - truths[-1]["orientation_deg"]
-    assert turned == pytest.approx(40.0, abs=3.0)  # the polar body turned with the tip
-    assert all(t["contact"] == "stick" for t in truths[3:])
+    truths = in_plane_run(depth_um=2.5)
+    turned = truths[-1]["orientation_deg"] - truths[0]["orientation_deg"]
+    assert turned == pytest.approx(30.0, abs=2.0)  # the polar body turned with the tip
+    assert all(t["contact"] == "stick" for t in truths)
     # the oocyte turns about its centre at the holding pipette: the centre stays
     c0, c1 = np.array(truths[0]["oocyte_centre_um"]), np.array(truths[-1]["oocyte_centre_um"])
     assert np.linalg.norm(c1 - c0) < 0.5
@@ -109,29 +123,29 @@ def test_enough_indentation_oocyte_follows_the_pipette() -> None:
 
 def test_surface_point_under_the_tip_moves_with_the_tip() -> None:
     world, inputs, clock = make_world()
-    inputs.tip = tip_on_contour(world, 20.0, 0.0, 3.5)
-    clock.sleep(0.1)
-    world.advance_to(clock.now())
+    c = world.oocyte.centre_um.copy()
+    r = world.oocyte.extent_along_um(np.array([1.0, 0.0, 0.0]))
+
+    def path(k: int):
+        a = math.radians(30.0 + k)
+        return tuple(float(v) for v in c + np.array([math.cos(a), math.sin(a), 0.0]) * (r - 2.5))
+
+    approach(world, inputs, clock, path(0))
     p0 = np.array(world.truth()["contact_point_um"])
     body = world.oocyte.rot.T @ (p0 - world.oocyte.centre_um)  # material point under the tip
-    for k in range(1, 21):
-        a = math.radians(20.0 - k)
-        c = world.oocyte.centre_um
-        r = world.oocyte.extent_along_um(np.array([1.0, 0.0, 0.0]))
-        inputs.tip = tuple(float(v) for v in c + np.array([math.cos(a), math.sin(a), 0.0]) * (r - 3.5))
-        clock.sleep(1 / 30)
-        world.advance_to(clock.now())
+    sweep(world, inputs, clock, path, 20)
     material_now = world.oocyte.centre_um + world.oocyte.rot @ body
     contact_now = np.array(world.truth()["contact_point_um"])
-    # the same material point is still under the tip (within the stick spring's travel)
+    assert np.linalg.norm(material_now - p0) > 15.0  # it travelled ~20° of the contour
+    # and the same material point is still under the tip (within the stick spring's travel)
     assert np.linalg.norm(material_now - contact_now) < 1.5
 
 
 def test_too_little_indentation_slips_and_stays() -> None:
-    truths = in_plane_run(depth_um=1.0)
-    turned = truths[0]["orientation_deg"] - truths[-1]["orientation_deg"]
+    truths = in_plane_run(depth_um=0.5, degrees=10)
+    turned = truths[-1]["orientation_deg"] - truths[0]["orientation_deg"]
     assert abs(turned) < 0.5
-    assert any(t["contact"] == "slip" for t in truths)
+    assert truths[-1]["contact"] == "slip"
 
 
 def test_threshold_lies_between_literature_indentations() -> None:
@@ -143,39 +157,41 @@ def test_threshold_lies_between_literature_indentations() -> None:
 
 
 def test_rotation_stops_at_the_tangent_point_of_a_cycle() -> None:
-    # push counter-clockwise from 20°: the contact climbs towards 12 o'clock where the
+    # push counter-clockwise from 28°: the contact climbs towards 12 o'clock where the
     # pipette (axis along −x) becomes tangent; past ~90° − λ it can push no more.
     world, inputs, clock = make_world()
     centre = world.oocyte.centre_um.copy()
     r = world.oocyte.extent_along_um(np.array([1.0, 0.0, 0.0]))
 
     def path(k: int):
-        a = math.radians(20.0 + k)
-        return tuple(float(v) for v in centre + np.array([math.cos(a), math.sin(a), 0.0]) * (r - 3.5))
+        a = math.radians(28.0 + k)
+        return tuple(float(v) for v in centre + np.array([math.cos(a), math.sin(a), 0.0]) * (r - 2.5))
 
+    approach(world, inputs, clock, path(0))
     truths = sweep(world, inputs, clock, path, 100)
     turned = [t["orientation_deg"] - truths[0]["orientation_deg"] for t in truths]
-    assert turned[40] == pytest.approx(40.0, abs=3.0)  # following while far from tangent
-    limit = 90.0 - 20.0  # 90° − (θ + γ)
+    assert turned[30] == pytest.approx(30.0, abs=2.0)  # following while far from tangent
+    limit = 90.0 - 28.0  # 90° − (θ + γ)
     assert limit - 25.0 < turned[-1] < limit  # stopped before the tangent point
     assert turned[-1] - turned[-20] < 0.5  # and stays stopped while the tip goes on
     assert truths[-1]["contact"] == "slip"
 
 
 def test_out_of_plane_push_brings_polar_body_into_focus() -> None:
-    raw = {**BASE, "polar_body": {"azimuth_deg": 20.0, "elevation_deg": 40.0}}
+    raw = {**BASE, "polar_body": {"azimuth_deg": 20.0, "elevation_deg": -40.0}}
     world, inputs, clock = make_world(raw)
     assert not world.truth()["polar_body_in_focus"]
     centre = world.oocyte.centre_um.copy()
     r = world.oocyte.extent_along_um(np.array([1.0, 0.0, 0.0]))
 
-    def path(k: int):  # above the equator on the 3 o'clock side, pushed downwards
-        e = math.radians(30.0 - k)
-        return tuple(float(v) for v in centre + np.array([math.cos(e), 0.0, math.sin(e)]) * (r - 3.5))
+    def path(k: int):  # above the equator on the 3 o'clock side, pushed upwards (X–Z plane)
+        e = math.radians(25.0 + k)
+        return tuple(float(v) for v in centre + np.array([math.cos(e), 0.0, math.sin(e)]) * (r - 2.5))
 
+    approach(world, inputs, clock, path(0))
     truths = sweep(world, inputs, clock, path, 40)
     elev = [t["elevation_deg"] for t in truths]
-    assert elev[-1] < elev[0] - 30.0  # rotated out of plane (about an in-plane axis)
+    assert elev[-1] > elev[0] + 30.0  # rotated out of plane (about an in-plane axis)
     assert any(t["polar_body_in_focus"] for t in truths)
     assert abs(truths[-1]["orientation_deg"] - truths[0]["orientation_deg"]) < 10.0
 
@@ -212,12 +228,39 @@ def test_excessive_suction_sucks_in_and_counts_as_damage() -> None:
     assert t["aspirated_um"] > 4.0 and t["deformation_um"] >= t["aspirated_um"]
 
 
-def test_soft_slippery_oocyte_slips_where_the_default_follows() -> None:
-    soft = {**BASE, "mechanics": {**BASE["mechanics"], "young_modulus_kpa": 6.0, "mu_injection_static": 0.2, "mu_injection_kinetic": 0.14}}
-    stiff = in_plane_run(depth_um=3.5)
-    slip = in_plane_run(depth_um=3.5, raw=soft)
-    assert stiff[0]["orientation_deg"] - stiff[-1]["orientation_deg"] > 35.0
-    assert abs(slip[0]["orientation_deg"] - slip[-1]["orientation_deg"]) < 1.0
+def literature_indentation_um(alpha_deg: float) -> float:
+    """What a controller's model gives (method.md eqs. 5-6, orient's literature values:
+    E 15 kPa, μI 0.2, μH 0.15, λ 10°, 40 Pa on a 10 µm pipette), written out here."""
+    fh = 40.0 * math.pi * 10.0**2 * 1e-3
+    a, b = math.radians(alpha_deg), math.atan(0.2)
+    fi = 0.15 * fh / (math.sin(a - b) - 0.15 * math.cos(a - b))
+    k = (2 / math.pi) * math.tan(math.radians(10.0)) * 15.0 / 0.75
+    return math.sqrt(fi / math.sqrt(1 + 0.2**2) / k)
+
+
+def scenario_run(name: str, depth_um: float) -> float:
+    raw = load_scenario_file(name)
+    raw["oocyte"] = {**raw["oocyte"], "major_axis_deg": 0.0}
+    raw["holding"] = {**raw.get("holding", {}), "suction_pa": 40.0}
+    world, inputs, clock = make_world(raw, suction_pa=40.0)
+    c = world.oocyte.centre_um.copy()
+
+    def path(k: int):
+        a = math.radians(40.0 + k)
+        sp = world.oocyte.surface_under(c + 200.0 * np.array([math.cos(a), math.sin(a), 0.0]))
+        return tuple(float(v) for v in sp.point_um - sp.normal * depth_um)
+
+    approach(world, inputs, clock, path(0))
+    truths = sweep(world, inputs, clock, path, 20)
+    return truths[-1]["orientation_deg"] - truths[0]["orientation_deg"]
+
+
+def test_literature_indentation_slips_on_soft_slippery_and_turns_the_default() -> None:
+    d = literature_indentation_um(40.0)
+    assert 1.2 < d < 2.0
+    assert scenario_run("default", d) > 15.0  # literature ≈ truth: the model's indentation turns it
+    assert abs(scenario_run("soft_slippery", d)) < 0.5  # Fig. 8(b), no update: slips, stays
+    assert scenario_run("soft_slippery", d + 1.5) > 15.0  # an updated (deeper) indentation turns it
 
 
 def test_same_scenario_and_seed_same_world() -> None:
@@ -247,8 +290,8 @@ def test_packaged_scenarios_load_and_bad_keys_are_refused() -> None:
 
 
 def test_rotation_lags_a_moving_tip_and_keeps_a_small_offset() -> None:
-    truths = in_plane_run(depth_um=3.5, degrees=20)
-    turned = [truths[0]["orientation_deg"] - t["orientation_deg"] for t in truths]
+    truths = in_plane_run(depth_um=2.5, degrees=20)
+    turned = [t["orientation_deg"] - truths[0]["orientation_deg"] for t in truths]
     lag = [k - turned[k] for k in range(5, 20)]
     assert all(0.1 < x < 1.5 for x in lag)  # viscous/elastic lag behind the 1°/step tip
 
@@ -280,4 +323,4 @@ def test_faults_suction_drop_release_and_focus_drift() -> None:
 def test_world_accepts_a_packaged_scenario_name() -> None:
     world = World("soft_slippery", 2, SimClock(), Inputs())
     assert world.scenario.name == "soft_slippery"
-    assert world.scenario.mechanics.young_modulus_kpa == 7.0
+    assert world.scenario.mechanics.young_modulus_kpa == 6.0

@@ -64,11 +64,11 @@ class MechanicsParams:
     poisson_ratio: float = 0.5
     contact_stiffening: float = 0.15  # nonlinear term of the true contact law (not Hertz)
     contact_exponent: float = 2.0  # exponent of the true contact law (Sneddon cone: 2)
-    mu_injection_static: float = 0.35
+    mu_injection_static: float = 0.28
     mu_injection_kinetic: float = 0.25
-    mu_holding_static: float = 0.22
-    mu_holding_kinetic: float = 0.17
-    rotational_damping_nn_um_s: float = 2500.0  # viscous lag of the rotation
+    mu_holding_static: float = 0.16
+    mu_holding_kinetic: float = 0.14
+    rotational_damping_nn_um_s: float = 100.0  # viscous lag of the rotation (torque per rad/s)
     tangential_compliance_um: float = 0.8  # elastic stick travel before slip
 
 
@@ -188,8 +188,10 @@ def _draw_defaults(rng: np.random.Generator) -> dict[str, dict[str, Any]]:
     near_focus = rng.random() < 0.5
     elevation = u(-6.0, 6.0) if near_focus else float(rng.choice([-1.0, 1.0])) * u(8.0, 70.0)
     e_kpa = u(8.0, 18.0)
-    mu_is = u(0.25, 0.45)
-    mu_hs = u(0.14, 0.26)
+    # near the controller's literature values (μI ≈ 0.2, μH ≈ 0.15) but per oocyte; the
+    # pipette must grip better than the holder or no indentation can turn the oocyte
+    mu_hs = u(0.12, 0.2)
+    mu_is = u(max(0.18, 1.25 * mu_hs), 0.35)
     d: dict[str, dict[str, Any]] = {
         "oocyte": {
             "radius_um": u(54.0, 66.0),
@@ -216,10 +218,10 @@ def _draw_defaults(rng: np.random.Generator) -> dict[str, dict[str, Any]]:
             "contact_stiffening": u(0.05, 0.3),
             "contact_exponent": u(1.8, 2.2),
             "mu_injection_static": mu_is,
-            "mu_injection_kinetic": mu_is * u(0.6, 0.85),
+            "mu_injection_kinetic": mu_is * u(0.8, 0.92),
             "mu_holding_static": mu_hs,
-            "mu_holding_kinetic": mu_hs * u(0.7, 0.9),
-            "rotational_damping_nn_um_s": u(1500.0, 4000.0),
+            "mu_holding_kinetic": mu_hs * u(0.8, 0.92),
+            "rotational_damping_nn_um_s": u(50.0, 150.0),
             "tangential_compliance_um": u(0.5, 1.2),
         },
         "holding": {

@@ -20,10 +20,11 @@ Physics (quasi-static, fixed 2 ms substeps, deterministic):
   kinetic friction μk·N < μs·N and re-sticks only when the relative motion stops.
   The grip vanishes as the surface turns tangent to the pipette axis (cycle limit).
 - Rotation about the oocyte's centre (it sits in the holding pipette's mouth): the
-  tip's torque (tangential force and the normal force's off-centre moment) must exceed
-  the holding pipette's friction torque μH·(Fh + push towards the pipette)·lever, the
-  paper's resisting term with TRUE parameters; the excess drives a viscous rotation
-  (D ω = excess), so the oocyte lags a moving tip.
+  zona slides over the pipette mouth. The tip's force along that slide (its grip, and
+  its normal force once the grip is mobilised) must exceed μH·(Fh + push towards the
+  pipette) (+ net weight for a vertical slide): method.md's force balance, eqs. 3–5,
+  with the TRUE parameters, static μH at rest and kinetic once moving. The excess drives
+  a viscous rotation (D ω = excess · lever), so the oocyte lags a moving tip.
 """
 
 from __future__ import annotations
@@ -126,6 +127,7 @@ class World:
         ax = math.radians(sc.injection.axis_deg)
         self.inj_axis = np.array([math.cos(ax), math.sin(ax), 0.0])  # direction the tip points
         self.volume_um3 = 4.0 / 3.0 * math.pi * float(np.prod(self.oocyte.semi_axes_um))
+        self._weight_nn = net_weight_nn(self.volume_um3, sc.oocyte.density_contrast_kg_m3)
         self.min_suction_pa = min_suction_pa(
             self.volume_um3, sc.oocyte.density_contrast_kg_m3, m.mu_holding_static, sc.holding.inner_radius_um
         )
@@ -267,7 +269,7 @@ class World:
         dl = float(np.linalg.norm(delta))
         if self.contact == "slip":
             moved = dl - getattr(self, "_slip_dl", dl)
-            if abs(moved) < 2.0 * dt and mu_s > 0:  # relative motion stopped: stick again
+            if abs(moved) < 3.0 * dt and mu_s > 0:  # relative motion (< 3 µm/s) stopped: stick again
                 self.contact = "stick"
         if self.contact == "stick" and dl > c_t:
             self.contact = "slip"
@@ -286,20 +288,41 @@ class World:
         ft = delta * (ft_mag / dl) if dl > 1e-12 else np.zeros(3)
         f_tip = ft - N * n  # force of the tip on the oocyte
         r = sp.point_um - ooc.centre_um
-        tau = _cross(r, f_tip)
+        # the tip sits in its own dent, which turns the contact force towards the tip's
+        # push: only part of the undeformed ellipse's off-centre normal moment acts
         fn_h = fh + max(0.0, -float(f_tip @ X_HAT))
         mu_h = m.mu_holding_static if self._rest else m.mu_holding_kinetic
-        lever_perp = ooc.extent_along_um(-X_HAT)
+        r_h = -X_HAT * ooc.extent_along_um(-X_HAT)  # holding contact, from the centre
+        lever_perp = float(np.linalg.norm(r_h))
         lever_par = sc.holding.inner_radius_um
+        D = m.rotational_damping_nn_um_s
+        omega = np.zeros(3)
+        # The rotation the tip's grip asks for: about r × ft. Perpendicular to the holding
+        # axis, it makes the zona slide over the pipette mouth along s = ê × r_h; the
+        # criterion is method.md's force balance (eqs. 3–5) with the TRUE parameters:
+        # the tip's force along s (its grip, and its normal force once the grip is
+        # mobilised) against μH (Fh + push towards the pipette) and the net weight for a
+        # vertical slide. Spinning about the holding axis is resisted at the mouth's rim.
+        tau = _cross(r, ft)
+        drive_f = resist_f = 0.0
         tau_par = float(tau @ X_HAT) * X_HAT
         tau_perp = tau - tau_par
-        omega = np.zeros(3)
-        D = m.rotational_damping_nn_um_s
-        for comp, lever in ((tau_perp, lever_perp), (tau_par, lever_par)):
-            mag = float(np.linalg.norm(comp))
-            excess = mag - mu_h * fn_h * lever
-            if excess > 0 and mag > 0:
-                omega += comp / mag * (excess / D)
+        mag = float(np.linalg.norm(tau_perp))
+        if mag > 1e-12:
+            e_hat = tau_perp / mag
+            s_hat = _cross(e_hat, r_h)
+            s_hat /= max(float(np.linalg.norm(s_hat)), 1e-12)
+            w_grip = min(1.0, ft_mag / (m.mu_injection_static * N)) if N > 0 else 0.0
+            drive_f = float(ft @ s_hat) + w_grip * float(-N * n @ s_hat)
+            resist_f = mu_h * fn_h + self._weight_nn * float(s_hat[2])  # sliding up costs weight
+            excess = drive_f - resist_f
+            if excess > 0:
+                omega += e_hat * (excess * lever_perp / D)
+        mag = float(np.linalg.norm(tau_par))
+        if mag > 1e-12:
+            excess = mag - mu_h * fn_h * lever_par
+            if excess > 0:
+                omega += tau_par / mag * (excess / D)
         # never turn past the point where the tip's spring is relaxed (no overshoot)
         wmag = float(np.linalg.norm(omega))
         if wmag > 0 and self.contact == "stick":
@@ -317,8 +340,8 @@ class World:
             "tangential_nn": ft_mag,
             "holding_nn": fh,
             "holding_normal_nn": fn_h,
-            "torque_nn_um": float(np.linalg.norm(tau)),
-            "resisting_torque_nn_um": mu_h * fn_h * lever_perp,
+            "drive_nn": drive_f,
+            "resisting_nn": resist_f,
             "grip": g,
         }
 
