@@ -1,16 +1,20 @@
 """Orient one oocyte's polar body to the target, on the emulated bench by default.
 
-This version brings up the whole emulated wire (stage, both manipulators, the pump,
-each behind its own pty, on the simulated clock) and talks to every device through its
-driver; the closed-loop orchestrator (issue 6) is not built yet, so it stops there and
-says so.
+The orchestrator (orient/orchestrator) drives the rig: aspirate, detect, out-of-plane
+search if the polar body is not in focus, in-plane cycles under the chosen controller
+until the target is reached. `--json` prints the run summary as one document on stdout;
+the seed and human text go to stderr, live progress too when stderr is a terminal.
+Exit status: 0 reached, 1 not reached, 2 bad input, 3 a fault (device, refused command,
+vision) ended the run.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import random
+import re
 import sys
 import time
 
@@ -22,35 +26,122 @@ EXAMPLE = "orient run --seed 7 --target 12 --controller lqr --json"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=None, help="seed of the emulated oocyte (printed when drawn)")
     parser.add_argument("--scenario", metavar="FILE", help="scenario TOML for the emulated bench")
-    parser.add_argument("--target", default="12", help="target orientation: degrees, or 12 / 6 o'clock (default 12)")
+    parser.add_argument("--target", default="12",
+                        help="target orientation: o'clock as a whole number 1..12 (or '3h', '12oclock'), "
+                             "otherwise degrees counter-clockwise from 3 o'clock ('45', '6deg'); default 12")
     parser.add_argument("--controller", choices=("lqr", "pid", "none"), default="lqr")
     parser.add_argument("--rig", metavar="FILE", help="a real bench's rig configuration (wall clock)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON document")
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.rig is not None:
-        raise InputError("--rig: driving a real bench needs the orchestrator, which is not built yet (issue 6)")
-    seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
-    print(f"seed {seed}", file=sys.stderr)
-    from rig.emulated import probe_emulated_wire
+def parse_target_rad(text: str) -> float:
+    """'12' / '3h' / '6oclock' → o'clock; '45' / '6deg' → degrees. Radians, counter-clockwise from 3 o'clock."""
+    t = text.strip().lower().replace("’", "'")
+    m = re.fullmatch(r"([-+]?\d+(?:\.\d*)?)\s*(deg|°|h|o'?clock)?", t)
+    if not m:
+        raise InputError(f"--target {text!r}: give degrees (e.g. 45, 6deg) or o'clock (e.g. 12, 3h)")
+    value, unit = float(m.group(1)), m.group(2)
+    oclock = unit in ("h", "oclock", "o'clock") or (unit is None and value.is_integer() and 1 <= value <= 12)
+    if oclock:
+        if not 0 < value <= 12:
+            raise InputError(f"--target {text!r}: o'clock must be in (0, 12]")
+        deg = (3.0 - value) * 30.0
+    else:
+        deg = value
+    if not math.isfinite(deg):
+        raise InputError(f"--target {text!r}: not a finite angle")
+    return math.radians(math.remainder(deg, 360.0))
 
+
+def _progress():
+    if not sys.stderr.isatty():
+        return None
+    try:
+        from rich.console import Console
+    except ImportError:  # pragma: no cover
+        return None
+    console = Console(stderr=True)
+
+    def on_state(state, ctx):
+        err = "–" if ctx.last_error_rad is None else f"{math.degrees(ctx.last_error_rad):+.1f}°"
+        console.print(f"[bold]{state:20s}[/] t={ctx.clock.now():7.2f} s  cycles={ctx.cycles}  steps={ctx.steps}  "
+                      f"error={err}")
+
+    return on_state
+
+
+def _make_estimator():
+    """The vision pipeline with the shipped CNN, or the reason it cannot be loaded."""
+    try:
+        from orient.vision.pipeline import VisionPipeline
+
+        return VisionPipeline(), None
+    except Exception as exc:  # noqa: BLE001 - a missing/corrupt model is a fault of this run, said so
+        return None, f"vision: cannot load the polar body model ({type(exc).__name__}: {exc})"
+
+
+def run(args: argparse.Namespace) -> int:
+    target = parse_target_rad(args.target)
+    from orient.control import make_controller
+    from orient.orchestrator import RunContext, run as run_machine, summarise
+
+    if args.rig is not None:
+        from rig.config import ConfigError, load_rig_config
+        from rig.rig import open_rig
+
+        try:
+            config = load_rig_config(args.rig)
+        except (OSError, ConfigError, ValueError) as exc:
+            raise InputError(f"--rig {args.rig}: {exc}") from exc
+        bench, rig, seed, clock = None, open_rig(config), args.seed, None
+    else:
+        seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
+        print(f"seed {seed}", file=sys.stderr)
+        from rig.emulated import open_emulated_rig
+
+        try:
+            bench = open_emulated_rig(seed, args.scenario)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"--scenario {args.scenario}: {exc}") from exc
+        rig = bench.rig
     started = time.perf_counter()
-    report = probe_emulated_wire(seed)
-    summary = {
-        "reached": False,
-        "fault": None,
-        "seed": seed,
-        "controller": args.controller,
-        "wire": report,
-        "wall_time_s": time.perf_counter() - started,
-        "not_implemented": "closed-loop orientation (orchestrator, issue 6)",
-    }
+    try:
+        estimator, why = _make_estimator()
+        ctx = RunContext(rig, estimator, make_controller(args.controller), target,
+                         truth_probe=bench.truth if bench is not None else None)
+        if why is None:
+            run_machine(ctx, on_state=_progress())
+        else:
+            ctx.fault = why
+            ctx.states.append("fault")
+        summary = summarise(ctx, seed=seed, controller=args.controller, sim_time_s=rig.clock.now(),
+                            wall_time_s=time.perf_counter() - started,
+                            final_truth=bench.truth() if bench is not None else None)
+    finally:
+        (bench or rig).close()
     if args.json:
         print(json.dumps(summary, indent=2))
-    else:
-        for name, info in report.items():
-            print(f"{name:10s} {info}", file=sys.stderr)
-        print("The emulated wire is up and every device answered through its driver; "
-              "closed-loop orientation is not built yet (issue 6), so nothing was oriented.", file=sys.stderr)
-    return 1
+    _tell(summary)
+    if summary["fault"] is not None:
+        return 3
+    return 0 if summary["reached"] else 1
+
+
+def _tell(s: dict) -> None:
+    def f(v, fmt="{:.2f}"):
+        return "–" if v is None else fmt.format(v)
+
+    lines = [
+        f"{'reached' if s['reached'] else 'NOT reached'} target {s['target_deg']:.1f}° with {s['controller']}"
+        f" in {s['cycles']} cycle(s), {s['steps']} step(s), {s['sim_time_s']:.2f} s bench time"
+        f" ({s['wall_time_s']:.1f} s wall)",
+        f"final error (vision) {f(s['final_error_deg'])}°, max d' {f(s['max_deformation_um'])} µm, "
+        f"total d' {f(s['total_deformation_um'])} µm",
+    ]
+    if s.get("truth"):
+        t = s["truth"]
+        lines.append(f"truth: final error {f(t['final_error_deg'])}°, max deformation {f(t['max_deformation_um'])} µm, "
+                     f"total {f(t['total_deformation_um'])} µm, hold {t['hold']}")
+    if s["fault"]:
+        lines.append(f"fault: {s['fault']}")
+    print("\n".join(lines), file=sys.stderr)
