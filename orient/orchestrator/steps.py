@@ -63,6 +63,7 @@ class RunContext:
     tolerance_rad: float = math.radians(0.5)
     max_cycles: int = 12
     max_search_cycles: int = 4
+    aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
     truth_probe: Callable[[], dict] | None = None
     # what the run found and did
     observation: Observation | None = None
@@ -196,9 +197,18 @@ def step_idle(ctx: RunContext) -> str:
 
 
 def step_aspirate(ctx: RunContext, rate_ul_min: float = 5.0) -> str:
-    """Holding suction to the model's aspiration pressure (just above the minimum, ~5×)."""
-    target = max(ctx.params.pipettes.aspiration_pressure_pa, 1.5 * minimum_suction_pa(ctx.params))
+    """Holding suction to `ctx.aspirate_pa` (just above the minimum), or left as found when None.
+
+    The pump's estimate only integrates what it pumped: it does not know the line's
+    suction at start. Withdrawing "up to" a target from an estimate of 0 doubled the
+    emulated line's suction and the holding friction with it (the oocyte never turned),
+    so by default the line is kept as found; the model keeps its aspiration value.
+    """
     pump = ctx.rig.pump
+    if ctx.aspirate_pa is None:
+        ctx.sample_truth()
+        return "held"
+    target = max(ctx.aspirate_pa, 1.5 * minimum_suction_pa(ctx.params))
     now = pump.suction_estimate_pa()
     missing = target - now
     if missing > 1e-6:
