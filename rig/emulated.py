@@ -243,7 +243,8 @@ def open_emulated_rig(
                                                      timeout_s=section.timeout_s)
         limits = SafetyLimits.from_config(config)
         drivers = build_drivers(config, transports, limits)
-        frames = {name: ManipulatorFrame(tuple(getattr(config, name).origin_um)) for name in ("holding", "injection")}
+        frames = {name: ManipulatorFrame(inputs.origins_um[name], inputs.approach_dirs[name])
+                  for name in ("holding", "injection")}
         rig = Rig(config=config, clock=clock, camera=EmulatedCamera(world, clock, fps=config.camera.fps),
                   limits=limits, frames=frames, transports=transports, **drivers)
     except Exception:

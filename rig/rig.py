@@ -8,6 +8,7 @@ tip) and turned into the manipulator's own axes by its calibration (`origin_um`)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,15 +25,30 @@ from .transport import SerialTransport
 
 @dataclass
 class ManipulatorFrame:
-    """Bench frame ↔ a manipulator's own X/Y/Z axes: a translation (the calibration)."""
+    """Bench frame ↔ a manipulator's own axes (the calibration): X/Y/Z translate from
+    `origin_um`; the approach axis T moves the tip along `approach_dir` (a unit vector)."""
 
     origin_um: tuple[float, float, float]
+    approach_dir: tuple[float, float, float] = (-1.0, 0.0, 0.0)
 
     def to_axes(self, bench_um: tuple[float, float, float]) -> dict[str, float]:
+        """X/Y/Z targets that put the tip at `bench_um` with the approach axis at 0."""
         return {axis: float(b - o) for axis, b, o in zip("xyz", bench_um, self.origin_um)}
 
     def to_bench(self, axes_um: dict[str, float]) -> tuple[float, float, float]:
-        return tuple(float(axes_um.get(axis, 0.0) + o) for axis, o in zip("xyz", self.origin_um))  # type: ignore[return-value]
+        t_um = axes_um.get("t", 0.0)
+        return tuple(  # type: ignore[return-value]
+            float(axes_um.get(axis, 0.0) + o + t_um * d)
+            for axis, o, d in zip("xyz", self.origin_um, self.approach_dir)
+        )
+
+    @classmethod
+    def from_config(cls, config: ManipulatorConfig) -> "ManipulatorFrame":
+        """The approach axis points from the manipulator's side towards the bench origin,
+        tilted down into the dish by `approach_angle_deg`."""
+        a = math.radians(abs(config.approach_angle_deg))
+        side = 1.0 if config.origin_um[0] >= 0 else -1.0
+        return cls(tuple(config.origin_um), (-side * math.cos(a), 0.0, -math.sin(a)))  # type: ignore[arg-type]
 
 
 @dataclass
@@ -124,6 +140,6 @@ def open_rig(config: RigConfig, clock: Clock | None = None) -> Rig:
     limits = SafetyLimits.from_config(config)
     drivers = build_drivers(config, transports, limits)
     camera = open_camera(f"{config.camera.backend}:{config.camera.device}", clock)
-    frames = {name: ManipulatorFrame(tuple(getattr(config, name).origin_um)) for name in ("holding", "injection")}
+    frames = {name: ManipulatorFrame.from_config(getattr(config, name)) for name in ("holding", "injection")}
     return Rig(config=config, clock=clock, camera=camera, limits=limits, frames=frames,
                transports=transports, **drivers)

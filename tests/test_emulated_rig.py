@@ -51,3 +51,14 @@ def test_the_oocyte_starts_held_at_the_scenario_suction() -> None:
         truth = bench.truth()
         assert truth["hold"] == "held" and not truth["damaged"]
         assert truth["suction_pa"] > truth["min_suction_pa"]
+
+
+def test_the_rig_frame_reads_back_the_tip_the_world_sees_after_a_withdraw() -> None:
+    with open_emulated_rig(5) as bench:
+        rig = bench.rig
+        rig.initialise()
+        rig.injection.move_by({"x": -10.0})
+        rig.injection.withdraw(30.0)
+        bench.clock.sleep(0.01)
+        read_back = rig.frames["injection"].to_bench(rig.injection.position())
+        assert np.array(read_back) == pytest.approx(bench.world.inputs.injection_tip_um(), abs=0.05)
