@@ -101,7 +101,7 @@ def test_cytoplasm_on_emulator_frames(emulator_frames) -> None:
         cp = cp.scaled(2.0)
         c = truth["cytoplasm"]
         assert math.hypot(cp.cx_px - c["cx_px"], cp.cy_px - c["cy_px"]) < 8.0
-        assert cp.exclusion.r_px < c["b_px"]
+        assert cp.exclusion.b_px < c["b_px"] and cp.exclusion.a_px < c["a_px"]
         pb = truth["polar_body_px"]
         if pb is not None and truth["polar_body_in_focus"]:
-            assert math.hypot(pb[0] - cp.exclusion.cx_px, pb[1] - cp.exclusion.cy_px) > cp.exclusion.r_px
+            assert not cp.excludes(np.array([pb], float))[0]

@@ -4,11 +4,14 @@ The cytoplasm is granular: its local standard deviation, averaged over ~8 um, is
 where the perivitelline space and the zona's interior are smooth. Inside the zona
 (shrunk by the zona's thickness) that map is thresholded (Otsu), opened with a disc
 larger than a polar body (so a polar body touching the cytoplasm does not join it) and
-the largest component kept. Its centroid is the cytoplasm's centre. The exclusion
-circle, where the detector may not put a polar body, is the component's largest
-inscribed circle (distance transform) shrunk by EXCLUSION_MARGIN_UM: an in-focus polar
-body sits at the cytoplasm's rim, so the margin keeps it out of the circle while the
-granular interior (which looks like a polar body to the CNN) stays in.
+the largest component kept, its holes (a nucleus) filled. Its centroid is the
+cytoplasm's centre. The exclusion region, where the detector may not put a polar body,
+is the component's outline fitted with a robust ellipse and shrunk by
+EXCLUSION_MARGIN_UM: an in-focus polar body sits at the cytoplasm's rim, so the margin
+keeps it out while the granular interior and a nucleus (which look like a polar body to
+the CNN) stay in. The paper's region is a circle; the emulated and real cytoplasm is
+elliptical (a/b up to 1.25), where a circle either leaves its ends open or covers the
+perivitelline space, so ours is the ellipse (its inscribed circle is reported as well).
 """
 
 from __future__ import annotations
@@ -19,12 +22,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from orient.vision.geometry import WORK_UM_PER_PX, Circle, Ellipse
+from orient.vision.geometry import WORK_UM_PER_PX, Ellipse
+from orient.vision.zona import robust_ellipse
 
 ZONA_THICKNESS_UM = 6.0        # the zona is 6.5-9.5 um; the rest of the rim is left to the opening
 BLUR_UM = 8.0
 OPEN_UM = 8.0                  # > a polar body's radius (5-7.5 um)
-EXCLUSION_MARGIN_UM = 4.0
+EXCLUSION_MARGIN_UM = 6.0      # in-focus polar bodies sit within +-4 um of the cytoplasm's edge
+SEGMENT_BIAS_UM = 1.5          # the thresholded, smoothed std map reaches ~1.5 um past the edge
 
 
 @dataclass(frozen=True)
@@ -34,7 +39,7 @@ class Cytoplasm:
     cx_px: float
     cy_px: float
     area_px: float
-    exclusion: Circle
+    exclusion: Ellipse
 
     def scaled(self, s: float) -> "Cytoplasm":
         return Cytoplasm((self.cx_px + 0.5) * s - 0.5, (self.cy_px + 0.5) * s - 0.5, self.area_px * s * s,
@@ -44,6 +49,13 @@ class Cytoplasm:
     def radius_px(self) -> float:
         """Equivalent radius sqrt(area / pi)."""
         return math.sqrt(self.area_px / math.pi)
+
+    def excludes(self, pts: np.ndarray) -> np.ndarray:
+        """True for points (N,2) inside the exclusion region."""
+        e = self.exclusion
+        if e.a_px <= 0 or e.b_px <= 0:
+            return np.zeros(len(pts), bool)
+        return e.radial(pts) < 1.0
 
     def to_dict(self) -> dict:
         return {"cx_px": self.cx_px, "cy_px": self.cy_px, "area_px": self.area_px,
@@ -110,7 +122,20 @@ def segment_cytoplasm(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
     if area < 0.1 * inner.sum():
         return None
     comp = (labels == j).astype(np.uint8)
-    dist = cv2.distanceTransform(np.pad(comp, 1), cv2.DIST_L2, 5)[1:-1, 1:-1]
-    _, rin, _, (mx, my) = cv2.minMaxLoc(dist)
-    excl = Circle(float(mx + x0), float(my + y0), max(0.0, float(rin) - EXCLUSION_MARGIN_UM * um))
-    return Cytoplasm(float(cents[j][0] + x0), float(cents[j][1] + y0), area, excl)
+    # fill its holes: a smooth nucleus inside the granular cytoplasm is cytoplasm too
+    # (and a polar-body look-alike the exclusion circle must cover)
+    contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    comp = np.zeros_like(comp)
+    cv2.drawContours(comp, contours, -1, 1, -1)
+    area = float(comp.sum())
+    m = cv2.moments(comp, binaryImage=True)
+    cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
+    # the exclusion region: the component's outline, fitted robustly, shrunk by the margin
+    pts = max(contours, key=len)[:, 0, :].astype(np.float64)
+    fit = robust_ellipse(pts, 2.0 * um, chunks=12, random_subsets=40) if len(pts) >= 12 else None
+    if fit is None:
+        return None
+    e = fit[0]
+    margin = (EXCLUSION_MARGIN_UM + SEGMENT_BIAS_UM) * um
+    excl = Ellipse(e.cx_px + x0, e.cy_px + y0, max(0.0, e.a_px - margin), max(0.0, e.b_px - margin), e.angle_deg)
+    return Cytoplasm(float(cx + x0), float(cy + y0), area, excl)

@@ -4,9 +4,12 @@ Frames are resampled to the working resolution and normalised by the zona box's 
 std (as at inference). The paper's balancing (design/method.md, Vision):
 - positives: every pixel within POS_RADIUS_PX (2 px) of the labelled centre of a polar
   body that is visible and in focus, each patch in its 8 rotations/reflections;
-- negatives: random centres in the zona's box and anywhere in the frame, farther than
+- negatives: random centres in the search region (inside the zona, outside the cytoplasm's
+  core), on the zona's ring, in the zona's box and anywhere in the frame, farther than
   NEG_MIN_DIST_PX from the polar body, with low-variance (background) patches dropped;
-  a few hard negatives on a defocused polar body and around the cytoplasm's rim.
+  hard negatives on a visible but defocused polar body (the same 2 px disc as positives:
+  "out of focus" must not be detected) and around the cytoplasm's rim; and, in training,
+  a round of mined hard negatives (train.py).
 Without balancing (the ablation): the centre pixel alone as positive, no rotations, and
 negatives drawn uniformly over the frame with none dropped.
 
@@ -29,7 +32,8 @@ EVAL_SEED_BASE = 1_000_000
 SEEDS_PER_RUN = 10_000
 POS_RADIUS_PX = 2.0
 NEG_MIN_DIST_PX = 5.0
-NEG_PER_FRAME = 140
+NEG_PER_FRAME = 300
+CLEARLY_DEFOCUSED_UM = 6.0    # the emulator calls |defocus| <= 4 um "in focus"
 LOW_VARIANCE_FRACTION = 0.2   # negatives with patch std below this x the zona box's std are dropped
 
 
@@ -56,6 +60,7 @@ class FrameTruth:
     polar_body: tuple[float, float] | None    # None when not visible
     in_focus: bool
     cytoplasm: tuple[float, float, float] | None  # cx, cy, r
+    defocus_um: float = 0.0
 
     @property
     def positive(self) -> bool:
@@ -73,7 +78,8 @@ def truth_to_work(truth: dict) -> FrameTruth:
     pbw = (px_to_work(pb[0], s), px_to_work(pb[1], s)) if (pb is not None and visible) else None
     c = truth.get("cytoplasm")
     cw = (px_to_work(c["cx_px"], s), px_to_work(c["cy_px"], s), c["r_px"] * s) if c else None
-    return FrameTruth(s, zona, pbw, bool(truth.get("polar_body_in_focus", False)), cw)
+    return FrameTruth(s, zona, pbw, bool(truth.get("polar_body_in_focus", False)), cw,
+                      float(truth.get("polar_body_defocus_um", 0.0)))
 
 
 def render(seed: int, **overrides) -> tuple[np.ndarray, dict]:
@@ -91,6 +97,37 @@ def zona_box(zona: Ellipse, shape: tuple[int, int], margin: int = 0) -> tuple[in
     hy = math.hypot(zona.a_px * math.sin(t), zona.b_px * math.cos(t))
     return (max(0, int(zona.cx_px - hx) - 1 - margin), max(0, int(zona.cy_px - hy) - 1 - margin),
             min(w, int(zona.cx_px + hx) + 2 + margin), min(h, int(zona.cy_px + hy) + 2 + margin))
+
+
+def _negative_centres(ft: FrameTruth, box: tuple[int, int, int, int], shape: tuple[int, int], n: int,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Negative patch centres: 40 % in the search region (inside the zona, outside the cytoplasm's core),
+    20 % on the zona's ring, 20 % in the zona's box, 20 % anywhere in the frame."""
+    h, w = shape
+    z = ft.zona
+    m = int(n * 0.4)
+    # rejection-free sampling in the ellipse by radius/angle, then keep those outside the core
+    rad = np.sqrt(rng.uniform(0.25, 1.0, 3 * m))
+    ang = rng.uniform(0, 2 * math.pi, 3 * m)
+    px, py = _ellipse_points(z, rad, ang)
+    if ft.cytoplasm is not None:
+        cx, cy, cr = ft.cytoplasm
+        out = (px - cx) ** 2 + (py - cy) ** 2 > (0.8 * cr) ** 2
+        px, py = px[out], py[out]
+    px, py = px[:m], py[:m]
+    k = int(n * 0.2)
+    rx, ry = _ellipse_points(z, rng.uniform(0.85, 1.08, k), rng.uniform(0, 2 * math.pi, k))
+    bx, by = rng.integers(box[0], box[2], k), rng.integers(box[1], box[3], k)
+    ax, ay = rng.integers(0, w, k), rng.integers(0, h, k)
+    xs = np.clip(np.round(np.concatenate([px, rx, bx, ax])), 0, w - 1).astype(int)
+    ys = np.clip(np.round(np.concatenate([py, ry, by, ay])), 0, h - 1).astype(int)
+    return xs, ys
+
+
+def _ellipse_points(z: Ellipse, rad: np.ndarray, ang: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    t = math.radians(z.angle_deg)
+    u, v = z.a_px * rad * np.cos(ang), z.b_px * rad * np.sin(ang)
+    return z.cx_px + u * math.cos(t) - v * math.sin(t), z.cy_px + u * math.sin(t) + v * math.cos(t)
 
 
 def _cut(padded: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
@@ -129,31 +166,41 @@ def frame_patches(work: np.ndarray, ft: FrameTruth, rng: np.random.Generator,
         if balanced:
             pos = _dihedral(pos)
     n = NEG_PER_FRAME
+    defocused = np.empty((0, PATCH_PX, PATCH_PX), np.uint8)
+    protect = ft.polar_body is not None and (ft.in_focus or abs(ft.defocus_um) < CLEARLY_DEFOCUSED_UM)
+
+    def keep_far(xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if not protect:
+            return xs, ys
+        far = (xs - ft.polar_body[0]) ** 2 + (ys - ft.polar_body[1]) ** 2 > NEG_MIN_DIST_PX ** 2
+        return xs[far], ys[far]
+
     if balanced:
-        nb = int(n * 0.7)
-        xs = np.concatenate([rng.integers(box[0], box[2], nb), rng.integers(0, w, n - nb)])
-        ys = np.concatenate([rng.integers(box[1], box[3], nb), rng.integers(0, h, n - nb)])
+        xs, ys = keep_far(*_negative_centres(ft, box, (h, w), n, rng))
         hard = []
-        if ft.polar_body is not None and not ft.in_focus:    # a defocused polar body is not a detection
+        if ft.polar_body is not None and not ft.in_focus and abs(ft.defocus_um) >= CLEARLY_DEFOCUSED_UM:
+            # a clearly defocused polar body is not a detection (just past the in-focus limit
+            # it looks nearly the same, so those are left out rather than taught both ways)
             bx, by = ft.polar_body
-            hard.append((bx + rng.uniform(-3, 3, 24), by + rng.uniform(-3, 3, 24)))
+            r = int(math.ceil(POS_RADIUS_PX))
+            gx, gy = np.meshgrid(np.arange(round(bx) - r, round(bx) + r + 1), np.arange(round(by) - r, round(by) + r + 1))
+            keep = (gx - bx) ** 2 + (gy - by) ** 2 <= POS_RADIUS_PX ** 2 + 1e-9
+            ok = (gx >= 0) & (gx < w) & (gy >= 0) & (gy < h) & keep
+            defocused = _dihedral(_cut(padded, gx[ok], gy[ok]))  # mirrored like the positives
         if ft.cytoplasm is not None:                        # the cytoplasm's rim looks like a polar body
             cx, cy, cr = ft.cytoplasm
-            a = rng.uniform(0, 2 * math.pi, 16)
-            rr = cr * rng.uniform(0.6, 1.0, 16)
+            a = rng.uniform(0, 2 * math.pi, 24)
+            rr = cr * rng.uniform(0.7, 1.05, 24)
             hard.append((cx + rr * np.cos(a), cy + rr * np.sin(a)))
         for hx, hy in hard:
             xs = np.concatenate([xs, np.clip(np.round(hx), 0, w - 1).astype(int)])
             ys = np.concatenate([ys, np.clip(np.round(hy), 0, h - 1).astype(int)])
     else:
-        xs, ys = rng.integers(0, w, n), rng.integers(0, h, n)
-    if ft.positive:
-        far = (xs - ft.polar_body[0]) ** 2 + (ys - ft.polar_body[1]) ** 2 > NEG_MIN_DIST_PX ** 2
-        xs, ys = xs[far], ys[far]
+        xs, ys = keep_far(rng.integers(0, w, n), rng.integers(0, h, n))
     neg = _cut(padded, xs, ys)
     if balanced:
         keep = neg.reshape(len(neg), -1).std(axis=1) >= LOW_VARIANCE_FRACTION * stats[1]
-        neg = neg[keep]
+        neg = np.concatenate([neg[keep], defocused])
     patches = np.concatenate([pos, neg]).astype(np.uint8)
     labels = np.concatenate([np.ones(len(pos), np.float32), np.zeros(len(neg), np.float32)])
     return patches, labels, stats
@@ -173,22 +220,37 @@ class PatchSet:
         return (self.patches[idx].astype(np.float32) - self.mean[idx, None, None]) / self.std[idx, None, None]
 
 
+    def extend(self, other: "PatchSet") -> "PatchSet":
+        return PatchSet(*(np.concatenate([getattr(self, k), getattr(other, k)])
+                          for k in ("patches", "labels", "mean", "std", "frame")))
+
+
 def build_patch_set(seeds: range, balanced: bool = True, seed: int = 0,
                     renderer: Callable[[int], tuple[np.ndarray, dict]] = render,
-                    progress: Callable[[int, int], None] | None = None) -> PatchSet:
-    """Render every seed's frame and cut its labelled patches."""
+                    progress: Callable[[int, int], None] | None = None,
+                    keep_frames: list | None = None) -> PatchSet:
+    """Render every seed's frame and cut its labelled patches (optionally keeping (work, FrameTruth) pairs)."""
     rng = np.random.default_rng(seed)
     P, L, M, S, F = [], [], [], [], []
     for i, s in enumerate(seeds):
         frame, truth = renderer(s)
         ft = truth_to_work(truth)
         work = to_work(frame, ft.scale)
+        if keep_frames is not None:
+            keep_frames.append((work, ft))
         p, l, (m, sd) = frame_patches(work, ft, rng, balanced)
         P.append(p), L.append(l), M.append(np.full(len(p), m, np.float32)), S.append(np.full(len(p), sd, np.float32))
         F.append(np.full(len(p), i, np.int32))
         if progress:
             progress(i + 1, len(seeds))
     return PatchSet(np.concatenate(P), np.concatenate(L), np.concatenate(M), np.concatenate(S), np.concatenate(F))
+
+
+def patches_at(work: np.ndarray, xs: np.ndarray, ys: np.ndarray, dihedral: bool = True) -> np.ndarray:
+    """Patches centred at integer pixels (optionally in their 8 rotations/reflections)."""
+    padded = np.pad(work, HALF, mode="reflect")
+    p = _cut(padded, xs.astype(int), ys.astype(int))
+    return _dihedral(p) if dihedral else p
 
 
 def iter_frames(seeds: range, renderer: Callable[[int], tuple[np.ndarray, dict]] = render

@@ -24,7 +24,7 @@ import torch
 from orient.vision import cytoplasm as cyto
 from orient.vision import detector as det
 from orient.vision import zona as zn
-from orient.vision.geometry import WORK_UM_PER_PX, Circle, Ellipse, to_work, work_scale
+from orient.vision.geometry import WORK_UM_PER_PX, Ellipse, to_work, work_scale
 from orient.vision.orientation import deg_to_oclock, orientation_rad
 from orient.vision.tracking import track_point
 
@@ -78,8 +78,8 @@ class Estimate:
         if self.cytoplasm is not None:
             c = self.cytoplasm
             cy = {"cx_px": c.cx_px, "cy_px": c.cy_px, "area_px": c.area_px,
-                  "exclusion_cx_px": c.exclusion.cx_px, "exclusion_cy_px": c.exclusion.cy_px,
-                  "exclusion_r_px": c.exclusion.r_px}
+                  "radius_px": c.radius_px, "exclusion": c.exclusion.to_dict(),
+                  "exclusion_r_px": c.exclusion.b_px}
         zona = None
         if self.zona is not None:
             zona = self.zona.to_dict() | {"in_view": self.zona_in_view,
@@ -129,8 +129,7 @@ class VisionPipeline:
         box = _box(zona, work.shape)
         stats = det.normalise(work[box[1]:box[3], box[0]:box[2]])
         prob, x0, y0 = self.mapper.probability_map(work, box, stats)
-        allowed = _allowed(prob.shape, x0, y0, zona, cp.exclusion if (cp is not None and self.exclude_cytoplasm)
-                           else None)
+        allowed = _allowed(prob.shape, x0, y0, zona, cp if self.exclude_cytoplasm else None)
         return det.pick_maximum(prob, x0, y0, allowed, self.threshold), stats
 
     def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray) -> tuple:
@@ -206,8 +205,8 @@ class VisionPipeline:
         r = TRACK_CHECK_PX
         box = (int(x) - r, int(y) - r, int(x) + r + 2, int(y) + r + 2)
         prob, x0, y0 = self.mapper.probability_map(work, box, stats)
-        excl = cp.exclusion if (cp is not None and self.exclude_cytoplasm) else None
-        return det.pick_maximum(prob, x0, y0, _allowed(prob.shape, x0, y0, zona, excl), self.threshold)
+        return det.pick_maximum(prob, x0, y0, _allowed(prob.shape, x0, y0, zona, cp if self.exclude_cytoplasm else None),
+                                self.threshold)
 
     def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None) -> None:
         self._prev_work, self._prev_scale, self._prev_pb = work, scale, pb
@@ -246,11 +245,11 @@ def _box(zona: Ellipse, shape: tuple[int, int]) -> tuple[int, int, int, int]:
             min(w, int(zona.cx_px + hx) + 2), min(h, int(zona.cy_px + hy) + 2))
 
 
-def _allowed(shape: tuple[int, int], x0: int, y0: int, zona: Ellipse, exclusion: Circle | None) -> np.ndarray:
-    """Where a polar body centre may be: inside the zona, outside the cytoplasm exclusion circle."""
+def _allowed(shape: tuple[int, int], x0: int, y0: int, zona: Ellipse, cp: cyto.Cytoplasm | None) -> np.ndarray:
+    """Where a polar body centre may be: inside the zona, outside the cytoplasm's exclusion region."""
     ys, xs = np.mgrid[y0:y0 + shape[0], x0:x0 + shape[1]]
     pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float64)
-    ok = zona.radial(pts).reshape(shape) < 1.0
-    if exclusion is not None:
-        ok &= (xs - exclusion.cx_px) ** 2 + (ys - exclusion.cy_px) ** 2 > exclusion.r_px ** 2
-    return ok
+    ok = zona.radial(pts) < 1.0
+    if cp is not None:
+        ok &= ~cp.excludes(pts)
+    return ok.reshape(shape)

@@ -16,8 +16,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from orient.vision.dataset import PatchSet
-from orient.vision.detector import PolarBodyNet
+from orient.vision.dataset import NEG_MIN_DIST_PX, FrameTruth, PatchSet, patches_at, zona_box
+from orient.vision.detector import PolarBodyNet, ProbabilityMapper, normalise
 
 
 @dataclass(frozen=True)
@@ -30,28 +30,39 @@ class TrainResult:
     val_accuracy: float
     val_loss: float
     seconds: float
+    optimizer: torch.optim.Optimizer | None = None   # to go on training where it stopped
+
+
+def split_frames(n_frames: int, seed: int) -> np.ndarray:
+    """The frames held out for validation (10 %)."""
+    rng = np.random.default_rng(seed + 7)
+    return rng.permutation(n_frames)[: max(1, n_frames // 10)] if n_frames > 1 else np.array([], int)
 
 
 def train_model(data: PatchSet, epochs: int = 6, seed: int = 0, batch: int = 256, lr: float = 2e-3,
                 config: dict | None = None, weight_classes: bool = True,
-                progress: Callable[[int, float, float], None] | None = None) -> TrainResult:
-    """Train a PolarBodyNet on a patch set; deterministic for a given seed on one thread."""
+                progress: Callable[[int, float, float], None] | None = None,
+                model: PolarBodyNet | None = None, first_epoch: int = 0, total_epochs: int | None = None,
+                optimizer: torch.optim.Optimizer | None = None) -> TrainResult:
+    """Train a PolarBodyNet on a patch set (or go on training `model`); deterministic for a seed on one thread."""
     t0 = time.perf_counter()
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed + first_epoch)
+    rng = np.random.default_rng(seed + 1000 * first_epoch)
     n_frames = int(data.frame.max()) + 1 if len(data.frame) else 0
-    val_frames = rng.permutation(n_frames)[: max(1, n_frames // 10)] if n_frames > 1 else np.array([], int)
-    is_val = np.isin(data.frame, val_frames)
+    is_val = np.isin(data.frame, split_frames(n_frames, seed))
     tr_idx, va_idx = np.flatnonzero(~is_val), np.flatnonzero(is_val)
-    model = PolarBodyNet(**(config or {}))
-    opt = torch.optim.Adam(model.parameters(), lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, epochs))
+    model = model or PolarBodyNet(**(config or {}))
+    total = total_epochs or epochs
+    opt = optimizer or torch.optim.Adam(model.parameters(), lr=lr)
+    for g in opt.param_groups:
+        g.setdefault("initial_lr", lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, total), last_epoch=first_epoch - 1)
     y = data.labels
     n_pos = float(y[tr_idx].sum())
     pos_weight = (len(tr_idx) - n_pos) / max(n_pos, 1.0) if weight_classes else 1.0
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor(pos_weight, dtype=torch.float32))
     val_acc, val_loss = float("nan"), float("nan")
-    for epoch in range(epochs):
+    for epoch in range(first_epoch, first_epoch + epochs):
         model.train()
         order = rng.permutation(tr_idx)
         for k in range(0, len(order), batch):
@@ -68,7 +79,49 @@ def train_model(data: PatchSet, epochs: int = 6, seed: int = 0, batch: int = 256
             progress(epoch + 1, val_acc, val_loss)
     model.eval()
     return TrainResult(model, epochs, len(tr_idx), len(va_idx), int(y.sum()), val_acc, val_loss,
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, opt)
+
+
+def mine_hard_negatives(model: PolarBodyNet, frames: list[tuple[np.ndarray, FrameTruth]], per_frame: int = 6,
+                        min_p: float = 0.1) -> PatchSet:
+    """Hard negatives: the strongest false maxima of the model's map inside each frame's zona.
+
+    For every frame the map is computed over the (true) zona's box, as at inference; its
+    local maxima above min_p that are not within NEG_MIN_DIST_PX of an in-focus polar body
+    become negative patches, in their 8 rotations/reflections.
+    """
+    import cv2
+
+    mapper = ProbabilityMapper(model)
+    P, M, S, F = [], [], [], []
+    for i, (work, ft) in enumerate(frames):
+        box = zona_box(ft.zona, work.shape)
+        stats = normalise(work[box[1]:box[3], box[0]:box[2]])
+        prob, x0, y0 = mapper.probability_map(work, box, stats)
+        ys, xs = np.mgrid[y0:y0 + prob.shape[0], x0:x0 + prob.shape[1]]
+        inside = ft.zona.radial(np.stack([xs.ravel(), ys.ravel()], 1).astype(float)).reshape(prob.shape) < 1.05
+        p = np.where(inside, prob, 0.0).astype(np.float32)
+        peaks = (p == cv2.dilate(p, np.ones((9, 9), np.uint8))) & (p > min_p)
+        py, px = np.nonzero(peaks)
+        if len(px) == 0:
+            continue
+        order = np.argsort(-p[py, px])
+        px, py = px[order] + x0, py[order] + y0
+        if ft.positive:
+            far = (px - ft.polar_body[0]) ** 2 + (py - ft.polar_body[1]) ** 2 > NEG_MIN_DIST_PX ** 2
+            px, py = px[far], py[far]
+        px, py = px[:per_frame], py[:per_frame]
+        if len(px) == 0:
+            continue
+        patches = patches_at(work, px, py)
+        P.append(patches), F.append(np.full(len(patches), i, np.int32))
+        M.append(np.full(len(patches), stats[0], np.float32)), S.append(np.full(len(patches), stats[1], np.float32))
+    if not P:
+        return PatchSet(np.empty((0, 25, 25), np.uint8), np.empty(0, np.float32), np.empty(0, np.float32),
+                        np.empty(0, np.float32), np.empty(0, np.int32))
+    patches = np.concatenate(P)
+    return PatchSet(patches, np.zeros(len(patches), np.float32), np.concatenate(M), np.concatenate(S),
+                    np.concatenate(F))
 
 
 @torch.inference_mode()
