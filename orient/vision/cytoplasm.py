@@ -6,7 +6,8 @@ where the perivitelline space and the zona's interior are smooth. Inside the zon
 larger than a polar body (so a polar body touching the cytoplasm does not join it) and
 the largest component kept, its holes (a nucleus) filled. Its centroid is the
 cytoplasm's centre. The exclusion region, where the detector may not put a polar body,
-is the component's outline fitted with a robust ellipse and shrunk by
+is the component's outline fitted with an ellipse (least squares, refitted on its
+inliers: the opening has already removed bumps) and shrunk by
 EXCLUSION_MARGIN_UM: an in-focus polar body sits at the cytoplasm's rim, so the margin
 keeps it out while the granular interior and a nucleus (which look like a polar body to
 the CNN) stay in. The paper's region is a circle; the emulated and real cytoplasm is
@@ -23,7 +24,7 @@ import cv2
 import numpy as np
 
 from orient.vision.geometry import WORK_UM_PER_PX, Ellipse
-from orient.vision.zona import robust_ellipse
+from orient.vision.zona import refit_ellipse
 
 ZONA_THICKNESS_UM = 6.0        # the zona is 6.5-9.5 um; the rest of the rim is left to the opening
 BLUR_UM = 8.0
@@ -92,11 +93,14 @@ def segment_cytoplasm(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
     y1 = min(h, int(zona.cy_px + zona.a_px) + pad + 1)
     if x1 - x0 < 8 or y1 - y0 < 8:
         return None
-    k = max(3, round(BLUR_UM / WORK_UM_PER_PX / 2) | 1)
-    sm = cv2.blur(std[y0:y1, x0:x1], (k, k))
-    local = Ellipse(zona.cx_px - x0, zona.cy_px - y0, zona.a_px, zona.b_px, zona.angle_deg)
-    um = 1.0 / WORK_UM_PER_PX
-    depths = np.arange(0.0, min(40.0 * um, 0.8 * zona.b_px), 1.0)
+    # at half the working resolution (1.44 um/px): 4x fewer pixels, still ~4 px per um of margin
+    f = 2
+    crop = std[y0:y1, x0:x1]
+    small = cv2.resize(crop, (max(1, crop.shape[1] // f), max(1, crop.shape[0] // f)), interpolation=cv2.INTER_AREA)
+    sm = cv2.blur(small, (3, 3))
+    local = Ellipse(zona.cx_px - x0, zona.cy_px - y0, zona.a_px, zona.b_px, zona.angle_deg).scaled(1.0 / f)
+    um = 1.0 / (WORK_UM_PER_PX * f)
+    depths = np.arange(0.0, min(40.0 * um, 0.8 * local.b_px), 0.5)
     prof = radial_profile(sm, local, depths)
     band = (depths >= 5.0 * um) & (depths <= 20.0 * um)
     if band.sum() < 3 or not np.isfinite(prof[band]).all():
@@ -109,10 +113,10 @@ def segment_cytoplasm(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
     if not p_cyt > 1.25 * p_min:
         return None  # no granular interior stands out from the perivitelline space
     level = p_min + 0.4 * (p_cyt - p_min)
-    inner = local.mask((y1 - y0, x1 - x0), grow_px=-ZONA_THICKNESS_UM * um)
+    inner = local.mask(sm.shape, grow_px=-ZONA_THICKNESS_UM * um)
     mask = ((sm > level) & inner).astype(np.uint8)
     r = max(1, round(OPEN_UM * um))
-    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
@@ -132,10 +136,10 @@ def segment_cytoplasm(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
     cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
     # the exclusion region: the component's outline, fitted robustly, shrunk by the margin
     pts = max(contours, key=len)[:, 0, :].astype(np.float64)
-    fit = robust_ellipse(pts, 2.0 * um, chunks=12, random_subsets=40) if len(pts) >= 12 else None
-    if fit is None:
+    e = refit_ellipse(pts, 2.0 * um) if len(pts) >= 12 else None
+    if e is None:
         return None
-    e = fit[0]
-    margin = (EXCLUSION_MARGIN_UM + SEGMENT_BIAS_UM) * um
+    e = e.scaled(f)
+    margin = (EXCLUSION_MARGIN_UM + SEGMENT_BIAS_UM) / WORK_UM_PER_PX
     excl = Ellipse(e.cx_px + x0, e.cy_px + y0, max(0.0, e.a_px - margin), max(0.0, e.b_px - margin), e.angle_deg)
-    return Cytoplasm(float(cx + x0), float(cy + y0), area, excl)
+    return Cytoplasm(float((cx + 0.5) * f - 0.5 + x0), float((cy + 0.5) * f - 0.5 + y0), area * f * f, excl)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -28,6 +29,7 @@ PATCH_PX = 25
 HALF = PATCH_PX // 2
 STRIDE = 2
 THRESHOLD = 0.33
+DEFAULT_CONFIG = {"channels": 16, "hidden1": 32, "hidden2": 16}
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "polar_body_cnn.pt"
 
 
@@ -106,8 +108,7 @@ class ProbabilityMapper:
         region = work[iy0:iy1, ix0:ix1]
         mean, std = stats if stats is not None else normalise(region)
         t = torch.from_numpy((region.astype(np.float32) - mean) / std)[None, None]
-        logits = self.model(t)[0, 0].numpy()
-        prob = 1.0 / (1.0 + np.exp(-logits))
+        prob = torch.sigmoid(self.model(t))[0, 0].numpy()
         gh, gw = prob.shape
         # grid cell (i, j) is the patch centred at (ix0 + HALF + STRIDE*j, iy0 + HALF + STRIDE*i)
         xs = np.arange(x0, x1, dtype=np.float32)
@@ -145,3 +146,86 @@ def pick_maximum(prob: np.ndarray, x0: int, y0: int, allowed: np.ndarray | None,
         den = u - 2 * c + d
         fy += 0.5 * (u - d) / den if den < 0 else 0.0
     return Detection(fx + x0, fy + y0, float(pmax), bool(pmax >= threshold))
+
+
+def upsample2(p: np.ndarray) -> np.ndarray:
+    """Bilinear upsampling of a grid by 2, keeping its samples: (H, W) -> (2H-1, 2W-1)."""
+    h, w = p.shape
+    d = np.empty((2 * h - 1, 2 * w - 1), np.float32)
+    d[::2, ::2] = p
+    d[1::2, ::2] = 0.5 * (p[:-1] + p[1:])
+    d[:, 1::2] = 0.5 * (d[:, :-1:2] + d[:, 2::2])
+    return d
+
+
+class CoarseToFineDetector:
+    """The probability map's maximum, fast: the CNN at stride 4 over the region, then at its
+    native stride 2 (and interpolated to every pixel, 5x5 Gaussian) around the best few cells.
+
+    Equivalent to ProbabilityMapper + pick_maximum wherever the true peak is among the
+    `candidates` best coarse cells (its response is ~5 px wide, wider than the 4 px grid);
+    4x fewer evaluations of the fully connected layers, which dominate the cost.
+    """
+
+    FINE_HALF = 4      # fine window: +-4 stride-2 cells (+-8 px) around a coarse candidate
+
+    def __init__(self, model: PolarBodyNet, candidates: int = 4) -> None:
+        self.model = model.eval()
+        self.candidates = candidates
+
+    def _head(self, feats: torch.Tensor, stride: int) -> torch.Tensor:
+        m = self.model
+        x = torch.relu(nn.functional.conv2d(feats, m.fc1.weight, m.fc1.bias, stride=stride))
+        return m.fc3(torch.relu(m.fc2(x)))
+
+    @torch.inference_mode()
+    def detect(self, work: np.ndarray, box: tuple[int, int, int, int], stats: tuple[float, float],
+               allowed: Callable[[np.ndarray, np.ndarray], np.ndarray] | None, threshold: float) -> Detection:
+        """Best polar body candidate with centre in box; allowed(xs, ys) -> bool mask of permitted centres."""
+        h, w = work.shape
+        x0, y0, x1, y1 = max(0, box[0]), max(0, box[1]), min(w, box[2]), min(h, box[3])
+        ix0, iy0 = max(0, x0 - HALF), max(0, y0 - HALF)
+        ix1, iy1 = min(w, x1 + HALF + 4), min(h, y1 + HALF + 4)
+        none = Detection(math.nan, math.nan, 0.0, False)
+        if ix1 - ix0 < PATCH_PX + 8 or iy1 - iy0 < PATCH_PX + 8:
+            return none
+        t = torch.from_numpy((work[iy0:iy1, ix0:ix1].astype(np.float32) - stats[0]) / stats[1])[None, None]
+        m = self.model
+        feats = m.pool(torch.relu(m.conv(t)))                       # stride-2 features
+        fc1k = m.fc1.kernel_size[0]
+        gh, gw = (feats.shape[2] - fc1k) // 2 + 1, (feats.shape[3] - fc1k) // 2 + 1  # the stride-4 grid
+        cy, cx = np.mgrid[0:gh, 0:gw]
+        px, py = ix0 + HALF + 4 * cx, iy0 + HALF + 4 * cy
+        ok = (px >= x0) & (px < x1) & (py >= y0) & (py < y1)
+        if allowed is not None:
+            ok &= allowed(px, py)
+        if not ok.any():
+            return none
+        coarse = self._head(feats, 2)[0, 0].numpy()                 # logits at stride 4
+        score = np.where(ok, coarse[:gh, :gw], -np.inf).ravel()
+        best = np.argsort(-score)[: self.candidates]
+        best = best[np.isfinite(score[best])]
+        fh = self.FINE_HALF
+        result = none
+        for b in best:
+            i2, j2 = 2 * (b // gw), 2 * (b % gw)                     # the coarse cell on the stride-2 grid
+            a0, a1 = max(0, i2 - fh), min(feats.shape[2] - fc1k + 1, i2 + fh + 1)
+            b0, b1 = max(0, j2 - fh), min(feats.shape[3] - fc1k + 1, j2 + fh + 1)
+            if a1 <= a0 or b1 <= b0:
+                continue
+            sub = feats[:, :, a0:a1 + fc1k - 1, b0:b1 + fc1k - 1]
+            prob = torch.sigmoid(self._head(sub, 1))[0, 0].numpy()   # stride-2 cells (a0.., b0..)
+            # to every pixel between the cells' centres, then the paper's 5x5 Gaussian
+            fx0, fy0 = ix0 + HALF + 2 * b0, iy0 + HALF + 2 * a0
+            dense = cv2.GaussianBlur(upsample2(prob), (5, 5), 0)
+            ys, xs = np.mgrid[fy0:fy0 + dense.shape[0], fx0:fx0 + dense.shape[1]]
+            keep = (xs >= x0) & (xs < x1) & (ys >= y0) & (ys < y1)
+            if allowed is not None:
+                keep &= allowed(xs, ys)
+            # the Gaussian is only complete 2 px inside the window
+            edge = np.zeros_like(keep)
+            edge[2:-2, 2:-2] = True
+            d = pick_maximum(dense, fx0, fy0, keep & edge if (keep & edge).any() else keep, threshold)
+            if d.p > result.p:
+                result = d
+        return result

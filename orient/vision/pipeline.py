@@ -101,12 +101,15 @@ class VisionPipeline:
     """Zona -> cytoplasm -> polar body (CNN, or LK track checked by the CNN) -> orientation, per frame."""
 
     def __init__(self, model: det.PolarBodyNet | str | Path | None = None, threshold: float = det.THRESHOLD,
-                 exclude_cytoplasm: bool = True, track: bool = True, threads: int | None = 1) -> None:
+                 exclude_cytoplasm: bool = True, track: bool = True, threads: int | None = 1,
+                 coarse_to_fine: bool = True) -> None:
         if threads:
             torch.set_num_threads(threads)
         if model is None or isinstance(model, (str, Path)):
             model, _ = det.load_model(model)
         self.mapper = det.ProbabilityMapper(model)
+        self.fast = det.CoarseToFineDetector(model)
+        self.coarse_to_fine = coarse_to_fine
         self.threshold = threshold
         self.exclude_cytoplasm = exclude_cytoplasm
         self.track = track
@@ -125,11 +128,15 @@ class VisionPipeline:
         return zn.find_zonae(work, std), std
 
     def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
-        """Probability map over the zona's box, maximum inside the zona and outside the exclusion circle."""
+        """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
         box = _box(zona, work.shape)
         stats = det.normalise(work[box[1]:box[3], box[0]:box[2]])
+        excl = cp if self.exclude_cytoplasm else None
+        if self.coarse_to_fine:
+            return self.fast.detect(work, box, stats, lambda xs, ys: _allowed_at(xs, ys, zona, excl),
+                                    self.threshold), stats
         prob, x0, y0 = self.mapper.probability_map(work, box, stats)
-        allowed = _allowed(prob.shape, x0, y0, zona, cp if self.exclude_cytoplasm else None)
+        allowed = _allowed(prob.shape, x0, y0, zona, excl)
         return det.pick_maximum(prob, x0, y0, allowed, self.threshold), stats
 
     def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray) -> tuple:
@@ -243,6 +250,15 @@ def _box(zona: Ellipse, shape: tuple[int, int]) -> tuple[int, int, int, int]:
     hy = math.hypot(zona.a_px * math.sin(t), zona.b_px * math.cos(t))
     return (max(0, int(zona.cx_px - hx) - 1), max(0, int(zona.cy_px - hy) - 1),
             min(w, int(zona.cx_px + hx) + 2), min(h, int(zona.cy_px + hy) + 2))
+
+
+def _allowed_at(xs: np.ndarray, ys: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> np.ndarray:
+    """Where a polar body centre may be, for arrays of pixel positions."""
+    pts = np.stack([np.ravel(xs), np.ravel(ys)], 1).astype(np.float64)
+    ok = zona.radial(pts) < 1.0
+    if cp is not None:
+        ok &= ~cp.excludes(pts)
+    return ok.reshape(np.shape(xs))
 
 
 def _allowed(shape: tuple[int, int], x0: int, y0: int, zona: Ellipse, cp: cyto.Cytoplasm | None) -> np.ndarray:

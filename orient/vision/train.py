@@ -139,3 +139,36 @@ def evaluate_patches(model: PolarBodyNet, data: PatchSet, idx: np.ndarray) -> tu
     loss = float(nn.functional.binary_cross_entropy_with_logits(z, yt))
     acc = float(((z > 0).float() == yt).float().mean())
     return acc, loss
+
+
+def epoch_plan(epochs: int, mining_rounds: int) -> list[int]:
+    """Split the epochs into 1 + mining_rounds stages (first stage the largest)."""
+    stages = 1 + max(0, min(mining_rounds, epochs - 1))
+    base, extra = divmod(epochs, stages)
+    return [base + (1 if i < extra else 0) for i in range(stages)]
+
+
+def train_detector(frames_data: PatchSet, frames: list[tuple[np.ndarray, FrameTruth]], epochs: int, seed: int,
+                   balanced: bool = True, config: dict | None = None, mining_rounds: int = 2,
+                   progress: Callable[[str], None] | None = None) -> TrainResult:
+    """The whole training schedule: train, then (balanced only) mine hard negatives and go on, per round.
+
+    The unbalanced ablation trains on its patches as drawn (no class weighting, no mining).
+    """
+    say = progress or (lambda msg: None)
+    plan = epoch_plan(epochs, mining_rounds if balanced else 0)
+    data, done, res = frames_data, 0, None
+    t0 = time.perf_counter()
+    for k, e in enumerate(plan):
+        if k > 0:
+            hard = mine_hard_negatives(res.model, frames)
+            say(f"mined {len(hard.labels)} hard negatives")
+            data = data.extend(hard)
+        res = train_model(data, epochs=e, seed=seed, config=config, weight_classes=balanced,
+                          model=res.model if res else None, first_epoch=done, total_epochs=epochs,
+                          optimizer=res.optimizer if res else None,
+                          progress=lambda ep, acc, loss: say(f"epoch {ep}/{epochs}: validation patch accuracy "
+                                                             f"{acc:.4f}, loss {loss:.4f}"))
+        done += e
+    return TrainResult(res.model, epochs, res.n_train, res.n_val, int(data.labels.sum()), res.val_accuracy,
+                       res.val_loss, time.perf_counter() - t0, res.optimizer)

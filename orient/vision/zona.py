@@ -82,16 +82,17 @@ def _coverage(e: Ellipse, pts: np.ndarray, bins: int = 36) -> float:
     dx, dy = pts[:, 0] - e.cx_px, pts[:, 1] - e.cy_px
     u, v = math.cos(t) * dx + math.sin(t) * dy, -math.sin(t) * dx + math.cos(t) * dy
     phi = np.arctan2(v / e.b_px, u / e.a_px)
-    hit = np.unique(((phi + math.pi) / (2 * math.pi) * bins).astype(int) % bins)
-    return len(hit) / float(bins)
+    hit = np.zeros(bins, bool)
+    hit[((phi + math.pi) * (bins / (2 * math.pi))).astype(int) % bins] = True
+    return float(hit.sum()) / bins
 
 
-def robust_ellipse(points: np.ndarray, tol_px: float, chunks: int = 12, random_subsets: int = 100,
-                   a_range_px: tuple[float, float] = (0.0, math.inf)) -> tuple[Ellipse, np.ndarray] | None:
+def robust_ellipse(points: np.ndarray, tol_px: float, chunks: int = 12, random_subsets: int = 40,
+                   lengths: tuple[int, ...] = (3, 4, 6, 8), a_range_px: tuple[float, float] = (0.0, math.inf)) -> tuple[Ellipse, np.ndarray] | None:
     """Robust least-squares ellipse of an ordered contour: best MSAC consensus of fits to contiguous stretches.
 
     The contour is cut into `chunks` equal stretches and an ellipse fitted to every run of
-    3, 4, 6, 8 or all of them, and to `random_subsets` random 6-point subsets (seeded, so
+    `lengths` (3, 4, 6, 8) or all of them, and to `random_subsets` random 6-point subsets (seeded, so
     the result is deterministic). A pipette, a dent or a clump of debris spoils a contiguous
     stretch of the contour, so some run holds zona points only; it wins on MSAC score
     (points near the ellipse, precision-weighted) times angular coverage, and is refitted
@@ -103,7 +104,7 @@ def robust_ellipse(points: np.ndarray, tol_px: float, chunks: int = 12, random_s
     bounds = np.linspace(0, n, chunks + 1).astype(int)
     best: tuple[float, Ellipse] | None = None
     subsets = []
-    for length in (3, 4, 6, 8, chunks):
+    for length in tuple(lengths) + (chunks,):
         for start in range(chunks if length < chunks else 1):
             idx = np.concatenate([np.arange(bounds[(start + k) % chunks], bounds[(start + k) % chunks + 1])
                                   for k in range(length)])
@@ -130,6 +131,22 @@ def robust_ellipse(points: np.ndarray, tol_px: float, chunks: int = 12, random_s
         e = e2
     inl = e.distance(points) < tol_px
     return e, inl
+
+
+def refit_ellipse(points: np.ndarray, tol_px: float, rounds: int = 2) -> Ellipse | None:
+    """Least-squares ellipse of a mostly clean contour, refitted on the points within tol_px."""
+    e = _fit(points)
+    for _ in range(rounds):
+        if e is None:
+            return None
+        inl = e.distance(points) < tol_px
+        if inl.sum() < 0.5 * len(points):
+            break
+        e2 = _fit(points[inl])
+        if e2 is None:
+            break
+        e = e2
+    return e
 
 
 def _find_zonae_contours(work: np.ndarray, std: np.ndarray) -> list[ZonaFit]:
@@ -188,42 +205,46 @@ RAY_REACH_UM = 24.0       # back-off + perivitelline space + zona (<= 15 um), wi
 EDGE_BIAS_PX = 3.0        # the std of a step stays high for about half a window past it
 
 
+CORE_FACTOR = 4           # cores are found on the std map shrunk 4x (2.9 um/px): fast, and enough
+
+
 def granular_cores(std: np.ndarray) -> list[tuple[float, float, float, np.ndarray]]:
-    """Large granular blobs (cytoplasm, or a whole oocyte): (cx, cy, equivalent radius, mask), largest first."""
-    k = max(3, round(CORE_BLUR_UM / WORK_UM_PER_PX) | 1)
-    s = cv2.blur(std, (k, k))
-    sub = s[::4, ::4]
-    hi = float(np.percentile(sub, 99.5)) or 1.0
+    """Large granular blobs (cytoplasm, or a whole oocyte), largest first:
+    (cx, cy, equivalent radius) in working px and the blob's mask at 1/CORE_FACTOR scale."""
+    f = CORE_FACTOR
+    h, w = std.shape
+    small = cv2.resize(std, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
+    k = max(1, round(CORE_BLUR_UM / WORK_UM_PER_PX / f)) | 1
+    s = cv2.blur(small, (k, k)) if k > 1 else small
+    hi = float(np.percentile(s, 99.5)) or 1.0
     s8 = np.clip(s * (255.0 / hi), 0, 255).astype(np.uint8)
     level, _ = cv2.threshold(s8, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     mask = (s8 > level).astype(np.uint8)
-    r = max(1, round(CORE_OPEN_UM / WORK_UM_PER_PX))
+    r = max(1, round(CORE_OPEN_UM / WORK_UM_PER_PX / f))
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    min_area = math.pi * (20.0 / WORK_UM_PER_PX) ** 2
+    min_area = math.pi * (20.0 / WORK_UM_PER_PX / f) ** 2
     out = []
     for j in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1:
         area = stats[j, cv2.CC_STAT_AREA]
         if area < min_area:
             break
-        x, y, bw, bh = stats[j, :4]
-        out.append((float(cents[j][0]), float(cents[j][1]), math.sqrt(area / math.pi),
-                    (labels[y:y + bh, x:x + bw] == j), (int(x), int(y))))
+        cx, cy = (cents[j][0] + 0.5) * f - 0.5, (cents[j][1] + 0.5) * f - 0.5
+        out.append((float(cx), float(cy), math.sqrt(area / math.pi) * f, labels == j))
     return out
 
 
-def ray_edges(std: np.ndarray, core_mask: np.ndarray, origin: tuple[int, int], cx: float, cy: float,
-              r_eq: float, level: float) -> np.ndarray:
+def ray_edges(std: np.ndarray, core_mask: np.ndarray, cx: float, cy: float, r_eq: float, level: float) -> np.ndarray:
     """Outer zona edge along N_RAYS rays from a core's centre: the end of the last above-level run
     that starts within RAY_REACH_UM (cytoplasm rim, perivitelline space, zona; beyond lies the
-    medium). Rows (x, y) in ray order, NaN where a ray found none."""
-    h, w = std.shape
+    medium). Rows (x, y) in ray order, NaN where a ray found none. core_mask is at 1/CORE_FACTOR."""
+    f = CORE_FACTOR
     th = np.linspace(0, 2 * math.pi, N_RAYS, endpoint=False)
     c, s = np.cos(th)[:, None], np.sin(th)[:, None]
-    # extent of the core along each ray
+    # extent of the core along each ray (sampled on the small mask)
     rr = np.arange(0, 2.0 * r_eq, 1.0)[None, :]
-    mx = np.clip(np.round(cx + c * rr - origin[0]).astype(int), 0, core_mask.shape[1] - 1)
-    my = np.clip(np.round(cy + s * rr - origin[1]).astype(int), 0, core_mask.shape[0] - 1)
+    mx = np.clip(((cx + c * rr + 0.5) / f).astype(int), 0, core_mask.shape[1] - 1)
+    my = np.clip(((cy + s * rr + 0.5) / f).astype(int), 0, core_mask.shape[0] - 1)
     inside = core_mask[my, mx]
     extent = np.where(inside.any(1), inside.shape[1] - 1 - np.argmax(inside[:, ::-1], axis=1), 0).astype(float)
     back, length = RAY_BACK_UM / WORK_UM_PER_PX, RAY_LEN_UM / WORK_UM_PER_PX
@@ -232,22 +253,21 @@ def ray_edges(std: np.ndarray, core_mask: np.ndarray, origin: tuple[int, int], c
     xs, ys = (cx + c * r).astype(np.float32), (cy + s * r).astype(np.float32)
     prof = cv2.remap(std, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
     high = prof > level
+    n, L = high.shape
+    idx = np.broadcast_to(np.arange(L), (n, L))
+    prev = np.zeros_like(high)
+    prev[:, 1:] = high[:, :-1]
+    nxt = np.zeros_like(high)
+    nxt[:, :-1] = high[:, 1:]
+    starts, ends = high & ~prev, high & ~nxt
     reach = RAY_REACH_UM / WORK_UM_PER_PX
-    out = np.full((N_RAYS, 2), np.nan)
-    for i in range(N_RAYS):
-        if (prof[i] < 0).any():
-            continue  # the ray leaves the image
-        hv = high[i]
-        starts = np.flatnonzero(hv & ~np.r_[False, hv[:-1]])
-        ends = np.flatnonzero(hv & ~np.r_[hv[1:], False])
-        near = starts < reach
-        if not near.any():
-            continue
-        e = ends[np.flatnonzero(near)[-1]]   # end of the last run that starts within reach
-        if e >= len(hv) - 1:
-            continue  # runs on to the end of the ray: a pipette or a neighbour, not the medium
-        re = r[i, e] + 0.5 - EDGE_BIAS_PX
-        out[i] = (cx + c[i, 0] * re, cy + s[i, 0] * re)
+    s_last = np.where(starts & (idx < reach), idx, -1).max(axis=1)     # last run starting within reach
+    e = np.where(ends & (idx >= s_last[:, None]), idx, L).min(axis=1)  # ... and where it ends
+    ok = (s_last >= 0) & (e < L - 1) & ~(prof < 0).any(axis=1)         # ends before the ray does, in the image
+    re = r[np.arange(n), np.minimum(e, L - 1)] + 0.5 - EDGE_BIAS_PX
+    out = np.full((n, 2), np.nan)
+    out[ok, 0] = cx + c[ok, 0] * re[ok]
+    out[ok, 1] = cy + s[ok, 0] * re[ok]
     return out
 
 
@@ -267,12 +287,12 @@ def find_zonae(work: np.ndarray, std: np.ndarray | None = None) -> list[ZonaFit]
     tol = INLIER_TOL_UM / WORK_UM_PER_PX
     level = 3.0 * float(np.median(std[::4, ::4]))
     fits: list[ZonaFit] = []
-    for cx, cy, r_eq, cmask, origin in granular_cores(std)[:6]:
-        pts = ray_edges(std, cmask, origin, cx, cy, r_eq, level)
+    for cx, cy, r_eq, cmask in granular_cores(std)[:6]:
+        pts = ray_edges(std, cmask, cx, cy, r_eq, level)
         ok = np.isfinite(pts[:, 0])
         if ok.sum() < N_RAYS // 3:
             continue
-        res = robust_ellipse(pts[ok], tol, chunks=16, a_range_px=(a_lo, a_hi))
+        res = robust_ellipse(pts[ok], tol, chunks=16, lengths=(4, 6, 8), a_range_px=(a_lo, a_hi))
         if res is None:
             continue
         e, inl = res

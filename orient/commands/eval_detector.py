@@ -1,0 +1,118 @@
+"""The paper's Table I for the polar body detector, on fresh emulator frames training never saw.
+
+Frames come from seeds 1_000_000 + seed*10000 on (training uses seeds below 1_000_000),
+drawn with the emulator's varied oocytes (size, shape, focus, debris, look-alikes). The
+N scored frames are those with the polar body in focus (|defocus| <= 4 um) and those with
+none in sight (clearly out of focus, turned away, out of frame); frames 4-6 um out of
+focus, neither, are scored apart and also reported counted as negatives
+(orient/vision/evaluate.py). Counted per frame (orient/vision/metrics.py). The ablation runs the model trained without data
+balancing (shipped beside the main one, see orient/models/MODEL_CARD.md) with no
+cytoplasm exclusion. Exit status 1 if the paper's figures (accuracy >= 97.6 %, ROC AUC
+>= 0.977) are not met.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from orient.errors import InputError
+
+EXAMPLE = "orient eval-detector --images 300 --seed 0 --json"
+PAPER = {"accuracy": 0.976, "roc_auc": 0.977}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--images", type=int, default=300, help="fresh emulator frames (default 300)")
+    parser.add_argument("--seed", type=int, default=0, help="which block of evaluation seeds (default 0)")
+    parser.add_argument("--model", default=None, help="weights to evaluate (default: the shipped model)")
+    parser.add_argument("--ablation-model", default=None,
+                        help="weights trained without balancing (default: the shipped ablation model)")
+    parser.add_argument("--no-ablation", action="store_true", help="skip the ablation")
+    parser.add_argument("--threshold", type=float, default=0.33, help="detection threshold (default 0.33, the paper's)")
+    parser.add_argument("--json", action="store_true", help="one JSON document on stdout")
+
+
+def _clean(d: dict) -> dict:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else (_clean(v) if isinstance(v, dict) else v))
+            for k, v in d.items()}
+
+
+def _row(name: str, t: dict) -> str:
+    return (f"{name:<34} acc {t['accuracy']:.3f}  prec {t['precision']:.3f}  sens {t['sensitivity']:.3f}  "
+            f"spec {t['specificity']:.3f}  F1 {t['f1']:.3f}  ROC AUC {t['roc_auc']:.3f}  PR AUC {t['pr_auc']:.3f}")
+
+
+def _summary(res, threshold: float, n_images: int) -> dict:
+    from orient.vision.metrics import table
+
+    out = table(res.outcomes, threshold)
+    strict = table(res.outcomes + res.gray, threshold)
+    out.update({
+        "n_images": n_images, "n_positive_frames": res.n_positive, "frame_kinds": res.kinds,
+        "seeds": list(res.seeds), "ms_per_frame": res.ms_per_frame,
+        "zona_centre_error_px_median": res.zona_centre_err_px, "zona_axis_error_px_median": res.zona_axis_err_px,
+        "gray_zone": {"n": len(res.gray), "detected": sum(o.p >= threshold for o in res.gray),
+                      "note": "visible polar body 4-6 um out of focus: neither in focus nor out of sight; "
+                              "scored apart"},
+        "with_gray_zone_as_negatives": {k: strict[k] for k in ("accuracy", "precision", "sensitivity",
+                                                               "specificity", "f1", "roc_auc", "pr_auc", "counts")},
+    })
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from orient.vision.dataset import evaluation_seeds
+    from orient.vision.detector import DEFAULT_MODEL
+    from orient.vision.evaluate import evaluate
+    from orient.vision.pipeline import VisionPipeline
+
+    if args.images < 1 or args.seed < 0:
+        raise InputError("--images must be >= 1 and --seed >= 0")
+    seeds = evaluation_seeds(args.seed, args.images)
+    ablation_model = args.ablation_model or DEFAULT_MODEL.with_name("polar_body_cnn_unbalanced.pt")
+    try:
+        pipe = VisionPipeline(args.model, threshold=args.threshold)
+        abl = None if args.no_ablation else VisionPipeline(ablation_model, threshold=args.threshold,
+                                                           exclude_cytoplasm=False)
+    except Exception as exc:  # a missing, truncated or foreign weights file
+        raise InputError(f"cannot load a model: {exc}") from None
+    tty = sys.stderr.isatty()
+
+    def progress(i: int, n: int) -> None:
+        if tty and (i % 10 == 0 or i == n):
+            print(f"\r  frames {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
+
+    print(f"orient eval-detector: seed {args.seed}, {args.images} frames from seed {seeds.start}, "
+          f"threshold {args.threshold}", file=sys.stderr)
+    from orient.vision.dataset import render
+
+    cache: dict = {}
+
+    def renderer(seed: int):  # each frame rendered once, for both pipelines
+        if seed not in cache:
+            cache[seed] = render(seed)
+        return cache[seed]
+
+    res = evaluate(pipe, seeds.start, args.images, renderer=renderer, progress=progress)
+    out = _summary(res, args.threshold, args.images)
+    out.update({"seed": args.seed,
+                "paper": {"accuracy": 0.976, "precision": 0.983, "sensitivity": 0.978, "specificity": 0.974,
+                          "f1": 0.980, "roc_auc": 0.977, "ablation": {"accuracy": 0.905, "roc_auc": 0.919}}})
+    print(_row("balanced, cytoplasm excluded", out), file=sys.stderr)
+    print(_row("  same, gray-zone frames as negatives", out["with_gray_zone_as_negatives"]), file=sys.stderr)
+    if abl is not None:
+        ra = evaluate(abl, seeds.start, args.images, renderer=renderer, progress=progress)
+        ab = _summary(ra, args.threshold, args.images)
+        ab.update({"model": str(ablation_model), "exclude_cytoplasm": False})
+        out["ablation"] = ab
+        print(_row("no balancing, no exclusion", ab), file=sys.stderr)
+    else:
+        out["ablation"] = None
+    print(f"  median {res.ms_per_frame:.1f} ms per frame (whole pipeline, 1 thread)", file=sys.stderr)
+    if args.json:
+        print(json.dumps(_clean(out)))
+    met = out["accuracy"] >= PAPER["accuracy"] and (out["roc_auc"] or 0) >= PAPER["roc_auc"]
+    return 0 if met else 1

@@ -1,0 +1,85 @@
+"""Train the polar body CNN on the CPU from camera-emulator frames (data generation included).
+
+Renders --images frames (seeds seed*10000 .. seed*10000+N-1, never the evaluation seeds),
+cuts balanced patches (the paper's balancing; --no-balancing for the ablation model),
+trains with Adam for --epochs (with two rounds of mined hard negatives in between when
+balanced) and writes the weights with their provenance to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from orient.errors import InputError
+
+EXAMPLE = "orient train-detector --images 600 --seed 0 --epochs 10 --out orient/models/polar_body_cnn.pt"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--images", type=int, default=600, help="emulator frames to train on (default 600)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the frames, the patch sampling and the weights")
+    parser.add_argument("--epochs", type=int, default=10, help="passes over the patches (default 10)")
+    parser.add_argument("--out", required=True, help="file to write the weights to (.pt)")
+    parser.add_argument("--no-balancing", action="store_true",
+                        help="ablation: centre pixel only, no rotations, no low-variance dropping, unweighted loss")
+    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    parser.add_argument("--json", action="store_true", help="print the training summary as JSON on stdout")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from orient.vision.dataset import build_patch_set, training_seeds
+    from orient.vision.detector import save_model
+    from orient.vision.detector import DEFAULT_CONFIG
+    from orient.vision.train import train_detector
+
+    if args.images < 2 or args.epochs < 1:
+        raise InputError("--images must be >= 2 and --epochs >= 1")
+    try:
+        seeds = training_seeds(args.seed, args.images)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    torch.set_num_threads(max(1, args.threads))
+    tty = sys.stderr.isatty()
+    print(f"orient train-detector: seed {args.seed}, {args.images} frames (seeds {seeds.start}..{seeds.stop - 1}), "
+          f"{args.epochs} epochs, balancing {'off' if args.no_balancing else 'on'}", file=sys.stderr)
+    t0 = time.perf_counter()
+
+    def frames_progress(i: int, n: int) -> None:
+        if tty and (i % 20 == 0 or i == n):
+            print(f"\r  frames {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
+
+    frames: list = []
+    data = build_patch_set(seeds, balanced=not args.no_balancing, seed=args.seed, progress=frames_progress,
+                           keep_frames=frames if not args.no_balancing else None)
+    t_data = time.perf_counter() - t0
+    n_pos = int(data.labels.sum())
+    print(f"  {len(data.labels)} patches ({n_pos} positive, {len(data.labels) - n_pos} negative) "
+          f"in {t_data:.0f} s", file=sys.stderr)
+    res = train_detector(data, frames, epochs=args.epochs, seed=args.seed, balanced=not args.no_balancing,
+                         config=DEFAULT_CONFIG, progress=lambda msg: print("  " + msg, file=sys.stderr))
+    n_patches = res.n_train + res.n_val
+    wall = time.perf_counter() - t0
+    meta = {
+        "command": f"orient train-detector --images {args.images} --seed {args.seed} --epochs {args.epochs}"
+                   + (" --no-balancing" if args.no_balancing else "") + f" --out {args.out}",
+        "images": args.images, "seed": args.seed, "epochs": args.epochs, "balanced": not args.no_balancing,
+        "frame_seeds": [seeds.start, seeds.stop - 1], "patches_drawn": len(data.labels), "positive_patches": n_pos,
+        "patches_after_mining": n_patches, "architecture": DEFAULT_CONFIG,
+        "val_patch_accuracy": res.val_accuracy, "val_loss": res.val_loss,
+        "data_seconds": round(t_data, 1), "train_seconds": round(res.seconds, 1), "wall_seconds": round(wall, 1),
+        "mining": "none (ablation)" if args.no_balancing else "2 rounds of mined hard negatives",
+        "threads": args.threads, "torch": str(torch.__version__),
+    }
+    try:
+        save_model(res.model, args.out, meta)
+    except OSError as exc:
+        raise InputError(f"cannot write {args.out}: {exc}") from None
+    print(f"  wrote {args.out} ({wall:.0f} s in all)", file=sys.stderr)
+    if args.json:
+        print(json.dumps(meta))
+    return 0

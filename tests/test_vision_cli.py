@@ -1,0 +1,66 @@
+"""`orient analyze`, `orient train-detector`, `orient eval-detector` end to end on emulator frames."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import pytest
+
+from orient.cli import main
+
+
+@pytest.fixture(scope="module")
+def frame_file(tmp_path_factory) -> tuple[str, dict]:
+    from rig.emulated import render_frame
+
+    frame, truth = render_frame(3)
+    p = tmp_path_factory.mktemp("frames") / "frame.png"
+    cv2.imwrite(str(p), frame)
+    return str(p), truth
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory) -> str:
+    out = tmp_path_factory.mktemp("models") / "tiny.pt"
+    assert main(["train-detector", "--images", "12", "--seed", "5", "--epochs", "2", "--threads", "1",
+                 "--out", str(out)]) == 0
+    return str(out)
+
+
+def test_analyze_json_one_object_per_file(frame_file, tiny_model, tmp_path, capsys) -> None:
+    path, truth = frame_file
+    empty = tmp_path / "empty.tif"
+    empty.write_bytes(b"")
+    rc = main(["analyze", path, str(empty), "--um-per-px", "0.36", "--model", tiny_model, "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 2  # one file could not be read; the other was still analysed
+    assert [r["file"] for r in out] == [path, str(empty)]
+    good, bad = out
+    assert good["error"] is None and bad["error"] and "empty" in bad["error"]
+    z = good["zona"]
+    assert set(z) >= {"cx_px", "cy_px", "a_px", "b_px", "angle_deg"}
+    assert abs(z["cx_px"] - truth["zona"]["cx_px"]) < 4 and abs(z["a_px"] - truth["zona"]["a_px"]) < 5
+    assert good["cytoplasm"] is not None
+    assert good["polar_body"] is None or set(good["polar_body"]) >= {"x_px", "y_px", "p"}
+    assert bad["zona"] is None and bad["polar_body"] is None
+
+
+def test_analyze_human_output(frame_file, tiny_model, capsys) -> None:
+    assert main(["analyze", frame_file[0], "--model", tiny_model]) == 0
+    assert "zona centre" in capsys.readouterr().out
+
+
+def test_analyze_rejects_bad_scale(frame_file, tiny_model) -> None:
+    assert main(["analyze", frame_file[0], "--um-per-px", "0", "--model", tiny_model]) == 2
+
+
+def test_eval_detector_json(tiny_model, capsys) -> None:
+    rc = main(["eval-detector", "--images", "6", "--seed", "3", "--model", tiny_model,
+               "--ablation-model", tiny_model, "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc in (0, 1)
+    keys = {"accuracy", "precision", "sensitivity", "specificity", "f1", "roc_auc", "pr_auc", "threshold",
+            "n_images", "ms_per_frame"}
+    assert keys <= set(out) and keys <= set(out["ablation"])
+    assert out["n_images"] == 6 and out["seeds"][0] >= 1_000_000
