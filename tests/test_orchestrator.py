@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import math
 from types import SimpleNamespace
 
 import pytest
 
 from orient.control import make_controller
-from orient.orchestrator import RunContext, run, summarise
+from orient.orchestrator import RunContext, run, run_emulated, summarise
 from orient.orchestrator import steps as st
 from orient.orchestrator.machine import STEPS, OrientationMachine
 from rig.emulated import open_emulated_rig
@@ -134,3 +135,44 @@ def test_a_refused_command_ends_in_fault_with_the_refusal_and_the_tip_out_of_con
                 "wall_time_s", "seed", "controller", "tip_path"):
         assert key in summary
     assert set(summary["truth"]) >= {"final_error_deg", "max_deformation_um", "total_deformation_um"}
+
+
+class Recorder:
+    """A RunObserver keeping every call, as JSON (the payloads must be JSON-serialisable)."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, float, str]] = []
+
+    def on_state(self, t_s, state, reason):
+        self.calls.append(("state", t_s, json.dumps([state, reason])))
+
+    def on_estimate(self, t_s, estimate):
+        self.calls.append(("estimate", t_s, json.dumps(estimate)))
+
+    def on_decision(self, t_s, decision):
+        self.calls.append(("decision", t_s, json.dumps(decision)))
+
+    def on_truth(self, t_s, truth):
+        self.calls.append(("truth", t_s, json.dumps(truth)))
+
+
+class Broken:
+    def on_state(self, t_s, state, reason):
+        raise RuntimeError("observer bug")
+
+
+def test_run_emulated_tells_observers_everything_in_clock_order_and_a_broken_one_does_not_stop_it() -> None:
+    rec = Recorder()
+    summary = run_emulated(SEED, controller="lqr", observers=[rec, Broken()], estimator=TruthVision)
+    kinds = {k for k, _, _ in rec.calls}
+    assert kinds == {"state", "estimate", "decision", "truth"}
+    times = [t for _, t, _ in rec.calls]
+    assert times == sorted(times)
+    states = [json.loads(p)[0] for k, _, p in rec.calls if k == "state"]
+    assert states == summary["states"]
+    decision = json.loads(next(p for k, _, p in rec.calls if k == "decision"))
+    assert {"cycle", "step", "expected_increment_rad", "measured_increment_rad", "error_rad", "d_um",
+            "d_prime_um", "P_um"} <= set(decision)
+    assert summary["observer_errors"] and "observer bug" in summary["observer_errors"][0]
+    assert summary["realtime_factor"] == pytest.approx(summary["sim_time_s"] / summary["wall_time_s"])
+    json.dumps(summary)

@@ -16,7 +16,6 @@ import math
 import random
 import re
 import sys
-import time
 
 from orient.errors import InputError
 
@@ -70,20 +69,9 @@ def _progress():
     return on_state
 
 
-def _make_estimator():
-    """The vision pipeline with the shipped CNN, or the reason it cannot be loaded."""
-    try:
-        from orient.vision.pipeline import VisionPipeline
-
-        return VisionPipeline(), None
-    except Exception as exc:  # noqa: BLE001 - a missing/corrupt model is a fault of this run, said so
-        return None, f"vision: cannot load the polar body model ({type(exc).__name__}: {exc})"
-
-
 def run(args: argparse.Namespace) -> int:
     target = parse_target_rad(args.target)
-    from orient.control import make_controller
-    from orient.orchestrator import RunContext, run as run_machine, summarise
+    from orient.orchestrator import run_emulated, run_on_rig
 
     if args.rig is not None:
         from rig.config import ConfigError, load_rig_config
@@ -93,32 +81,25 @@ def run(args: argparse.Namespace) -> int:
             config = load_rig_config(args.rig)
         except (OSError, ConfigError, ValueError) as exc:
             raise InputError(f"--rig {args.rig}: {exc}") from exc
-        bench, rig, seed, clock = None, open_rig(config), args.seed, None
+        rig = open_rig(config)
+        try:
+            summary = run_on_rig(rig, controller=args.controller, target_rad=target, seed=args.seed,
+                                 on_state=_progress())
+        finally:
+            rig.close()
     else:
         seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
         print(f"seed {seed}", file=sys.stderr)
-        from rig.emulated import open_emulated_rig
+        if args.scenario is not None:
+            from pathlib import Path
 
+            if not Path(args.scenario).is_file():
+                raise InputError(f"--scenario {args.scenario}: no such file")
         try:
-            bench = open_emulated_rig(seed, args.scenario)
-        except (OSError, ValueError) as exc:
+            summary = run_emulated(seed, scenario=args.scenario, controller=args.controller, target_rad=target,
+                                   on_state=_progress())
+        except (OSError, ValueError, KeyError) as exc:
             raise InputError(f"--scenario {args.scenario}: {exc}") from exc
-        rig = bench.rig
-    started = time.perf_counter()
-    try:
-        estimator, why = _make_estimator()
-        ctx = RunContext(rig, estimator, make_controller(args.controller), target,
-                         truth_probe=bench.truth if bench is not None else None)
-        if why is None:
-            run_machine(ctx, on_state=_progress())
-        else:
-            ctx.fault = why
-            ctx.states.append("fault")
-        summary = summarise(ctx, seed=seed, controller=args.controller, sim_time_s=rig.clock.now(),
-                            wall_time_s=time.perf_counter() - started,
-                            final_truth=bench.truth() if bench is not None else None)
-    finally:
-        (bench or rig).close()
     if args.json:
         print(json.dumps(summary, indent=2))
     _tell(summary)
@@ -134,7 +115,7 @@ def _tell(s: dict) -> None:
     lines = [
         f"{'reached' if s['reached'] else 'NOT reached'} target {s['target_deg']:.1f}° with {s['controller']}"
         f" in {s['cycles']} cycle(s), {s['steps']} step(s), {s['sim_time_s']:.2f} s bench time"
-        f" ({s['wall_time_s']:.1f} s wall)",
+        f" ({s['wall_time_s']:.1f} s wall, {f(s.get('realtime_factor'), '{:.1f}')}× real time)",
         f"final error (vision) {f(s['final_error_deg'])}°, max d' {f(s['max_deformation_um'])} µm, "
         f"total d' {f(s['total_deformation_um'])} µm",
     ]

@@ -1,7 +1,32 @@
-"""The orchestrator (issue 6): a state machine sequencing plain step functions over (rig, estimator, controller)."""
+"""The orchestrator (issue 6): a state machine sequencing plain step functions over (rig, estimator, controller).
 
+Library API (the recorder of issue 7 and the experiment harness of issue 8 use it)::
+
+    class RunObserver(Protocol):      # all payloads JSON-serialisable dicts, times on the rig clock
+        def on_state(self, t_s: float, state: str, reason: str | None) -> None: ...
+        def on_estimate(self, t_s: float, estimate: dict) -> None: ...   # zona ellipse (bench µm), polar body (µm) or None, orientation_rad
+        def on_decision(self, t_s: float, decision: dict) -> None: ...   # cycle, step, expected/measured increment, error e, d, d', P (tip target µm)
+        def on_truth(self, t_s: float, truth: dict) -> None: ...         # emulated bench only
+    RunContext.observers: list[RunObserver]   # notified by the steps/machine
+    def run_emulated(seed: int, *, scenario=None, controller: str = "lqr", target_rad: float = math.pi/2,
+                     faults: dict | None = None, params=None, observers=(), estimator=None) -> dict   # the summary dict (same keys as `orient run --json`)
+
+Payloads. on_estimate: {"frame_t_s", "zona": {"centre_x_um", "centre_y_um", "semi_major_um",
+"semi_minor_um", "angle_rad"} | None, "polar_body_um": [x, y] | None, "orientation_rad": float | None}.
+on_decision: {"cycle", "step", "direction", "expected_increment_rad", "measured_increment_rad",
+"error_rad" (e, the controller's lag θd − θ), "error_rate_rad_s", "remaining_rad" (target − θ),
+"d_um", "d_prime_um", "P_um": [x, y, z]}. on_truth: `EmulatedBench.truth()` as JSON.
+An observer method that raises is dropped (noted in `RunContext.observer_errors`); the run goes on.
+
+`run_emulated` also takes `estimator` as an object with `.estimate(image, um_per_px)` or a
+factory `estimator(bench)`; None uses the shipped VisionPipeline (a fault with the reason
+when the model cannot load). `run_on_rig(rig, ...)` is the same on an open (real) rig.
+"""
+
+from .api import run_emulated, run_on_rig
 from .machine import OrientationMachine, run
+from .observer import RunObserver
 from .steps import RunContext
 from .summary import summarise
 
-__all__ = ["OrientationMachine", "RunContext", "run", "summarise"]
+__all__ = ["OrientationMachine", "RunContext", "RunObserver", "run", "run_emulated", "run_on_rig", "summarise"]

@@ -67,6 +67,7 @@ def run(ctx: st.RunContext, machine: OrientationMachine | None = None,
     for _ in range(max_transitions):
         state = next(iter(machine.configuration)).id
         ctx.states.append(state)
+        ctx.notify("on_state", state, ctx.fault if state == "fault" else None)
         if on_state is not None:
             on_state(state, ctx)
         if state == "done":
@@ -89,4 +90,5 @@ def run(ctx: st.RunContext, machine: OrientationMachine | None = None,
     st.safe_state(ctx)
     machine.send("fail")
     ctx.states.append("fault")
+    ctx.notify("on_state", "fault", ctx.fault)
     return ctx

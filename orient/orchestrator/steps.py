@@ -28,6 +28,8 @@ from orient.parameters import DEFAULT, Parameters
 from orient.planning import between_cycles_um, choose_start, next_cycle
 from orient.planning.path import CyclePlan, PlanningError
 
+from .observer import jsonable, notify
+
 
 class Estimator(Protocol):
     """What the orchestrator needs of vision (orient.vision.pipeline.VisionPipeline offers it)."""
@@ -81,6 +83,8 @@ class RunContext:
     states: list[str] = field(default_factory=list)
     suction_pa: float | None = None
     last_error_rad: float | None = None
+    observers: list = field(default_factory=list)   # RunObserver (orient/orchestrator/observer.py)
+    observer_errors: list[str] = field(default_factory=list)
 
     @property
     def um_per_px(self) -> float:
@@ -92,7 +96,14 @@ class RunContext:
 
     def sample_truth(self) -> None:
         if self.truth_probe is not None:
-            self.truth_samples.append(self.truth_probe())
+            truth = self.truth_probe()
+            self.truth_samples.append(truth)
+            self.notify("on_truth", jsonable(truth))
+
+    def notify(self, method: str, *payload: Any) -> None:
+        """Tell the observers (time: the rig clock now); see orient/orchestrator/observer.py."""
+        if self.observers:
+            notify(self.observers, self.observer_errors, method, self.clock.now(), *payload)
 
 
 # --- primitives ------------------------------------------------------------------
@@ -121,7 +132,20 @@ def observe(ctx: RunContext) -> Observation:
     ctx.observation = obs
     if obs.orientation_rad is not None:
         ctx.last_error_rad = wrap(ctx.target_rad - obs.orientation_rad)
+    if ctx.observers:
+        ctx.notify("on_estimate", estimate_payload(obs))
     return obs
+
+
+def estimate_payload(obs: Observation) -> dict:
+    """An observation as the observers see it (JSON types, bench µm, radians)."""
+    el = obs.ellipse
+    zona = None if el is None else {"centre_x_um": el.centre_x_um, "centre_y_um": el.centre_y_um,
+                                    "semi_major_um": el.semi_major_um, "semi_minor_um": el.semi_minor_um,
+                                    "angle_rad": el.theta_rad}
+    return jsonable({"frame_t_s": obs.t_s, "zona": zona,
+                     "polar_body_um": None if obs.polar_body_um is None else list(obs.polar_body_um),
+                     "orientation_rad": obs.orientation_rad})
 
 
 def command_tip(ctx: RunContext, point_um: tuple[float, ...], indentation_um: float | None = None) -> None:
@@ -137,6 +161,21 @@ def command_tip(ctx: RunContext, point_um: tuple[float, ...], indentation_um: fl
     ctx.tip_um = (x, y, z)
     ctx.tip_path.append({"t_s": ctx.clock.now(), "x_um": x, "y_um": y, "z_um": z,
                          "indentation_um": indentation_um})
+
+
+def decide(ctx: RunContext, step: int, expected_rad: float | None, measured_rad: float | None,
+           d_um: float, d_prime_um: float, tip_um: tuple[float, ...]) -> None:
+    """Tell the observers one step's decision (cycle, step, increments, e, d, d', P)."""
+    if not ctx.observers:
+        return
+    last = getattr(ctx.controller, "last", None)
+    ctx.notify("on_decision", jsonable({
+        "cycle": ctx.cycles, "step": step, "direction": ctx.direction,
+        "expected_increment_rad": expected_rad, "measured_increment_rad": measured_rad,
+        "error_rad": None if last is None else last.lag_rad,
+        "error_rate_rad_s": None if last is None else last.lag_rate_rad_s,
+        "remaining_rad": ctx.last_error_rad,
+        "d_um": d_um, "d_prime_um": d_prime_um, "P_um": list(tip_um)}))
 
 
 def current_tip_um(ctx: RunContext) -> tuple[float, float, float]:
@@ -311,9 +350,10 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
     step = plan.step_rad
     # in along the normal to the start contact, then the first step at the contact-mechanics d
     sp0 = plan.setpoint(0, ellipse=obs.ellipse)
-    command_tip(ctx, plan.tip_position_um(0, sp0.contact_indentation_um, ellipse=obs.ellipse),
-                sp0.contact_indentation_um)
+    p0 = plan.tip_position_um(0, sp0.contact_indentation_um, ellipse=obs.ellipse)
+    command_tip(ctx, p0, sp0.contact_indentation_um)
     ctx.commanded_um.append(sp0.contact_indentation_um)
+    decide(ctx, 0, None, None, sp0.contact_indentation_um, sp0.contact_indentation_um, p0)
     prev = observe(ctx)
     if prev.orientation_rad is None:
         return _lost(ctx)
@@ -322,8 +362,10 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
     except ValueError:
         return "cycle_used_up"
     d = sp.contact_indentation_um
-    command_tip(ctx, plan.tip_position_um(1, d, ellipse=prev.ellipse), d)
+    p1 = plan.tip_position_um(1, d, ellipse=prev.ellipse)
+    command_tip(ctx, p1, d)
     ctx.commanded_um.append(d)
+    decide(ctx, 1, step, None, d, d, p1)
     for k in range(1, plan.max_steps + 1):
         o = observe(ctx)
         ctx.steps += 1
@@ -342,8 +384,10 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
         except ValueError:
             break
         d = ctx.controller.update(step, increment, dt, sp.contact_indentation_um, sp.torque_coefficient_un_per_um)
-        command_tip(ctx, plan.tip_position_um(k + 1, d, ellipse=o.ellipse), d)
+        pk = plan.tip_position_um(k + 1, d, ellipse=o.ellipse)
+        command_tip(ctx, pk, d)
         ctx.commanded_um.append(d)
+        decide(ctx, k + 1, step, increment, sp.contact_indentation_um, d, pk)
         prev = o
     return "cycle_used_up"
 

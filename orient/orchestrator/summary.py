@@ -3,7 +3,8 @@
 Keys: reached, fault (null or reason), final_error_deg (as the controller measured it:
 |target − vision's last orientation|), max_deformation_um and total_deformation_um (the
 commanded indentations d', their maximum and their sum over the orientation steps),
-cycles, sim_time_s, wall_time_s, seed, controller, tip_path; on the emulated bench also
+cycles, sim_time_s, wall_time_s, realtime_factor (simulated s per wall s: > 1 is faster
+than real time), seed, controller, tip_path; on the emulated bench also
 `truth` (final_error_deg, max_deformation_um, total_deformation_um from the hidden bench,
 sampled after each step: for evaluation only, the run never reads it).
 """
@@ -29,12 +30,14 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "steps": ctx.steps,
         "sim_time_s": sim_time_s,
         "wall_time_s": wall_time_s,
+        "realtime_factor": sim_time_s / wall_time_s if wall_time_s > 0 else None,
         "seed": seed,
         "controller": controller,
         "target_deg": math.degrees(ctx.target_rad),
         "suction_pa": ctx.suction_pa,
         "states": ctx.states,
         "fault_cleanup": ctx.fault_cleanup,
+        "observer_errors": ctx.observer_errors,
         "tip_path": ctx.tip_path,
     }
     if final_truth is not None:

@@ -1,0 +1,76 @@
+"""Library entry points: one whole orientation run, returning the summary dict.
+
+`run_emulated` brings up the emulated bench for a seed (rig.emulated), runs the machine
+and closes the bench; `run_on_rig` does the same on a rig already open (a real bench).
+Both return what `orient run --json` prints (orient/orchestrator/summary.py).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Callable, Iterable
+
+from orient.parameters import DEFAULT, Parameters
+
+from .machine import run as run_machine
+from .steps import RunContext
+from .summary import summarise
+
+
+def default_estimator() -> tuple[Any, str | None]:
+    """The vision pipeline with the shipped CNN, or None and the reason it cannot be loaded."""
+    try:
+        from orient.vision.pipeline import VisionPipeline
+
+        return VisionPipeline(), None
+    except Exception as exc:  # noqa: BLE001 - a missing/corrupt model is a fault of this run, said so
+        return None, f"vision: cannot load the polar body model ({type(exc).__name__}: {exc})"
+
+
+def run_on_rig(rig: Any, *, controller: str = "lqr", target_rad: float = math.pi / 2,
+               params: Parameters | None = None, observers: Iterable = (), estimator: Any = None,
+               seed: int | None = None, truth_probe: Callable[[], dict] | None = None,
+               on_state: Callable | None = None, estimator_factory: Callable | None = None,
+               **context: Any) -> dict:
+    """Orient on an open rig; the summary dict (the caller closes the rig)."""
+    from orient.control import make_controller
+
+    params = params or DEFAULT
+    started = time.perf_counter()
+    sim_started = rig.clock.now()
+    why = None
+    if estimator is None:
+        estimator, why = (estimator_factory or default_estimator)()
+    ctx = RunContext(rig, estimator, make_controller(controller, params), target_rad, params=params,
+                     truth_probe=truth_probe, observers=list(observers), **context)
+    if why is None:
+        run_machine(ctx, on_state=on_state)
+    else:
+        ctx.fault = why
+        ctx.states.append("fault")
+        ctx.notify("on_state", "fault", why)
+    return summarise(ctx, seed=seed, controller=controller, sim_time_s=rig.clock.now() - sim_started,
+                     wall_time_s=time.perf_counter() - started,
+                     final_truth=truth_probe() if truth_probe is not None else None)
+
+
+def run_emulated(seed: int, *, scenario: Any = None, controller: str = "lqr", target_rad: float = math.pi / 2,
+                 faults: dict | None = None, params: Parameters | None = None, observers: Iterable = (),
+                 estimator: Any = None, on_state: Callable | None = None, bench_hook: Callable | None = None,
+                 **context: Any) -> dict:
+    """One orientation on the emulated bench for `seed` (scenario: dict, TOML path or None); the summary.
+
+    `estimator=None` uses the shipped VisionPipeline; `bench_hook(bench)` is called once the
+    bench is up, before the run (tests attach taps there).
+    """
+    from rig.emulated import open_emulated_rig
+
+    with open_emulated_rig(seed, scenario, faults=faults) as bench:
+        if bench_hook is not None:
+            bench_hook(bench)
+        if isinstance(estimator, type) or (callable(estimator) and not hasattr(estimator, "estimate")):
+            estimator = estimator(bench)      # a factory of the bench (test doubles)
+        return run_on_rig(bench.rig, controller=controller, target_rad=target_rad, params=params,
+                          observers=observers, estimator=estimator, seed=seed, truth_probe=bench.truth,
+                          on_state=on_state, **context)
