@@ -1,0 +1,150 @@
+"""The paper's protocol over many oocytes and controllers, on the emulated bench.
+
+Draws the oocytes once from the seed (ellipticity 0.007–0.2, most above 0.1; Young's
+modulus 10.2–17.3 kPa; friction varied), and for each oocyte the random starts of its
+trials (released and re-aspirated: the polar body anywhere); runs every controller on
+the same trials (target 12 o'clock) in parallel worker processes, faster than real
+time. Prints per controller mean ± sd (n) of the true final error, true maximum
+deformation, total deformation and time until the error first reaches zero, bench time
+per oocyte, cycles and success rate, with the paper's figures beside them, and the
+t-test of total deformation LQR against PID (Welch; paired too). `--json` prints the
+same as one document; `--out DIR` receives the plots (Fig. 9(a), Fig. 8(f)) and every
+run's record.
+
+A fault (device, refused command, vision) is a failed run: it lowers the success rate
+and is listed, never hidden. Exit status: 0 every run ran without a fault; 1 some runs
+faulted; 2 bad input; 3 every run faulted (nothing measured, e.g. no vision model).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import random
+import sys
+import time
+from pathlib import Path
+
+from orient.errors import InputError
+
+EXAMPLE = "orient experiment --oocytes 3 --trials 2 --controllers lqr,pid --seed 1 --workers 2 --json"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--oocytes", type=int, default=15, help="oocytes drawn (paper: 15)")
+    parser.add_argument("--trials", type=int, default=10, help="random starts per oocyte (paper: 10)")
+    parser.add_argument("--controllers", default="lqr,pid,none", help="comma-separated: lqr, pid, none")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the design (printed when drawn)")
+    parser.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="folder for plots and run records (default: experiment-SEED in the working directory)")
+    parser.add_argument("--json", action="store_true", help="print the results as one JSON document")
+
+
+def _controllers(text: str) -> list[str]:
+    from orient.control import CONTROLLERS
+
+    names = [c.strip().lower() for c in text.split(",") if c.strip()]
+    bad = [c for c in names if c not in CONTROLLERS]
+    if not names or bad:
+        raise InputError(f"--controllers {text!r}: give a comma-separated list of {', '.join(CONTROLLERS)}")
+    return list(dict.fromkeys(names))
+
+
+def machine_description() -> str:
+    """CPU model and count of this machine (for the report)."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} × {model}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+
+
+def comparison_note(result: dict) -> str:
+    """Whether LQR's total deformation is lower than PID's on the same trials, with the numbers."""
+    c = result["controllers"]
+    if "lqr" not in c or "pid" not in c:
+        return "LQR vs PID: not both run."
+    lq, pi = c["lqr"]["total_deformation_um"], c["pid"]["total_deformation_um"]
+    if not lq["n"] or not pi["n"]:
+        why = []
+        for name in ("lqr", "pid"):
+            e = c[name]
+            why.append(f"{name}: {e['total_deformation_um']['n']} of {e['runs']} runs reached zero error "
+                       f"({e['faults']} faulted)")
+        return "LQR vs PID: no comparison, " + "; ".join(why) + "."
+    lower = lq["mean"] < pi["mean"]
+    p = result.get("lqr_vs_pid_p")
+    pp = result.get("lqr_vs_pid_paired_p")
+    ptext = f"Welch p = {p:.2g}" if p is not None else "Welch p not computable (n < 2)"
+    if pp is not None:
+        ptext += f", paired p = {pp:.2g}"
+    verdict = "lower" if lower else "NOT lower"
+    return (f"LQR total deformation {lq['mean']:.2f} µm (n = {lq['n']}) is {verdict} than PID's "
+            f"{pi['mean']:.2f} µm (n = {pi['n']}) on the same trials ({ptext}).")
+
+
+def run(args: argparse.Namespace) -> int:
+    from orient.experiment import analyse, draw_design, run_experiment
+    from orient.experiment.plots import write_plots
+    from orient.experiment.table import PAPER, fault_lines, format_table
+
+    controllers = _controllers(args.controllers)
+    if args.oocytes < 1 or args.trials < 1:
+        raise InputError(f"--oocytes {args.oocytes} --trials {args.trials}: both must be at least 1")
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise InputError(f"--workers {workers}: must be at least 1")
+    seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
+    out = Path(args.out) if args.out else Path(f"experiment-{seed}")
+    print(f"seed {seed}", file=sys.stderr)
+    design = draw_design(seed, args.oocytes, args.trials)
+    total = len(design.trials) * len(controllers)
+    print(f"{args.oocytes} oocytes × {args.trials} trials × {len(controllers)} controllers = {total} runs "
+          f"on {workers} worker(s)", file=sys.stderr)
+    started = time.perf_counter()
+    records = run_experiment(design, controllers, workers=workers)
+    wall_s = time.perf_counter() - started
+    result = analyse(records, controllers)
+    note = comparison_note(result)
+    try:
+        plots = write_plots(records, result, out, controllers)
+        (out / "runs.json").write_text(json.dumps(records, indent=1, default=str))
+    except OSError as exc:
+        raise InputError(f"--out {out}: {exc}") from exc
+    doc = {
+        "seed": seed,
+        "oocytes": args.oocytes,
+        "trials": args.trials,
+        "runs": total,
+        "workers": workers,
+        "wall_time_s": wall_s,
+        "machine": machine_description(),
+        "controllers": result["controllers"],
+        "lqr_vs_pid_p": result["lqr_vs_pid_p"],
+        "lqr_vs_pid": result["lqr_vs_pid"],
+        "lqr_vs_pid_paired_p": result["lqr_vs_pid_paired_p"],
+        "lqr_vs_pid_paired": result["lqr_vs_pid_paired"],
+        "note": note,
+        "paper": PAPER,
+        "design": design.to_dict(),
+        "plots": [str(p) for p in plots],
+        "runs_file": str(out / "runs.json"),
+    }
+    (out / "experiment.json").write_text(json.dumps(doc, indent=2))
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    lines = [format_table(result, controllers), "", note, *fault_lines(result),
+             f"{total} runs in {wall_s:.1f} s wall on {workers} worker(s) ({machine_description()}); "
+             f"seed {seed}; plots and runs in {out}/"]
+    print("\n".join(lines), file=sys.stderr)
+    faults = sum(c["faults"] for c in result["controllers"].values())
+    if faults == total:
+        return 3
+    return 1 if faults else 0

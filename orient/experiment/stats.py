@@ -1,0 +1,117 @@
+"""Per-controller statistics of an experiment's runs, and the LQR-vs-PID test.
+
+Which runs a metric is over (n says how many):
+- `success_rate`: every run; a fault (device, refused command, vision) is a failed run.
+- `final_error_deg`, `max_deformation_um` (both from the bench's hidden truth), `cycles`
+  and `time_per_oocyte_s` (simulated bench seconds, start to end): runs that ended
+  without a fault, reached or not (a faulted run has nothing honest to measure).
+- `total_deformation_um` and `time_to_zero_error_s`: runs whose orientation error
+  reached zero (the summary's `total_deformation_to_zero_error_um` and
+  `time_to_zero_error_s`); a run that never got there has no value, it lowers n.
+- `wall_time_s`: every run (wall seconds of the run in its worker).
+
+The test of total deformation LQR against PID is Welch's two-sample t-test (unequal
+variances, `scipy.stats.ttest_ind(equal_var=False)`), as the paper compares two groups;
+since both controllers ran on the same trials, a paired t-test over the trials where
+both reached zero error is reported too (`lqr_vs_pid_paired_p`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+METRICS = ("final_error_deg", "max_deformation_um", "total_deformation_um", "time_to_zero_error_s",
+           "time_per_oocyte_s", "cycles")
+
+
+def describe(values: Iterable[float | None]) -> dict[str, float | int | None]:
+    """Mean, sample standard deviation (ddof = 1) and n of the non-missing values."""
+    v = np.array([float(x) for x in values if x is not None and math.isfinite(float(x))], dtype=float)
+    n = int(v.size)
+    return {
+        "mean": float(v.mean()) if n else None,
+        "sd": float(v.std(ddof=1)) if n >= 2 else None,
+        "n": n,
+    }
+
+
+def welch_t_test(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
+    """Welch's two-sample t-test (two-sided); p is None when either group has fewer than 2 values."""
+    a, b = [float(x) for x in a], [float(x) for x in b]
+    if len(a) < 2 or len(b) < 2:
+        return {"test": "welch", "t": None, "p": None, "n_a": len(a), "n_b": len(b)}
+    from scipy import stats
+
+    res = stats.ttest_ind(a, b, equal_var=False)
+    t, p = float(res.statistic), float(res.pvalue)
+    return {"test": "welch", "t": t if math.isfinite(t) else None, "p": p if math.isfinite(p) else None,
+            "n_a": len(a), "n_b": len(b)}
+
+
+def paired_t_test(pairs: Sequence[tuple[float, float]]) -> dict[str, Any]:
+    """Paired t-test (two-sided) over (a, b) pairs of the same trial."""
+    if len(pairs) < 2:
+        return {"test": "paired", "t": None, "p": None, "n": len(pairs)}
+    from scipy import stats
+
+    a, b = zip(*pairs)
+    res = stats.ttest_rel(a, b)
+    t, p = float(res.statistic), float(res.pvalue)
+    return {"test": "paired", "t": t if math.isfinite(t) else None, "p": p if math.isfinite(p) else None,
+            "n": len(pairs)}
+
+
+def metric_values(record: dict[str, Any]) -> dict[str, float | None]:
+    """One run's values of each metric (None where the run gives none; see the module doc)."""
+    ok = record.get("fault") is None
+    truth = record.get("truth") or {}
+    return {
+        "final_error_deg": truth.get("final_error_deg") if ok else None,
+        "max_deformation_um": truth.get("max_deformation_um") if ok else None,
+        "total_deformation_um": record.get("total_deformation_to_zero_error_um") if ok else None,
+        "time_to_zero_error_s": record.get("time_to_zero_error_s") if ok else None,
+        "time_per_oocyte_s": record.get("sim_time_s") if ok else None,
+        "cycles": record.get("cycles") if ok else None,
+    }
+
+
+def analyse(records: Sequence[dict[str, Any]], controllers: Sequence[str]) -> dict[str, Any]:
+    """Per-controller mean/sd/n of every metric, success rate, faults; the LQR-vs-PID tests."""
+    out: dict[str, Any] = {}
+    for name in controllers:
+        runs = [r for r in records if r.get("controller") == name]
+        values = [metric_values(r) for r in runs]
+        entry: dict[str, Any] = {m: describe(v[m] for v in values) for m in METRICS}
+        reached = sum(1 for r in runs if r.get("reached") and r.get("fault") is None)
+        faults = [r for r in runs if r.get("fault") is not None]
+        entry["success_rate"] = reached / len(runs) if runs else None
+        entry["runs"] = len(runs)
+        entry["reached"] = reached
+        entry["faults"] = len(faults)
+        entry["fault_reasons"] = dict(Counter(_reason(r["fault"]) for r in faults).most_common(5))
+        entry["wall_time_s"] = describe(r.get("wall_time_s") for r in runs)
+        out[name] = entry
+    result: dict[str, Any] = {"controllers": out, "lqr_vs_pid_p": None, "lqr_vs_pid": None,
+                              "lqr_vs_pid_paired_p": None, "lqr_vs_pid_paired": None}
+    if "lqr" in controllers and "pid" in controllers:
+        per = {c: {(r["oocyte"], r["trial"]): metric_values(r)["total_deformation_um"]
+                   for r in records if r.get("controller") == c} for c in ("lqr", "pid")}
+        lqr = [v for v in per["lqr"].values() if v is not None]
+        pid = [v for v in per["pid"].values() if v is not None]
+        welch = welch_t_test(lqr, pid)
+        pairs = [(per["lqr"][k], per["pid"][k]) for k in sorted(per["lqr"])
+                 if per["lqr"][k] is not None and per["pid"].get(k) is not None]
+        paired = paired_t_test(pairs)
+        result.update(lqr_vs_pid_p=welch["p"], lqr_vs_pid=welch, lqr_vs_pid_paired_p=paired["p"],
+                      lqr_vs_pid_paired=paired)
+    return result
+
+
+def _reason(fault: str) -> str:
+    """A fault's kind for counting: its text up to the first '(' or ':' detail, shortened."""
+    head = str(fault).split("(")[0].strip()
+    return head[:80]

@@ -1,0 +1,123 @@
+"""`orient experiment` (issue 8): the design, the statistics, the table, and the quick mode end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from scipy import stats as sps
+
+from orient.experiment import analyse, describe, draw_design, welch_t_test
+from orient.experiment.stats import METRICS
+from orient.experiment.table import format_table
+from rig.emulated import draw_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_design_spreads_the_oocytes_as_the_paper_and_is_deterministic() -> None:
+    d = draw_design(3, 15, 10)
+    ell = [o.ellipticity for o in d.oocytes]
+    assert all(0.007 <= e <= 0.2 for e in ell)
+    assert sum(e > 0.1 for e in ell) == 11  # paper: 11 of 15 above 0.1
+    assert max(ell) - min(ell) > 0.15
+    e_kpa = [o.young_modulus_kpa for o in d.oocytes]
+    assert all(10.2 <= e <= 17.3 for e in e_kpa) and max(e_kpa) - min(e_kpa) > 5.0
+    mu = [o.mu_holding_static for o in d.oocytes]
+    assert max(mu) - min(mu) > 0.05
+    assert len(d.trials) == 150 and len({t.seed for t in d.trials}) == 150
+    again = draw_design(3, 15, 10)
+    assert [t.scenario for t in again.trials] == [t.scenario for t in d.trials]
+    assert draw_design(4, 15, 10).trials[0].scenario != d.trials[0].scenario
+
+
+def test_an_oocyte_keeps_its_body_between_trials_and_only_its_start_changes() -> None:
+    d = draw_design(5, 3, 4)
+    oocyte = d.oocytes[1]
+    resolved = [draw_scenario(t.scenario, t.seed) for t in oocyte.trials]
+    for s in resolved:  # the scenario dict is what the bench is built from, whatever the run seed
+        assert s.oocyte.ellipticity == pytest.approx(oocyte.ellipticity)
+        assert s.mechanics.young_modulus_kpa == pytest.approx(oocyte.young_modulus_kpa)
+        assert s.oocyte.radius_um == resolved[0].oocyte.radius_um
+        assert s.mechanics.mu_injection_static > s.mechanics.mu_holding_static
+    azimuths = {s.polar_body.azimuth_deg for s in resolved}
+    assert len(azimuths) == 4
+
+
+def test_describe_is_mean_sample_sd_and_n_of_the_values_present() -> None:
+    m = describe([1.0, 2.0, None, 3.0, float("nan")])
+    assert m == {"mean": 2.0, "sd": pytest.approx(1.0), "n": 3}
+    assert describe([]) == {"mean": None, "sd": None, "n": 0}
+    assert describe([4.0])["sd"] is None
+
+
+def test_the_lqr_pid_test_is_welchs() -> None:
+    a, b = [20.1, 18.5, 25.0, 22.2, 19.9], [30.0, 41.2, 28.8, 36.1, 44.0, 33.3]
+    res = welch_t_test(a, b)
+    assert res["test"] == "welch"
+    assert res["p"] == pytest.approx(sps.ttest_ind(a, b, equal_var=False).pvalue)
+    assert welch_t_test([1.0], b)["p"] is None
+
+
+def _record(controller: str, oocyte: int, trial: int, *, fault: str | None = None, total: float | None = 20.0,
+            reached: bool = True) -> dict:
+    return {"controller": controller, "oocyte": oocyte, "trial": trial, "seed": 1, "fault": fault,
+            "reached": reached and fault is None, "cycles": 2, "sim_time_s": 11.0, "wall_time_s": 3.0,
+            "total_deformation_to_zero_error_um": total, "time_to_zero_error_s": None if total is None else 1.2,
+            "truth": {"final_error_deg": 0.6, "max_deformation_um": 2.8}}
+
+
+def test_faulted_runs_are_failures_and_are_left_out_of_the_measurements() -> None:
+    records = [_record("lqr", 0, 0, total=18.0), _record("lqr", 0, 1, total=22.0),
+               _record("lqr", 1, 0, fault="vision: cannot load the polar body model (x)"),
+               _record("pid", 0, 0, total=30.0), _record("pid", 0, 1, total=38.0),
+               _record("pid", 1, 0, total=None, reached=False)]
+    result = analyse(records, ["lqr", "pid"])
+    lqr, pid = result["controllers"]["lqr"], result["controllers"]["pid"]
+    assert lqr["runs"] == 3 and lqr["faults"] == 1 and lqr["reached"] == 2
+    assert lqr["success_rate"] == pytest.approx(2 / 3)
+    assert lqr["fault_reasons"] == {"vision: cannot load the polar body model": 1}
+    assert lqr["final_error_deg"]["n"] == 2 and lqr["total_deformation_um"]["mean"] == pytest.approx(20.0)
+    assert pid["success_rate"] == pytest.approx(2 / 3) and pid["total_deformation_um"]["n"] == 2
+    assert pid["cycles"]["n"] == 3  # a run that ended without reaching still has its cycles
+    assert result["lqr_vs_pid_p"] == pytest.approx(sps.ttest_ind([18, 22], [30, 38], equal_var=False).pvalue)
+    assert result["lqr_vs_pid_paired"]["n"] == 2
+    table = format_table(result)
+    assert "20.61 ± 5.16" in table and "35.19 ± 10.53" in table and "0.7 ± 0.3" in table
+    assert "2 of 3" in table
+
+
+def test_quick_mode_runs_counts_faults_and_writes_json_and_plots(tmp_path: Path) -> None:
+    """The harness end to end (spawned workers, real runs on the emulated bench); not a performance check."""
+    out = tmp_path / "exp"
+    p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--oocytes", "3", "--trials", "2",
+                        "--controllers", "lqr,pid", "--seed", "11", "--workers", "2", "--json", "--out", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=110)
+    assert p.returncode in (0, 1, 3), p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["seed"] == 11 and "seed 11" in p.stderr
+    assert doc["runs"] == 12 and set(doc["controllers"]) == {"lqr", "pid"}
+    for c in doc["controllers"].values():
+        assert c["runs"] == 6
+        for m in METRICS:
+            assert set(c[m]) == {"mean", "sd", "n"}
+        assert c["reached"] + c["faults"] <= c["runs"]
+        assert math.isclose(c["success_rate"], c["reached"] / c["runs"])
+    faults = sum(c["faults"] for c in doc["controllers"].values())
+    assert p.returncode == (3 if faults == 12 else 1 if faults else 0)
+    assert "lqr_vs_pid_p" in doc and "note" in doc
+    assert "| metric" in p.stderr and "20.61 ± 5.16" in p.stderr
+    runs = json.loads((out / "runs.json").read_text())
+    assert len(runs) == 12 and {(r["oocyte"], r["trial"]) for r in runs} == {(i, j) for i in range(3) for j in range(2)}
+    for name in ("fig9a_deformation_per_oocyte.png", "fig8f_total_deformation.png"):
+        assert (out / name).stat().st_size > 1000
+
+
+def test_bad_controllers_are_exit_2() -> None:
+    p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--controllers", "lqr,mpc", "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "--controllers" in p.stderr and p.stdout == ""
