@@ -1,0 +1,144 @@
+"""Recording one run: the recorder (rig/recorder.py) on the bench, the session's metadata, the estimates.
+
+`record_emulated(path, seed, ...)` is `orient.orchestrator.run_emulated` with a
+`Recorder` attached once the bench is up (every port tapped, the camera wrapped) and
+among the observers (states, estimates, decisions, truth). `RecordingEstimator` wraps
+vision and logs each raw estimate in image pixels on `/vision/image_estimate`: replay
+feeds exactly these back to the orchestrator (so it checks control, planning, the
+orchestrator and the drivers against the recorded wire, whatever the frames' encoding).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+from orient import __version__
+from orient.parameters import DEFAULT, Parameters
+from rig.recorder import IMAGE_ESTIMATE_TOPIC, FrameEncoding, Recorder
+
+WALL_KEYS = ("wall_time_s", "realtime_factor")
+ZONA_KEYS = ("cx_px", "cy_px", "a_px", "b_px", "angle_deg")
+
+
+def image_estimate_payload(est: Any, index: int) -> dict:
+    """A vision estimate's image-pixel content (zona ellipse, polar body, orientation) as JSON."""
+    zona = getattr(est, "zona", None)
+    pb = getattr(est, "polar_body", None)
+    out: dict[str, Any] = {
+        "index": index,
+        "zona": None if zona is None else {k: float(getattr(zona, k)) for k in ZONA_KEYS},
+        "polar_body": None if pb is None else {"x_px": float(pb.x_px), "y_px": float(pb.y_px),
+                                                "p": float(getattr(pb, "p", math.nan))}
+    }
+    orientation = getattr(est, "orientation_rad", None)
+    out["orientation_rad"] = None if orientation is None else float(orientation)
+    return out
+
+
+class RecordingEstimator:
+    """Vision, with every estimate logged (image pixels) on the recorder."""
+
+    def __init__(self, inner: Any, recorder: Recorder) -> None:
+        self.inner = inner
+        self.recorder = recorder
+        self.count = 0
+
+    def estimate(self, frame: Any, um_per_px: float) -> Any:
+        est = self.inner.estimate(frame, um_per_px)
+        self.recorder.log(IMAGE_ESTIMATE_TOPIC, self.recorder.now(), image_estimate_payload(est, self.count))
+        self.count += 1
+        return est
+
+    def reset(self) -> None:
+        if hasattr(self.inner, "reset"):
+            self.inner.reset()
+
+
+def controller_gains(controller: str, params: Parameters) -> dict[str, Any]:
+    """The gains the controller runs with (LQR: K from the weights; PID: kP, kI, kD)."""
+    if controller == "lqr":
+        from orient.control import default_gains
+
+        g = default_gains(params)
+        return {"kp_um2_per_rad": g.kp_um2_per_rad, "kd_um2_s_per_rad": g.kd_um2_s_per_rad,
+                "w1": g.w1, "w2": g.w2}
+    if controller == "pid":
+        return dict(vars(params.pid))
+    return {}
+
+
+def session_metadata(*, seed: int | None, scenario: Any, controller: str, target_rad: float,
+                     params: Parameters, faults: dict | None, estimator: str, context: dict,
+                     frames: FrameEncoding) -> dict[str, dict[str, Any]]:
+    """The `session` metadata record: what a replay and a report need to know about the run."""
+    if isinstance(scenario, (str, Path)):
+        path = Path(scenario)
+        scen: Any = {"path": str(path), "text": path.read_text() if path.is_file() else None}
+    else:
+        scen = scenario
+    return {"session": {
+        "seed": seed, "scenario": scen, "controller": controller, "target_rad": target_rad,
+        "params": params.to_dict(), "gains": controller_gains(controller, params), "faults": faults,
+        "estimator": estimator, "context": context, "software_version": __version__,
+        "frames": {"format": frames.format, "quality": frames.quality, "scale": frames.scale,
+                   "every": frames.every, "lossless": frames.lossless},
+        "wall_time_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+    }}
+
+
+def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, controller: str = "lqr",
+                    target_rad: float = math.pi / 2, faults: dict | None = None, params: Parameters | None = None,
+                    estimator: Any = None, frames: FrameEncoding | None = None, observers: Iterable = (),
+                    on_state: Any = None, bench_hook: Any = None, **context: Any) -> dict:
+    """One emulated run, recorded to `path`; the run's summary (with `recording`: the file)."""
+    from orient.orchestrator import run_emulated
+    from orient.orchestrator.api import default_estimator
+
+    params = params or DEFAULT
+    frames = frames or FrameEncoding()
+    name = "VisionPipeline" if estimator is None else getattr(estimator, "__name__", type(estimator).__name__)
+    recorder = Recorder(path, frames=frames, metadata=session_metadata(
+        seed=seed, scenario=scenario, controller=controller, target_rad=target_rad, params=params,
+        faults=faults, estimator=name, context=context, frames=frames))
+
+    def hook(bench: Any) -> None:
+        recorder.attach(bench.rig)
+        drawn = getattr(bench, "scenario", None)
+        try:
+            recorder.add_metadata("scenario", {"drawn": asdict(drawn) if is_dataclass(drawn) else None})
+        except (TypeError, ValueError):
+            recorder.add_metadata("scenario", {"drawn": repr(drawn)})
+        if bench_hook is not None:
+            bench_hook(bench)
+
+    kwargs: dict[str, Any] = {}
+    if estimator is None:
+        def factory() -> tuple[Any, str | None]:
+            est, why = default_estimator()
+            if why is not None:
+                recorder.add_metadata("estimator", {"error": why})
+                return None, why
+            return RecordingEstimator(est, recorder), None
+
+        kwargs["estimator_factory"] = factory
+    elif isinstance(estimator, type) or (callable(estimator) and not hasattr(estimator, "estimate")):
+        kwargs["estimator"] = lambda bench: RecordingEstimator(estimator(bench), recorder)
+    else:
+        kwargs["estimator"] = RecordingEstimator(estimator, recorder)
+    summary: dict | None = None
+    try:
+        summary = run_emulated(seed, scenario=scenario, controller=controller, target_rad=target_rad, faults=faults,
+                               params=params, observers=[recorder, *observers], on_state=on_state,
+                               bench_hook=hook, **kwargs, **context)
+    finally:
+        if summary is not None:  # wall time in metadata only: the messages of a seed's run stay the same
+            recorder.add_metadata("timing", {k: summary.get(k) for k in WALL_KEYS})
+        recorder.close(None if summary is None else {k: v for k, v in summary.items() if k not in WALL_KEYS})
+    summary["recording"] = str(path)
+    summary["recording_messages"] = recorder.messages
+    summary["recording_s"] = recorder.encode_s
+    return summary

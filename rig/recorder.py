@@ -1,0 +1,385 @@
+"""The session recorder: one MCAP file per run, written as the run goes (issue 7).
+
+    recorder = Recorder("sessions/run.mcap", metadata={"session": {...}})
+    recorder.attach(rig)            # taps every port, wraps the camera, notes the rig
+    ... run, with `recorder` among the orchestrator's observers ...
+    recorder.close(summary)         # a /session/end message, then the MCAP summary
+
+Topics (JSON schemas unless said; times on the run's clock, in ns):
+
+| topic | one message per | payload |
+| --- | --- | --- |
+| `/ports/<name>` | write, read line/frame, discard | port, direction (tx/rx/discard), seq, t_s, data |
+| `/camera/frame` | camera grab | index, t_s, width_px, height_px, image (bool), scale |
+| `/camera/image` | recorded frame | `foxglove.CompressedImage` (protobuf): JPEG or PNG |
+| `/truth/camera` | grab on the emulated bench | the camera emulator's truth for that frame |
+| `/orchestrator/state` | state entered | state, reason |
+| `/vision/estimate` | estimate (bench frame) | the orchestrator's on_estimate payload |
+| `/vision/image_estimate` | estimate (image px) | zona px ellipse, polar body px (what replay feeds back) |
+| `/control/decision` | control step | e, ė, d, d', P ... (on_decision payload) |
+| `/truth` | truth sample (emulated) | the hidden bench's truth |
+| `/session/end` | close | complete, t_s, summary |
+
+`data` of a port message is the bytes as latin-1 text (one character per byte, so it
+reads as the protocol's ASCII in Foxglove and `data.encode("latin-1")` gives the bytes
+back exactly). `seq` counts every message on that port, both directions, from 0.
+
+Metadata records (`session`, `rig`, ...) hold JSON text per key: seed, scenario, rig
+configuration, software version, controller and gains; only `session.wall_time_utc`
+names the wall time, so the same emulated run gives the same messages.
+
+Crash safety: chunks are closed and the file flushed once a chunk spans 1 s of the
+run's clock or of wall time, or reaches `chunk_size` bytes, so a crash loses at most
+the last second (replay reads a cut file up to its last whole chunk).
+
+Log times are strictly increasing per channel: a message at the same clock time as
+the one before it on its channel (many bytes move within one simulated instant) is
+nudged 1 ns past it; the exact clock time is in the payload's `t_s`.
+
+Frames are encoded on one worker thread while the run goes on; each image is written
+at the next grab (or at close), so file order stays the same from run to run.
+`FrameEncoding` says how (JPEG quality, PNG for lossless, a scale factor, every
+Nth frame); every grab is listed on `/camera/frame` whether its image is kept or not.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import register_schema
+
+from .camera import Frame
+
+PORT_PREFIX = "/ports/"
+FRAME_TOPIC, IMAGE_TOPIC, CAMERA_TRUTH_TOPIC = "/camera/frame", "/camera/image", "/truth/camera"
+STATE_TOPIC, ESTIMATE_TOPIC, IMAGE_ESTIMATE_TOPIC = "/orchestrator/state", "/vision/estimate", "/vision/image_estimate"
+DECISION_TOPIC, TRUTH_TOPIC, END_TOPIC = "/control/decision", "/truth", "/session/end"
+PROFILE = "oocyte-orient"
+
+_NUM = {"type": ["number", "null"]}
+_SCHEMAS: dict[str, dict] = {
+    "oocyte_orient.PortMessage": {
+        "title": "bytes on a serial port: one write, one line/frame read, or discarded junk",
+        "type": "object",
+        "properties": {"port": {"type": "string"}, "direction": {"enum": ["tx", "rx", "discard"]},
+                       "seq": {"type": "integer"}, "t_s": {"type": "number"},
+                       "data": {"type": "string", "description": "the bytes as latin-1 text"}},
+        "required": ["port", "direction", "seq", "t_s", "data"],
+    },
+    "oocyte_orient.FrameInfo": {
+        "title": "one camera grab",
+        "type": "object",
+        "properties": {"index": {"type": "integer"}, "t_s": {"type": "number"}, "width_px": {"type": "integer"},
+                       "height_px": {"type": "integer"}, "image": {"type": "boolean"}, "scale": {"type": "number"},
+                       "format": {"type": "string"}},
+    },
+    "oocyte_orient.State": {
+        "title": "orchestrator state entered",
+        "type": "object",
+        "properties": {"state": {"type": "string"}, "reason": {"type": ["string", "null"]}},
+    },
+    "oocyte_orient.Estimate": {
+        "title": "vision estimate in the bench frame (µm, rad)",
+        "type": "object",
+        "properties": {"frame_t_s": _NUM, "zona": {"type": ["object", "null"]},
+                       "polar_body_um": {"type": ["array", "null"]}, "orientation_rad": _NUM},
+    },
+    "oocyte_orient.ImageEstimate": {
+        "title": "vision estimate in image pixels (what replay feeds back to the orchestrator)",
+        "type": "object",
+        "properties": {"index": {"type": "integer"}, "zona": {"type": ["object", "null"]},
+                       "polar_body": {"type": ["object", "null"]}, "orientation_rad": _NUM},
+    },
+    "oocyte_orient.Decision": {
+        "title": "one control step: e, d, d', P",
+        "type": "object",
+        "properties": {"cycle": {"type": "integer"}, "step": {"type": "integer"}, "error_rad": _NUM,
+                       "d_um": _NUM, "d_prime_um": _NUM, "P_um": {"type": "array"}},
+    },
+    "oocyte_orient.Truth": {"title": "emulated bench ground truth (evaluation only)", "type": "object"},
+    "oocyte_orient.SessionEnd": {
+        "title": "the recording was closed cleanly",
+        "type": "object",
+        "properties": {"complete": {"type": "boolean"}, "t_s": {"type": "number"}, "summary": {"type": "object"}},
+    },
+}
+_TOPIC_SCHEMA = {
+    FRAME_TOPIC: "oocyte_orient.FrameInfo", STATE_TOPIC: "oocyte_orient.State",
+    ESTIMATE_TOPIC: "oocyte_orient.Estimate", IMAGE_ESTIMATE_TOPIC: "oocyte_orient.ImageEstimate",
+    DECISION_TOPIC: "oocyte_orient.Decision", TRUTH_TOPIC: "oocyte_orient.Truth",
+    CAMERA_TRUTH_TOPIC: "oocyte_orient.Truth", END_TOPIC: "oocyte_orient.SessionEnd",
+}
+
+
+@dataclass(frozen=True)
+class FrameEncoding:
+    """How camera frames are kept: `format` jpeg (lossy, small) or png (lossless), JPEG
+    `quality`, `scale` (0 < s ≤ 1, INTER_AREA), and `every` (keep frames 0, N, 2N, ...)."""
+
+    format: str = "jpeg"
+    quality: int = 80
+    scale: float = 1.0
+    every: int = 1
+
+    def __post_init__(self) -> None:
+        if self.format not in ("jpeg", "png"):
+            raise ValueError(f"frame format must be jpeg or png, got {self.format!r}")
+        if not 0.0 < self.scale <= 1.0:
+            raise ValueError(f"frame scale must be in (0, 1], got {self.scale}")
+        if self.every < 1 or not 1 <= self.quality <= 100:
+            raise ValueError(f"frame every must be ≥ 1 and quality in 1..100, got {self.every}, {self.quality}")
+
+    @property
+    def lossless(self) -> bool:
+        """Frames exactly as grabbed (vision can be re-run on them)."""
+        return self.format == "png" and self.scale == 1.0 and self.every == 1
+
+    def encode(self, image: np.ndarray) -> bytes:
+        img = image
+        if self.scale != 1.0:
+            img = cv2.resize(img, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        if self.format == "jpeg":
+            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(self.quality)])
+        else:
+            ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        if not ok:
+            raise ValueError(f"cv2.imencode could not encode a {img.shape} {img.dtype} frame as {self.format}")
+        return buf.tobytes()
+
+
+def _finite(value: Any) -> Any:
+    """JSON has no NaN/inf: non-finite floats become null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, np.generic):
+        return _finite(value.item())
+    if isinstance(value, np.ndarray):
+        return _finite(value.tolist())
+    return value
+
+
+def to_json(payload: Any) -> bytes:
+    """Compact JSON bytes; NaN/inf become null, numpy values plain numbers, anything else its str()."""
+    try:
+        return json.dumps(payload, separators=(",", ":"), allow_nan=False).encode()
+    except (TypeError, ValueError):
+        return json.dumps(_finite(payload), separators=(",", ":"), allow_nan=False, default=str).encode()
+
+
+class RecordingCamera:
+    """A camera wrapper that records every frame it hands on (and its truth, when it has one)."""
+
+    def __init__(self, camera: Any, recorder: "Recorder") -> None:
+        self.inner = camera
+        self.recorder = recorder
+
+    def grab(self) -> Frame:
+        frame = self.inner.grab()
+        self.recorder.frame(frame)
+        return frame
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+class Recorder:
+    """Writes one session's MCAP file as it runs; also a RunObserver (on_state/estimate/decision/truth)."""
+
+    def __init__(self, path: str | Path, *, metadata: dict[str, dict[str, Any]] | None = None,
+                 frames: FrameEncoding | None = None, chunk_size: int = 256 * 1024, chunk_span_s: float = 1.0,
+                 compression: CompressionType = CompressionType.ZSTD) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.frames = frames or FrameEncoding()
+        self.chunk_span_s = chunk_span_s
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
+        self._writer.start(profile=PROFILE, library="oocyte-orient rig.recorder")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._last_ns: dict[int, int] = {}
+        self._seq: dict[str, int] = {}
+        self._frame_index = 0
+        self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-encoder")
+        self._pending: tuple[int, float, Future] | None = None
+        self._image_schema = register_schema(self._writer, CompressedImage)
+        self._chunk_t_s: float | None = None
+        self._chunk_wall = time.monotonic()
+        self.clock: Any = None
+        self.messages = 0
+        self.closed = False
+        self.encode_s = 0.0   # time spent in this recorder (benchmarks)
+        for name, values in (metadata or {}).items():
+            self.add_metadata(name, values)
+
+    # --- writing ------------------------------------------------------------------
+
+    def add_metadata(self, name: str, values: dict[str, Any]) -> None:
+        """A metadata record; each value is stored as JSON text (a string in quotes)."""
+        self._writer.add_metadata(name, {str(k): to_json(v).decode() for k, v in values.items()})
+
+    def _channel(self, topic: str, schema_name: str | None = None) -> int:
+        channel = self._channels.get(topic)
+        if channel is None:
+            if topic == IMAGE_TOPIC:
+                channel = self._writer.register_channel(topic, "protobuf", self._image_schema)
+            else:
+                schema_name = schema_name or _TOPIC_SCHEMA.get(topic) or (
+                    "oocyte_orient.PortMessage" if topic.startswith(PORT_PREFIX) else "oocyte_orient.Truth")
+                schema = self._schemas.get(schema_name)
+                if schema is None:
+                    schema = self._writer.register_schema(schema_name, "jsonschema",
+                                                          json.dumps(_SCHEMAS[schema_name]).encode())
+                    self._schemas[schema_name] = schema
+                channel = self._writer.register_channel(topic, "json", schema)
+            self._channels[topic] = channel
+        return channel
+
+    def _add(self, topic: str, t_s: float, data: bytes, sequence: int = 0) -> None:
+        if self.closed:
+            return
+        channel = self._channel(topic)
+        ns = max(int(round(t_s * 1e9)), 0)
+        last = self._last_ns.get(channel)
+        if last is not None and ns <= last:
+            ns = last + 1
+        self._last_ns[channel] = ns
+        self._writer.add_message(channel, log_time=ns, data=data, publish_time=ns, sequence=sequence)
+        self.messages += 1
+        if self._chunk_t_s is None:
+            self._chunk_t_s = t_s
+        elif t_s - self._chunk_t_s >= self.chunk_span_s or time.monotonic() - self._chunk_wall >= self.chunk_span_s:
+            self.flush()
+            self._chunk_t_s = t_s
+
+    def flush(self) -> None:
+        """Close the open chunk and push everything to the file (a crash now loses nothing)."""
+        self._writer.flush()
+        self._chunk_wall = time.monotonic()
+
+    def log(self, topic: str, t_s: float, payload: Any) -> None:
+        """One JSON message on `topic` at clock time `t_s`."""
+        started = time.perf_counter()
+        self._add(topic, t_s, to_json(payload))
+        self.encode_s += time.perf_counter() - started
+
+    # --- taps -------------------------------------------------------------------------
+
+    def tap(self, port: str, direction: str, data: bytes, t_s: float) -> None:
+        """A SerialTransport tap: one message per write, per line/frame read, per discard."""
+        started = time.perf_counter()
+        seq = self._seq.get(port, 0)
+        self._seq[port] = seq + 1
+        text = json.dumps(data.decode("latin-1"))
+        payload = f'{{"port":"{port}","direction":"{direction}","seq":{seq},"t_s":{float(t_s)!r},"data":{text}}}'
+        self._add(PORT_PREFIX + port, t_s, payload.encode(), seq)
+        self.encode_s += time.perf_counter() - started
+
+    def frame(self, frame: Frame) -> None:
+        """One camera grab: its info, its image when this is a kept frame, its truth when it has one."""
+        started = time.perf_counter()
+        index = self._frame_index
+        self._frame_index += 1
+        keep = index % self.frames.every == 0
+        h, w = frame.image.shape[:2]
+        info = {"index": index, "t_s": frame.t_s, "width_px": int(w), "height_px": int(h), "image": keep,
+                "scale": self.frames.scale, "format": self.frames.format}
+        self._add(FRAME_TOPIC, frame.t_s, to_json(info), index)
+        if frame.truth is not None:
+            self._add(CAMERA_TRUTH_TOPIC, frame.t_s, to_json(frame.truth), index)
+        self._write_pending_image()
+        if keep:
+            # encoded on a worker thread (cv2 lets go of the GIL), written at the next grab or at close
+            self._pending = (index, frame.t_s, self._encoder.submit(self.frames.encode, frame.image))
+        self.encode_s += time.perf_counter() - started
+
+    def _write_pending_image(self) -> None:
+        if self._pending is None:
+            return
+        index, t_s, future = self._pending
+        self._pending = None
+        msg = CompressedImage(frame_id="camera", format=self.frames.format, data=future.result())
+        seconds = math.floor(t_s)
+        msg.timestamp.seconds = int(seconds)
+        msg.timestamp.nanos = min(int(round((t_s - seconds) * 1e9)), 999_999_999)
+        self._add(IMAGE_TOPIC, t_s, msg.SerializeToString(), index)
+
+    def attach(self, rig: Any) -> None:
+        """Tap every transport of `rig`, wrap its camera, and note its configuration as metadata."""
+        self.clock = rig.clock
+        for transport in rig.transports.values():
+            transport.taps.append(self.tap)
+        if rig.camera is not None and not isinstance(rig.camera, RecordingCamera):
+            rig.camera = RecordingCamera(rig.camera, self)
+        self.add_metadata("rig", rig_metadata(rig))
+
+    def now(self) -> float:
+        return 0.0 if self.clock is None else float(self.clock.now())
+
+    # --- RunObserver ------------------------------------------------------------------
+
+    def on_state(self, t_s: float, state: str, reason: str | None) -> None:
+        self.log(STATE_TOPIC, t_s, {"state": state, "reason": reason})
+
+    def on_estimate(self, t_s: float, estimate: dict) -> None:
+        self.log(ESTIMATE_TOPIC, t_s, estimate)
+
+    def on_decision(self, t_s: float, decision: dict) -> None:
+        self.log(DECISION_TOPIC, t_s, decision)
+
+    def on_truth(self, t_s: float, truth: dict) -> None:
+        self.log(TRUTH_TOPIC, t_s, truth)
+
+    # --- end ----------------------------------------------------------------------------
+
+    def close(self, summary: dict | None = None) -> None:
+        """Mark the session complete (with its summary) and write the MCAP summary section."""
+        if self.closed:
+            return
+        self._write_pending_image()
+        self._encoder.shutdown()
+        last = max(self._last_ns.values(), default=0) / 1e9
+        self.log(END_TOPIC, max(self.now(), last), {"complete": True, "t_s": self.now(), "summary": summary})
+        self.closed = True
+        self._writer.finish()
+        self._file.close()
+
+    def abandon(self) -> None:
+        """Stop writing without a summary (tests: what a crash leaves behind, after the last flush)."""
+        self.closed = True
+        self._encoder.shutdown()
+        self._file.close()
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def rig_metadata(rig: Any) -> dict[str, Any]:
+    """What a replay needs to rebuild the drivers: the configuration, the frames, the limits."""
+    limits = rig.limits
+    return {
+        "config": asdict(rig.config),
+        "frames": {name: {"origin_um": list(f.origin_um), "approach_dir": list(f.approach_dir)}
+                   for name, f in rig.frames.items()},
+        "limits": {"indentation_ceiling_um": limits.indentation_ceiling_um,
+                   "speed_ceiling_um_s": limits.speed_ceiling_um_s},
+        "ports": sorted(rig.transports),
+        "camera": type(getattr(rig.camera, "inner", rig.camera)).__name__,
+    }

@@ -1,0 +1,92 @@
+"""The reference sessions of recordings/ (issue 7), and the stand-in for vision they were made with.
+
+    python tests/recording_cases.py [--out recordings] [NAME ...]
+
+re-records them. While the shipped polar-body CNN is missing, `TruthVision` stands in
+for vision: it hands the orchestrator the emulator's own ellipse and polar body for the
+frame (a test double; the recording names it in `session.estimator`). Replay feeds the
+recorded estimates back, so the references check everything from the estimate to the
+bytes on the wire either way.
+
+Frames are kept small in the references (a documented choice): JPEG quality 50 at a
+quarter of the size, every 10th frame; every grab is still listed on /camera/frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from rig.recorder import FrameEncoding  # noqa: E402
+
+REFERENCE_FRAMES = FrameEncoding(format="jpeg", quality=50, scale=0.25, every=10)
+TARGET_RAD = math.pi / 2   # 12 o'clock
+
+# name: (what happened, keyword arguments of record_emulated)
+CASES: dict[str, tuple[str, dict]] = {
+    "lqr_seed6": ("LQR run to 12 o'clock on the default oocyte", {"seed": 6, "controller": "lqr"}),
+    "pid_seed6": ("PID run to 12 o'clock on the default oocyte", {"seed": 6, "controller": "pid"}),
+    "slip_none_seed6": ("no update (d' = d) on the soft, slippery oocyte: the pipette slips",
+                        {"seed": 6, "controller": "none", "scenario": "soft_slippery", "max_cycles": 3}),
+    "fault_injection_seed6": ("the injection manipulator answers with errors: the run ends in fault",
+                              {"seed": 6, "controller": "lqr", "faults": {"injection": {"error_replies": 5}}}),
+}
+
+
+class TruthVision:
+    """Test double for vision: the emulator frame's own truth (tests and references only, never a run)."""
+
+    def __init__(self, bench) -> None:
+        self.last = None
+        camera = bench.rig.camera
+        grab = camera.grab
+
+        def tapped():
+            frame = grab()
+            self.last = frame.truth
+            return frame
+
+        camera.grab = tapped
+
+    def estimate(self, image, um_per_px):
+        t = self.last
+        z = t["zona"]
+        zona = None if z is None else SimpleNamespace(**{k: z[k] for k in ("cx_px", "cy_px", "a_px", "b_px",
+                                                                           "angle_deg")})
+        pb = t["polar_body_px"] if t.get("polar_body_in_focus") else None
+        return SimpleNamespace(zona=zona, polar_body=None if pb is None else SimpleNamespace(x_px=pb[0], y_px=pb[1],
+                                                                                             p=1.0))
+
+
+def record_case(name: str, path: Path, **overrides) -> dict:
+    """Record one reference case to `path`; the run's summary."""
+    from orient.recording import record_emulated
+
+    _, kwargs = CASES[name]
+    kwargs = {"target_rad": TARGET_RAD, "frames": REFERENCE_FRAMES, "estimator": TruthVision, **kwargs, **overrides}
+    seed = kwargs.pop("seed")
+    return record_emulated(path, seed, **kwargs)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(ROOT / "recordings"))
+    parser.add_argument("names", nargs="*", default=list(CASES))
+    args = parser.parse_args(argv)
+    for name in args.names:
+        path = Path(args.out) / f"{name}.mcap"
+        s = record_case(name, path)
+        print(f"{path}: {path.stat().st_size / 1024:.0f} kB, reached={s['reached']} fault={s['fault']} "
+              f"cycles={s['cycles']} steps={s['steps']} sim {s['sim_time_s']:.2f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
