@@ -2,7 +2,7 @@
 
 Renders --images frames (seeds seed*10000 .. seed*10000+N-1, never the evaluation seeds),
 cuts balanced patches (the paper's balancing; --no-balancing for the ablation model),
-trains with Adam for --epochs (with two rounds of mined hard negatives in between when
+trains with Adam for --epochs (with three rounds of mined hard negatives in between when
 balanced) and writes the weights with their provenance to --out.
 """
 
@@ -15,13 +15,13 @@ import time
 
 from orient.errors import InputError
 
-EXAMPLE = "orient train-detector --images 600 --seed 0 --epochs 10 --out orient/models/polar_body_cnn.pt"
+EXAMPLE = "orient train-detector --images 900 --seed 0 --epochs 12 --out orient/models/polar_body_cnn.pt"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--images", type=int, default=600, help="emulator frames to train on (default 600)")
+    parser.add_argument("--images", type=int, default=900, help="emulator frames to train on (default 900)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the frames, the patch sampling and the weights")
-    parser.add_argument("--epochs", type=int, default=10, help="passes over the patches (default 10)")
+    parser.add_argument("--epochs", type=int, default=12, help="passes over the patches (default 12)")
     parser.add_argument("--out", required=True, help="file to write the weights to (.pt)")
     parser.add_argument("--no-balancing", action="store_true",
                         help="ablation: centre pixel only, no rotations, no low-variance dropping, unweighted loss")
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         "patches_after_mining": n_patches, "architecture": DEFAULT_CONFIG,
         "val_patch_accuracy": res.val_accuracy, "val_loss": res.val_loss,
         "data_seconds": round(t_data, 1), "train_seconds": round(res.seconds, 1), "wall_seconds": round(wall, 1),
-        "mining": "none (ablation)" if args.no_balancing else "2 rounds of mined hard negatives",
+        "mining": "none (ablation)" if args.no_balancing else "3 rounds of mined hard negatives",
         "threads": args.threads, "torch": str(torch.__version__),
     }
     try:

@@ -13,7 +13,8 @@ std (as at inference). The paper's balancing (design/method.md, Vision):
 Without balancing (the ablation): the centre pixel alone as positive, no rotations, and
 negatives drawn uniformly over the frame with none dropped.
 
-Seeds: training frames use seeds [seed * 10_000, seed * 10_000 + n), always below
+Training frames are the emulator's own draw per seed, with extra look-alike debris on odd
+seeds (training_render). Seeds: training frames use seeds [seed * 10_000, seed * 10_000 + n), always below
 EVAL_SEED_BASE (1_000_000), where evaluation frames start, so the two never meet.
 """
 
@@ -33,7 +34,7 @@ SEEDS_PER_RUN = 10_000
 POS_RADIUS_PX = 2.0
 NEG_MIN_DIST_PX = 5.0
 NEG_PER_FRAME = 300
-CLEARLY_DEFOCUSED_UM = 6.0    # the emulator calls |defocus| <= 4 um "in focus"
+CLEARLY_DEFOCUSED_UM = 5.0    # the emulator calls |defocus| <= 4 um "in focus"; 4-5 um left out
 LOW_VARIANCE_FRACTION = 0.2   # negatives with patch std below this x the zona box's std are dropped
 
 
@@ -80,6 +81,17 @@ def truth_to_work(truth: dict) -> FrameTruth:
     cw = (px_to_work(c["cx_px"], s), px_to_work(c["cy_px"], s), c["r_px"] * s) if c else None
     return FrameTruth(s, zona, pbw, bool(truth.get("polar_body_in_focus", False)), cw,
                       float(truth.get("polar_body_defocus_um", 0.0)))
+
+
+LOOKALIKES_IN_TRAINING = 6    # every other training frame carries this many polar-body look-alikes
+
+
+def training_render(seed: int) -> tuple[np.ndarray, dict]:
+    """A training frame: the emulator's own draw, and on odd seeds extra polar-body-sized debris
+    (look-alikes), which otherwise lies over the zona in too few frames to learn from."""
+    if seed % 2:
+        return render(seed, debris={"lookalikes": LOOKALIKES_IN_TRAINING})
+    return render(seed)
 
 
 def render(seed: int, **overrides) -> tuple[np.ndarray, dict]:
@@ -226,7 +238,7 @@ class PatchSet:
 
 
 def build_patch_set(seeds: range, balanced: bool = True, seed: int = 0,
-                    renderer: Callable[[int], tuple[np.ndarray, dict]] = render,
+                    renderer: Callable[[int], tuple[np.ndarray, dict]] = training_render,
                     progress: Callable[[int, int], None] | None = None,
                     keep_frames: list | None = None) -> PatchSet:
     """Render every seed's frame and cut its labelled patches (optionally keeping (work, FrameTruth) pairs)."""

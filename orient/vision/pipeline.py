@@ -7,7 +7,7 @@
 Every stage runs at the working resolution (geometry.WORK_UM_PER_PX); the Estimate is in
 the caller's pixels plus micrometres via um_per_px. The CNN runs only inside the zona's
 bounding box, and its maximum is taken inside the zona and outside the cytoplasm's
-exclusion circle. Between frames the polar body is tracked by Lucas-Kanade and the track
+exclusion region, and at least ZONA_RING_UM inside the zona's outer contour. Between frames the polar body is tracked by Lucas-Kanade and the track
 checked by the CNN on a small window; a lost track falls back to detection.
 """
 
@@ -29,6 +29,11 @@ from orient.vision.orientation import deg_to_oclock, orientation_rad
 from orient.vision.tracking import track_point
 
 TRACK_CHECK_PX = 4
+# A polar body sits in the perivitelline space, inside the zona (6.5-9.5 um thick) with its
+# radius (>= 5 um) to spare: in-focus emulated ones are >= 9.8 um inside the outer contour.
+# Its centre is searched for >= ZONA_RING_UM inside the fitted outer contour, which keeps
+# debris lying across the zona ring and the ring's own texture out of the search.
+ZONA_RING_UM = 6.0
 
 
 @dataclass(frozen=True)
@@ -123,9 +128,9 @@ class VisionPipeline:
 
     # --- stages in working pixels -------------------------------------------------
 
-    def _zonae(self, work: np.ndarray) -> tuple[list[zn.ZonaFit], np.ndarray]:
+    def _zonae(self, work: np.ndarray, thorough: bool = False) -> tuple[list[zn.ZonaFit], np.ndarray]:
         std = zn.local_std(work, max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1))
-        return zn.find_zonae(work, std), std
+        return zn.find_zonae(work, std, thorough), std
 
     def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
         """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
@@ -194,7 +199,7 @@ class VisionPipeline:
         """Vision on every zona found in a still image (no tracking), best-supported, wholly-in-view first."""
         scale = work_scale(um_per_px)
         work = to_work(_as_u8(image), scale)
-        fits, std = self._zonae(work)
+        fits, std = self._zonae(work, thorough=True)
         out = []
         for zf in fits:
             cp, d, _ = self.analyze_work(work, zf, std)
@@ -252,20 +257,26 @@ def _box(zona: Ellipse, shape: tuple[int, int]) -> tuple[int, int, int, int]:
             min(w, int(zona.cx_px + hx) + 2), min(h, int(zona.cy_px + hy) + 2))
 
 
+def _inside_zona(zona: Ellipse) -> Ellipse:
+    """The zona's outer ellipse shrunk by ZONA_RING_UM (working px): a polar body's centre lies inside it."""
+    m = ZONA_RING_UM / WORK_UM_PER_PX
+    return Ellipse(zona.cx_px, zona.cy_px, max(1.0, zona.a_px - m), max(1.0, zona.b_px - m), zona.angle_deg)
+
+
 def _allowed_at(xs: np.ndarray, ys: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> np.ndarray:
     """Where a polar body centre may be, for arrays of pixel positions."""
     pts = np.stack([np.ravel(xs), np.ravel(ys)], 1).astype(np.float64)
-    ok = zona.radial(pts) < 1.0
+    ok = _inside_zona(zona).radial(pts) < 1.0
     if cp is not None:
         ok &= ~cp.excludes(pts)
     return ok.reshape(np.shape(xs))
 
 
 def _allowed(shape: tuple[int, int], x0: int, y0: int, zona: Ellipse, cp: cyto.Cytoplasm | None) -> np.ndarray:
-    """Where a polar body centre may be: inside the zona, outside the cytoplasm's exclusion region."""
+    """Where a polar body centre may be: inside the zona's ring, outside the cytoplasm's exclusion region."""
     ys, xs = np.mgrid[y0:y0 + shape[0], x0:x0 + shape[1]]
     pts = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float64)
-    ok = zona.radial(pts) < 1.0
+    ok = _inside_zona(zona).radial(pts) < 1.0
     if cp is not None:
         ok &= ~cp.excludes(pts)
     return ok.reshape(shape)

@@ -3,11 +3,12 @@
 The frames are split 90/10 (by frame, so neighbouring patches of one frame never sit on
 both sides); the paper split its patches 80/10/10, with the test part here replaced by
 `orient eval-detector` on frames of seeds training never used. Binary cross-entropy,
-with positives weighted up to balance the classes when the set is balanced.
+with positives weighted up by the square root of the class ratio when the set is balanced.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -59,7 +60,9 @@ def train_model(data: PatchSet, epochs: int = 6, seed: int = 0, batch: int = 256
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, total), last_epoch=first_epoch - 1)
     y = data.labels
     n_pos = float(y[tr_idx].sum())
-    pos_weight = (len(tr_idx) - n_pos) / max(n_pos, 1.0) if weight_classes else 1.0
+    # positives weighted up by the square root of the class ratio: halfway (in log odds) to
+    # equal weight, so that the map stays conservative over the thousands of pixels of a frame
+    pos_weight = math.sqrt((len(tr_idx) - n_pos) / max(n_pos, 1.0)) if weight_classes else 1.0
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor(pos_weight, dtype=torch.float32))
     val_acc, val_loss = float("nan"), float("nan")
     for epoch in range(first_epoch, first_epoch + epochs):
@@ -149,7 +152,7 @@ def epoch_plan(epochs: int, mining_rounds: int) -> list[int]:
 
 
 def train_detector(frames_data: PatchSet, frames: list[tuple[np.ndarray, FrameTruth]], epochs: int, seed: int,
-                   balanced: bool = True, config: dict | None = None, mining_rounds: int = 2,
+                   balanced: bool = True, config: dict | None = None, mining_rounds: int = 3,
                    progress: Callable[[str], None] | None = None) -> TrainResult:
     """The whole training schedule: train, then (balanced only) mine hard negatives and go on, per round.
 

@@ -208,9 +208,11 @@ EDGE_BIAS_PX = 3.0        # the std of a step stays high for about half a window
 CORE_FACTOR = 4           # cores are found on the std map shrunk 4x (2.9 um/px): fast, and enough
 
 
-def granular_cores(std: np.ndarray) -> list[tuple[float, float, float, np.ndarray]]:
+def granular_cores(std: np.ndarray, thorough: bool = False) -> list[tuple[float, float, float, np.ndarray]]:
     """Large granular blobs (cytoplasm, or a whole oocyte), largest first:
-    (cx, cy, equivalent radius) in working px and the blob's mask at 1/CORE_FACTOR scale."""
+    (cx, cy, equivalent radius) in working px and the blob's mask at 1/CORE_FACTOR scale.
+    Thresholded at Otsu's level; `thorough` adds a lower, noise-relative level (for still
+    images where one oocyte is far more granular than another)."""
     f = CORE_FACTOR
     h, w = std.shape
     small = cv2.resize(std, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
@@ -218,20 +220,29 @@ def granular_cores(std: np.ndarray) -> list[tuple[float, float, float, np.ndarra
     s = cv2.blur(small, (k, k)) if k > 1 else small
     hi = float(np.percentile(s, 99.5)) or 1.0
     s8 = np.clip(s * (255.0 / hi), 0, 255).astype(np.uint8)
-    level, _ = cv2.threshold(s8, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-    mask = (s8 > level).astype(np.uint8)
+    otsu, _ = cv2.threshold(s8, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    levels = [otsu]
+    if thorough:
+        low = 3.0 * float(np.median(s)) * 255.0 / hi
+        if low < 0.8 * otsu:
+            levels.append(max(low, 0.4 * otsu))
     r = max(1, round(CORE_OPEN_UM / WORK_UM_PER_PX / f))
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     min_area = math.pi * (20.0 / WORK_UM_PER_PX / f) ** 2
-    out = []
-    for j in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1:
-        area = stats[j, cv2.CC_STAT_AREA]
-        if area < min_area:
-            break
-        cx, cy = (cents[j][0] + 0.5) * f - 0.5, (cents[j][1] + 0.5) * f - 0.5
-        out.append((float(cx), float(cy), math.sqrt(area / math.pi) * f, labels == j))
-    return out
+    out: list = []
+    for level in levels:
+        mask = cv2.morphologyEx((s8 > level).astype(np.uint8), cv2.MORPH_OPEN, disc)
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        for j in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1:
+            area = stats[j, cv2.CC_STAT_AREA]
+            if area < min_area:
+                break
+            cx, cy = (cents[j][0] + 0.5) * f - 0.5, (cents[j][1] + 0.5) * f - 0.5
+            req = math.sqrt(area / math.pi) * f
+            if any(math.hypot(cx - o[0], cy - o[1]) < 0.3 * o[2] and abs(req - o[2]) < 0.3 * o[2] for o in out):
+                continue  # the same blob at the other level
+            out.append((float(cx), float(cy), req, labels == j))
+    return sorted(out, key=lambda o: -o[2])
 
 
 def ray_edges(std: np.ndarray, core_mask: np.ndarray, cx: float, cy: float, r_eq: float, level: float) -> np.ndarray:
@@ -271,7 +282,7 @@ def ray_edges(std: np.ndarray, core_mask: np.ndarray, cx: float, cy: float, r_eq
     return out
 
 
-def find_zonae(work: np.ndarray, std: np.ndarray | None = None) -> list[ZonaFit]:
+def find_zonae(work: np.ndarray, std: np.ndarray | None = None, thorough: bool = False) -> list[ZonaFit]:
     """All plausible zona ellipses in a working-resolution image, best first (wholly in view, best supported).
 
     For each large granular core (the cytoplasm, or the oocyte), rays from its centre find
@@ -279,6 +290,8 @@ def find_zonae(work: np.ndarray, std: np.ndarray | None = None) -> list[ZonaFit]
     contour. A robust least-squares ellipse through those contour points (robust_ellipse)
     ignores the rays a pipette, a dent or debris spoils. Without any core, every long
     contour of the thresholded std map is fitted instead.
+    `thorough` (for still images, not the 30 frames/s loop) also tries a lower threshold
+    for cores and always adds the contour fits.
     """
     h, w = work.shape
     if std is None:
@@ -287,7 +300,7 @@ def find_zonae(work: np.ndarray, std: np.ndarray | None = None) -> list[ZonaFit]
     tol = INLIER_TOL_UM / WORK_UM_PER_PX
     level = 3.0 * float(np.median(std[::4, ::4]))
     fits: list[ZonaFit] = []
-    for cx, cy, r_eq, cmask in granular_cores(std)[:6]:
+    for cx, cy, r_eq, cmask in granular_cores(std, thorough)[:8]:
         pts = ray_edges(std, cmask, cx, cy, r_eq, level)
         ok = np.isfinite(pts[:, 0])
         if ok.sum() < N_RAYS // 3:
@@ -302,8 +315,8 @@ def find_zonae(work: np.ndarray, std: np.ndarray | None = None) -> list[ZonaFit]
         if cov < 0.5 or inl.sum() < 0.4 * N_RAYS:
             continue
         fits.append(ZonaFit(e, int(inl.sum()), float(inl.sum()) / N_RAYS, cov, _inside(e, w, h)))
-    if not fits:
-        fits = _find_zonae_contours(work, std)
+    if thorough or not fits:
+        fits += _find_zonae_contours(work, std)
     return _merge(fits)
 
 
@@ -356,8 +369,15 @@ def _merge(fits: list[ZonaFit]) -> list[ZonaFit]:
                 break
         else:
             groups.append([f])
-    kept = []
+    chosen = []
     for g in groups:
         good = [f for f in g if f.score >= 0.5 * g[0].score and f.coverage >= 0.75]
-        kept.append(max(good or g[:1], key=lambda f: f.ellipse.a_px + f.ellipse.b_px))
+        chosen.append(max(good or g[:1], key=lambda f: f.ellipse.a_px + f.ellipse.b_px))
+    # oocytes do not overlap much: a fit centred well inside a better one is a part of it
+    kept: list[ZonaFit] = []
+    for f in sorted(chosen, key=lambda f: -f.score):
+        c = np.array([[f.ellipse.cx_px, f.ellipse.cy_px]])
+        if any(k.ellipse.radial(c)[0] < 0.8 for k in kept):
+            continue
+        kept.append(f)
     return sorted(kept, key=lambda f: (not f.in_view, -f.score))

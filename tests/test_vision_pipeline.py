@@ -1,0 +1,76 @@
+"""VisionPipeline.estimate on emulator frames with the shipped model: what the orchestrator gets."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from orient.vision.detector import DEFAULT_MODEL
+from orient.vision.pipeline import VisionPipeline
+
+pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="shipped model not built yet")
+
+
+@pytest.fixture(scope="module")
+def pipe() -> VisionPipeline:
+    return VisionPipeline()
+
+
+def _frame(seed: int, elevation_deg: float):
+    from rig.emulated import render_frame
+
+    return render_frame(seed, polar_body={"elevation_deg": elevation_deg})
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13, 14])
+def test_finds_an_in_focus_polar_body_and_its_orientation(pipe: VisionPipeline, seed: int) -> None:
+    frame, truth = _frame(seed, 0.0)
+    assert truth["polar_body_in_focus"]
+    pipe.reset()
+    est = pipe.estimate(frame, truth["um_per_px"])
+    assert est.zona is not None and est.zona_in_view
+    assert est.polar_body is not None and est.polar_body.p >= 0.33
+    x, y = truth["polar_body_px"]
+    assert math.hypot(est.polar_body.x_px - x, est.polar_body.y_px - y) <= 10.0
+    diff = (est.orientation_deg - truth["orientation_deg"] + 180) % 360 - 180
+    assert abs(diff) < 5.0
+    assert 0 < est.orientation_oclock <= 12
+    assert est.polar_body_um == pytest.approx((est.polar_body.x_px * 0.36, est.polar_body.y_px * 0.36))
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+def test_turned_away_polar_body_is_not_found(pipe: VisionPipeline, seed: int) -> None:
+    frame, truth = _frame(seed, 60.0)
+    assert not truth["polar_body_visible"]
+    pipe.reset()
+    est = pipe.estimate(frame, truth["um_per_px"])
+    assert est.zona is not None
+    assert est.polar_body is None and est.orientation_rad is None
+
+
+def test_tracks_between_frames_and_falls_back_when_lost(pipe: VisionPipeline) -> None:
+    frame, truth = _frame(11, 0.0)
+    pipe.reset()
+    first = pipe.estimate(frame, 0.36)
+    assert first.polar_body is not None and not first.polar_body.tracked
+    moved = cv2.warpAffine(frame, np.float32([[1, 0, 1.6], [0, 1, -1.2]]), (frame.shape[1], frame.shape[0]),
+                           borderMode=cv2.BORDER_REFLECT)
+    second = pipe.estimate(moved, 0.36)
+    assert second.polar_body is not None and second.polar_body.tracked
+    assert second.polar_body.x_px - first.polar_body.x_px == pytest.approx(1.6, abs=1.0)
+    # a frame where the polar body has turned away: the track is lost, detection finds nothing
+    gone, _ = _frame(11, 60.0)
+    third = pipe.estimate(gone, 0.36)
+    assert third.polar_body is None or not third.polar_body.tracked
+
+
+def test_json_form_has_the_documented_keys(pipe: VisionPipeline) -> None:
+    frame, _ = _frame(11, 0.0)
+    pipe.reset()
+    d = pipe.estimate(frame, 0.36).to_dict()
+    assert set(d["zona"]) >= {"cx_px", "cy_px", "a_px", "b_px", "angle_deg"}
+    assert set(d["polar_body"]) >= {"x_px", "y_px", "p"}
+    assert d["cytoplasm"] is not None and d["orientation_deg"] is not None
