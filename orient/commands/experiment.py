@@ -2,9 +2,11 @@
 
 Draws the oocytes once from the seed (ellipticity 0.007–0.2, most above 0.1; Young's
 modulus 10.2–17.3 kPa; friction varied), and for each oocyte the random starts of its
-trials (released and re-aspirated: the polar body anywhere); runs every controller on
+trials (released and re-aspirated: the polar body anywhere); runs the controllers on
 the same trials (target 12 o'clock) in parallel worker processes, faster than real
-time. Prints per controller mean ± sd (n) of the true final error, true maximum
+time. As in the paper, LQR runs on every oocyte and the baselines (PID, none) on the
+first `--baseline-oocytes` of them (5: n = 50 each); `--baseline-oocytes 0` runs every
+controller on every oocyte. Prints per controller mean ± sd (n) of the true final error, true maximum
 deformation, total deformation and time until the error first reaches zero, bench time
 per oocyte, cycles and success rate, with the paper's figures beside them, and the
 t-test of total deformation LQR against PID (Welch; paired too). `--json` prints the
@@ -36,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--oocytes", type=int, default=15, help="oocytes drawn (paper: 15)")
     parser.add_argument("--trials", type=int, default=10, help="random starts per oocyte (paper: 10)")
     parser.add_argument("--controllers", default="lqr,pid,none", help="comma-separated: lqr, pid, none")
+    parser.add_argument("--baseline-oocytes", type=int, default=5, metavar="K",
+                        help="every controller but LQR runs on the first K oocytes only (paper: PID on 5 of the "
+                             "15, n = 50); 0 = all; default 5")
     parser.add_argument("--seed", type=int, default=None, help="seed of the design (printed when drawn)")
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
     parser.add_argument("--out", metavar="DIR", default=None,
@@ -71,7 +76,9 @@ def comparison_note(result: dict) -> str:
     c = result["controllers"]
     if "lqr" not in c or "pid" not in c:
         return "LQR vs PID: not both run."
-    lq, pi = c["lqr"]["total_deformation_um"], c["pid"]["total_deformation_um"]
+    test = result.get("lqr_vs_pid") or {}
+    lq = test.get("lqr") or c["lqr"]["total_deformation_um"]
+    pi = test.get("pid") or c["pid"]["total_deformation_um"]
     if not lq["n"] or not pi["n"]:
         why = []
         for name in ("lqr", "pid"):
@@ -87,11 +94,12 @@ def comparison_note(result: dict) -> str:
         ptext += f", paired p = {pp:.2g}"
     verdict = "lower" if lower else "NOT lower"
     return (f"LQR total deformation {lq['mean']:.2f} µm (n = {lq['n']}) is {verdict} than PID's "
-            f"{pi['mean']:.2f} µm (n = {pi['n']}) on the same trials ({ptext}).")
+            f"{pi['mean']:.2f} µm (n = {pi['n']}) on the same {test.get('trials', '?')} trials ({ptext}).")
 
 
 def run(args: argparse.Namespace) -> int:
     from orient.experiment import analyse, draw_design, run_experiment
+    from orient.experiment.harness import tasks_of
     from orient.experiment.plots import write_plots
     from orient.experiment.table import PAPER, fault_lines, format_table
 
@@ -104,12 +112,17 @@ def run(args: argparse.Namespace) -> int:
     seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
     out = Path(args.out) if args.out else Path(f"experiment-{seed}")
     print(f"seed {seed}", file=sys.stderr)
+    if args.baseline_oocytes < 0:
+        raise InputError(f"--baseline-oocytes {args.baseline_oocytes}: must be 0 (all) or more")
     design = draw_design(seed, args.oocytes, args.trials)
-    total = len(design.trials) * len(controllers)
-    print(f"{args.oocytes} oocytes × {args.trials} trials × {len(controllers)} controllers = {total} runs "
+    baseline = min(args.baseline_oocytes or args.oocytes, args.oocytes)
+    total = len(tasks_of(design, controllers, baseline))
+    others = [c for c in controllers if c != "lqr"]
+    scope = (f"; {', '.join(others)} on the first {baseline}" if others and baseline < args.oocytes else "")
+    print(f"{args.oocytes} oocytes × {args.trials} trials, controllers {', '.join(controllers)}{scope}: {total} runs "
           f"on {workers} worker(s)", file=sys.stderr)
     started = time.perf_counter()
-    records = run_experiment(design, controllers, workers=workers)
+    records = run_experiment(design, controllers, workers=workers, baseline_oocytes=baseline)
     wall_s = time.perf_counter() - started
     result = analyse(records, controllers)
     note = comparison_note(result)
@@ -123,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
         "oocytes": args.oocytes,
         "trials": args.trials,
         "runs": total,
+        "baseline_oocytes": baseline,
         "workers": workers,
         "wall_time_s": wall_s,
         "machine": machine_description(),

@@ -87,7 +87,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
             total, t = trace.zero_error()
             record.setdefault("total_deformation_to_zero_error_um", total)
             record.setdefault("time_to_zero_error_s", t)
-            record["zero_error_from"] = "truth trace (harness fallback)"
+            record["zero_error_from"] = "decision trace (harness fallback)"
     except Exception as exc:  # noqa: BLE001 - a run that raises is a failed run, said so
         record.update(reached=False, fault=f"harness: {type(exc).__name__}: {exc}", truth=None,
                       wall_time_s=time.perf_counter() - started)
@@ -96,21 +96,28 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     return record
 
 
-def tasks_of(design: Design, controllers: Sequence[str]) -> list[dict[str, Any]]:
-    """Every (trial, controller) run, trial-major so that partial progress covers all controllers."""
+def tasks_of(design: Design, controllers: Sequence[str], baseline_oocytes: int | None = None) -> list[dict[str, Any]]:
+    """Every (trial, controller) run, trial-major so that partial progress covers all controllers.
+
+    `baseline_oocytes=K`: every controller but LQR runs on the first K oocytes only (the
+    paper: LQR on 15 oocytes, PID on 5 of them); None or 0: every controller on every oocyte.
+    """
+    def runs(c: str, oocyte: int) -> bool:
+        return c == "lqr" or not baseline_oocytes or oocyte < baseline_oocytes
+
     return [{"oocyte": t.oocyte, "trial": t.trial, "seed": t.seed, "scenario": t.scenario,
              "controller": c, "target_rad": design.target_rad}
-            for t in design.trials for c in controllers]
+            for t in design.trials for c in controllers if runs(c, t.oocyte)]
 
 
 def run_experiment(design: Design, controllers: Sequence[str], *, workers: int = 2,
-                   progress: bool | None = None,
+                   baseline_oocytes: int | None = None, progress: bool | None = None,
                    on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """All runs of the design, sorted by (oocyte, trial, controller order); `workers` processes.
 
     `progress=None` shows a rich progress bar on stderr when it is a terminal.
     """
-    tasks = tasks_of(design, controllers)
+    tasks = tasks_of(design, controllers, baseline_oocytes)
     show = sys.stderr.isatty() if progress is None else progress
     order = {c: i for i, c in enumerate(controllers)}
     records: list[dict[str, Any]] = []

@@ -8,12 +8,13 @@ Which runs a metric is over (n says how many):
 - `total_deformation_um` and `time_to_zero_error_s`: runs whose orientation error
   reached zero (the summary's `total_deformation_to_zero_error_um` and
   `time_to_zero_error_s`); a run that never got there has no value, it lowers n.
-- `wall_time_s`: every run (wall seconds of the run in its worker).
+- `wall_time_s`: every run (wall seconds of the run in its worker, bench start-up included).
 
 The test of total deformation LQR against PID is Welch's two-sample t-test (unequal
-variances, `scipy.stats.ttest_ind(equal_var=False)`), as the paper compares two groups;
-since both controllers ran on the same trials, a paired t-test over the trials where
-both reached zero error is reported too (`lqr_vs_pid_paired_p`).
+variances, `scipy.stats.ttest_ind(equal_var=False)`), as the paper compares two groups,
+over the trials both controllers ran (when PID ran on fewer oocytes, LQR's other runs
+are left out of the test); since both ran on the same starts, a paired t-test over the
+trials where both reached zero error is reported too (`lqr_vs_pid_paired_p`).
 """
 
 from __future__ import annotations
@@ -93,18 +94,20 @@ def analyse(records: Sequence[dict[str, Any]], controllers: Sequence[str]) -> di
         entry["reached"] = reached
         entry["faults"] = len(faults)
         entry["fault_reasons"] = dict(Counter(_reason(r["fault"]) for r in faults).most_common(5))
-        entry["wall_time_s"] = describe(r.get("wall_time_s") for r in runs)
+        entry["wall_time_s"] = describe(r.get("worker_wall_s", r.get("wall_time_s")) for r in runs)
         out[name] = entry
     result: dict[str, Any] = {"controllers": out, "lqr_vs_pid_p": None, "lqr_vs_pid": None,
                               "lqr_vs_pid_paired_p": None, "lqr_vs_pid_paired": None}
     if "lqr" in controllers and "pid" in controllers:
         per = {c: {(r["oocyte"], r["trial"]): metric_values(r)["total_deformation_um"]
                    for r in records if r.get("controller") == c} for c in ("lqr", "pid")}
-        lqr = [v for v in per["lqr"].values() if v is not None]
-        pid = [v for v in per["pid"].values() if v is not None]
+        shared = sorted(set(per["lqr"]) & set(per["pid"]))  # the same oocytes and starts only
+        lqr = [per["lqr"][k] for k in shared if per["lqr"][k] is not None]
+        pid = [per["pid"][k] for k in shared if per["pid"][k] is not None]
         welch = welch_t_test(lqr, pid)
-        pairs = [(per["lqr"][k], per["pid"][k]) for k in sorted(per["lqr"])
-                 if per["lqr"][k] is not None and per["pid"].get(k) is not None]
+        welch.update(trials=len(shared), lqr=describe(lqr), pid=describe(pid))
+        pairs = [(per["lqr"][k], per["pid"][k]) for k in shared
+                 if per["lqr"][k] is not None and per["pid"][k] is not None]
         paired = paired_t_test(pairs)
         result.update(lqr_vs_pid_p=welch["p"], lqr_vs_pid=welch, lqr_vs_pid_paired_p=paired["p"],
                       lqr_vs_pid_paired=paired)
