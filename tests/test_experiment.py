@@ -121,3 +121,17 @@ def test_bad_controllers_are_exit_2() -> None:
     p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--controllers", "lqr,mpc", "--json"],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "--controllers" in p.stderr and p.stdout == ""
+
+
+def test_baselines_run_on_the_first_oocytes_and_every_controller_gets_the_same_starts() -> None:
+    from orient.experiment.harness import tasks_of
+
+    d = draw_design(2, 15, 10)
+    tasks = tasks_of(d, ["lqr", "pid", "none"], baseline_oocytes=5)
+    count = {c: sum(t["controller"] == c for t in tasks) for c in ("lqr", "pid", "none")}
+    assert count == {"lqr": 150, "pid": 50, "none": 50}  # the paper's n
+    assert {t["oocyte"] for t in tasks if t["controller"] == "pid"} == set(range(5))
+    by = {(t["oocyte"], t["trial"], t["controller"]): t for t in tasks}
+    for (i, j, c), t in by.items():
+        assert t["seed"] == by[(i, j, "lqr")]["seed"] and t["scenario"] == by[(i, j, "lqr")]["scenario"]
+    assert len(tasks_of(d, ["lqr", "pid"], baseline_oocytes=0)) == 300
