@@ -29,6 +29,7 @@ from orient.errors import InputError
 EXAMPLE = "orient bench --quick --only camera,serial --json"
 ROOT = Path(__file__).resolve().parents[2]
 SEED = 2_000_000
+RUN_SEED = 6  # whole runs: the seed the end-to-end tests use (polar body in focus at the start)
 
 
 class NotAvailable(Exception):
@@ -164,7 +165,7 @@ def bench_run(quick: bool, seed: int) -> list[dict]:
     except NotAvailable:
         module = None
     if module is not None and hasattr(module, "measure"):
-        return generic_rows(call(module.measure, repeats=repeats, seed=seed, quick=quick), unit="",
+        return generic_rows(call(module.measure, repeats=repeats, seed=RUN_SEED, quick=quick), unit="",
                             reference="sim s / wall s > 1: faster than real time")
     # no bench_run.measure: time whole orientations here, through the library entry point
     from orient.orchestrator import run_emulated
@@ -172,7 +173,7 @@ def bench_run(quick: bool, seed: int) -> list[dict]:
     sims, walls, faults = [], [], []
     for k in range(repeats):
         t0 = time.perf_counter()
-        s = run_emulated(seed + k)
+        s = run_emulated(RUN_SEED + k)
         walls.append(time.perf_counter() - t0)
         sims.append(float(s["sim_time_s"]))
         if s["fault"]:
@@ -180,7 +181,7 @@ def bench_run(quick: bool, seed: int) -> list[dict]:
     if all(x == 0.0 for x in sims):
         raise NotAvailable(f"every run faulted before the bench moved ({faults[0] if faults else 'no time'})")
     note = {"faults": faults} if faults else {}
-    return [row("whole emulated orientation: simulated time", "s", "paper: 10–15 s per oocyte", spread(sims), **note),
+    return [row(f"whole emulated orientation (seed {RUN_SEED}+): simulated time", "s", "paper: 10–15 s per oocyte", spread(sims), **note),
             row("whole emulated orientation: wall time (bench up to summary)", "s", "", spread(walls)),
             row("whole emulated orientation: sim s / wall s", "×", "> 1: faster than real time",
                 spread([a / b for a, b in zip(sims, walls)]))]
@@ -190,8 +191,30 @@ def bench_recording(quick: bool, seed: int) -> list[dict]:
     module = load_benchmark("bench_recording")
     if not hasattr(module, "measure"):
         raise NotAvailable("benchmarks/bench_recording.py has no measure()")
-    return generic_rows(call(module.measure, repeats=2 if quick else 5, seed=seed, quick=quick), unit="",
-                        reference="overhead: the less the better")
+    configs = ("default",) if quick else ("default", "reference")
+    rows = []
+    for frames in configs:
+        r = call(module.measure, seed=RUN_SEED, controller="lqr", repeats=1 if quick else 3, frames=frames, quick=quick)
+        if not isinstance(r, dict) or "wall_plain_s" not in r:
+            rows += generic_rows(r, unit="", reference="overhead: the less the better")
+            continue
+        n = r.get("repeats")
+        lo_p, hi_p = (r.get("spread_plain_s") or [None, None])[:2]
+        lo_r, hi_r = (r.get("spread_recorded_s") or [None, None])[:2]
+        tag = f"recording ({frames} frames, seed {RUN_SEED}, truth stand-in for vision)"
+        rows += [
+            row(f"{tag}: run wall time without recording", "s", "", {"median": r["wall_plain_s"], "lo": lo_p,
+                "hi": hi_p, "spread": "min–max" if lo_p is not None else None, "n": n}),
+            row(f"{tag}: run wall time with recording", "s", "", {"median": r["wall_recorded_s"], "lo": lo_r,
+                "hi": hi_r, "spread": "min–max" if lo_r is not None else None, "n": n}),
+            row(f"{tag}: overhead (median difference)", "%", "the less the better",
+                {"median": r.get("overhead_pct"), "lo": None, "hi": None, "spread": None, "n": n}),
+            row(f"{tag}: recorder's own time", "% of run", "", {"median": r.get("recorder_own_pct"), "lo": None,
+                "hi": None, "spread": None, "n": n}),
+            row(f"{tag}: file size per simulated second", "kB/s", "", {"median": r.get("kb_per_sim_s"), "lo": None,
+                "hi": None, "spread": None, "n": n}),
+        ]
+    return rows
 
 
 BENCHMARKS: dict[str, Callable[[bool, int], list[dict]]] = {
@@ -277,7 +300,8 @@ def format_table(results: dict[str, dict]) -> str:
             rows.append([name, "not available", "", "", "", "", reason])
             continue
         for x in r["rows"]:
-            sp = "" if x.get("lo") is None else f"{_num(x['lo'])}–{_num(x['hi'])} ({x['spread']})"
+            single = (x.get("n") or 0) < 2
+            sp = "" if x.get("lo") is None or single else f"{_num(x['lo'])}–{_num(x['hi'])} ({x['spread']})"
             rows.append([name, x["figure"], _num(x.get("median")), sp, x.get("unit") or "", str(x.get("n") or ""),
                          x.get("reference") or ""])
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
