@@ -36,8 +36,9 @@ Log times are strictly increasing per channel: a message at the same clock time 
 the one before it on its channel (many bytes move within one simulated instant) is
 nudged 1 ns past it; the exact clock time is in the payload's `t_s`.
 
-Frames are encoded on one worker thread while the run goes on; each image is written
-at the next grab (or at close), so file order stays the same from run to run.
+The run's thread only queues what it saw; one writer thread encodes and writes, in the
+order queued (the same order from run to run). A crash loses the open chunk and what
+is still queued (in practice a fraction of a second).
 `FrameEncoding` says how (JPEG quality, PNG for lossless, a scale factor, every
 Nth frame); every grab is listed on `/camera/frame` whether its image is kept or not.
 """
@@ -46,8 +47,9 @@ from __future__ import annotations
 
 import json
 import math
+import queue
+import threading
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -55,7 +57,7 @@ from typing import Any
 import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 from mcap_protobuf.schema import register_schema
 
 from .camera import Frame
@@ -127,8 +129,8 @@ class FrameEncoding:
     `quality`, `scale` (0 < s ≤ 1, INTER_AREA), and `every` (keep frames 0, N, 2N, ...)."""
 
     format: str = "jpeg"
-    quality: int = 80
-    scale: float = 1.0
+    quality: int = 75
+    scale: float = 0.5     # default: half size (648 × 483 of the 1296 × 966 camera), every frame
     every: int = 1
 
     def __post_init__(self) -> None:
@@ -197,7 +199,12 @@ class RecordingCamera:
 
 
 class Recorder:
-    """Writes one session's MCAP file as it runs; also a RunObserver (on_state/estimate/decision/truth)."""
+    """Writes one session's MCAP file as it runs; also a RunObserver (on_state/estimate/decision/truth).
+
+    The run's thread only queues what it saw (a tuple, about a microsecond); one writer
+    thread encodes (JSON, JPEG/PNG: cv2 lets go of the GIL) and writes, in the order
+    queued, so the file's messages come out the same from run to run.
+    """
 
     def __init__(self, path: str | Path, *, metadata: dict[str, dict[str, Any]] | None = None,
                  frames: FrameEncoding | None = None, chunk_size: int = 256 * 1024, chunk_span_s: float = 1.0,
@@ -207,116 +214,70 @@ class Recorder:
         self.frames = frames or FrameEncoding()
         self.chunk_span_s = chunk_span_s
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
+        # no per-message index records: they are optional in MCAP, uncompressed, and would be a
+        # third of a session's file; readers (mcap, Foxglove) seek by the chunk indexes
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression,
+                              index_types=IndexType.ALL & ~IndexType.MESSAGE)
         self._writer.start(profile=PROFILE, library="oocyte-orient rig.recorder")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._last_ns: dict[int, int] = {}
         self._seq: dict[str, int] = {}
         self._frame_index = 0
-        self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-encoder")
-        self._pending: tuple[int, float, Future] | None = None
+        self._grabs = 0
         self._image_schema = register_schema(self._writer, CompressedImage)
         self._chunk_t_s: float | None = None
         self._chunk_wall = time.monotonic()
         self.clock: Any = None
         self.messages = 0
         self.closed = False
-        self.encode_s = 0.0   # time spent in this recorder (benchmarks)
+        self.error: BaseException | None = None
+        self.encode_s = 0.0   # the run's thread's time in this recorder (benchmarks)
+        self.writer_s = 0.0   # the writer thread's busy time (benchmarks)
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._drain, name=f"recorder:{self.path.name}", daemon=True)
+        self._thread.start()
         for name, values in (metadata or {}).items():
             self.add_metadata(name, values)
 
-    # --- writing ------------------------------------------------------------------
+    # --- the run's side: queue what happened ------------------------------------------
+
+    def _put(self, item: tuple) -> None:
+        if not self.closed:
+            started = time.perf_counter()
+            self._queue.put(item)
+            self.encode_s += time.perf_counter() - started
 
     def add_metadata(self, name: str, values: dict[str, Any]) -> None:
         """A metadata record; each value is stored as JSON text (a string in quotes)."""
-        self._writer.add_metadata(name, {str(k): to_json(v).decode() for k, v in values.items()})
-
-    def _channel(self, topic: str, schema_name: str | None = None) -> int:
-        channel = self._channels.get(topic)
-        if channel is None:
-            if topic == IMAGE_TOPIC:
-                channel = self._writer.register_channel(topic, "protobuf", self._image_schema)
-            else:
-                schema_name = schema_name or _TOPIC_SCHEMA.get(topic) or (
-                    "oocyte_orient.PortMessage" if topic.startswith(PORT_PREFIX) else "oocyte_orient.Truth")
-                schema = self._schemas.get(schema_name)
-                if schema is None:
-                    schema = self._writer.register_schema(schema_name, "jsonschema",
-                                                          json.dumps(_SCHEMAS[schema_name]).encode())
-                    self._schemas[schema_name] = schema
-                channel = self._writer.register_channel(topic, "json", schema)
-            self._channels[topic] = channel
-        return channel
-
-    def _add(self, topic: str, t_s: float, data: bytes, sequence: int = 0) -> None:
-        if self.closed:
-            return
-        channel = self._channel(topic)
-        ns = max(int(round(t_s * 1e9)), 0)
-        last = self._last_ns.get(channel)
-        if last is not None and ns <= last:
-            ns = last + 1
-        self._last_ns[channel] = ns
-        self._writer.add_message(channel, log_time=ns, data=data, publish_time=ns, sequence=sequence)
-        self.messages += 1
-        if self._chunk_t_s is None:
-            self._chunk_t_s = t_s
-        elif t_s - self._chunk_t_s >= self.chunk_span_s or time.monotonic() - self._chunk_wall >= self.chunk_span_s:
-            self.flush()
-            self._chunk_t_s = t_s
-
-    def flush(self) -> None:
-        """Close the open chunk and push everything to the file (a crash now loses nothing)."""
-        self._writer.flush()
-        self._chunk_wall = time.monotonic()
+        self._put(("meta", name, values))
 
     def log(self, topic: str, t_s: float, payload: Any) -> None:
-        """One JSON message on `topic` at clock time `t_s`."""
-        started = time.perf_counter()
-        self._add(topic, t_s, to_json(payload))
-        self.encode_s += time.perf_counter() - started
-
-    # --- taps -------------------------------------------------------------------------
+        """One JSON message on `topic` at clock time `t_s` (payload: not changed after the call)."""
+        self._put(("json", topic, float(t_s), payload))
 
     def tap(self, port: str, direction: str, data: bytes, t_s: float) -> None:
         """A SerialTransport tap: one message per write, per line/frame read, per discard."""
-        started = time.perf_counter()
-        seq = self._seq.get(port, 0)
-        self._seq[port] = seq + 1
-        text = json.dumps(data.decode("latin-1"))
-        payload = f'{{"port":"{port}","direction":"{direction}","seq":{seq},"t_s":{float(t_s)!r},"data":{text}}}'
-        self._add(PORT_PREFIX + port, t_s, payload.encode(), seq)
-        self.encode_s += time.perf_counter() - started
+        self._put(("port", port, direction, bytes(data), float(t_s)))
 
     def frame(self, frame: Frame) -> None:
-        """One camera grab: its info, its image when this is a kept frame, its truth when it has one."""
-        started = time.perf_counter()
-        index = self._frame_index
-        self._frame_index += 1
-        keep = index % self.frames.every == 0
-        h, w = frame.image.shape[:2]
-        info = {"index": index, "t_s": frame.t_s, "width_px": int(w), "height_px": int(h), "image": keep,
-                "scale": self.frames.scale, "format": self.frames.format}
-        self._add(FRAME_TOPIC, frame.t_s, to_json(info), index)
-        if frame.truth is not None:
-            self._add(CAMERA_TRUTH_TOPIC, frame.t_s, to_json(frame.truth), index)
-        self._write_pending_image()
-        if keep:
-            # encoded on a worker thread (cv2 lets go of the GIL), written at the next grab or at close
-            self._pending = (index, frame.t_s, self._encoder.submit(self.frames.encode, frame.image))
-        self.encode_s += time.perf_counter() - started
+        """One camera grab: its info, its truth when it has one, its image when this is a kept frame."""
+        keep = self._grabs % self.frames.every == 0
+        self._grabs += 1
+        # the image is copied when kept (a camera may reuse its buffer before the writer gets to it)
+        self._put(("frame", frame.image.shape, frame.t_s, frame.truth, frame.image.copy() if keep else None))
 
-    def _write_pending_image(self) -> None:
-        if self._pending is None:
-            return
-        index, t_s, future = self._pending
-        self._pending = None
-        msg = CompressedImage(frame_id="camera", format=self.frames.format, data=future.result())
-        seconds = math.floor(t_s)
-        msg.timestamp.seconds = int(seconds)
-        msg.timestamp.nanos = min(int(round((t_s - seconds) * 1e9)), 999_999_999)
-        self._add(IMAGE_TOPIC, t_s, msg.SerializeToString(), index)
+    def flush(self) -> None:
+        """Close the open chunk and push everything queued so far to the file."""
+        self._put(("flush",))
+        self.sync()
+
+    def sync(self) -> None:
+        """Wait until the writer has handled everything queued so far."""
+        if self._thread.is_alive():
+            done = threading.Event()
+            self._queue.put(("sync", done))
+            done.wait()
 
     def attach(self, rig: Any) -> None:
         """Tap every transport of `rig`, wrap its camera, and note its configuration as metadata."""
@@ -350,25 +311,119 @@ class Recorder:
         """Mark the session complete (with its summary) and write the MCAP summary section."""
         if self.closed:
             return
-        self._write_pending_image()
-        self._encoder.shutdown()
-        last = max(self._last_ns.values(), default=0) / 1e9
-        self.log(END_TOPIC, max(self.now(), last), {"complete": True, "t_s": self.now(), "summary": summary})
+        self.log(END_TOPIC, self.now(), {"complete": True, "t_s": self.now(), "summary": summary})
+        self._queue.put(("finish",))
         self.closed = True
-        self._writer.finish()
-        self._file.close()
+        self._thread.join()
+        if self.error is not None:
+            raise RuntimeError(f"recorder {self.path}: {self.error!r}") from self.error
 
     def abandon(self) -> None:
-        """Stop writing without a summary (tests: what a crash leaves behind, after the last flush)."""
-        self.closed = True
-        self._encoder.shutdown()
-        self._file.close()
+        """Stop as a crash would (tests): what was flushed stays, the open chunk and the summary are lost."""
+        if not self.closed:
+            self._queue.put(("abandon",))
+            self.closed = True
+            self._thread.join()
 
     def __enter__(self) -> "Recorder":
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    # --- the writer thread ----------------------------------------------------------------
+
+    def _drain(self) -> None:
+        while True:
+            item = self._queue.get()
+            kind = item[0]
+            started = time.perf_counter()
+            try:
+                if kind == "port":
+                    self._write_port(*item[1:])
+                elif kind == "json":
+                    self._add(item[1], item[2], to_json(item[3]))
+                elif kind == "frame":
+                    self._write_frame(*item[1:])
+                elif kind == "meta":
+                    self._writer.add_metadata(item[1], {str(k): to_json(v).decode() for k, v in item[2].items()})
+                elif kind == "flush":
+                    self._flush()
+                elif kind == "sync":
+                    item[1].set()
+                elif kind == "finish":
+                    self._writer.finish()
+                    self._file.close()
+                    return
+                elif kind == "abandon":
+                    self._file.close()
+                    return
+            except BaseException as exc:  # noqa: BLE001 - kept, raised at close; the run goes on
+                if self.error is None:
+                    self.error = exc
+                if kind in ("finish", "abandon"):
+                    return
+            finally:
+                self.writer_s += time.perf_counter() - started
+
+    def _channel(self, topic: str) -> int:
+        channel = self._channels.get(topic)
+        if channel is None:
+            if topic == IMAGE_TOPIC:
+                channel = self._writer.register_channel(topic, "protobuf", self._image_schema)
+            else:
+                schema_name = _TOPIC_SCHEMA.get(topic) or (
+                    "oocyte_orient.PortMessage" if topic.startswith(PORT_PREFIX) else "oocyte_orient.Truth")
+                schema = self._schemas.get(schema_name)
+                if schema is None:
+                    schema = self._writer.register_schema(schema_name, "jsonschema",
+                                                          json.dumps(_SCHEMAS[schema_name]).encode())
+                    self._schemas[schema_name] = schema
+                channel = self._writer.register_channel(topic, "json", schema)
+            self._channels[topic] = channel
+        return channel
+
+    def _add(self, topic: str, t_s: float, data: bytes, sequence: int = 0) -> None:
+        channel = self._channel(topic)
+        ns = max(int(round(t_s * 1e9)), 0)
+        last = self._last_ns.get(channel)
+        if last is not None and ns <= last:
+            ns = last + 1
+        self._last_ns[channel] = ns
+        self._writer.add_message(channel, log_time=ns, data=data, publish_time=ns, sequence=sequence)
+        self.messages += 1
+        if self._chunk_t_s is None:
+            self._chunk_t_s = t_s
+        elif t_s - self._chunk_t_s >= self.chunk_span_s or time.monotonic() - self._chunk_wall >= self.chunk_span_s:
+            self._flush()
+            self._chunk_t_s = t_s
+
+    def _flush(self) -> None:
+        self._writer.flush()
+        self._chunk_wall = time.monotonic()
+
+    def _write_port(self, port: str, direction: str, data: bytes, t_s: float) -> None:
+        seq = self._seq.get(port, 0)
+        self._seq[port] = seq + 1
+        text = json.dumps(data.decode("latin-1"))
+        payload = f'{{"port":"{port}","direction":"{direction}","seq":{seq},"t_s":{t_s!r},"data":{text}}}'
+        self._add(PORT_PREFIX + port, t_s, payload.encode(), seq)
+
+    def _write_frame(self, shape: tuple, t_s: float, truth: dict | None, image: np.ndarray | None) -> None:
+        index = self._frame_index
+        self._frame_index += 1
+        h, w = shape[:2]
+        info = {"index": index, "t_s": t_s, "width_px": int(w), "height_px": int(h), "image": image is not None,
+                "scale": self.frames.scale, "format": self.frames.format}
+        self._add(FRAME_TOPIC, t_s, to_json(info), index)
+        if truth is not None:
+            self._add(CAMERA_TRUTH_TOPIC, t_s, to_json(truth), index)
+        if image is not None:
+            msg = CompressedImage(frame_id="camera", format=self.frames.format, data=self.frames.encode(image))
+            seconds = math.floor(t_s)
+            msg.timestamp.seconds = int(seconds)
+            msg.timestamp.nanos = min(int(round((t_s - seconds) * 1e9)), 999_999_999)
+            self._add(IMAGE_TOPIC, t_s, msg.SerializeToString(), index)
 
 
 def rig_metadata(rig: Any) -> dict[str, Any]:

@@ -84,12 +84,8 @@ def test_log_times_are_strictly_increasing_per_channel(lqr_run) -> None:
     rec = read_recording(lqr_run[0])
     last: dict[str, int] = {}
     for m in rec.messages:
-        if m.topic == "/camera/image":   # written one grab late (encoded on a worker thread)
-            continue
         assert m.log_time_ns > last.get(m.topic, -1), m.topic
         last[m.topic] = m.log_time_ns
-    images = [m.log_time_ns for m in rec.topic("/camera/image")]
-    assert images == sorted(set(images))
 
 
 def test_two_runs_of_the_same_seed_give_the_same_messages(tmp_path: Path) -> None:
@@ -146,10 +142,10 @@ def test_frame_encoding_choices() -> None:
     import numpy as np
 
     img = (np.arange(200 * 300) % 251).astype(np.uint8).reshape(200, 300)
-    assert FrameEncoding(format="png").lossless and not REFERENCE_FRAMES.lossless
+    assert FrameEncoding(format="png", scale=1.0).lossless and not REFERENCE_FRAMES.lossless
     import cv2
 
-    png = cv2.imdecode(np.frombuffer(FrameEncoding(format="png").encode(img), np.uint8), cv2.IMREAD_GRAYSCALE)
+    png = cv2.imdecode(np.frombuffer(FrameEncoding(format="png", scale=1.0).encode(img), np.uint8), cv2.IMREAD_GRAYSCALE)
     assert (png == img).all()
     small = cv2.imdecode(np.frombuffer(REFERENCE_FRAMES.encode(img), np.uint8), cv2.IMREAD_GRAYSCALE)
     assert small.shape == (50, 75)

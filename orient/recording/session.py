@@ -141,4 +141,5 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
     summary["recording"] = str(path)
     summary["recording_messages"] = recorder.messages
     summary["recording_s"] = recorder.encode_s
+    summary["recording_writer_s"] = recorder.writer_s
     return summary
