@@ -32,7 +32,8 @@ TARGET_RAD = math.pi / 2   # 12 o'clock
 # name: (what happened, keyword arguments of record_emulated)
 CASES: dict[str, tuple[str, dict]] = {
     "lqr_seed6": ("LQR run to 12 o'clock on the default oocyte", {"seed": 6, "controller": "lqr"}),
-    "pid_seed6": ("PID run to 12 o'clock on the default oocyte", {"seed": 6, "controller": "pid"}),
+    "pid_seed6": ("PID run to 12 o'clock on the default oocyte, at most 4 cycles",
+                  {"seed": 6, "controller": "pid", "max_cycles": 4}),
     "slip_none_seed6": ("no update (d' = d) on the soft, slippery oocyte: the pipette slips",
                         {"seed": 6, "controller": "none", "scenario": "soft_slippery", "max_cycles": 3}),
     "fault_injection_seed6": ("the injection manipulator answers with errors: the run ends in fault",
