@@ -151,3 +151,49 @@ def test_frame_encoding_choices() -> None:
     assert small.shape == (50, 75)
     with pytest.raises(ValueError):
         FrameEncoding(scale=0.0)
+
+
+def model_missing() -> str | None:
+    try:
+        from orient.vision.pipeline import VisionPipeline
+
+        VisionPipeline()
+    except Exception as exc:  # noqa: BLE001
+        return f"the polar body CNN cannot be loaded ({type(exc).__name__}: {exc})"
+    return None
+
+
+def orient_run(cwd: Path, *args: str) -> tuple[int, dict]:
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "orient", "run", "--seed", "6", "--json", *args], cwd=cwd,
+                       capture_output=True, text=True, timeout=300)
+    return p.returncode, json.loads(p.stdout)
+
+
+def test_orient_run_records_to_sessions_by_default_and_not_with_no_record(tmp_path: Path) -> None:
+    code, summary = orient_run(tmp_path, "--no-record")
+    assert not (tmp_path / "sessions").exists() and "recording" not in summary
+    code, summary = orient_run(tmp_path)
+    files = list((tmp_path / "sessions").glob("*.mcap"))
+    assert len(files) == 1 and summary["recording"] == str(files[0])
+    with open(files[0], "rb") as f:
+        reader = make_reader(f)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        names = {m.name for m in reader.iter_metadata()}
+    assert {"session", "rig"} <= names and {"/orchestrator/state", "/session/end"} <= topics
+    why = model_missing()
+    if why:
+        assert summary["fault"].startswith("vision") and code == 3
+        pytest.skip(f"the closed loop needs vision: {why}; the fault run's recording was checked")
+    assert CHANNELS <= topics, CHANNELS - topics
+
+
+def test_orient_run_record_file(tmp_path: Path) -> None:
+    path = tmp_path / "deep" / "mine.mcap"
+    code, summary = orient_run(tmp_path, "--record", str(path))
+    assert summary["recording"] == str(path)
+    rec = read_recording(path)
+    assert rec.complete and metadata_json(rec, "session")["seed"] == 6
+    assert rec.end_summary()["fault"] == summary["fault"]

@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=("lqr", "pid", "none"), default="lqr")
     parser.add_argument("--rig", metavar="FILE", help="a real bench's rig configuration (wall clock)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON document")
+    from orient.recording.cli import add_record_arguments  # --record FILE / --no-record (issue 7)
+
+    add_record_arguments(parser)
 
 
 def parse_target_rad(text: str) -> float:
@@ -71,7 +74,9 @@ def _progress():
 
 def run(args: argparse.Namespace) -> int:
     target = parse_target_rad(args.target)
-    from orient.orchestrator import run_emulated, run_on_rig
+    from orient.recording.cli import recording_entry_points
+
+    run_emulated, run_on_rig = recording_entry_points(args)  # recorded unless --no-record (issue 7)
 
     if args.rig is not None:
         from rig.config import ConfigError, load_rig_config

@@ -7,17 +7,27 @@
 
 The recorder, the replay ports, camera and clock are in `rig/` (rig/recorder.py,
 rig/replay.py): they stand in for the wire. This package composes them with the
-orchestrator.
+orchestrator. Names are imported on first use (the CLI loads this package for every
+command; MCAP, protobuf and matplotlib only when a recording is made or read).
 """
 
-from .replay_run import replay
-from .session import RecordingEstimator, record_emulated, session_metadata
+from __future__ import annotations
 
-__all__ = ["RecordingEstimator", "record_emulated", "replay", "session_metadata", "write_report"]
+from typing import Any
+
+_NAMES = {
+    "replay": "replay_run", "RecordedEstimator": "replay_run",
+    "record_emulated": "session", "record_on_rig": "session", "RecordingEstimator": "session",
+    "session_metadata": "session", "write_report": "report", "summary_rows": "report",
+}
+
+__all__ = sorted(_NAMES)
 
 
-def write_report(*args, **kwargs):  # noqa: ANN002, ANN003 - matplotlib only when a report is drawn
-    """See orient.recording.report.write_report."""
-    from .report import write_report as _write
+def __getattr__(name: str) -> Any:
+    module = _NAMES.get(name)
+    if module is None:
+        raise AttributeError(f"module 'orient.recording' has no attribute {name!r}")
+    from importlib import import_module
 
-    return _write(*args, **kwargs)
+    return getattr(import_module(f"orient.recording.{module}"), name)

@@ -96,7 +96,6 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
                     on_state: Any = None, bench_hook: Any = None, **context: Any) -> dict:
     """One emulated run, recorded to `path`; the run's summary (with `recording`: the file)."""
     from orient.orchestrator import run_emulated
-    from orient.orchestrator.api import default_estimator
 
     params = params or DEFAULT
     frames = frames or FrameEncoding()
@@ -115,7 +114,44 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
         if bench_hook is not None:
             bench_hook(bench)
 
-    kwargs: dict[str, Any] = {}
+    kwargs = _estimator_kwargs(estimator, recorder)
+    summary: dict | None = None
+    try:
+        summary = run_emulated(seed, scenario=scenario, controller=controller, target_rad=target_rad, faults=faults,
+                               params=params, observers=[recorder, *observers], on_state=on_state,
+                               bench_hook=hook, **kwargs, **context)
+    finally:
+        _close(recorder, summary)
+    return _noted(summary, recorder)
+
+
+def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target_rad: float = math.pi / 2,
+                  params: Parameters | None = None, estimator: Any = None, frames: FrameEncoding | None = None,
+                  observers: Iterable = (), on_state: Any = None, seed: int | None = None, **context: Any) -> dict:
+    """`run_on_rig` on an open (real) rig, recorded to `path`; the summary (the caller closes the rig)."""
+    from orient.orchestrator import run_on_rig
+
+    params = params or DEFAULT
+    frames = frames or FrameEncoding()
+    name = "VisionPipeline" if estimator is None else type(estimator).__name__
+    recorder = Recorder(path, frames=frames, metadata=session_metadata(
+        seed=seed, scenario=None, controller=controller, target_rad=target_rad, params=params, faults=None,
+        estimator=name, context=context, frames=frames))
+    recorder.attach(rig)
+    summary: dict | None = None
+    try:
+        summary = run_on_rig(rig, controller=controller, target_rad=target_rad, params=params, seed=seed,
+                             observers=[recorder, *observers], on_state=on_state,
+                             **_estimator_kwargs(estimator, recorder), **context)
+    finally:
+        _close(recorder, summary)
+    return _noted(summary, recorder)
+
+
+def _estimator_kwargs(estimator: Any, recorder: Recorder) -> dict[str, Any]:
+    """Vision for the run, wrapped so that each estimate is recorded (a load failure is noted)."""
+    from orient.orchestrator.api import default_estimator
+
     if estimator is None:
         def factory() -> tuple[Any, str | None]:
             est, why = default_estimator()
@@ -124,21 +160,20 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
                 return None, why
             return RecordingEstimator(est, recorder), None
 
-        kwargs["estimator_factory"] = factory
-    elif isinstance(estimator, type) or (callable(estimator) and not hasattr(estimator, "estimate")):
-        kwargs["estimator"] = lambda bench: RecordingEstimator(estimator(bench), recorder)
-    else:
-        kwargs["estimator"] = RecordingEstimator(estimator, recorder)
-    summary: dict | None = None
-    try:
-        summary = run_emulated(seed, scenario=scenario, controller=controller, target_rad=target_rad, faults=faults,
-                               params=params, observers=[recorder, *observers], on_state=on_state,
-                               bench_hook=hook, **kwargs, **context)
-    finally:
-        if summary is not None:  # wall time in metadata only: the messages of a seed's run stay the same
-            recorder.add_metadata("timing", {k: summary.get(k) for k in WALL_KEYS})
-        recorder.close(None if summary is None else {k: v for k, v in summary.items() if k not in WALL_KEYS})
-    summary["recording"] = str(path)
+        return {"estimator_factory": factory}
+    if isinstance(estimator, type) or (callable(estimator) and not hasattr(estimator, "estimate")):
+        return {"estimator": lambda bench: RecordingEstimator(estimator(bench), recorder)}
+    return {"estimator": RecordingEstimator(estimator, recorder)}
+
+
+def _close(recorder: Recorder, summary: dict | None) -> None:
+    if summary is not None:  # wall time in metadata only: the messages of a seed's run stay the same
+        recorder.add_metadata("timing", {k: summary.get(k) for k in WALL_KEYS})
+    recorder.close(None if summary is None else {k: v for k, v in summary.items() if k not in WALL_KEYS})
+
+
+def _noted(summary: dict, recorder: Recorder) -> dict:
+    summary["recording"] = str(recorder.path)
     summary["recording_messages"] = recorder.messages
     summary["recording_s"] = recorder.encode_s
     summary["recording_writer_s"] = recorder.writer_s
