@@ -87,9 +87,12 @@ def replay(path: str | Path, *, params: Parameters | None = None, controller: st
     elif vision == "rerun":
         if not meta.get("frames", {}).get("lossless"):
             raise ValueError(f"{path}: frames were not recorded losslessly; vision cannot be re-run on them")
-        from orient.vision.pipeline import VisionPipeline
+        try:
+            from orient.vision.pipeline import VisionPipeline
 
-        kwargs["estimator"] = VisionPipeline()
+            kwargs["estimator"] = VisionPipeline()
+        except Exception as exc:  # noqa: BLE001 - a missing model is bad input for this replay, said so
+            raise ValueError(f"vision cannot be re-run: {type(exc).__name__}: {exc}") from exc
     elif vision == "recorded":
         kwargs["estimator"] = RecordedEstimator(session)
     else:
