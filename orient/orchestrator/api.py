@@ -11,11 +11,12 @@ import math
 import time
 from typing import Any, Callable, Iterable
 
-from orient.parameters import DEFAULT, Parameters
+from orient.parameters import Parameters
 
 from .machine import run as run_machine
 from .steps import RunContext
 from .summary import summarise
+from .tuning import RUN_PARAMETERS
 
 
 def default_estimator() -> tuple[Any, str | None]:
@@ -33,17 +34,17 @@ def run_on_rig(rig: Any, *, controller: str = "lqr", target_rad: float = math.pi
                seed: int | None = None, truth_probe: Callable[[], dict] | None = None,
                on_state: Callable | None = None, estimator_factory: Callable | None = None,
                **context: Any) -> dict:
-    """Orient on an open rig; the summary dict (the caller closes the rig)."""
+    """Orient on an open rig; the summary dict (the caller closes the rig). params None: `RUN_PARAMETERS`."""
     from orient.control import make_controller
 
-    params = params or DEFAULT
+    params = params or RUN_PARAMETERS
     started = time.perf_counter()
     sim_started = rig.clock.now()
     why = None
     if estimator is None:
         estimator, why = (estimator_factory or default_estimator)()
     ctx = RunContext(rig, estimator, make_controller(controller, params), target_rad, params=params,
-                     truth_probe=truth_probe, observers=list(observers), **context)
+                     truth_probe=truth_probe, observers=list(observers), controller_kind=controller, **context)
     if why is None:
         run_machine(ctx, on_state=on_state)
     else:

@@ -2,6 +2,8 @@
 
     idle → aspirate → detect → out_of_plane_search → in_plane_cycle ⇄ reset_cycle → done
                          └──────────────────────────↗        └→ detect (polar body lost)
+                                                              └→ not_reached (the pipette slips,
+                                                                 cycles used up: no fault, exit 1)
     fault: reachable from every state (retract the injection pipette, hold the suction, say why)
 
 `run(ctx)` drives it: the work of the current state is the plain function in `STEPS`
@@ -28,6 +30,7 @@ class OrientationMachine(StateChart):
     in_plane_cycle = State()
     reset_cycle = State()
     done = State(final=True)
+    not_reached = State(final=True)
     fault = State(final=True)
 
     start = idle.to(aspirate)
@@ -40,6 +43,7 @@ class OrientationMachine(StateChart):
     next_cycle = reset_cycle.to(in_plane_cycle)
     lost = in_plane_cycle.to(detect)
     lost_between = reset_cycle.to(detect)
+    give_up = in_plane_cycle.to(not_reached) | reset_cycle.to(not_reached)
     fail = (idle.to(fault) | aspirate.to(fault) | detect.to(fault) | out_of_plane_search.to(fault)
             | in_plane_cycle.to(fault) | reset_cycle.to(fault))
 
@@ -75,6 +79,13 @@ def run(ctx: st.RunContext, machine: OrientationMachine | None = None,
                 st.step_done(ctx)
             except Exception as exc:  # noqa: BLE001 - reached, but the tip could not leave
                 ctx.fault = f"done: {describe(exc)}"
+                st.safe_state(ctx)
+            return ctx
+        if state == "not_reached":
+            try:
+                st.step_not_reached(ctx)
+            except Exception as exc:  # noqa: BLE001 - gave up, and the tip could not leave
+                ctx.fault = f"not_reached: {describe(exc)}"
                 st.safe_state(ctx)
             return ctx
         if state == "fault":

@@ -28,6 +28,7 @@ from orient.parameters import DEFAULT, Parameters
 from orient.planning import between_cycles_um, choose_start, next_cycle
 from orient.planning.path import CyclePlan, PlanningError
 
+from .cycle import run_cycle
 from .observer import jsonable, notify
 
 
@@ -85,6 +86,23 @@ class RunContext:
     last_error_rad: float | None = None
     observers: list = field(default_factory=list)   # RunObserver (orient/orchestrator/observer.py)
     observer_errors: list[str] = field(default_factory=list)
+    # slip-aware stepping (orient/orchestrator/cycle.py)
+    controller_kind: str = "lqr"
+    max_lead_steps: float = 30.0       # the plan at most this many Δθd ahead of the measured orientation
+    min_lead_steps: float = 0.6        # the last step's lead never less (a smaller one does not load the grip)
+    keep_up_fraction: float = 0.5      # a step "keeps up" when it turns at least this share of its lead
+    stuck_steps: int = 30              # steps without turning before a cycle is given up as slipping
+    max_slipping_cycles: int = 2       # cycles without any turn before the run gives up (not reached)
+    settle_s: float = 0.0              # extra pause after each step's move (the tip re-sticks at rest)
+    indentation_gain: float = 1.0      # d'/d learnt where the oocyte first kept up; scales later cycles' d
+    cycle_gain: float | None = None
+    slip_steps: int = 0
+    slip_cycles: int = 0
+    cycles_without_turn: int = 0
+    slip_note: str | None = None
+    not_reached_reason: str | None = None
+    contact: dict | None = None        # first push of the first cycle: t_s, commanded/truth sample index
+    zero_error: dict | None = None     # first step that kept up: t_s, cumulative deformation since contact
 
     @property
     def um_per_px(self) -> float:
@@ -99,6 +117,26 @@ class RunContext:
             truth = self.truth_probe()
             self.truth_samples.append(truth)
             self.notify("on_truth", jsonable(truth))
+
+    def mark_contact(self) -> None:
+        """The first push of the first in-plane cycle: where the slip metrics start."""
+        if self.contact is None:
+            self.contact = {"t_s": self.clock.now(), "commanded_index": len(self.commanded_um) - 1,
+                            "truth_index": len(self.truth_samples)}
+
+    def mark_zero_error(self) -> None:
+        """The first step whose increment kept up with the expected one (the paper's e first 0)."""
+        c = self.contact
+        if c is None or self.zero_error is not None:
+            return
+        truth = self.truth_samples[c["truth_index"]:]
+        self.zero_error = {
+            "time_s": self.clock.now() - c["t_s"],
+            "commanded_um": float(sum(self.commanded_um[c["commanded_index"]:])),
+            "truth_um": float(sum(float(s.get("indentation_um", 0.0)) for s in truth)) if truth else None,
+            "steps": len(self.commanded_um) - c["commanded_index"],
+            "cycle": self.cycles,
+        }
 
     def notify(self, method: str, *payload: Any) -> None:
         """Tell the observers (time: the rig clock now); see orient/orchestrator/observer.py."""
@@ -330,7 +368,7 @@ def _lost(ctx: RunContext) -> str:
 
 
 def step_in_plane_cycle(ctx: RunContext) -> str:
-    """One cycle (Appendix B): 1° steps under the controller until the target or the cycle's range."""
+    """One cycle (Appendix B) under the controller, slip-aware (orient/orchestrator/cycle.py)."""
     obs = ctx.observation
     if obs is None or obs.ellipse is None or obs.orientation_rad is None:
         return _lost(ctx)
@@ -344,58 +382,29 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
         tip = current_tip_um(ctx)
         for p in between_cycles_um(obs.ellipse, (tip[0], tip[1]), ctx.plan):
             command_tip(ctx, p)
-    plan = ctx.plan
+        obs = observe(ctx)
+        if obs.ellipse is None or obs.orientation_rad is None:
+            return _lost(ctx)
     ctx.controller.reset()
     ctx.cycles += 1
-    step = plan.step_rad
-    # in along the normal to the start contact, then the first step at the contact-mechanics d
-    sp0 = plan.setpoint(0, ellipse=obs.ellipse)
-    p0 = plan.tip_position_um(0, sp0.contact_indentation_um, ellipse=obs.ellipse)
-    command_tip(ctx, p0, sp0.contact_indentation_um)
-    ctx.commanded_um.append(sp0.contact_indentation_um)
-    decide(ctx, 0, None, None, sp0.contact_indentation_um, sp0.contact_indentation_um, p0)
-    prev = observe(ctx)
-    if prev.orientation_rad is None:
-        return _lost(ctx)
-    try:
-        sp = plan.setpoint(1, ellipse=prev.ellipse)
-    except ValueError:
-        return "cycle_used_up"
-    d = sp.contact_indentation_um
-    p1 = plan.tip_position_um(1, d, ellipse=prev.ellipse)
-    command_tip(ctx, p1, d)
-    ctx.commanded_um.append(d)
-    decide(ctx, 1, step, None, d, d, p1)
-    for k in range(1, plan.max_steps + 1):
-        o = observe(ctx)
-        ctx.steps += 1
-        ctx.sample_truth()
-        if o.orientation_rad is None or o.ellipse is None:
-            return _lost(ctx)
-        rest = remaining_rad(ctx, o.orientation_rad) * direction
-        if rest <= ctx.tolerance_rad:
-            return "reached"
-        if k == plan.max_steps:
-            break
-        increment = wrap(o.orientation_rad - prev.orientation_rad) * direction
-        dt = max(o.t_s - prev.t_s, 1e-3)
-        try:
-            sp = plan.setpoint(k + 1, ellipse=o.ellipse)
-        except ValueError:
-            break
-        d = ctx.controller.update(step, increment, dt, sp.contact_indentation_um, sp.torque_coefficient_un_per_um)
-        pk = plan.tip_position_um(k + 1, d, ellipse=o.ellipse)
-        command_tip(ctx, pk, d)
-        ctx.commanded_um.append(d)
-        decide(ctx, k + 1, step, increment, sp.contact_indentation_um, d, pk)
-        prev = o
-    return "cycle_used_up"
+    ctx.cycle_gain = None
+    event = run_cycle(ctx, ctx.plan, obs)
+    if ctx.cycle_gain is not None:
+        ctx.indentation_gain = ctx.cycle_gain
+    if event == "cycle_used_up" and ctx.cycles_without_turn >= ctx.max_slipping_cycles:
+        ctx.not_reached_reason = (f"the pipette slips: the oocyte did not turn in {ctx.cycles_without_turn} "
+                                  f"cycle(s) ({ctx.slip_note})")
+        return "give_up"
+    return event
 
 
 def step_reset_cycle(ctx: RunContext) -> str:
     """Retract, move round to a new start point (never past 9 o'clock), approach."""
     if ctx.cycles >= ctx.max_cycles:
-        raise OrchestratorError(f"target not reached within {ctx.max_cycles} cycles")
+        retract(ctx)
+        ctx.not_reached_reason = f"target not reached within {ctx.max_cycles} cycles" + (
+            f"; {ctx.slip_note}" if ctx.slip_note else "")
+        return "give_up"
     obs = observe(ctx)
     if obs.ellipse is None:
         raise OrchestratorError("vision: no zona in view between cycles")
@@ -419,6 +428,12 @@ def step_reset_cycle(ctx: RunContext) -> str:
     ctx.direction = direction
     observe(ctx)
     return "next_cycle"
+
+
+def step_not_reached(ctx: RunContext) -> None:
+    """The run gave up without a fault (the pipette slips, cycles used up): out of contact."""
+    retract(ctx)
+    ctx.sample_truth()
 
 
 def step_done(ctx: RunContext) -> None:

@@ -7,6 +7,11 @@ cycles, sim_time_s, wall_time_s, realtime_factor (simulated s per wall s: > 1 is
 than real time), seed, controller, tip_path; on the emulated bench also
 `truth` (final_error_deg, max_deformation_um, total_deformation_um from the hidden bench,
 sampled after each step: for evaluation only, the run never reads it).
+Also: outcome (reached / not_reached / fault), not_reached_reason (e.g. "the pipette slips:
+..."), slipping {slipped, slip_steps, slipping_cycles, cycles_without_turn, note},
+time_to_zero_error_s and total_deformation_to_zero_error_um {commanded, truth} (from the
+first push to the first step that kept up with Δθd: the paper's "until the error reaches
+0"), steps_to_zero_error, gains.
 """
 
 from __future__ import annotations
@@ -15,6 +20,26 @@ import math
 from typing import Any
 
 from .steps import RunContext, wrap
+
+
+def slipping(ctx: RunContext) -> dict[str, Any]:
+    """Whether, and how much, the pipette slipped (steps where the oocyte did not turn)."""
+    return {"slipped": ctx.slip_steps > 0, "slip_steps": ctx.slip_steps, "slipping_cycles": ctx.slip_cycles,
+            "cycles_without_turn": ctx.cycles_without_turn, "note": ctx.slip_note}
+
+
+def gains(ctx: RunContext) -> dict[str, Any]:
+    """The controller's gains as run (LQR per rad and per degree, PID per rad) and the indentation ceiling."""
+    c = ctx.controller
+    out: dict[str, Any] = {"ceiling_um": ctx.params.limits.ceiling_um}
+    g = getattr(c, "gains", None)
+    if g is not None and hasattr(g, "kp_um2_per_rad"):
+        out |= {"kp_um2_per_rad": g.kp_um2_per_rad, "kd_um2_s_per_rad": g.kd_um2_s_per_rad,
+                "kp_um2_per_deg": g.kp_um2_per_deg, "kd_um2_s_per_deg": g.kd_um2_s_per_deg, "w1": g.w1, "w2": g.w2}
+    elif g is not None and hasattr(g, "kp_um_per_rad"):
+        out |= {"kp_um_per_rad": g.kp_um_per_rad, "ki_um_per_rad_s": g.ki_um_per_rad_s,
+                "kd_um_s_per_rad": g.kd_um_s_per_rad}
+    return out
 
 
 def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s: float, wall_time_s: float,
@@ -36,6 +61,16 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "target_deg": math.degrees(ctx.target_rad),
         "suction_pa": ctx.suction_pa,
         "states": ctx.states,
+        "outcome": "fault" if ctx.fault is not None else ("reached" if ctx.reached else "not_reached"),
+        "not_reached_reason": None if ctx.reached or ctx.fault is not None else (
+            ctx.not_reached_reason or "target not reached"),
+        "slipping": slipping(ctx),
+        "time_to_zero_error_s": None if ctx.zero_error is None else ctx.zero_error["time_s"],
+        "total_deformation_to_zero_error_um": None if ctx.zero_error is None else {
+            "commanded": ctx.zero_error["commanded_um"], "truth": ctx.zero_error["truth_um"]},
+        "steps_to_zero_error": None if ctx.zero_error is None else ctx.zero_error["steps"],
+        "indentation_gain": ctx.indentation_gain,
+        "gains": gains(ctx),
         "fault_cleanup": ctx.fault_cleanup,
         "observer_errors": ctx.observer_errors,
         "tip_path": ctx.tip_path,

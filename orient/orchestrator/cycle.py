@@ -1,0 +1,145 @@
+"""One in-plane (or out-of-plane) cycle under the controller, with the slip bookkeeping.
+
+The plan is the paper's desired curve (eq. 17 at θd = θ0 + k·Δθd), placed on the oocyte
+as measured: the contour is the cycle's start ellipse turned by the rotation vision
+measured since the cycle started, at the measured centre, and the tip sits at the
+plan's contact γ plus the lead θd − θ, d' inside along the normal. While the pipette
+slips the lead grows a step at a time (the tip slides ahead over the zona, where α is
+larger and eq. (5) asks for less force) and the controller's lag grows with it, so d'
+rises until the oocyte turns. `max_lead_steps` bounds that lead (the plan is held
+while the oocyte lags by more); holding it at one step (tip one step ahead of the
+material point) was tried and is worse on the emulated bench: a static grip cannot
+be loaded past its spring travel (~1 µm), and the oocyte crept at 0.3–0.5°/step.
+
+A cycle ends at its usable range (90° − (θ + γ), or where the normal turns
+vertical), at the target, when the polar body is lost, or when the oocyte has not
+turned for `stuck_steps` steps: the pipette slips (`ctx.slip_note`).
+
+Between cycles the controller is reset (its interface), but the run keeps what the
+last cycle learnt: d'/d at the step where the oocyte first kept up
+(`ctx.indentation_gain`) scales the next cycles' contact-mechanics d, so each cycle
+does not overcome the slip from scratch. With `none` the gain stays 1 (d' = d).
+
+Zero error (the paper's "until the error reaches 0"): the first step whose measured
+increment is at least `keep_up_fraction`·Δθd; the deformation is summed from the first
+push of the first cycle to that step (`RunContext.mark_zero_error`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+from orient.model.geometry import Ellipse
+from orient.planning.path import CyclePlan, setpoint, tip_position_um
+
+if TYPE_CHECKING:
+    from .steps import Observation, RunContext
+
+
+def contact_ellipse(plan: CyclePlan, measured: Ellipse, rotated_rad: float) -> Ellipse:
+    """The plan's start oocyte turned by `rotated_rad` (its direction), at the measured centre (ccw frame)."""
+    cy = measured.centre_y_um if plan.direction > 0 else -measured.centre_y_um
+    return replace(plan.start, centre_x_um=measured.centre_x_um, centre_y_um=cy,
+                   theta_rad=plan.start.theta_rad + rotated_rad)
+
+
+def to_bench(point: tuple[float, float], direction: int) -> tuple[float, float]:
+    return point if direction > 0 else (point[0], -point[1])
+
+
+def rotated_since(start_rad: float, now_rad: float, direction: int) -> float:
+    """The rotation from `start_rad` to `now_rad` in the cycle's direction (wrapped)."""
+    return math.remainder(now_rad - start_rad, 2 * math.pi) * direction
+
+
+def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
+    """Steps of one cycle from the observation at its start; the event for the machine."""
+    from .steps import _lost, command_tip, decide, observe, remaining_rad
+
+    direction = plan.direction
+    step = plan.step_rad
+    theta0 = first.orientation_rad
+    range_rad = plan.max_steps * step
+    gain = ctx.indentation_gain if ctx.controller_kind != "none" else 1.0
+
+    def geometry(obs: "Observation", lead_rad: float):
+        rotated = rotated_since(theta0, obs.orientation_rad, direction)
+        el = contact_ellipse(plan, obs.ellipse, rotated)
+        return rotated, el, plan.gamma_rad + lead_rad
+
+    # in along the normal to the start contact, at the contact-mechanics d (no lead)
+    _, el, gamma = geometry(first, 0.0)
+    sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
+    d0 = ctx.params.limits.clip(gain * sp.contact_indentation_um)
+    p0 = to_bench(tip_position_um(el, gamma, d0), direction)
+    command_tip(ctx, p0, d0)
+    ctx.commanded_um.append(d0)
+    ctx.mark_contact()
+    decide(ctx, 0, None, None, sp.contact_indentation_um, d0, p0)
+    prev = observe(ctx)
+    ctx.sample_truth()
+    if prev.orientation_rad is None or prev.ellipse is None:
+        return _lost(ctx)
+    stuck = 0
+    moved_in_cycle = False
+    k = 0
+    planned = 0.0            # the desired curve's rotation so far (θd − θ0), held back while the oocyte lags
+    increment = dt = 0.0
+    while True:
+        k += 1
+        rest = remaining_rad(ctx, prev.orientation_rad) * direction
+        if rest <= ctx.tolerance_rad:
+            return "reached"
+        rotated = rotated_since(theta0, prev.orientation_rad, direction)
+        # the plan steps by Δθd, but never more than max_lead_steps ahead of the measured rotation
+        planned = min(planned + step, rotated + ctx.max_lead_steps * step)
+        planned = min(planned, rotated + max(rest, ctx.min_lead_steps * step))   # no overshoot
+        lead = planned - rotated
+        if rotated + lead > range_rad + 1e-9:
+            return "cycle_used_up"
+        _, el, gamma = geometry(prev, lead)
+        try:
+            sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
+        except ValueError:
+            return "cycle_used_up"
+        d = gain * sp.contact_indentation_um
+        if k == 1:
+            d_prime = ctx.params.limits.clip(d)
+            measured = None
+        else:
+            measured = increment
+            d_prime = ctx.controller.update(step, increment, dt, d, sp.torque_coefficient_un_per_um)
+        p = to_bench(tip_position_um(el, gamma, d_prime), direction)
+        command_tip(ctx, p, d_prime)
+        ctx.commanded_um.append(d_prime)
+        decide(ctx, k, step, measured, sp.contact_indentation_um, d_prime, p)
+        if ctx.settle_s > 0:
+            ctx.clock.sleep(ctx.settle_s)
+        o = observe(ctx)
+        ctx.steps += 1
+        ctx.sample_truth()
+        if o.orientation_rad is None or o.ellipse is None:
+            return _lost(ctx)
+        increment = rotated_since(prev.orientation_rad, o.orientation_rad, direction)
+        dt = max(o.t_s - prev.t_s, 1e-3)
+        kept_up = increment >= ctx.keep_up_fraction * step
+        if kept_up:
+            stuck = 0
+            moved_in_cycle = True
+            if ctx.zero_error is None:
+                ctx.mark_zero_error()
+            if ctx.cycle_gain is None and d > 0:
+                ctx.cycle_gain = d_prime / d * gain
+        elif increment < 0.1 * step:
+            stuck += 1
+            ctx.slip_steps += 1
+            if stuck >= ctx.stuck_steps:
+                ctx.slip_cycles += 1
+                ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {stuck} "
+                                 f"steps at d' up to {max(ctx.commanded_um[-stuck:]):.2f} µm")
+                if not moved_in_cycle:
+                    ctx.cycles_without_turn += 1
+                return "cycle_used_up"
+        prev = o
