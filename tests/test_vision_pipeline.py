@@ -74,3 +74,15 @@ def test_json_form_has_the_documented_keys(pipe: VisionPipeline) -> None:
     assert set(d["zona"]) >= {"cx_px", "cy_px", "a_px", "b_px", "angle_deg"}
     assert set(d["polar_body"]) >= {"x_px", "y_px", "p"}
     assert d["cytoplasm"] is not None and d["orientation_deg"] is not None
+
+
+def test_coarse_to_fine_agrees_with_the_full_map(pipe: VisionPipeline) -> None:
+    full = VisionPipeline(coarse_to_fine=False, track=False)
+    fast = VisionPipeline(coarse_to_fine=True, track=False)
+    for seed in (11, 12, 31):
+        frame, _ = _frame(seed, 0.0 if seed != 31 else 40.0)
+        a, b = full.estimate(frame, 0.36), fast.estimate(frame, 0.36)
+        if a.best_p > 0.05:  # where it matters, the same maximum
+            assert b.best_p == pytest.approx(a.best_p, abs=1e-4)
+            assert math.hypot(a.candidate.x_px - b.candidate.x_px, a.candidate.y_px - b.candidate.y_px) < 1.0
+        assert (a.polar_body is None) == (b.polar_body is None)

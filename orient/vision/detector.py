@@ -169,9 +169,19 @@ class CoarseToFineDetector:
 
     FINE_HALF = 4      # fine window: +-4 stride-2 cells (+-8 px) around a coarse candidate
 
-    def __init__(self, model: PolarBodyNet, candidates: int = 4) -> None:
+    def __init__(self, model: PolarBodyNet, candidates: int = 4, tta: bool = False) -> None:
         self.model = model.eval()
         self.candidates = candidates
+        self.tta = tta
+
+    def _dihedral_mean(self, crop: torch.Tensor) -> np.ndarray:
+        """The stride-2 map of a square crop averaged over its 8 rotations/reflections (mapped back)."""
+        views = [torch.rot90(crop, k, (2, 3)) for k in range(4)]
+        views += [torch.flip(v, (3,)) for v in views]
+        out = torch.sigmoid(self.model(torch.cat(views)))           # (8, 1, n, n)
+        back = [torch.rot90(out[k:k + 1], -k, (2, 3)) for k in range(4)]
+        back += [torch.rot90(torch.flip(out[4 + k:5 + k], (3,)), -k, (2, 3)) for k in range(4)]
+        return torch.cat(back).mean(0)[0].numpy()
 
     def _head(self, feats: torch.Tensor, stride: int) -> torch.Tensor:
         m = self.model
@@ -213,8 +223,11 @@ class CoarseToFineDetector:
             b0, b1 = max(0, j2 - fh), min(feats.shape[3] - fc1k + 1, j2 + fh + 1)
             if a1 <= a0 or b1 <= b0:
                 continue
-            sub = feats[:, :, a0:a1 + fc1k - 1, b0:b1 + fc1k - 1]
-            prob = torch.sigmoid(self._head(sub, 1))[0, 0].numpy()   # stride-2 cells (a0.., b0..)
+            if self.tta and a1 - a0 == b1 - b0:
+                prob = self._dihedral_mean(t[:, :, 2 * a0:2 * (a1 - 1) + PATCH_PX, 2 * b0:2 * (b1 - 1) + PATCH_PX])
+            else:
+                sub = feats[:, :, a0:a1 + fc1k - 1, b0:b1 + fc1k - 1]
+                prob = torch.sigmoid(self._head(sub, 1))[0, 0].numpy()   # stride-2 cells (a0.., b0..)
             # to every pixel between the cells' centres, then the paper's 5x5 Gaussian
             fx0, fy0 = ix0 + HALF + 2 * b0, iy0 + HALF + 2 * a0
             dense = cv2.GaussianBlur(upsample2(prob), (5, 5), 0)
