@@ -91,28 +91,29 @@ def test_faulted_runs_are_failures_and_are_left_out_of_the_measurements() -> Non
     assert "2 of 3" in table
 
 
-def test_quick_mode_runs_counts_faults_and_writes_json_and_plots(tmp_path: Path) -> None:
-    """The harness end to end (spawned workers, real runs on the emulated bench); not a performance check."""
+def test_a_small_experiment_runs_counts_faults_and_writes_json_and_plots(tmp_path: Path) -> None:
+    """The harness end to end (spawned workers, real runs with vision on the emulated bench), on 2 × 1 × 2
+    runs to stay well inside CI's time (a whole run costs ~10–30 s wall here); not a performance check."""
     out = tmp_path / "exp"
-    p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--oocytes", "3", "--trials", "2",
+    p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--oocytes", "2", "--trials", "1",
                         "--controllers", "lqr,pid", "--seed", "11", "--workers", "2", "--json", "--out", str(out)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=110)
+                       cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert p.returncode in (0, 1, 3), p.stderr
     doc = json.loads(p.stdout)
     assert doc["seed"] == 11 and "seed 11" in p.stderr
-    assert doc["runs"] == 12 and set(doc["controllers"]) == {"lqr", "pid"}
+    assert doc["runs"] == 4 and set(doc["controllers"]) == {"lqr", "pid"}
     for c in doc["controllers"].values():
-        assert c["runs"] == 6
+        assert c["runs"] == 2
         for m in METRICS:
             assert set(c[m]) == {"mean", "sd", "n"}
         assert c["reached"] + c["faults"] <= c["runs"]
         assert math.isclose(c["success_rate"], c["reached"] / c["runs"])
     faults = sum(c["faults"] for c in doc["controllers"].values())
-    assert p.returncode == (3 if faults == 12 else 1 if faults else 0)
+    assert p.returncode == (3 if faults == 4 else 1 if faults else 0)
     assert "lqr_vs_pid_p" in doc and "note" in doc
     assert "| metric" in p.stderr and "20.61 ± 5.16" in p.stderr
     runs = json.loads((out / "runs.json").read_text())
-    assert len(runs) == 12 and {(r["oocyte"], r["trial"]) for r in runs} == {(i, j) for i in range(3) for j in range(2)}
+    assert len(runs) == 4 and {(r["oocyte"], r["trial"]) for r in runs} == {(0, 0), (1, 0)}
     for name in ("fig9a_deformation_per_oocyte.png", "fig8f_total_deformation.png"):
         assert (out / name).stat().st_size > 1000
 

@@ -23,11 +23,23 @@ from .design import Design
 # summary keys kept per run (the tip path and state log stay in the worker)
 KEEP = ("reached", "fault", "final_error_deg", "max_deformation_um", "total_deformation_um",
         "total_deformation_to_zero_error_um", "time_to_zero_error_s", "cycles", "steps", "sim_time_s",
-        "wall_time_s", "seed", "controller", "truth")
+        "wall_time_s", "seed", "controller", "truth", "outcome", "not_reached_reason", "slipping",
+        "steps_to_zero_error")
 ZERO_ERROR_RAD = math.radians(0.5)  # fallback: "error is zero" = within half of the 1° orientation step
 
 
+def _watch_parent(parent_pid: int) -> None:
+    """Exit this worker when the process that started it is gone (killed: no orphans left running)."""
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != parent_pid:
+            os._exit(1)
+
+
 def _init_worker() -> None:
+    import threading
+
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="parent-watch").start()
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["MKL_NUM_THREADS"] = "1"
     try:

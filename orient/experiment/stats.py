@@ -6,8 +6,11 @@ Which runs a metric is over (n says how many):
   and `time_per_oocyte_s` (simulated bench seconds, start to end): runs that ended
   without a fault, reached or not (a faulted run has nothing honest to measure).
 - `total_deformation_um` and `time_to_zero_error_s`: runs whose orientation error
-  reached zero (the summary's `total_deformation_to_zero_error_um` and
-  `time_to_zero_error_s`); a run that never got there has no value, it lowers n.
+  reached zero (the summary's `total_deformation_to_zero_error_um` (its `truth`: the
+  bench's true indentation summed over the steps from the first push until the first
+  step that kept up with Δθd, the paper's e first 0) and `time_to_zero_error_s`); a run
+  that never got there has no value, it lowers n. `total_deformation_commanded_um`:
+  the same sum of the commanded d'.
 - `wall_time_s`: every run (wall seconds of the run in its worker, bench start-up included).
 
 The test of total deformation LQR against PID is Welch's two-sample t-test (unequal
@@ -26,7 +29,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 METRICS = ("final_error_deg", "max_deformation_um", "total_deformation_um", "time_to_zero_error_s",
-           "time_per_oocyte_s", "cycles")
+           "time_per_oocyte_s", "cycles", "total_deformation_commanded_um")
 
 
 def describe(values: Iterable[float | None]) -> dict[str, float | int | None]:
@@ -70,10 +73,17 @@ def metric_values(record: dict[str, Any]) -> dict[str, float | None]:
     """One run's values of each metric (None where the run gives none; see the module doc)."""
     ok = record.get("fault") is None
     truth = record.get("truth") or {}
+    total = record.get("total_deformation_to_zero_error_um")
+    if isinstance(total, dict):  # the orchestrator's {commanded, truth}
+        total_true, total_cmd = total.get("truth"), total.get("commanded")
+        total_true = total_cmd if total_true is None else total_true
+    else:
+        total_true = total_cmd = total
     return {
         "final_error_deg": truth.get("final_error_deg") if ok else None,
         "max_deformation_um": truth.get("max_deformation_um") if ok else None,
-        "total_deformation_um": record.get("total_deformation_to_zero_error_um") if ok else None,
+        "total_deformation_um": total_true if ok else None,
+        "total_deformation_commanded_um": total_cmd if ok else None,
         "time_to_zero_error_s": record.get("time_to_zero_error_s") if ok else None,
         "time_per_oocyte_s": record.get("sim_time_s") if ok else None,
         "cycles": record.get("cycles") if ok else None,
@@ -94,6 +104,9 @@ def analyse(records: Sequence[dict[str, Any]], controllers: Sequence[str]) -> di
         entry["reached"] = reached
         entry["faults"] = len(faults)
         entry["fault_reasons"] = dict(Counter(_reason(r["fault"]) for r in faults).most_common(5))
+        entry["not_reached_reasons"] = dict(Counter(
+            _reason(r.get("not_reached_reason") or "target not reached") for r in runs
+            if r.get("fault") is None and not r.get("reached")).most_common(5))
         entry["wall_time_s"] = describe(r.get("worker_wall_s", r.get("wall_time_s")) for r in runs)
         out[name] = entry
     result: dict[str, Any] = {"controllers": out, "lqr_vs_pid_p": None, "lqr_vs_pid": None,

@@ -12,6 +12,7 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ("final_error_deg", "final orientation error, true (°)", "{:.2f}"),
     ("max_deformation_um", "maximum deformation, true (µm)", "{:.2f}"),
     ("total_deformation_um", "total deformation until error 0 (µm)", "{:.2f}"),
+    ("total_deformation_commanded_um", "  same, commanded d' (µm)", "{:.2f}"),
     ("time_to_zero_error_s", "time until error 0 (s)", "{:.2f}"),
     ("time_per_oocyte_s", "time per oocyte, bench (s)", "{:.1f}"),
     ("cycles", "cycles", "{:.1f}"),
@@ -82,4 +83,7 @@ def fault_lines(result: dict[str, Any]) -> list[str]:
         if c["faults"]:
             reasons = "; ".join(f"{n}× {r}" for r, n in c["fault_reasons"].items())
             lines.append(f"{name}: {c['faults']} of {c['runs']} runs faulted ({reasons})")
+        if c.get("not_reached_reasons"):
+            reasons = "; ".join(f"{n}× {r}" for r, n in c["not_reached_reasons"].items())
+            lines.append(f"{name}: not reached without a fault: {reasons}")
     return lines
