@@ -10,8 +10,8 @@ controller on every oocyte. Prints per controller mean ± sd (n) of the true fin
 deformation, total deformation and time until the error first reaches zero, bench time
 per oocyte, cycles and success rate, with the paper's figures beside them, and the
 t-test of total deformation LQR against PID (Welch; paired too). `--json` prints the
-same as one document; `--out DIR` receives the plots (Fig. 9(a), Fig. 8(f)) and every
-run's record.
+same as one document; `--out DIR` receives the plots (Fig. 9(a), Fig. 8(f)), every
+run's record (runs.jsonl as each run ends, runs.json sorted at the end) and experiment.json.
 
 A fault (device, refused command, vision) is a failed run: it lowers the success rate
 and is listed, never hidden. Exit status: 0 every run ran without a fault; 1 some runs
@@ -121,8 +121,21 @@ def run(args: argparse.Namespace) -> int:
     scope = (f"; {', '.join(others)} on the first {baseline}" if others and baseline < args.oocytes else "")
     print(f"{args.oocytes} oocytes × {args.trials} trials, controllers {', '.join(controllers)}{scope}: {total} runs "
           f"on {workers} worker(s)", file=sys.stderr)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        stream = open(out / "runs.jsonl", "w", encoding="utf-8")  # each run as it ends (a killed experiment keeps them)
+    except OSError as exc:
+        raise InputError(f"--out {out}: {exc}") from exc
+
+    def on_record(record: dict) -> None:
+        stream.write(json.dumps(record, default=str) + "\n")
+        stream.flush()
+
     started = time.perf_counter()
-    records = run_experiment(design, controllers, workers=workers, baseline_oocytes=baseline)
+    try:
+        records = run_experiment(design, controllers, workers=workers, baseline_oocytes=baseline, on_record=on_record)
+    finally:
+        stream.close()
     wall_s = time.perf_counter() - started
     result = analyse(records, controllers)
     note = comparison_note(result)
