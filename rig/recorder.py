@@ -28,17 +28,18 @@ Metadata records (`session`, `rig`, ...) hold JSON text per key: seed, scenario,
 configuration, software version, controller and gains; only `session.wall_time_utc`
 names the wall time, so the same emulated run gives the same messages.
 
-Crash safety: chunks are closed and the file flushed once a chunk spans 1 s of the
-run's clock or of wall time, or reaches `chunk_size` bytes, so a crash loses at most
-the last second (replay reads a cut file up to its last whole chunk).
+Crash safety: the writer wakes every 0.2 s (`batch_s`) and closes the open chunk and
+flushes the file once the chunk spans 0.8 s (`chunk_span_s`) of the run's clock or of
+wall time, or reaches `chunk_size` bytes, so a crash loses at most the last second
+(replay reads a cut file up to its last whole chunk, and what a cut chunk still holds).
 
 Log times are strictly increasing per channel: a message at the same clock time as
 the one before it on its channel (many bytes move within one simulated instant) is
 nudged 1 ns past it; the exact clock time is in the payload's `t_s`.
 
 The run's thread only queues what it saw; one writer thread encodes and writes, in the
-order queued (the same order from run to run). A crash loses the open chunk and what
-is still queued (in practice a fraction of a second).
+order queued (the same order from run to run), in batches: waking per message cost the
+latency-bound emulated run a quarter of its wall time in thread switches.
 `FrameEncoding` says how (JPEG quality, PNG for lossless, a scale factor, every
 Nth frame); every grab is listed on `/camera/frame` whether its image is kept or not.
 """
@@ -202,13 +203,13 @@ class Recorder:
     """Writes one session's MCAP file as it runs; also a RunObserver (on_state/estimate/decision/truth).
 
     The run's thread only queues what it saw (a tuple, about a microsecond); one writer
-    thread encodes (JSON, JPEG/PNG: cv2 lets go of the GIL) and writes, in the order
-    queued, so the file's messages come out the same from run to run.
+    thread, woken every `batch_s`, encodes (JSON, JPEG/PNG: cv2 lets go of the GIL) and
+    writes in the order queued, so the file's messages come out the same from run to run.
     """
 
     def __init__(self, path: str | Path, *, metadata: dict[str, dict[str, Any]] | None = None,
-                 frames: FrameEncoding | None = None, chunk_size: int = 256 * 1024, chunk_span_s: float = 1.0,
-                 compression: CompressionType = CompressionType.ZSTD) -> None:
+                 frames: FrameEncoding | None = None, chunk_size: int = 256 * 1024, chunk_span_s: float = 0.8,
+                 batch_s: float = 0.2, compression: CompressionType = CompressionType.ZSTD) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.frames = frames or FrameEncoding()
@@ -234,7 +235,9 @@ class Recorder:
         self.error: BaseException | None = None
         self.encode_s = 0.0   # the run's thread's time in this recorder (benchmarks)
         self.writer_s = 0.0   # the writer thread's busy time (benchmarks)
+        self.batch_s = batch_s
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._wake = threading.Event()
         self._thread = threading.Thread(target=self._drain, name=f"recorder:{self.path.name}", daemon=True)
         self._thread.start()
         for name, values in (metadata or {}).items():
@@ -277,6 +280,7 @@ class Recorder:
         if self._thread.is_alive():
             done = threading.Event()
             self._queue.put(("sync", done))
+            self._wake.set()
             done.wait()
 
     def attach(self, rig: Any) -> None:
@@ -313,6 +317,7 @@ class Recorder:
             return
         self.log(END_TOPIC, self.now(), {"complete": True, "t_s": self.now(), "summary": summary})
         self._queue.put(("finish",))
+        self._wake.set()
         self.closed = True
         self._thread.join()
         if self.error is not None:
@@ -322,6 +327,7 @@ class Recorder:
         """Stop as a crash would (tests): what was flushed stays, the open chunk and the summary are lost."""
         if not self.closed:
             self._queue.put(("abandon",))
+            self._wake.set()
             self.closed = True
             self._thread.join()
 
@@ -334,37 +340,52 @@ class Recorder:
     # --- the writer thread ----------------------------------------------------------------
 
     def _drain(self) -> None:
+        """Every `batch_s` (or when woken by sync/close), write everything queued, in order."""
         while True:
-            item = self._queue.get()
-            kind = item[0]
-            started = time.perf_counter()
-            try:
-                if kind == "port":
-                    self._write_port(*item[1:])
-                elif kind == "json":
-                    self._add(item[1], item[2], to_json(item[3]))
-                elif kind == "frame":
-                    self._write_frame(*item[1:])
-                elif kind == "meta":
-                    self._writer.add_metadata(item[1], {str(k): to_json(v).decode() for k, v in item[2].items()})
-                elif kind == "flush":
-                    self._flush()
-                elif kind == "sync":
-                    item[1].set()
-                elif kind == "finish":
-                    self._writer.finish()
-                    self._file.close()
+            self._wake.wait(self.batch_s)
+            self._wake.clear()
+            while True:
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                if not self._handle(item):
                     return
-                elif kind == "abandon":
-                    self._file.close()
-                    return
-            except BaseException as exc:  # noqa: BLE001 - kept, raised at close; the run goes on
-                if self.error is None:
-                    self.error = exc
-                if kind in ("finish", "abandon"):
-                    return
-            finally:
-                self.writer_s += time.perf_counter() - started
+            if time.monotonic() - self._chunk_wall >= self.chunk_span_s:  # a quiet spell: still on disk in time
+                self._flush()
+
+    def _handle(self, item: tuple) -> bool:
+        """Write one queued item; False once the file is closed."""
+        kind = item[0]
+        started = time.perf_counter()
+        try:
+            if kind == "port":
+                self._write_port(*item[1:])
+            elif kind == "json":
+                self._add(item[1], item[2], to_json(item[3]))
+            elif kind == "frame":
+                self._write_frame(*item[1:])
+            elif kind == "meta":
+                self._writer.add_metadata(item[1], {str(k): to_json(v).decode() for k, v in item[2].items()})
+            elif kind == "flush":
+                self._flush()
+            elif kind == "sync":
+                item[1].set()
+            elif kind == "finish":
+                self._writer.finish()
+                self._file.close()
+                return False
+            elif kind == "abandon":
+                self._file.close()
+                return False
+        except BaseException as exc:  # noqa: BLE001 - kept, raised at close; the run goes on
+            if self.error is None:
+                self.error = exc
+            if kind in ("finish", "abandon"):
+                return False
+        finally:
+            self.writer_s += time.perf_counter() - started
+        return True
 
     def _channel(self, topic: str) -> int:
         channel = self._channels.get(topic)

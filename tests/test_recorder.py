@@ -172,9 +172,7 @@ def orient_run(cwd: Path, *args: str) -> tuple[int, dict]:
     return p.returncode, json.loads(p.stdout)
 
 
-def test_orient_run_records_to_sessions_by_default_and_not_with_no_record(tmp_path: Path) -> None:
-    code, summary = orient_run(tmp_path, "--no-record")
-    assert not (tmp_path / "sessions").exists() and "recording" not in summary
+def test_orient_run_records_to_sessions_by_default(tmp_path: Path) -> None:
     code, summary = orient_run(tmp_path)
     files = list((tmp_path / "sessions").glob("*.mcap"))
     assert len(files) == 1 and summary["recording"] == str(files[0])
@@ -183,6 +181,9 @@ def test_orient_run_records_to_sessions_by_default_and_not_with_no_record(tmp_pa
         topics = {c.topic for c in reader.get_summary().channels.values()}
         names = {m.name for m in reader.iter_metadata()}
     assert {"session", "rig"} <= names and {"/orchestrator/state", "/session/end"} <= topics
+    rec = read_recording(files[0])
+    assert rec.complete and metadata_json(rec, "session")["seed"] == 6
+    assert rec.end_summary()["fault"] == summary["fault"]
     why = model_missing()
     if why:
         assert summary["fault"].startswith("vision") and code == 3
@@ -190,10 +191,19 @@ def test_orient_run_records_to_sessions_by_default_and_not_with_no_record(tmp_pa
     assert CHANNELS <= topics, CHANNELS - topics
 
 
-def test_orient_run_record_file(tmp_path: Path) -> None:
-    path = tmp_path / "deep" / "mine.mcap"
-    code, summary = orient_run(tmp_path, "--record", str(path))
-    assert summary["recording"] == str(path)
-    rec = read_recording(path)
-    assert rec.complete and metadata_json(rec, "session")["seed"] == 6
-    assert rec.end_summary()["fault"] == summary["fault"]
+def test_record_and_no_record_choose_the_entry_points(tmp_path: Path) -> None:
+    import argparse
+
+    from orient.orchestrator import run_emulated
+    from orient.recording.cli import add_record_arguments, recording_entry_points, session_path
+
+    parser = argparse.ArgumentParser()
+    add_record_arguments(parser)
+    assert recording_entry_points(parser.parse_args(["--no-record"]))[0] is run_emulated
+    assert recording_entry_points(parser.parse_args([]))[0] is not run_emulated
+    mine = tmp_path / "deep" / "mine.mcap"
+    assert session_path(parser.parse_args(["--record", str(mine)]), 6, "lqr") == mine
+    default = session_path(parser.parse_args([]), 6, "pid")
+    assert default.parent == Path.cwd() / "sessions" and default.name.endswith("_seed6_pid.mcap")
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--record", "x.mcap", "--no-record"])

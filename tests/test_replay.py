@@ -18,7 +18,7 @@ from orient.recording import replay
 from recording_cases import CASES, record_case
 from rig.errors import DeviceTimeout
 from rig.recorder import Recorder
-from rig.replay import ReplayDivergence, ReplaySession, read_recording
+from rig.replay import ReplayDivergence, ReplaySession, metadata_json, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDINGS = ROOT / "recordings"
@@ -53,20 +53,20 @@ def test_every_reference_case_is_committed_and_described() -> None:
 def fresh(tmp_path_factory) -> dict[str, Path]:
     out = tmp_path_factory.mktemp("replay")
     paths = {}
-    for name in ("pid_seed6", "lqr_seed6"):
+    for name in ("pid_seed5", "lqr_seed5"):
         paths[name] = out / f"{name}.mcap"
         record_case(name, paths[name])
     return paths
 
 
-@pytest.mark.parametrize("name, change", [("pid_seed6", ("pid", "kp_um_per_rad", 0.8)),
-                                          ("lqr_seed6", ("lqr", "w1", 80.0))])
+@pytest.mark.parametrize("name, change", [("pid_seed5", ("pid", "kp_um_per_rad", 0.8)),
+                                          ("lqr_seed5", ("lqr", "w1", 80.0))])
 def test_a_changed_gain_diverges_at_the_first_step_it_changes(fresh, name: str, change: tuple) -> None:
     path = fresh[name]
     assert replay(path)["identical"]
     rec = read_recording(path)
     section, field, value = change
-    params = Parameters()
+    params = Parameters.from_mapping(metadata_json(rec, "session")["params"])   # as recorded
     params = replace(params, **{section: replace(getattr(params, section), **{field: value})})
     verdict = replay(path, params=params)
     assert not verdict["identical"]
@@ -81,10 +81,10 @@ def test_a_changed_gain_diverges_at_the_first_step_it_changes(fresh, name: str, 
 
 
 def test_a_truncated_recording_replays_up_to_where_it_ends_and_says_so(fresh, tmp_path: Path) -> None:
-    data = fresh["pid_seed6"].read_bytes()
+    data = fresh["pid_seed5"].read_bytes()
     cut = tmp_path / "crashed.mcap"
     cut.write_bytes(data[: len(data) // 2])   # mid-chunk, as a crash leaves it
-    full = replay(fresh["pid_seed6"])
+    full = replay(fresh["pid_seed5"])
     verdict = replay(cut)
     assert verdict["truncated"] and not verdict["complete"]
     assert verdict["identical"] and verdict["first_divergence"] is None
@@ -119,11 +119,11 @@ def orient(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_orient_replay_cli_json_and_exit_statuses(fresh, tmp_path: Path) -> None:
-    p = orient("replay", str(fresh["pid_seed6"]), "--json")
+    p = orient("replay", str(fresh["pid_seed5"]), "--json")
     verdict = json.loads(p.stdout)
     assert p.returncode == 0 and verdict["identical"] is True and verdict["first_divergence"] is None
     assert {"identical", "messages", "first_divergence"} <= set(verdict)
-    p = orient("replay", str(fresh["pid_seed6"]), "--json", "--param", "pid.kp_um_per_rad=0.8")
+    p = orient("replay", str(fresh["pid_seed5"]), "--json", "--param", "pid.kp_um_per_rad=0.8")
     assert p.returncode == 1 and json.loads(p.stdout)["first_divergence"]["port"] == "injection"
     assert "DIVERGED" in p.stderr
     bad = tmp_path / "notes.mcap"

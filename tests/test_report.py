@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def reference() -> Path | None:
-    path = ROOT / "recordings" / "lqr_seed6.mcap"
+    path = ROOT / "recordings" / "lqr_seed5.mcap"
     return path if path.is_file() else None
 
 
@@ -28,8 +28,8 @@ def session(tmp_path_factory) -> Path:
     ref = reference()
     if ref is not None:
         return ref
-    path = tmp_path_factory.mktemp("report") / "lqr_seed6.mcap"
-    record_case("lqr_seed6", path)
+    path = tmp_path_factory.mktemp("report") / "lqr_seed5.mcap"
+    record_case("lqr_seed5", path)
     return path
 
 

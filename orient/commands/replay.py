@@ -25,7 +25,7 @@ import sys
 
 from orient.errors import InputError
 
-EXAMPLE = "orient replay recordings/lqr_seed6.mcap --json"
+EXAMPLE = "orient replay recordings/lqr_seed5.mcap --json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

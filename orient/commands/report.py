@@ -18,7 +18,7 @@ from pathlib import Path
 
 from orient.errors import InputError
 
-EXAMPLE = "orient report recordings/lqr_seed6.mcap --out /tmp/lqr_report"
+EXAMPLE = "orient report recordings/lqr_seed5.mcap --out /tmp/lqr_report"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,6 +1,6 @@
 """The paper's Fig. 8 panels for one recorded session, as PNG files, and a summary table.
 
-    figures = write_report("recordings/lqr_seed6.mcap", "report/")   # {panel: path}
+    figures = write_report("recordings/lqr_seed5.mcap", "report/")   # {panel: path}
     rows = summary_rows(read_recording(...))                            # [(name, value)]
 
 Panels (degrees and µm at this edge, as the paper plots them):

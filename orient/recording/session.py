@@ -58,6 +58,17 @@ class RecordingEstimator:
             self.inner.reset()
 
 
+def run_parameters(params: Parameters | None) -> Parameters:
+    """The parameters the run will use: as given, else the orchestrator's run defaults."""
+    if params is not None:
+        return params
+    try:
+        from orient.orchestrator.tuning import RUN_PARAMETERS
+    except ImportError:  # an orchestrator without run defaults
+        return DEFAULT
+    return RUN_PARAMETERS
+
+
 def controller_gains(controller: str, params: Parameters) -> dict[str, Any]:
     """The gains the controller runs with (LQR: K from the weights; PID: kP, kI, kD)."""
     if controller == "lqr":
@@ -97,7 +108,7 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
     """One emulated run, recorded to `path`; the run's summary (with `recording`: the file)."""
     from orient.orchestrator import run_emulated
 
-    params = params or DEFAULT
+    params = run_parameters(params)
     frames = frames or FrameEncoding()
     name = "VisionPipeline" if estimator is None else getattr(estimator, "__name__", type(estimator).__name__)
     recorder = Recorder(path, frames=frames, metadata=session_metadata(
@@ -131,7 +142,7 @@ def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target
     """`run_on_rig` on an open (real) rig, recorded to `path`; the summary (the caller closes the rig)."""
     from orient.orchestrator import run_on_rig
 
-    params = params or DEFAULT
+    params = run_parameters(params)
     frames = frames or FrameEncoding()
     name = "VisionPipeline" if estimator is None else type(estimator).__name__
     recorder = Recorder(path, frames=frames, metadata=session_metadata(
