@@ -85,10 +85,11 @@ def panel_tip_path(s: dict, path: Path) -> None:
         _ellipse(ax, zonae[-1], edgecolor="tab:blue", lw=1.0, ls="--", label="zona (vision, end)")
     if s["truth"]:
         t0 = s["truth"][0][1]
-        c, axes = t0.get("oocyte_centre_um"), t0.get("semi_axes_um")
+        c, axes, rot = t0.get("oocyte_centre_um"), t0.get("semi_axes_um"), t0.get("rotation")
         if c and axes:
-            ax.add_patch(EllipsePatch((c[0], c[1]), 2 * axes[0], 2 * axes[1], fill=False, edgecolor="0.5", lw=0.8,
-                                      ls=":", label="oocyte (truth, start)"))
+            angle = math.degrees(math.atan2(rot[1][0], rot[0][0])) if rot else 0.0  # first body axis, in plane
+            ax.add_patch(EllipsePatch((c[0], c[1]), 2 * axes[0], 2 * axes[1], angle=angle, fill=False,
+                                      edgecolor="0.5", lw=0.8, ls=":", label="oocyte (truth, start)"))
     tips = (s["summary"] or {}).get("tip_path") or []
     if tips:
         ax.plot([p["x_um"] for p in tips], [p["y_um"] for p in tips], "-", color="0.6", lw=0.8,
