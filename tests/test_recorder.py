@@ -88,13 +88,15 @@ def test_log_times_are_strictly_increasing_per_channel(lqr_run) -> None:
         last[m.topic] = m.log_time_ns
 
 
-def test_two_runs_of_the_same_seed_give_the_same_messages(tmp_path: Path) -> None:
+def test_two_runs_of_the_same_seed_give_the_same_messages(lqr_run, tmp_path: Path) -> None:
     def messages(path: Path) -> list[tuple[str, int, bytes]]:
-        record(path, faults={"injection": {"error_replies": 5}})
         return [(m.topic, m.log_time_ns, m.data) for m in read_recording(path).messages]
 
-    a, b = messages(tmp_path / "a.mcap"), messages(tmp_path / "b.mcap")
-    assert len(a) > 100 and a == b
+    again = tmp_path / "again.mcap"
+    record(again)
+    a, b = messages(lqr_run[0]), messages(again)
+    assert len(a) > 1000 and a == b
+    assert metadata_json(read_recording(again), "session")["wall_time_utc"]   # the wall time: metadata only
 
 
 def test_a_crash_loses_at_most_the_last_second(tmp_path: Path) -> None:
