@@ -53,6 +53,16 @@ def test_a_run_opens_with_the_mcap_library_and_has_every_channel_and_the_metadat
     assert "software_version" in session and "scenario" in session
     assert json.loads(metadata["rig"]["config"])["injection"]["baudrate"] == 38400
     assert summary["recording_messages"] > 1000
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(path, "rb") as f:   # the frames decode as foxglove.CompressedImage, and as images
+        import cv2
+        import numpy as np
+
+        images = [d for _, _, _, d in make_reader(f, decoder_factories=[DecoderFactory()])
+                  .iter_decoded_messages(topics=["/camera/image"])]
+    assert images and all(i.format == "jpeg" for i in images)
+    assert cv2.imdecode(np.frombuffer(images[0].data, np.uint8), cv2.IMREAD_GRAYSCALE).ndim == 2
 
 
 def test_port_messages_hold_every_byte_with_port_direction_and_sequence(tmp_path: Path) -> None:
