@@ -46,6 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="folder for plots and run records (default: experiment-SEED in the working directory)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON document")
+    parser.add_argument("--analyse", metavar="RUNS", default=None,
+                        help="run nothing: the table, JSON and plots of an earlier experiment's runs.jsonl "
+                             "(also of one that was stopped part way)")
 
 
 def _controllers(text: str) -> list[str]:
@@ -98,12 +101,12 @@ def comparison_note(result: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from orient.experiment import analyse, draw_design, run_experiment
+    from orient.experiment import draw_design, run_experiment
     from orient.experiment.harness import tasks_of
-    from orient.experiment.plots import write_plots
-    from orient.experiment.table import PAPER, fault_lines, format_table
 
     controllers = _controllers(args.controllers)
+    if args.analyse is not None:
+        return _report(args, *_load_runs(args.analyse, controllers))
     if args.oocytes < 1 or args.trials < 1:
         raise InputError(f"--oocytes {args.oocytes} --trials {args.trials}: both must be at least 1")
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
@@ -137,18 +140,48 @@ def run(args: argparse.Namespace) -> int:
     finally:
         stream.close()
     wall_s = time.perf_counter() - started
+    return _report(args, records, controllers, seed=seed, out=out, planned=total, wall_s=wall_s, workers=workers,
+                   baseline=baseline, design=design.to_dict())
+
+
+def _load_runs(path: str, controllers: list[str]) -> tuple[list[dict], list[str]]:
+    """An earlier experiment's records (runs.jsonl, one per line, or runs.json), and its controllers."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+        records = json.loads(text) if p.suffix == ".json" else [json.loads(line) for line in text.splitlines() if line.strip()]
+    except (OSError, ValueError) as exc:
+        raise InputError(f"--analyse {path}: {exc}") from exc
+    seen = list(dict.fromkeys(r.get("controller") for r in records))
+    return records, [c for c in controllers if c in seen] or [c for c in seen if c]
+
+
+def _report(args: argparse.Namespace, records: list[dict], controllers: list[str], *, seed: int | None = None,
+            out: Path | None = None, planned: int | None = None, wall_s: float | None = None,
+            workers: int | None = None, baseline: int | None = None, design: dict | None = None) -> int:
+    from orient.experiment import analyse
+    from orient.experiment.plots import write_plots
+    from orient.experiment.table import PAPER, fault_lines, format_table
+
+    if out is None:
+        out = Path(args.out) if args.out else Path(args.analyse).parent
+    if seed is None:
+        seed = args.seed
+    total = len(records)
     result = analyse(records, controllers)
     note = comparison_note(result)
     try:
         plots = write_plots(records, result, out, controllers)
-        (out / "runs.json").write_text(json.dumps(records, indent=1, default=str))
+        if args.analyse is None:
+            (out / "runs.json").write_text(json.dumps(records, indent=1, default=str))
     except OSError as exc:
         raise InputError(f"--out {out}: {exc}") from exc
     doc = {
         "seed": seed,
-        "oocytes": args.oocytes,
-        "trials": args.trials,
+        "oocytes": args.oocytes if args.analyse is None else len({r.get("oocyte") for r in records}),
+        "trials": args.trials if args.analyse is None else len({r.get("trial") for r in records}),
         "runs": total,
+        "planned_runs": planned if planned is not None else total,
         "baseline_oocytes": baseline,
         "workers": workers,
         "wall_time_s": wall_s,
@@ -160,16 +193,18 @@ def run(args: argparse.Namespace) -> int:
         "lqr_vs_pid_paired": result["lqr_vs_pid_paired"],
         "note": note,
         "paper": PAPER,
-        "design": design.to_dict(),
+        "design": design,
+        "analysed_from": args.analyse,
         "plots": [str(p) for p in plots],
         "runs_file": str(out / "runs.json"),
     }
-    (out / "experiment.json").write_text(json.dumps(doc, indent=2))
+    (out / ("experiment.json" if args.analyse is None else "experiment-analysed.json")).write_text(json.dumps(doc, indent=2))
     if args.json:
         print(json.dumps(doc, indent=2))
     lines = [format_table(result, controllers), "", note, *fault_lines(result),
-             f"{total} runs in {wall_s:.1f} s wall on {workers} worker(s) ({machine_description()}); "
-             f"seed {seed}; plots and runs in {out}/"]
+             (f"{total} runs in {wall_s:.1f} s wall on {workers} worker(s) ({machine_description()}); "
+              f"seed {seed}; plots and runs in {out}/" if args.analyse is None else
+              f"{total} runs analysed from {args.analyse}; plots in {out}/")]
     print("\n".join(lines), file=sys.stderr)
     faults = sum(c["faults"] for c in result["controllers"].values())
     if faults == total:
