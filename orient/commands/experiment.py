@@ -62,7 +62,7 @@ def _controllers(text: str) -> list[str]:
 
 
 def machine_description() -> str:
-    """CPU model and count of this machine (for the report)."""
+    """CPU model and count of this machine and its load now (for the report)."""
     model = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -71,7 +71,12 @@ def machine_description() -> str:
                 break
     except OSError:
         pass
-    return f"{os.cpu_count()} × {model}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+    try:
+        load = ", load average {:.1f}".format(os.getloadavg()[0])  # other jobs on the machine slow every figure
+    except OSError:  # pragma: no cover
+        load = ""
+    return (f"{os.cpu_count()} × {model}, {platform.system()} {platform.release()}, "
+            f"Python {platform.python_version()}{load}")
 
 
 def comparison_note(result: dict) -> str:
