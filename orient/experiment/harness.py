@@ -10,7 +10,6 @@ only when stderr is a terminal.
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import os
 import sys
@@ -25,7 +24,6 @@ KEEP = ("reached", "fault", "final_error_deg", "max_deformation_um", "total_defo
         "total_deformation_to_zero_error_um", "time_to_zero_error_s", "cycles", "steps", "sim_time_s",
         "wall_time_s", "seed", "controller", "truth", "outcome", "not_reached_reason", "slipping",
         "steps_to_zero_error")
-ZERO_ERROR_RAD = math.radians(0.5)  # fallback: "error is zero" = within half of the 1° orientation step
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -56,34 +54,6 @@ def _init_worker() -> None:
         pass
 
 
-class _DecisionTrace:
-    """Observer: the controller's decisions (fallback for the zero-error figures).
-
-    The paper's "error" here is e of eq. (9), the expected minus the measured orientation
-    increment per step (Fig. 8(c): 1° per step while the pipette slips, then 0); "total
-    deformation until it reaches zero" sums the commanded indentations d' up to that step.
-    """
-
-    def __init__(self) -> None:
-        self.samples: list[tuple[float, float | None, float]] = []  # (t_s, |increment error| rad, d' µm)
-
-    def on_decision(self, t_s: float, decision: dict) -> None:
-        expected, measured = decision.get("expected_increment_rad"), decision.get("measured_increment_rad")
-        err = None if expected is None or measured is None else abs(float(expected) - float(measured))
-        self.samples.append((float(t_s), err, float(decision.get("d_prime_um") or 0.0)))
-
-    def zero_error(self) -> tuple[float | None, float | None]:
-        """(total d' until the increment error first reaches zero, time from the first step), None if never."""
-        if not self.samples:
-            return None, None
-        total, t0 = 0.0, self.samples[0][0]
-        for t_s, err, d_prime in self.samples:
-            total += d_prime
-            if err is not None and err <= ZERO_ERROR_RAD:
-                return total, t_s - t0
-        return None, None
-
-
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
     """One run of one controller on one trial (worker side); a slim record of its summary."""
     started = time.perf_counter()
@@ -91,15 +61,9 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     try:
         from orient.orchestrator import run_emulated
 
-        trace = _DecisionTrace()
         summary = run_emulated(task["seed"], scenario=task["scenario"], controller=task["controller"],
-                               target_rad=task["target_rad"], observers=(trace,))
+                               target_rad=task["target_rad"])
         record.update({k: summary.get(k) for k in KEEP if k in summary})
-        if "total_deformation_to_zero_error_um" not in summary or "time_to_zero_error_s" not in summary:
-            total, t = trace.zero_error()
-            record.setdefault("total_deformation_to_zero_error_um", total)
-            record.setdefault("time_to_zero_error_s", t)
-            record["zero_error_from"] = "decision trace (harness fallback)"
     except Exception as exc:  # noqa: BLE001 - a run that raises is a failed run, said so
         record.update(reached=False, fault=f"harness: {type(exc).__name__}: {exc}", truth=None,
                       wall_time_s=time.perf_counter() - started)
