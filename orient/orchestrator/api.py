@@ -51,9 +51,11 @@ def run_on_rig(rig: Any, *, controller: str = "lqr", target_rad: float = math.pi
         ctx.fault = why
         ctx.states.append("fault")
         ctx.notify("on_state", "fault", why)
-    return summarise(ctx, seed=seed, controller=controller, sim_time_s=rig.clock.now() - sim_started,
-                     wall_time_s=time.perf_counter() - started,
-                     final_truth=truth_probe() if truth_probe is not None else None)
+    summary = summarise(ctx, seed=seed, controller=controller, sim_time_s=rig.clock.now() - sim_started,
+                        wall_time_s=time.perf_counter() - started,
+                        final_truth=truth_probe() if truth_probe is not None else None)
+    summary["safety_refusals"] = list(getattr(getattr(rig, "limits", None), "refusals", []) or [])
+    return summary
 
 
 def run_emulated(seed: int, *, scenario: Any = None, controller: str = "lqr", target_rad: float = math.pi / 2,

@@ -30,6 +30,7 @@ from orient.planning.path import CyclePlan, PlanningError
 
 from .cycle import run_cycle
 from .observer import jsonable, notify
+from .search import search_out_of_plane
 
 
 class Estimator(Protocol):
@@ -65,7 +66,12 @@ class RunContext:
     calibration: ImageCalibration | None = None
     tolerance_rad: float = math.radians(0.5)
     max_cycles: int = 12
-    max_search_cycles: int = 4
+    max_search_cycles: int = 8
+    search_directions: tuple[int, ...] = (-1, +1)   # X–Z plane: −1 near side down first, then up
+    search_turns_rad: tuple[float, ...] = (math.radians(100.0), math.radians(200.0))
+    search_gain: float = 2.0          # open-loop d multiplier for the search (no feedback there)
+    search_cycles: int = 0
+    search_turned_rad: float = 0.0
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
     truth_probe: Callable[[], dict] | None = None
     # what the run found and did
@@ -314,43 +320,8 @@ def step_detect(ctx: RunContext) -> str:
 
 
 def step_out_of_plane_search(ctx: RunContext) -> str:
-    """Turn the oocyte about the in-plane y axis (push above the equator at 3 o'clock) until the polar body shows.
-
-    The X–Z section is taken as a circle of the zona's mean radius; the push is open loop
-    (contact-mechanics indentation), checking vision after every step.
-    """
-    obs = ctx.observation
-    if obs is None or obs.ellipse is None:
-        raise OrchestratorError("out-of-plane search without a zona")
-    el = obs.ellipse
-    radius = math.sqrt(el.semi_major_um * el.semi_minor_um)
-    cx, cy = el.centre_um
-    section = Ellipse.circle(radius, cx, 0.0)            # (x, z) plane
-    for search in range(ctx.max_search_cycles):
-        try:
-            plan = choose_start(section, ctx.params, +1, True)
-        except PlanningError as exc:
-            raise OrchestratorError(f"out-of-plane search: {exc}") from exc
-        approach = plan.approach_point_um()
-        retract(ctx)
-        command_tip(ctx, (approach[0], cy, approach[1]))
-        for k in range(0, plan.max_steps + 1):
-            sp = plan.setpoint(k)
-            d = min(sp.contact_indentation_um, ctx.rig.limits.indentation_ceiling_um)
-            px, pz = plan.tip_position_um(k, d)
-            command_tip(ctx, (px, cy, pz), d)
-            ctx.commanded_um.append(d)
-            ctx.steps += 1
-            o = observe(ctx)
-            ctx.sample_truth()
-            if o.orientation_rad is not None:
-                retract(ctx)
-                command_tip(ctx, (ctx.tip_um[0], ctx.tip_um[1], 0.0))
-                observe(ctx)
-                return "found" if ctx.observation.orientation_rad is not None else "search_again"
-        retract(ctx)
-        command_tip(ctx, (ctx.tip_um[0], cy, 0.0))
-    raise OrchestratorError(f"polar body not found after {ctx.max_search_cycles} out-of-plane search cycles")
+    """Turn the oocyte about the in-plane y axis, one way then the other, until the polar body shows (search.py)."""
+    return search_out_of_plane(ctx)
 
 
 def _start_plan(ctx: RunContext, ellipse: Ellipse, direction: int) -> CyclePlan:

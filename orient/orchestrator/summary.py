@@ -84,6 +84,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
             "elevation_deg": final_truth.get("elevation_deg"),
             "max_deformation_um": max(float(final_truth.get("max_indentation_um", 0.0)), max(indents, default=0.0)),
             "total_deformation_um": float(sum(indents)),
+            "final_indentation_um": final_truth.get("indentation_um"),
             "hold": final_truth.get("hold"),
             "damaged": final_truth.get("damaged"),
         }
