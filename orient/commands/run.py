@@ -128,6 +128,15 @@ def _tell(s: dict) -> None:
         t = s["truth"]
         lines.append(f"truth: final error {f(t['final_error_deg'])}°, max deformation {f(t['max_deformation_um'])} µm, "
                      f"total {f(t['total_deformation_um'])} µm, hold {t['hold']}")
+    if s.get("time_to_zero_error_s") is not None:
+        z = s["total_deformation_to_zero_error_um"]
+        lines.append(f"slip overcome (error first 0) after {s['time_to_zero_error_s']:.2f} s, deformation until then "
+                     f"{f(z['commanded'], '{:.1f}')} µm commanded, {f(z['truth'], '{:.1f}')} µm true")
+    if s.get("slipping", {}).get("slipped"):
+        sl = s["slipping"]
+        lines.append(f"the pipette slipped on {sl['slip_steps']} step(s) ({sl['slipping_cycles']} cycle(s) given up)")
+    if s.get("not_reached_reason"):
+        lines.append(f"not reached: {s['not_reached_reason']}")
     if s["fault"]:
         lines.append(f"fault: {s['fault']}")
     print("\n".join(lines), file=sys.stderr)

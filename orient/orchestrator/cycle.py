@@ -20,8 +20,9 @@ last cycle learnt: d'/d at the step where the oocyte first kept up
 (`ctx.indentation_gain`) scales the next cycles' contact-mechanics d, so each cycle
 does not overcome the slip from scratch. With `none` the gain stays 1 (d' = d).
 
-Zero error (the paper's "until the error reaches 0"): the first step whose measured
-increment is at least `keep_up_fraction`·Δθd; the deformation is summed from the first
+Zero error (the paper's "until the error reaches 0"): the first `keep_up_steps`
+consecutive steps whose measured increment is at least `keep_up_fraction`·Δθd (one
+alone can be vision's noise); the deformation is summed from the first
 push of the first cycle to that step (`RunContext.mark_zero_error`).
 """
 
@@ -82,7 +83,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     ctx.sample_truth()
     if prev.orientation_rad is None or prev.ellipse is None:
         return _lost(ctx)
-    stuck = 0
+    stuck = streak = 0
     moved_in_cycle = False
     k = 0
     planned = 0.0            # the desired curve's rotation so far (θd − θ0), held back while the oocyte lags
@@ -125,13 +126,14 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         increment = rotated_since(prev.orientation_rad, o.orientation_rad, direction)
         dt = max(o.t_s - prev.t_s, 1e-3)
         kept_up = increment >= ctx.keep_up_fraction * step
+        streak = streak + 1 if kept_up else 0
         if kept_up:
             stuck = 0
             moved_in_cycle = True
-            if ctx.zero_error is None:
-                ctx.mark_zero_error()
             if ctx.cycle_gain is None and d > 0:
                 ctx.cycle_gain = d_prime / d * gain
+        if streak >= ctx.keep_up_steps and ctx.zero_error is None:   # one step alone can be vision's noise
+            ctx.mark_zero_error()
         elif increment < 0.1 * step:
             stuck += 1
             ctx.slip_steps += 1
