@@ -85,7 +85,7 @@ def test_faulted_runs_are_failures_and_are_left_out_of_the_measurements() -> Non
     assert pid["success_rate"] == pytest.approx(2 / 3) and pid["total_deformation_um"]["n"] == 2
     assert pid["cycles"]["n"] == 3  # a run that ended without reaching still has its cycles
     assert result["lqr_vs_pid_p"] == pytest.approx(sps.ttest_ind([18, 22], [30, 38], equal_var=False).pvalue)
-    assert result["lqr_vs_pid_paired"]["n"] == 2
+    assert result["lqr_vs_pid_paired"]["n"] == 2 and result["lqr_vs_pid_paired"]["lqr_lower"] == 2
     table = format_table(result)
     assert "20.61 ± 5.16" in table and "35.19 ± 10.53" in table and "0.7 ± 0.3" in table
     assert "2 of 3" in table

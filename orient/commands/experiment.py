@@ -100,6 +100,10 @@ def comparison_note(result: dict) -> str:
     ptext = f"Welch p = {p:.2g}" if p is not None else "Welch p not computable (n < 2)"
     if pp is not None:
         ptext += f", paired p = {pp:.2g}"
+    pr = result.get("lqr_vs_pid_paired") or {}
+    if pr.get("n"):
+        ptext += (f"; LQR lower on {pr['lqr_lower']} of {pr['n']} paired trials, PID on {pr['pid_lower']}, "
+                  f"{pr['ties']} tied")
     verdict = "lower" if lower else "NOT lower"
     return (f"LQR total deformation {lq['mean']:.2f} µm (n = {lq['n']}) is {verdict} than PID's "
             f"{pi['mean']:.2f} µm (n = {pi['n']}) on the same {test.get('trials', '?')} trials ({ptext}).")
