@@ -66,8 +66,16 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     gain = ctx.indentation_gain if ctx.controller_kind != "none" else 1.0
 
     def geometry(obs: "Observation", lead_rad: float):
+        """The contour and the tip's γ on it: at polar angle ψ0 + rotation + lead, on the measured contour
+        (`ctx.measured_contour`) or on the start contour turned by the polar body's measured turn (the
+        default: with the CNN pipeline the fitted θ and axes are noisier than the turn, and the measured
+        contour ran the true indentation up to 6.4 µm on seed 12 against 4.5 µm)."""
         rotated = rotated_since(theta0, obs.orientation_rad, direction)
         el = contact_ellipse(plan, obs.ellipse, rotated)
+        if ctx.measured_contour:
+            measured = obs.ellipse if direction > 0 else obs.ellipse.mirrored_y()
+            psi = el.theta_rad + plan.gamma_rad + lead_rad
+            return rotated, measured, psi - measured.theta_rad
         return rotated, el, plan.gamma_rad + lead_rad
 
     # in along the normal to the start contact, at the contact-mechanics d (no lead)

@@ -97,6 +97,7 @@ class RunContext:
     max_lead_steps: float = 30.0       # the plan at most this many Δθd ahead of the measured orientation
     min_lead_steps: float = 0.6        # the last step's lead never less (a smaller one does not load the grip)
     keep_up_fraction: float = 0.5      # a step "keeps up" when it turns at least this share of Δθd
+    measured_contour: bool = False     # the tip on vision's contour as fitted now (else the start one, turned)
     keep_up_steps: int = 2             # consecutive such steps: the slip is overcome (the error first 0)
     stuck_steps: int = 30              # steps without turning before a cycle is given up as slipping
     max_slipping_cycles: int = 2       # cycles without any turn before the run gives up (not reached)
