@@ -14,6 +14,7 @@ import time
 from firmware_emulator.clock import SimClock
 from firmware_emulator.pty_port import DeviceServer
 
+from .errors import PortLost
 from .transport import SerialTransport
 
 # --- clock and ports (wire) -------------------------------------------------
@@ -32,6 +33,11 @@ def make_exact(transport: SerialTransport, server: DeviceServer, clock: SimClock
         server.wait_received(transport.bytes_written, max_wall_s)
 
     def sync(t: SerialTransport) -> None:
+        if server.port.closed:
+            # The kernel tells the client of a hang-up only asynchronously; on the
+            # simulated clock the port has vanished now, so say so now.
+            raise PortLost("port vanished (the device's pty was closed)", port=t.name,
+                           last_exchange=t.last_exchange)
         settle()
         deadline = time.monotonic() + max_wall_s
         waiter = threading.Event()

@@ -111,7 +111,9 @@ class SerialTransport:
                 self.emulated_sync(self)
                 block_s = 0.0
             waiting = self._serial.in_waiting
-            if not waiting and block_s > 0:
+            if not waiting:
+                # Even with nothing waiting, read: a port that has hung up reports itself
+                # readable with no data, which pyserial raises (a vanished port, not a timeout).
                 self._serial.timeout = block_s
                 try:
                     first = self._serial.read(1)

@@ -12,8 +12,9 @@ class DelayedEcho(LineFirmware):
     """Answers each line at once with `ok`, and with `done` 1 s of clock time later."""
 
     def handle_line(self, line: bytes) -> None:
-        self.send(b"ok " + line + b"\r")
+        # schedule first: once the client has read `ok`, the `done` event is on the clock
         self.schedule(1.0, lambda: self.send(b"done " + line + b"\r"))
+        self.send(b"ok " + line + b"\r")
 
 
 def test_sim_clock_fires_events_in_time_order() -> None:
