@@ -130,6 +130,6 @@ def analyse(records: Sequence[dict[str, Any]], controllers: Sequence[str]) -> di
 
 
 def _reason(fault: str) -> str:
-    """A fault's kind for counting: its text up to the first '(' or ':' detail, shortened."""
-    head = str(fault).split("(")[0].strip()
+    """A fault's (or not-reached reason's) kind for counting: its text up to the first '(' or ';', shortened."""
+    head = str(fault).split("(")[0].split(";")[0].strip()
     return head[:80]
