@@ -23,33 +23,11 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
+from rig.emulated import TruthVision
 from rig.recorder import FrameEncoding
 
 FRAMES = {"default": FrameEncoding(), "reference": FrameEncoding(format="jpeg", quality=50, scale=0.25, every=10)}
-
-
-class TruthStandIn:
-    """Vision stand-in for the benchmark: the emulated frame's own truth."""
-
-    def __init__(self, bench) -> None:
-        self.last = None
-        camera = bench.rig.camera
-        grab = camera.grab
-
-        def tapped():
-            frame = grab()
-            self.last = frame.truth
-            return frame
-
-        camera.grab = tapped
-
-    def estimate(self, image, um_per_px):
-        z = self.last["zona"]
-        pb = self.last["polar_body_px"] if self.last.get("polar_body_in_focus") else None
-        return SimpleNamespace(zona=SimpleNamespace(**{k: z[k] for k in ("cx_px", "cy_px", "a_px", "b_px", "angle_deg")}),
-                               polar_body=None if pb is None else SimpleNamespace(x_px=pb[0], y_px=pb[1], p=1.0))
 
 
 def measure(seed: int = 6, controller: str = "lqr", repeats: int = 3, frames: str = "default",
@@ -59,7 +37,7 @@ def measure(seed: int = 6, controller: str = "lqr", repeats: int = 3, frames: st
     vision: "truth" (the stand-in; the recorder's worst case) or "shipped" (the VisionPipeline).
     """
     repeats = 1 if quick else repeats
-    estimator = TruthStandIn if vision == "truth" else None
+    estimator = TruthVision if vision == "truth" else None
     from orient.orchestrator import run_emulated
     from orient.recording import record_emulated
 

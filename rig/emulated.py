@@ -333,3 +333,36 @@ class EmulatedCamera:
 
     def close(self) -> None:
         pass
+
+
+class TruthVision:
+    """A stand-in for vision that reads the emulator's own truth for each frame.
+
+    For tests, reference recordings and benchmarks only, never a run: it hands the
+    orchestrator the true zona ellipse and the polar body (when in focus) in the shape
+    of `orient.vision.pipeline.Estimate`. Built from an `EmulatedBench`, whose camera it
+    taps to see each frame's truth.
+    """
+
+    def __init__(self, bench: EmulatedBench) -> None:
+        from types import SimpleNamespace
+
+        self._ns = SimpleNamespace
+        self.last: dict | None = None
+        camera = bench.rig.camera
+        grab = camera.grab
+
+        def tapped():
+            frame = grab()
+            self.last = frame.truth
+            return frame
+
+        camera.grab = tapped
+
+    def estimate(self, image: _Any, um_per_px: float) -> _Any:
+        truth = self.last or {}
+        z = truth.get("zona")
+        ns = self._ns
+        zona = None if z is None else ns(**{k: z[k] for k in ("cx_px", "cy_px", "a_px", "b_px", "angle_deg")})
+        pb = truth.get("polar_body_px") if truth.get("polar_body_in_focus") else None
+        return ns(zona=zona, polar_body=None if pb is None else ns(x_px=pb[0], y_px=pb[1], p=1.0))

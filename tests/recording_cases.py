@@ -19,12 +19,12 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from rig.emulated import TruthVision  # noqa: E402,F401  (re-exported for the tests)
 from rig.recorder import FrameEncoding  # noqa: E402
 
 REFERENCE_FRAMES = FrameEncoding(format="jpeg", quality=50, scale=0.25, every=10)
@@ -40,31 +40,6 @@ CASES: dict[str, tuple[str, dict]] = {
     "fault_injection_seed5": ("the injection manipulator answers with errors: the run ends in fault",
                               {"seed": 5, "controller": "lqr", "faults": {"injection": {"error_replies": 5}}}),
 }
-
-
-class TruthVision:
-    """Test double for vision: the emulator frame's own truth (tests and references only, never a run)."""
-
-    def __init__(self, bench) -> None:
-        self.last = None
-        camera = bench.rig.camera
-        grab = camera.grab
-
-        def tapped():
-            frame = grab()
-            self.last = frame.truth
-            return frame
-
-        camera.grab = tapped
-
-    def estimate(self, image, um_per_px):
-        t = self.last
-        z = t["zona"]
-        zona = None if z is None else SimpleNamespace(**{k: z[k] for k in ("cx_px", "cy_px", "a_px", "b_px",
-                                                                           "angle_deg")})
-        pb = t["polar_body_px"] if t.get("polar_body_in_focus") else None
-        return SimpleNamespace(zona=zona, polar_body=None if pb is None else SimpleNamespace(x_px=pb[0], y_px=pb[1],
-                                                                                             p=1.0))
 
 
 def record_case(name: str, path: Path, **overrides) -> dict:

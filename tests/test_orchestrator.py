@@ -12,31 +12,9 @@ from orient.control import make_controller
 from orient.orchestrator import RunContext, run, run_emulated, summarise
 from orient.orchestrator import steps as st
 from orient.orchestrator.machine import STEPS, OrientationMachine
-from rig.emulated import open_emulated_rig
+from rig.emulated import TruthVision, open_emulated_rig
 
 SEED = 6  # polar body in focus at the start
-
-
-class TruthVision:
-    """Test double standing in for vision: reads the emulator frame's truth (tests only, never the run)."""
-
-    def __init__(self, bench) -> None:
-        self.last = None
-        grab = bench.rig.camera.grab
-
-        def tapped():
-            frame = grab()
-            self.last = frame.truth
-            return frame
-
-        bench.rig.camera.grab = tapped
-
-    def estimate(self, image, um_per_px):
-        t = self.last
-        z = t["zona"]
-        zona = None if z is None else SimpleNamespace(**{k: z[k] for k in ("cx_px", "cy_px", "a_px", "b_px", "angle_deg")})
-        pb = t["polar_body_px"] if t.get("polar_body_in_focus") else None
-        return SimpleNamespace(zona=zona, polar_body=None if pb is None else SimpleNamespace(x_px=pb[0], y_px=pb[1]))
 
 
 def scripted(events: dict[str, list[str]]):
