@@ -8,8 +8,11 @@ image onto the bench's working plane:
 with s = `um_per_px` (rig config `[camera]`) and (x0, y0) the pixel where the holding
 pipette's tip is imaged. On the emulated bench that pixel is drawn per scenario (it is
 hidden rendering truth), so the orchestrator finds it the way a user would on the bench:
-the held oocyte sits in the holding pipette's mouth at 9 o'clock, so the tip is imaged at
-the zona's leftmost extent, level with its centre (`from_held_zona`). A rig that knows
+the held oocyte sits in the holding pipette's mouth at 9 o'clock, on the pipette's axis, so
+the tip is imaged where the horizontal line through the zona's centre leaves the zona on
+the left (`from_held_zona`): not at the zona's leftmost point, which on a tilted ellipse
+lies off that line and up to (a − b)/2 further out (1.5 µm at e = 0.2, θ = 40°, which
+put every push 1.5·cos α µm shallower than commanded). A rig that knows
 its calibration can give it in full with `ImageCalibration(um_per_px, x0_px, y0_px)`.
 """
 
@@ -51,7 +54,8 @@ class ImageCalibration:
 
     @classmethod
     def from_held_zona(cls, zona, um_per_px: float) -> "ImageCalibration":
-        """Holding tip at the held zona's leftmost extent, level with its centre."""
+        """Holding tip on the zona's contour level with its centre, on the left (the pipette's axis)."""
         t = math.radians(zona.angle_deg)
-        half_width = math.hypot(zona.a_px * math.cos(t), zona.b_px * math.sin(t))
-        return cls(um_per_px, zona.cx_px - half_width, zona.cy_px)
+        # the contour's radius along image x: 1/r² = cos²t/a² + sin²t/b²
+        radius = 1.0 / math.hypot(math.cos(t) / zona.a_px, math.sin(t) / zona.b_px)
+        return cls(um_per_px, zona.cx_px - radius, zona.cy_px)

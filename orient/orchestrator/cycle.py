@@ -32,7 +32,8 @@ import math
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-from orient.model.geometry import Ellipse
+from orient.model.force import friction_angle_rad
+from orient.model.geometry import Ellipse, normal_angle_rad
 from orient.planning.path import CyclePlan, setpoint, tip_position_um
 
 if TYPE_CHECKING:
@@ -55,6 +56,21 @@ def rotated_since(start_rad: float, now_rad: float, direction: int) -> float:
     return math.remainder(now_rad - start_rad, 2 * math.pi) * direction
 
 
+def grip_limit_rad(params) -> float:
+    """The normal angle α past which the conical tip no longer grips: 90° − λ less a margin.
+
+    The paper's limit (α = 90°, the pipette tangent) is for a line; a cone of half-apex λ
+    lies flat on the zona at 90° − λ, and its grip fades before that (on the emulated bench
+    from 6° before). Pushing on there costs deformation and turns nothing: on
+    high_ellipticity.toml (seed 5) every cycle ended with ~14 such steps before this limit.
+    """
+    return min(params.planning.normal_limit_rad, math.pi / 2 - params.pipettes.tip_half_apex_angle_rad
+               - GRIP_MARGIN_RAD)
+
+
+GRIP_MARGIN_RAD = math.radians(5.0)
+
+
 def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     """Steps of one cycle from the observation at its start; the event for the machine."""
     from .steps import _lost, command_tip, decide, observe, remaining_rad
@@ -63,6 +79,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     step = plan.step_rad
     theta0 = first.orientation_rad
     range_rad = plan.max_steps * step
+    grip_limit = grip_limit_rad(plan.params)
     gain = ctx.indentation_gain if ctx.controller_kind != "none" else 1.0
 
     def geometry(obs: "Observation", lead_rad: float):
@@ -93,7 +110,23 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         return _lost(ctx)
     stuck = streak = 0
     moved_in_cycle = False
+    peak_gain = gain         # the largest d'/d (contact mechanics) commanded while the oocyte has not turned
     k = 0
+
+    def used_up() -> str:
+        """The cycle ends; one that never turned the oocyte is a slipping cycle, said so, and the next
+        starts from the d'/d its controller had reached (not from scratch: it was not enough)."""
+        nonlocal stuck
+        if not moved_in_cycle and k > 1:
+            steps_stuck = max(stuck, 1)
+            ctx.slip_cycles += 1
+            ctx.cycles_without_turn += 1
+            ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {steps_stuck} "
+                             f"steps at d' up to {max(ctx.commanded_um[-steps_stuck:]):.2f} µm")
+            if ctx.controller_kind != "none":
+                ctx.cycle_gain = peak_gain
+        return "cycle_used_up"
+
     planned = 0.0            # the desired curve's rotation so far (θd − θ0), held back while the oocyte lags
     increment = dt = 0.0
     while True:
@@ -102,17 +135,20 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         if rest <= ctx.tolerance_rad:
             return "reached"
         rotated = rotated_since(theta0, prev.orientation_rad, direction)
-        # the plan steps by Δθd, but never more than max_lead_steps ahead of the measured rotation
-        planned = min(planned + step, rotated + ctx.max_lead_steps * step)
-        planned = min(planned, rotated + max(rest, ctx.min_lead_steps * step))   # no overshoot
+        # the plan steps by Δθd, but never more than max_lead_steps ahead of the measured rotation,
+        # and the tip never by more than the rest (the slip it built up stays between tip and oocyte)
+        advance = min(step, max(rest, ctx.min_lead_steps * step))
+        planned = min(planned + advance, rotated + ctx.max_lead_steps * step)
         lead = planned - rotated
         if rotated + lead > range_rad + 1e-9:
-            return "cycle_used_up"
+            return used_up()
         _, el, gamma = geometry(prev, lead)
+        if normal_angle_rad(el, gamma) > grip_limit:
+            return used_up()        # the cone's flank turns tangent here: the tip grips no more
         try:
             sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
         except ValueError:
-            return "cycle_used_up"
+            return used_up()
         d = gain * sp.contact_indentation_um
         if k == 1:
             d_prime = ctx.params.limits.clip(d)
@@ -123,6 +159,8 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         p = to_bench(tip_position_um(el, gamma, d_prime), direction)
         command_tip(ctx, p, d_prime)
         ctx.commanded_um.append(d_prime)
+        if not moved_in_cycle and sp.contact_indentation_um > 0:
+            peak_gain = max(peak_gain, d_prime / sp.contact_indentation_um)
         decide(ctx, k, step, measured, sp.contact_indentation_um, d_prime, p)
         if ctx.settle_s > 0:
             ctx.clock.sleep(ctx.settle_s)
@@ -146,10 +184,9 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
             stuck += 1
             ctx.slip_steps += 1
             if stuck >= ctx.stuck_steps:
-                ctx.slip_cycles += 1
-                ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {stuck} "
-                                 f"steps at d' up to {max(ctx.commanded_um[-stuck:]):.2f} µm")
-                if not moved_in_cycle:
-                    ctx.cycles_without_turn += 1
-                return "cycle_used_up"
+                if moved_in_cycle:
+                    ctx.slip_cycles += 1
+                    ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {stuck} "
+                                     f"steps at d' up to {max(ctx.commanded_um[-stuck:]):.2f} µm")
+                return used_up()
         prev = o
