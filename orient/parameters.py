@@ -181,7 +181,7 @@ class PlanningParameters:
     transfer_arc_step_rad: float = math.radians(10.0)
 
     def __post_init__(self) -> None:
-        _check_range("start_margin_rad", self.start_margin_rad, 0.0, math.radians(30.0))
+        _check_range("start_margin_rad", self.start_margin_rad, 0.0, math.radians(60.0))
         _check_range("start_indentation_max_um", self.start_indentation_max_um, 0.0, 8.0, low_open=True)
         _check_range("start_search_step_rad", self.start_search_step_rad, 1e-4, math.radians(5.0))
         _check_range("start_separation_rad", self.start_separation_rad, 0.0, math.radians(45.0))

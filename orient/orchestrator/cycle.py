@@ -34,7 +34,8 @@ from typing import TYPE_CHECKING
 
 from orient.model.force import friction_angle_rad
 from orient.model.geometry import Ellipse, normal_angle_rad
-from orient.planning.path import CyclePlan, setpoint, tip_position_um
+from orient.parameters import Parameters
+from orient.planning.path import CyclePlan, PlanningError, choose_start, next_cycle, setpoint, tip_position_um
 
 if TYPE_CHECKING:
     from .steps import Observation, RunContext
@@ -54,6 +55,58 @@ def to_bench(point: tuple[float, float], direction: int) -> tuple[float, float]:
 def rotated_since(start_rad: float, now_rad: float, direction: int) -> float:
     """The rotation from `start_rad` to `now_rad` in the cycle's direction (wrapped)."""
     return math.remainder(now_rad - start_rad, 2 * math.pi) * direction
+
+
+def learnt_parameters(ctx: "RunContext") -> Parameters:
+    """The run's parameters with the start budget for d (eq. 6) cut to what the learnt gain leaves.
+
+    A later cycle commands about `indentation_gain`·d, so it starts where that fits under the
+    ceiling: d ≤ START_HEADROOM·ceiling/gain. Eq. (5) asks for less force at larger α, so the
+    start moves round the contour to where the last cycle's d'/d is enough, instead of sliding
+    the tip there at the ceiling for several steps (soft_slippery.toml, seed 5: 7–9 such steps
+    in each of 7 cycles, 14.7 s; with this 1–2, 12.6 s). The gain is d'/d where the oocyte
+    first kept up, which includes the controller's overshoot, so a headroom below 1 (0.9) and
+    a shorter least range (15°) started too late round: 12 cycles of ~12°.
+    """
+    p = ctx.params
+    if ctx.controller_kind == "none" or ctx.indentation_gain <= 1.0:
+        return p
+    budget = START_HEADROOM * p.limits.ceiling_um / ctx.indentation_gain
+    if budget >= p.planning.start_indentation_max_um:
+        return p
+    return replace(p, planning=replace(p.planning, start_indentation_max_um=budget))
+
+
+def plan_cycle(ctx: "RunContext", ellipse: Ellipse, direction: int) -> CyclePlan:
+    """The next cycle's plan: a new start within the learnt budget, but never less than `MIN_RANGE_RAD`
+    before the grip limit (there, the start at that α); the run's own start if none fits."""
+
+    def choose(params: Parameters) -> CyclePlan:
+        if ctx.plan is not None and direction == ctx.plan.direction:
+            return next_cycle(ellipse, ctx.plan, params)
+        return choose_start(ellipse, params, direction)
+
+    learnt = learnt_parameters(ctx)
+    if learnt is not ctx.params:
+        cap = grip_limit_rad(ctx.params) - MIN_RANGE_RAD
+        try:
+            plan = choose(learnt)
+            if normal_angle_rad(plan.start, plan.gamma_rad) <= cap:
+                return plan
+        except PlanningError:
+            pass
+        f = ctx.params.friction
+        margin = cap - friction_angle_rad(f.mu_injection) - friction_angle_rad(f.mu_holding)
+        if margin > ctx.params.planning.start_margin_rad:
+            try:
+                return choose(replace(ctx.params, planning=replace(ctx.params.planning, start_margin_rad=margin)))
+            except PlanningError:
+                pass
+    return choose(ctx.params)
+
+
+START_HEADROOM = 1.0
+MIN_RANGE_RAD = math.radians(25.0)
 
 
 def grip_limit_rad(params) -> float:

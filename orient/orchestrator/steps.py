@@ -25,10 +25,10 @@ from orient.calibration import ImageCalibration
 from orient.model.force import net_weight_un
 from orient.model.geometry import Ellipse
 from orient.parameters import DEFAULT, Parameters
-from orient.planning import between_cycles_um, choose_start, next_cycle
+from orient.planning import between_cycles_um, choose_start
 from orient.planning.path import CyclePlan, PlanningError
 
-from .cycle import run_cycle
+from .cycle import plan_cycle, run_cycle
 from .observer import jsonable, notify
 from .search import search_out_of_plane
 
@@ -389,10 +389,7 @@ def step_reset_cycle(ctx: RunContext) -> str:
     direction = +1 if rest > 0 else -1
     tip = current_tip_um(ctx)
     try:
-        if ctx.plan is not None and direction == ctx.plan.direction:
-            plan = next_cycle(obs.ellipse, ctx.plan)
-        else:
-            plan = choose_start(obs.ellipse, ctx.params, direction)
+        plan = plan_cycle(ctx, obs.ellipse, direction)
     except PlanningError as exc:
         raise OrchestratorError(f"planning: {exc}") from exc
     for p in between_cycles_um(obs.ellipse, (tip[0], tip[1]), plan):
