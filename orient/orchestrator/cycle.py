@@ -12,13 +12,20 @@ material point) was tried and is worse on the emulated bench: a static grip cann
 be loaded past its spring travel (~1 µm), and the oocyte crept at 0.3–0.5°/step.
 
 A cycle ends at its usable range (90° − (θ + γ), or where the normal turns
-vertical), at the target, when the polar body is lost, or when the oocyte has not
-turned for `stuck_steps` steps: the pipette slips (`ctx.slip_note`).
+vertical), where the tip's normal passes the grip limit of a cone (`grip_limit_rad`:
+90° − λ − 5°), at the target, when the polar body is lost, or when the oocyte has not
+turned for `stuck_steps` steps. A cycle that ended without the oocyte turning at all is
+a slipping cycle (`ctx.slip_note`, `ctx.cycles_without_turn`). Near the target the tip
+advances by the rest (at most Δθd) rather than stopping at the target's polar angle:
+the slip it built up stays between tip and oocyte, and a tip held there left the oocyte
+short (high_ellipticity.toml, seed 5: stuck 5.8° short for 30 steps).
 
 Between cycles the controller is reset (its interface), but the run keeps what the
 last cycle learnt: d'/d at the step where the oocyte first kept up
 (`ctx.indentation_gain`) scales the next cycles' contact-mechanics d, so each cycle
-does not overcome the slip from scratch. With `none` the gain stays 1 (d' = d).
+does not overcome the slip from scratch; after a slipping cycle, the largest d'/d it
+commanded (it was not enough). The next start is planned where that gain times d fits
+under the ceiling (`plan_cycle`). With `none` the gain stays 1 (d' = d).
 
 Zero error (the paper's "until the error reaches 0"): the first `keep_up_steps`
 consecutive steps whose measured increment is at least `keep_up_fraction`·Δθd (one
