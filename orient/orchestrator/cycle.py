@@ -116,7 +116,7 @@ START_HEADROOM = 1.0
 MIN_RANGE_RAD = math.radians(25.0)
 
 
-def grip_limit_rad(params) -> float:
+def grip_limit_rad(params: Parameters) -> float:
     """The normal angle α past which the conical tip no longer grips: 90° − λ less a margin.
 
     The paper's limit (α = 90°, the pipette tangent) is for a line; a cone of half-apex λ
@@ -176,7 +176,6 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     def used_up() -> str:
         """The cycle ends; one that never turned the oocyte is a slipping cycle, said so, and the next
         starts from the d'/d its controller had reached (not from scratch: it was not enough)."""
-        nonlocal stuck
         if not moved_in_cycle and k > 1:
             steps_stuck = max(stuck, 1)
             ctx.slip_cycles += 1
