@@ -91,3 +91,77 @@ def test_balancing_rotates_positives_and_drops_background() -> None:
     assert lu.sum() == 1               # centre pixel only
     neg_std = pb[lb == 0].reshape(int((lb == 0).sum()), -1).std(axis=1)
     assert (neg_std >= 0.2 * stats[1]).all()
+
+
+def _quiet_verifier(bias: float):
+    """A verifier whose q is sigmoid(bias) everywhere (all weights zero)."""
+    from orient.vision.verifier import CandidateVerifier, VerifierNet
+
+    v = VerifierNet(channels=2, hidden=4)
+    with torch.no_grad():
+        for p in v.parameters():
+            p.zero_()
+        v.head[2].bias[0] = bias
+    return CandidateVerifier(v)
+
+
+def test_crop_is_square_at_the_image_edge() -> None:
+    from orient.vision.verifier import CROP_PX, crop_at
+
+    img = np.arange(60 * 70, dtype=np.int64).reshape(60, 70).astype(np.uint8)
+    for x, y in [(0.0, 0.0), (69.4, 59.6), (35.0, 30.0)]:
+        assert crop_at(img, x, y).shape == (CROP_PX, CROP_PX)
+    c = crop_at(img, 35.0, 30.0)
+    assert c[20, 20] == img[30, 35]
+
+
+def test_second_stage_rescores_and_can_veto() -> None:
+    from rig.emulated import render_frame
+
+    from orient.vision.pipeline import VisionPipeline
+
+    frame, _ = render_frame(0, polar_body={"elevation_deg": 0.0})
+    model, _ = load_model()
+    model.stage2 = None
+    plain = VisionPipeline(model).estimate(frame, 0.36)
+    assert plain.polar_body is not None and plain.best_p > 0.9
+    keep = VisionPipeline(model)
+    keep.fast.stage2 = _quiet_verifier(12.0)        # q ~ 1: same answer
+    e = keep.estimate(frame, 0.36)
+    assert e.polar_body is not None and e.best_p == pytest.approx(plain.best_p, abs=1e-4)
+    veto = VisionPipeline(model)
+    veto.fast.stage2 = _quiet_verifier(-3.0)        # q ~ 0.047: p_cnn * q < 0.33, nothing found
+    e = veto.estimate(frame, 0.36)
+    assert e.polar_body is None and e.best_p == pytest.approx(plain.best_p / (1 + np.exp(3.0)), rel=1e-3)
+
+
+def test_second_stage_survives_save_and_load(tmp_path) -> None:
+    from orient.vision.verifier import CROP_PX, VerifierNet
+
+    net = PolarBodyNet(channels=4, hidden1=8, hidden2=4)
+    v = VerifierNet(channels=2, hidden=4)
+    save_model(net, tmp_path / "m.pt", {}, stage2=v)
+    back, _ = load_model(tmp_path / "m.pt")
+    assert back.stage2 is not None
+    img = np.random.default_rng(0).integers(0, 255, (80, 80)).astype(np.uint8)
+    q = back.stage2.q(img, (120.0, 50.0), [(40.0, 40.0, 0.5), (2.0, 3.0, 0.9)])
+    from orient.vision.verifier import CandidateVerifier
+
+    assert np.allclose(q, CandidateVerifier(v).q(img, (120.0, 50.0), [(40.0, 40.0, 0.5), (2.0, 3.0, 0.9)]))
+    assert CROP_PX % 2 == 1
+
+
+def test_verifier_learns_from_real_candidates() -> None:
+    from orient.vision.train import collect_candidates, train_verifier, verifier_seeds
+
+    model, _ = load_model()
+    model.stage2 = None
+    cands = collect_candidates(model, verifier_seeds(7, 20))
+    assert 0 < cands.labels.sum() < len(cands.labels)
+    net, info = train_verifier(cands, epochs=4, seed=0, config={"channels": 4, "hidden": 8})
+    base = max(cands.labels.mean(), 1 - cands.labels.mean())
+    from orient.vision.verifier import inputs
+
+    with torch.inference_mode():
+        z = net(*inputs(cands.crops, cands.stats, cands.p_cnn))
+    assert float(((z > 0).numpy() == (cands.labels > 0.5)).mean()) > base

@@ -3,7 +3,11 @@
 Renders --images frames (seeds seed*10000 .. seed*10000+N-1, never the evaluation seeds),
 cuts balanced patches (the paper's balancing; --no-balancing for the ablation model),
 trains with Adam for --epochs (with three rounds of mined hard negatives in between when
-balanced) and writes the weights with their provenance to --out.
+balanced), then (balanced only) the second stage (orient/vision/verifier.py) on the
+candidates the whole pipeline finds in --stage2-images further frames (seeds
+seed*10000+5000 on), and writes the weights with their provenance to --out.
+--cnn-from FILE takes the first stage from FILE instead of training it (the same seeds and
+defaults give the same first stage either way) and trains only the second stage.
 """
 
 from __future__ import annotations
@@ -25,6 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="file to write the weights to (.pt)")
     parser.add_argument("--no-balancing", action="store_true",
                         help="ablation: centre pixel only, no rotations, no low-variance dropping, unweighted loss")
+    parser.add_argument("--stage2-images", type=int, default=None,
+                        help="frames for the second stage's candidates (default 2 x --images, at most 5000)")
+    parser.add_argument("--stage2-epochs", type=int, default=30, help="second stage epochs (default 30)")
+    parser.add_argument("--no-stage2", action="store_true", help="first stage only (always so with --no-balancing)")
+    parser.add_argument("--cnn-from", default=None, help="take the first stage from this weights file, train stage 2")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     parser.add_argument("--json", action="store_true", help="print the training summary as JSON on stdout")
 
@@ -54,32 +63,87 @@ def run(args: argparse.Namespace) -> int:
             print(f"\r  frames {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
     frames: list = []
-    data = build_patch_set(seeds, balanced=not args.no_balancing, seed=args.seed, progress=frames_progress,
-                           keep_frames=frames if not args.no_balancing else None)
-    t_data = time.perf_counter() - t0
-    n_pos = int(data.labels.sum())
-    print(f"  {len(data.labels)} patches ({n_pos} positive, {len(data.labels) - n_pos} negative) "
-          f"in {t_data:.0f} s", file=sys.stderr)
-    res = train_detector(data, frames, epochs=args.epochs, seed=args.seed, balanced=not args.no_balancing,
-                         config=DEFAULT_CONFIG, progress=lambda msg: print("  " + msg, file=sys.stderr))
-    n_patches = res.n_train + res.n_val
+    stage2 = not (args.no_balancing or args.no_stage2)
+    if args.cnn_from:
+        cnn, cnn_meta = _load_cnn(args.cnn_from)
+        meta = {**cnn_meta, "cnn_from": args.cnn_from}
+    else:
+        data = build_patch_set(seeds, balanced=not args.no_balancing, seed=args.seed, progress=frames_progress,
+                               keep_frames=frames if not args.no_balancing else None)
+        t_data = time.perf_counter() - t0
+        n_pos = int(data.labels.sum())
+        print(f"  {len(data.labels)} patches ({n_pos} positive, {len(data.labels) - n_pos} negative) "
+              f"in {t_data:.0f} s", file=sys.stderr)
+        res = train_detector(data, frames, epochs=args.epochs, seed=args.seed, balanced=not args.no_balancing,
+                             config=DEFAULT_CONFIG, progress=lambda msg: print("  " + msg, file=sys.stderr))
+        frames.clear()
+        cnn = res.model
+        meta = {
+            "images": args.images, "seed": args.seed, "epochs": args.epochs, "balanced": not args.no_balancing,
+            "frame_seeds": [seeds.start, seeds.stop - 1], "patches_drawn": len(data.labels),
+            "positive_patches": n_pos, "patches_after_mining": res.n_train + res.n_val,
+            "architecture": DEFAULT_CONFIG, "val_patch_accuracy": res.val_accuracy, "val_loss": res.val_loss,
+            "data_seconds": round(t_data, 1), "train_seconds": round(res.seconds, 1),
+            "mining": "none (ablation)" if args.no_balancing else "3 rounds of mined hard negatives",
+        }
+        del data
+    verifier = None
+    if stage2:
+        verifier, info = _train_stage2(cnn, args, frames_progress)
+        meta["stage2"] = info
+    else:
+        meta["stage2"] = None
     wall = time.perf_counter() - t0
-    meta = {
+    meta.update({
         "command": f"orient train-detector --images {args.images} --seed {args.seed} --epochs {args.epochs}"
-                   + (" --no-balancing" if args.no_balancing else "") + f" --out {args.out}",
-        "images": args.images, "seed": args.seed, "epochs": args.epochs, "balanced": not args.no_balancing,
-        "frame_seeds": [seeds.start, seeds.stop - 1], "patches_drawn": len(data.labels), "positive_patches": n_pos,
-        "patches_after_mining": n_patches, "architecture": DEFAULT_CONFIG,
-        "val_patch_accuracy": res.val_accuracy, "val_loss": res.val_loss,
-        "data_seconds": round(t_data, 1), "train_seconds": round(res.seconds, 1), "wall_seconds": round(wall, 1),
-        "mining": "none (ablation)" if args.no_balancing else "3 rounds of mined hard negatives",
-        "threads": args.threads, "torch": str(torch.__version__),
-    }
+                   + (" --no-balancing" if args.no_balancing else "") + (" --no-stage2" if args.no_stage2 else "")
+                   + (f" --stage2-images {args.stage2_images}" if args.stage2_images is not None else "")
+                   + (f" --stage2-epochs {args.stage2_epochs}" if args.stage2_epochs != 30 else "")
+                   + (f" --cnn-from {args.cnn_from}" if args.cnn_from else "") + f" --out {args.out}",
+        "wall_seconds": round(wall, 1), "threads": args.threads, "torch": str(torch.__version__),
+    })
     try:
-        save_model(res.model, args.out, meta)
+        save_model(cnn, args.out, meta, stage2=verifier)
     except OSError as exc:
         raise InputError(f"cannot write {args.out}: {exc}") from None
     print(f"  wrote {args.out} ({wall:.0f} s in all)", file=sys.stderr)
     if args.json:
         print(json.dumps(meta))
     return 0
+
+
+def _load_cnn(path: str):
+    from orient.vision.detector import load_model
+
+    try:
+        model, meta = load_model(path)
+    except Exception as exc:
+        raise InputError(f"cannot load {path}: {exc}") from None
+    model.stage2 = None
+    meta = {k: v for k, v in meta.items() if k not in ("stage2", "command", "wall_seconds", "cnn_from")}
+    return model, meta
+
+
+def _train_stage2(cnn, args: argparse.Namespace, frames_progress) -> tuple:
+    """Candidates of the whole pipeline (first stage only) on fresh training-block frames, then the verifier."""
+    import time
+
+    from orient.vision.train import VERIFIER_FRAME_OFFSET, collect_candidates, train_verifier, verifier_seeds
+
+    n = args.stage2_images if args.stage2_images is not None else min(5000, 2 * args.images)
+    try:
+        seeds = verifier_seeds(args.seed, n)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    print(f"  second stage: candidates on {n} frames (seeds {seeds.start}..{seeds.stop - 1})", file=sys.stderr)
+    t0 = time.perf_counter()
+    cands = collect_candidates(cnn, seeds, progress=frames_progress)
+    t_data = time.perf_counter() - t0
+    print(f"  {len(cands.labels)} candidates ({int(cands.labels.sum())} correct) in {t_data:.0f} s", file=sys.stderr)
+    net, info = train_verifier(cands, epochs=args.stage2_epochs, seed=args.seed,
+                               progress=lambda e, a, l: print(f"  stage 2 epoch {e}/{args.stage2_epochs}: validation "
+                                                              f"accuracy {a:.4f}, loss {l:.4f}", file=sys.stderr))
+    info.update({"images": n, "frame_seeds": [seeds.start, seeds.stop - 1], "frame_offset": VERIFIER_FRAME_OFFSET,
+                 "candidates": len(cands.labels), "epochs": args.stage2_epochs, "architecture": net.config,
+                 "data_seconds": round(t_data, 1), "train_seconds": info.pop("seconds")})
+    return net, info

@@ -18,12 +18,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import cv2
 import numpy as np
 import torch
 from torch import nn
+
+if TYPE_CHECKING:
+    from orient.vision.verifier import CandidateVerifier, VerifierNet
 
 PATCH_PX = 25
 HALF = PATCH_PX // 2
@@ -38,6 +41,7 @@ class PolarBodyNet(nn.Module):
 
     def __init__(self, channels: int = 8, hidden1: int = 24, hidden2: int = 16) -> None:
         super().__init__()
+        self.stage2 = None   # a verifier.CandidateVerifier once loaded with one (load_model)
         self.config = {"channels": channels, "hidden1": hidden1, "hidden2": hidden2}
         self.conv = nn.Conv2d(1, channels, 6)
         self.pool = nn.MaxPool2d(2, 2)
@@ -59,29 +63,46 @@ def normalise(region: np.ndarray) -> tuple[float, float]:
     return float(f.mean()), max(float(f.std()), 4.0)
 
 
-def save_model(model: PolarBodyNet, path: str | Path, meta: dict) -> None:
-    """Save weights (float32 state dict), architecture and training metadata."""
-    torch.save({"config": model.config, "state_dict": model.state_dict(), "meta": meta}, str(path))
+def save_model(model: PolarBodyNet, path: str | Path, meta: dict, stage2: "VerifierNet | None" = None) -> None:
+    """Save weights (float32 state dict), architecture and training metadata (and a second stage, if any)."""
+    blob = {"config": model.config, "state_dict": model.state_dict(), "meta": meta}
+    if stage2 is not None:
+        blob["stage2"] = {"config": stage2.config, "state_dict": stage2.state_dict()}
+    torch.save(blob, str(path))
 
 
 def load_model(path: str | Path | None = None) -> tuple[PolarBodyNet, dict]:
-    """Load a model saved by save_model (the shipped one by default)."""
+    """Load a model saved by save_model (the shipped one by default).
+
+    A saved second stage rides along as `model.stage2` (a verifier.CandidateVerifier, not a
+    submodule), which CoarseToFineDetector uses; absent, `model.stage2` is None.
+    """
+    from orient.vision.verifier import CandidateVerifier, VerifierNet
+
     p = Path(path) if path is not None else DEFAULT_MODEL
     blob = torch.load(str(p), map_location="cpu", weights_only=True)
     model = PolarBodyNet(**blob["config"])
     model.load_state_dict(blob["state_dict"])
     model.eval()
+    if "stage2" in blob:
+        v = VerifierNet(**blob["stage2"]["config"])
+        v.load_state_dict(blob["stage2"]["state_dict"])
+        model.stage2 = CandidateVerifier(v)
     return model, blob.get("meta", {})
 
 
 @dataclass(frozen=True)
 class Detection:
-    """Most probable polar body in working pixels (its smoothed probability p), found if p >= threshold."""
+    """Most probable polar body in working pixels (its probability p), found if p >= threshold.
+
+    p is the CNN's smoothed probability, or p_cnn * q when a second stage (verifier.py) re-scored it.
+    """
 
     x_px: float
     y_px: float
     p: float
     found: bool
+    p_cnn: float = math.nan     # the first stage's smoothed probability (set by CoarseToFineDetector)
 
 
 class ProbabilityMapper:
@@ -169,10 +190,15 @@ class CoarseToFineDetector:
 
     FINE_HALF = 4      # fine window: +-4 stride-2 cells (+-8 px) around a coarse candidate
 
-    def __init__(self, model: PolarBodyNet, candidates: int = 4, tta: bool = False) -> None:
+    def __init__(self, model: PolarBodyNet, candidates: int = 4, tta: bool = False,
+                 stage2: "CandidateVerifier | None | bool" = True) -> None:
         self.model = model.eval()
         self.candidates = candidates
         self.tta = tta
+        # True: the model's own second stage, if it has one; None/False: none; or a verifier
+        self.stage2 = getattr(model, "stage2", None) if stage2 is True else (stage2 or None)
+        self.last_candidates: list[Detection] = []   # the first stage's maxima of the last detect()
+        self.last_stats: tuple[float, float] = (0.0, 1.0)  # and the normalisation it ran with
 
     def _dihedral_mean(self, crop: torch.Tensor) -> np.ndarray:
         """The stride-2 map of a square crop averaged over its 8 rotations/reflections (mapped back)."""
@@ -192,6 +218,7 @@ class CoarseToFineDetector:
     def detect(self, work: np.ndarray, box: tuple[int, int, int, int], stats: tuple[float, float],
                allowed: Callable[[np.ndarray, np.ndarray], np.ndarray] | None, threshold: float) -> Detection:
         """Best polar body candidate with centre in box; allowed(xs, ys) -> bool mask of permitted centres."""
+        self.last_candidates, self.last_stats = [], stats
         h, w = work.shape
         x0, y0, x1, y1 = max(0, box[0]), max(0, box[1]), min(w, box[2]), min(h, box[3])
         ix0, iy0 = max(0, x0 - HALF), max(0, y0 - HALF)
@@ -217,6 +244,7 @@ class CoarseToFineDetector:
         best = best[np.isfinite(score[best])]
         fh = self.FINE_HALF
         result = none
+        found: list[Detection] = []
         for b in best:
             i2, j2 = 2 * (b // gw), 2 * (b % gw)                     # the coarse cell on the stride-2 grid
             a0, a1 = max(0, i2 - fh), min(feats.shape[2] - fc1k + 1, i2 + fh + 1)
@@ -239,6 +267,14 @@ class CoarseToFineDetector:
             edge = np.zeros_like(keep)
             edge[2:-2, 2:-2] = True
             d = pick_maximum(dense, fx0, fy0, keep & edge if (keep & edge).any() else keep, threshold)
+            found.append(Detection(d.x_px, d.y_px, d.p, d.found, d.p))
+        self.last_candidates = found
+        if self.stage2 is not None and found:
+            # second stage: every candidate re-scored p_cnn * q; the best combined one is the frame's
+            q = self.stage2.q(work, stats, [(d.x_px, d.y_px, d.p) for d in found])
+            found = [Detection(d.x_px, d.y_px, d.p * float(qi), d.p * float(qi) >= threshold, d.p)
+                     for d, qi in zip(found, q)]
+        for d in found:
             if d.p > result.p:
                 result = d
         return result

@@ -175,3 +175,134 @@ def train_detector(frames_data: PatchSet, frames: list[tuple[np.ndarray, FrameTr
         done += e
     return TrainResult(res.model, epochs, res.n_train, res.n_val, int(data.labels.sum()), res.val_accuracy,
                        res.val_loss, time.perf_counter() - t0, res.optimizer)
+
+
+# --- second stage (verifier.py) --------------------------------------------------------------
+
+VERIFIER_FRAME_OFFSET = 5000   # verifier frames: seeds seed*10000 + 5000 on, never the CNN's own frames
+GRAY_NEAR_PX = 8.0             # candidates this close to a polar body that is not clearly in or out of focus: unlabelled
+
+
+@dataclass
+class CandidateSet:
+    """First-stage candidates on frames: crops (uint8), normalisation (N,2), p_cnn, label (1/0), frame index."""
+
+    crops: np.ndarray
+    stats: np.ndarray
+    p_cnn: np.ndarray
+    labels: np.ndarray
+    frame: np.ndarray
+
+
+def verifier_seeds(seed: int, n_images: int) -> range:
+    """Frame seeds of the second stage's training, in the run's block but after the CNN's frames."""
+    from orient.vision.dataset import EVAL_SEED_BASE, SEEDS_PER_RUN
+
+    start = seed * SEEDS_PER_RUN + VERIFIER_FRAME_OFFSET
+    if seed < 0 or n_images > SEEDS_PER_RUN - VERIFIER_FRAME_OFFSET or start + n_images > EVAL_SEED_BASE:
+        raise ValueError(f"verifier seeds must stay in their block below {EVAL_SEED_BASE}: seed {seed}, {n_images}")
+    return range(start, start + n_images)
+
+
+def collect_candidates(model: PolarBodyNet, seeds: range, renderer: Callable | None = None,
+                       progress: Callable[[int, int], None] | None = None) -> CandidateSet:
+    """Run the whole pipeline (first stage only) on each frame and label its candidates against the truth.
+
+    Label 1: within the evaluation's tolerance of an in-focus polar body; 0: anything else,
+    except candidates within GRAY_NEAR_PX of a polar body in the 4-6 um gray zone, or 5-8 px
+    from an in-focus one, which are left out (taught neither way).
+    """
+    from orient.vision.dataset import training_render, truth_to_work
+    from orient.vision.evaluate import frame_kind
+    from orient.vision.geometry import to_work
+    from orient.vision.metrics import TOL_PX_RIG
+    from orient.vision.geometry import RIG_UM_PER_PX
+    from orient.vision.pipeline import VisionPipeline
+    from orient.vision.verifier import crop_at
+
+    render = renderer or training_render
+    pipe = VisionPipeline(model, threads=None)
+    pipe.fast.stage2 = None
+    C, S, P, L, F = [], [], [], [], []
+    for i, s in enumerate(seeds):
+        frame, truth = render(s)
+        um = float(truth["um_per_px"])
+        pipe.reset()
+        pipe.estimate(frame, um)
+        ft = truth_to_work(truth)
+        work = to_work(frame, ft.scale)
+        kind = frame_kind(truth)
+        tol = TOL_PX_RIG * RIG_UM_PER_PX / um * ft.scale
+        kept: list[tuple[float, float]] = []
+        for d in pipe.fast.last_candidates:
+            if any(math.hypot(d.x_px - x, d.y_px - y) < 2.0 for x, y in kept):
+                continue
+            kept.append((d.x_px, d.y_px))
+            dist = math.hypot(d.x_px - ft.polar_body[0], d.y_px - ft.polar_body[1]) if ft.polar_body else math.inf
+            if kind == "in_focus" and dist <= tol:
+                label = 1
+            elif (kind == "in_focus" and dist <= GRAY_NEAR_PX) or (kind == "gray" and dist <= GRAY_NEAR_PX):
+                continue
+            else:
+                label = 0
+            C.append(crop_at(work, d.x_px, d.y_px)), S.append(pipe.fast.last_stats), P.append(d.p_cnn)
+            L.append(label), F.append(i)
+        if progress:
+            progress(i + 1, len(seeds))
+    from orient.vision.verifier import CROP_PX
+
+    if not C:
+        return CandidateSet(np.empty((0, CROP_PX, CROP_PX), np.uint8), np.empty((0, 2), np.float32),
+                            np.empty(0, np.float32), np.empty(0, np.float32), np.empty(0, np.int32))
+    return CandidateSet(np.stack(C), np.array(S, np.float32), np.array(P, np.float32), np.array(L, np.float32),
+                        np.array(F, np.int32))
+
+
+def train_verifier(cands: CandidateSet, epochs: int = 30, seed: int = 0, batch: int = 128, lr: float = 2e-3,
+                   config: dict | None = None,
+                   progress: Callable[[int, float, float], None] | None = None) -> tuple["VerifierNet", dict]:
+    """Train the second stage on labelled candidates (a random rotation/reflection per crop and epoch).
+
+    Frames split 90/10 as for the CNN; returns the net and its validation figures.
+    """
+    from orient.vision.verifier import VerifierNet, inputs
+
+    t0 = time.perf_counter()
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed + 11)
+    n_frames = int(cands.frame.max()) + 1 if len(cands.frame) else 0
+    is_val = np.isin(cands.frame, cands.frame.min() + split_frames(n_frames - int(cands.frame.min()), seed))
+    tr, va = np.flatnonzero(~is_val), np.flatnonzero(is_val)
+    crops_t, scal_t = inputs(cands.crops, cands.stats, cands.p_cnn)
+    y = torch.from_numpy(cands.labels.astype(np.float32))
+    net = VerifierNet(**(config or {}))
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, epochs))
+    loss_fn = nn.BCEWithLogitsLoss()
+    val_acc, val_loss = float("nan"), float("nan")
+    for epoch in range(epochs):
+        net.train()
+        order = rng.permutation(tr)
+        for k in range(0, len(order), batch):
+            idx = torch.from_numpy(order[k:k + batch])
+            xb = crops_t[idx]
+            r = int(rng.integers(8))
+            xb = torch.rot90(xb, r % 4, (2, 3))
+            if r >= 4:
+                xb = torch.flip(xb, (3,))
+            opt.zero_grad()
+            loss = loss_fn(net(xb, scal_t[idx]), y[idx])
+            loss.backward()
+            opt.step()
+        sched.step()
+        if len(va):
+            net.eval()
+            with torch.inference_mode():
+                z = net(crops_t[va], scal_t[va])
+                val_loss = float(nn.functional.binary_cross_entropy_with_logits(z, y[va]))
+                val_acc = float(((z > 0).float() == y[va]).float().mean())
+        if progress:
+            progress(epoch + 1, val_acc, val_loss)
+    net.eval()
+    return net, {"n_train": len(tr), "n_val": len(va), "n_positive": int(cands.labels.sum()),
+                 "val_accuracy": val_acc, "val_loss": val_loss, "seconds": round(time.perf_counter() - t0, 1)}
