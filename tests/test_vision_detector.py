@@ -130,9 +130,9 @@ def test_second_stage_rescores_and_can_veto() -> None:
     e = keep.estimate(frame, 0.36)
     assert e.polar_body is not None and e.best_p == pytest.approx(plain.best_p, abs=1e-4)
     veto = VisionPipeline(model)
-    veto.fast.stage2 = _quiet_verifier(-3.0)        # q ~ 0.047: p_cnn * q < 0.33, nothing found
+    veto.fast.stage2 = _quiet_verifier(-3.0)        # q ~ 0.047: min(p_cnn, q) < 0.33, nothing found
     e = veto.estimate(frame, 0.36)
-    assert e.polar_body is None and e.best_p == pytest.approx(plain.best_p / (1 + np.exp(3.0)), rel=1e-3)
+    assert e.polar_body is None and e.best_p == pytest.approx(1 / (1 + np.exp(3.0)), rel=1e-3)
 
 
 def test_second_stage_survives_save_and_load(tmp_path) -> None:

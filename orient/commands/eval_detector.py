@@ -5,9 +5,11 @@ drawn with the emulator's varied oocytes (size, shape, focus, debris, look-alike
 N scored frames are those with the polar body in focus (|defocus| <= 4 um) and those with
 none in sight (clearly out of focus, turned away, out of frame); frames 4-6 um out of
 focus, neither, are scored apart and also reported counted as negatives
-(orient/vision/evaluate.py). Counted per frame (orient/vision/metrics.py). The ablation runs the model trained without data
-balancing (shipped beside the main one, see orient/models/MODEL_CARD.md) with no
-cytoplasm exclusion. Exit status 1 if the paper's figures (accuracy >= 97.6 %, ROC AUC
+(orient/vision/evaluate.py). Counted per frame (orient/vision/metrics.py). The main model
+is the CNN with its second stage (orient/vision/verifier.py: p = p_cnn * q >= 0.33);
+--no-stage2 measures the CNN alone. The ablation runs the model trained without data
+balancing (shipped beside the main one, see orient/models/MODEL_CARD.md; it has no
+second stage) with no cytoplasm exclusion. Exit status 1 if the paper's figures (accuracy >= 97.6 %, ROC AUC
 >= 0.977) are not met.
 """
 
@@ -31,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ablation-model", default=None,
                         help="weights trained without balancing (default: the shipped ablation model)")
     parser.add_argument("--no-ablation", action="store_true", help="skip the ablation")
+    parser.add_argument("--no-stage2", action="store_true",
+                        help="the first stage (CNN) alone: ignore the model's second stage")
     parser.add_argument("--threshold", type=float, default=0.33, help="detection threshold (default 0.33, the paper's)")
     parser.add_argument("--json", action="store_true", help="one JSON document on stdout")
 
@@ -75,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
     ablation_model = args.ablation_model or DEFAULT_MODEL.with_name("polar_body_cnn_unbalanced.pt")
     try:
         pipe = VisionPipeline(args.model, threshold=args.threshold)
+        if args.no_stage2:
+            pipe.fast.stage2 = None
         abl = None if args.no_ablation else VisionPipeline(ablation_model, threshold=args.threshold,
                                                            exclude_cytoplasm=False)
     except Exception as exc:  # a missing, truncated or foreign weights file
@@ -98,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
 
     res = evaluate(pipe, seeds.start, args.images, renderer=renderer, progress=progress)
     out = _summary(res, args.threshold, args.images)
-    out.update({"seed": args.seed,
+    out.update({"seed": args.seed, "stage2": pipe.fast.stage2 is not None,
                 "paper": {"accuracy": 0.976, "precision": 0.983, "sensitivity": 0.978, "specificity": 0.974,
                           "f1": 0.980, "roc_auc": 0.977, "ablation": {"accuracy": 0.905, "roc_auc": 0.919}}})
     print(_row("balanced, cytoplasm excluded", out), file=sys.stderr)

@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ablation: centre pixel only, no rotations, no low-variance dropping, unweighted loss")
     parser.add_argument("--stage2-images", type=int, default=None,
                         help="frames for the second stage's candidates (default 2 x --images, at most 5000)")
-    parser.add_argument("--stage2-epochs", type=int, default=30, help="second stage epochs (default 30)")
+    parser.add_argument("--stage2-epochs", type=int, default=20, help="second stage epochs (default 20)")
     parser.add_argument("--no-stage2", action="store_true", help="first stage only (always so with --no-balancing)")
     parser.add_argument("--cnn-from", default=None, help="take the first stage from this weights file, train stage 2")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         "command": f"orient train-detector --images {args.images} --seed {args.seed} --epochs {args.epochs}"
                    + (" --no-balancing" if args.no_balancing else "") + (" --no-stage2" if args.no_stage2 else "")
                    + (f" --stage2-images {args.stage2_images}" if args.stage2_images is not None else "")
-                   + (f" --stage2-epochs {args.stage2_epochs}" if args.stage2_epochs != 30 else "")
+                   + (f" --stage2-epochs {args.stage2_epochs}" if args.stage2_epochs != 20 else "")
                    + (f" --cnn-from {args.cnn_from}" if args.cnn_from else "") + f" --out {args.out}",
         "wall_seconds": round(wall, 1), "threads": args.threads, "torch": str(torch.__version__),
     })
@@ -120,7 +120,8 @@ def _load_cnn(path: str):
     except Exception as exc:
         raise InputError(f"cannot load {path}: {exc}") from None
     model.stage2 = None
-    meta = {k: v for k, v in meta.items() if k not in ("stage2", "command", "wall_seconds", "cnn_from")}
+    meta = {("cnn_wall_seconds" if k == "wall_seconds" else k): v for k, v in meta.items()
+            if k not in ("stage2", "command", "cnn_from")}
     return model, meta
 
 

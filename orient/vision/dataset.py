@@ -94,6 +94,20 @@ def training_render(seed: int) -> tuple[np.ndarray, dict]:
     return render(seed)
 
 
+STAGE2_DEFOCUS_DEG = (6.5, 10.5)   # polar body elevation giving ~5-9 um of defocus (orbit radius ~45 um)
+
+
+def stage2_render(seed: int) -> tuple[np.ndarray, dict]:
+    """A frame for the second stage's training: as training_render, and on every third seed the polar
+    body tilted out of the focal plane by STAGE2_DEFOCUS_DEG (up or down), i.e. just past the in-focus
+    limit, where the first stage's false detections of defocused polar bodies lie."""
+    over: dict = {"debris": {"lookalikes": LOOKALIKES_IN_TRAINING}} if seed % 2 else {}
+    if seed % 3 == 0:
+        rng = np.random.default_rng([seed, 0x5E2])
+        over["polar_body"] = {"elevation_deg": float(rng.choice([-1.0, 1.0]) * rng.uniform(*STAGE2_DEFOCUS_DEG))}
+    return render(seed, **over)
+
+
 def render(seed: int, **overrides) -> tuple[np.ndarray, dict]:
     """One emulator frame and its truth (imported lazily: rig.emulated is the one wiring module)."""
     from rig.emulated import render_frame

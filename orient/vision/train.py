@@ -209,10 +209,11 @@ def collect_candidates(model: PolarBodyNet, seeds: range, renderer: Callable | N
     """Run the whole pipeline (first stage only) on each frame and label its candidates against the truth.
 
     Label 1: within the evaluation's tolerance of an in-focus polar body; 0: anything else,
-    except candidates within GRAY_NEAR_PX of a polar body in the 4-6 um gray zone, or 5-8 px
+    a polar body >= 5 um out of focus included (dataset.CLEARLY_DEFOCUSED_UM, as for the CNN),
+    except candidates within GRAY_NEAR_PX of a polar body 4-5 um out of focus, or 5-8 px
     from an in-focus one, which are left out (taught neither way).
     """
-    from orient.vision.dataset import training_render, truth_to_work
+    from orient.vision.dataset import CLEARLY_DEFOCUSED_UM, stage2_render, truth_to_work
     from orient.vision.evaluate import frame_kind
     from orient.vision.geometry import to_work
     from orient.vision.metrics import TOL_PX_RIG
@@ -220,7 +221,7 @@ def collect_candidates(model: PolarBodyNet, seeds: range, renderer: Callable | N
     from orient.vision.pipeline import VisionPipeline
     from orient.vision.verifier import crop_at
 
-    render = renderer or training_render
+    render = renderer or stage2_render
     pipe = VisionPipeline(model, threads=None)
     pipe.fast.stage2 = None
     C, S, P, L, F = [], [], [], [], []
@@ -241,7 +242,8 @@ def collect_candidates(model: PolarBodyNet, seeds: range, renderer: Callable | N
             dist = math.hypot(d.x_px - ft.polar_body[0], d.y_px - ft.polar_body[1]) if ft.polar_body else math.inf
             if kind == "in_focus" and dist <= tol:
                 label = 1
-            elif (kind == "in_focus" and dist <= GRAY_NEAR_PX) or (kind == "gray" and dist <= GRAY_NEAR_PX):
+            elif dist <= GRAY_NEAR_PX and (kind == "in_focus" or (kind == "gray"
+                                                                  and abs(ft.defocus_um) < CLEARLY_DEFOCUSED_UM)):
                 continue
             else:
                 label = 0
@@ -258,7 +260,7 @@ def collect_candidates(model: PolarBodyNet, seeds: range, renderer: Callable | N
                         np.array(F, np.int32))
 
 
-def train_verifier(cands: CandidateSet, epochs: int = 30, seed: int = 0, batch: int = 128, lr: float = 2e-3,
+def train_verifier(cands: CandidateSet, epochs: int = 20, seed: int = 0, batch: int = 128, lr: float = 2e-3,
                    config: dict | None = None,
                    progress: Callable[[int, float, float], None] | None = None) -> tuple["VerifierNet", dict]:
     """Train the second stage on labelled candidates (a random rotation/reflection per crop and epoch).

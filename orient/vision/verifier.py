@@ -6,8 +6,10 @@ look-alike debris over the oocyte and polar bodies 6-8 um out of focus. The veri
 at a CROP_PX x CROP_PX crop (41 px, 29.5 um: the body and its surroundings) around each
 candidate, normalised like the first stage, plus three scalars: the first stage's logit
 and two focus cues of the crop's centre (log mean squared Laplacian and gradient energy).
-It outputs q = P(the candidate is an in-focus polar body). The frame's probability is
-p_cnn * q, thresholded at the paper's 0.33: nothing the CNN puts below 0.33 is ever taken.
+It outputs q = P(the candidate is an in-focus polar body). A candidate's probability is
+min(p_cnn, q), thresholded at the paper's 0.33: both stages must clear it, so nothing the
+CNN puts below 0.33 is ever taken. (The rule min, rather than p_cnn * q, was chosen on the
+held-out selection block, evaluation seed 50, never on seed 0.)
 """
 
 from __future__ import annotations
@@ -26,14 +28,14 @@ N_SCALARS = 3
 
 
 class VerifierNet(nn.Module):
-    """conv3-conv3-pool-conv3-pool-conv3, global mean+max pool, concatenated scalars, FC-ReLU-FC."""
+    """conv3-pool-conv3-pool-conv3 (41 -> 19 -> 8 -> 6 px), global mean+max pool, scalars, FC-ReLU-FC."""
 
-    def __init__(self, channels: int = 12, hidden: int = 32) -> None:
+    def __init__(self, channels: int = 8, hidden: int = 32) -> None:
         super().__init__()
         c = channels
         self.config = {"channels": channels, "hidden": hidden}
         self.features = nn.Sequential(
-            nn.Conv2d(1, c, 3), nn.ReLU(), nn.Conv2d(c, c, 3), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(1, c, 3), nn.ReLU(), nn.MaxPool2d(2),
             nn.Conv2d(c, 2 * c, 3), nn.ReLU(), nn.MaxPool2d(2),
             nn.Conv2d(2 * c, 2 * c, 3), nn.ReLU())
         self.head = nn.Sequential(nn.Linear(4 * c + N_SCALARS, hidden), nn.ReLU(), nn.Linear(hidden, 1))
