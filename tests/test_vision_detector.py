@@ -130,9 +130,9 @@ def test_second_stage_rescores_and_can_veto() -> None:
     e = keep.estimate(frame, 0.36)
     assert e.polar_body is not None and e.best_p == pytest.approx(plain.best_p, abs=1e-4)
     veto = VisionPipeline(model)
-    veto.fast.stage2 = _quiet_verifier(-3.0)        # q ~ 0.047: min(p_cnn, q) < 0.33, nothing found
+    veto.fast.stage2 = _quiet_verifier(-3.0)        # q ~ 0.047: min(p_cnn, sqrt(q)) = 0.22 < 0.33, nothing found
     e = veto.estimate(frame, 0.36)
-    assert e.polar_body is None and e.best_p == pytest.approx(1 / (1 + np.exp(3.0)), rel=1e-3)
+    assert e.polar_body is None and e.best_p == pytest.approx((1 / (1 + np.exp(3.0))) ** 0.5, rel=1e-3)
 
 
 def test_second_stage_survives_save_and_load(tmp_path) -> None:
@@ -156,9 +156,9 @@ def test_verifier_learns_from_real_candidates() -> None:
 
     model, _ = load_model()
     model.stage2 = None
-    cands = collect_candidates(model, verifier_seeds(7, 20))
+    cands = collect_candidates(model, verifier_seeds(7, 30))
     assert 0 < cands.labels.sum() < len(cands.labels)
-    net, info = train_verifier(cands, epochs=4, seed=0, config={"channels": 4, "hidden": 8})
+    net, info = train_verifier(cands, epochs=15, seed=0, lr=5e-3, config={"channels": 4, "hidden": 8})
     base = max(cands.labels.mean(), 1 - cands.labels.mean())
     from orient.vision.verifier import inputs
 

@@ -95,7 +95,7 @@ def load_model(path: str | Path | None = None) -> tuple[PolarBodyNet, dict]:
 class Detection:
     """Most probable polar body in working pixels (its probability p), found if p >= threshold.
 
-    p is the CNN's smoothed probability, or min(p_cnn, q) when a second stage (verifier.py) re-scored it.
+    p is the CNN's smoothed probability, or min(p_cnn, sqrt(q)) when a second stage (verifier.py) re-scored it.
     """
 
     x_px: float
@@ -270,11 +270,11 @@ class CoarseToFineDetector:
             found.append(Detection(d.x_px, d.y_px, d.p, d.found, d.p))
         self.last_candidates = found
         if self.stage2 is not None and found:
-            # second stage: every candidate re-scored min(p_cnn, q) (both stages must clear the
-            # threshold); the best re-scored one is the frame's
+            # second stage: every candidate re-scored min(p_cnn, sqrt(q)) (the CNN must still clear
+            # the threshold, and the verifier vetoes q < threshold**2); the best re-scored one wins
             q = self.stage2.q(work, stats, [(d.x_px, d.y_px, d.p) for d in found])
-            found = [Detection(d.x_px, d.y_px, min(d.p, float(qi)), min(d.p, float(qi)) >= threshold, d.p)
-                     for d, qi in zip(found, q)]
+            found = [Detection(d.x_px, d.y_px, min(d.p, math.sqrt(float(qi))),
+                               min(d.p, math.sqrt(float(qi))) >= threshold, d.p) for d, qi in zip(found, q)]
         for d in found:
             if d.p > result.p:
                 result = d

@@ -7,9 +7,10 @@ at a CROP_PX x CROP_PX crop (41 px, 29.5 um: the body and its surroundings) arou
 candidate, normalised like the first stage, plus three scalars: the first stage's logit
 and two focus cues of the crop's centre (log mean squared Laplacian and gradient energy).
 It outputs q = P(the candidate is an in-focus polar body). A candidate's probability is
-min(p_cnn, q), thresholded at the paper's 0.33: both stages must clear it, so nothing the
-CNN puts below 0.33 is ever taken. (The rule min, rather than p_cnn * q, was chosen on the
-held-out selection block, evaluation seed 50, never on seed 0.)
+min(p_cnn, sqrt(q)), thresholded at the paper's 0.33: nothing the CNN puts below 0.33 is
+ever taken, and the verifier vetoes candidates with q < 0.33**2 = 0.11. (This rule, rather
+than p_cnn * q, min(p_cnn, q) or sqrt(p_cnn * q), was chosen on the held-out selection
+block, evaluation seed 50, never on seed 0.)
 """
 
 from __future__ import annotations
