@@ -269,13 +269,20 @@ class CoarseToFineDetector:
             d = pick_maximum(dense, fx0, fy0, keep & edge if (keep & edge).any() else keep, threshold)
             found.append(Detection(d.x_px, d.y_px, d.p, d.found, d.p))
         self.last_candidates = found
-        if self.stage2 is not None and found:
-            # second stage: every candidate re-scored min(p_cnn, sqrt(q)) (the CNN must still clear
-            # the threshold, and the verifier vetoes q < threshold**2); the best re-scored one wins
-            q = self.stage2.q(work, stats, [(d.x_px, d.y_px, d.p) for d in found])
-            found = [Detection(d.x_px, d.y_px, min(d.p, math.sqrt(float(qi))),
-                               min(d.p, math.sqrt(float(qi))) >= threshold, d.p) for d, qi in zip(found, q)]
+        found = self.rescore(work, stats, found, threshold)
         for d in found:
             if d.p > result.p:
                 result = d
         return result
+
+    def rescore(self, work: np.ndarray, stats: tuple[float, float], cands: list[Detection],
+                threshold: float) -> list[Detection]:
+        """The second stage on first-stage maxima: p = min(p_cnn, sqrt(q)) (the CNN must still clear the
+        threshold, and the verifier vetoes q < threshold**2); unchanged without a second stage."""
+        cands = [Detection(d.x_px, d.y_px, d.p, d.found, d.p if math.isnan(d.p_cnn) else d.p_cnn) for d in cands]
+        live = [d for d in cands if math.isfinite(d.x_px)]
+        if self.stage2 is None or not live:
+            return cands
+        q = self.stage2.q(work, stats, [(d.x_px, d.y_px, d.p_cnn) for d in live])
+        return [Detection(d.x_px, d.y_px, min(d.p_cnn, math.sqrt(float(qi))),
+                          min(d.p_cnn, math.sqrt(float(qi))) >= threshold, d.p_cnn) for d, qi in zip(live, q)]

@@ -142,7 +142,8 @@ class VisionPipeline:
                                     self.threshold), stats
         prob, x0, y0 = self.mapper.probability_map(work, box, stats)
         allowed = _allowed(prob.shape, x0, y0, zona, excl)
-        return det.pick_maximum(prob, x0, y0, allowed, self.threshold), stats
+        d = det.pick_maximum(prob, x0, y0, allowed, self.threshold)
+        return (self.fast.rescore(work, stats, [d], self.threshold) or [d])[0], stats  # the model's second stage
 
     def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray) -> tuple:
         """Cytoplasm and polar body detection for one zona (working pixels)."""
