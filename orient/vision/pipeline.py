@@ -24,11 +24,15 @@ import torch
 from orient.vision import cytoplasm as cyto
 from orient.vision import detector as det
 from orient.vision import zona as zn
+from orient.vision import zona_refine as zr
 from orient.vision.geometry import WORK_UM_PER_PX, Ellipse, to_work, work_scale
 from orient.vision.orientation import deg_to_oclock, orientation_rad
 from orient.vision.tracking import track_point
 
 TRACK_CHECK_PX = 4
+# Between frames of a run the zona moves well under a micrometre: its contour is refined from
+# the previous frame's within this band, without the coarse search.
+ZONA_TRACK_BAND_UM = 2.5
 # A polar body sits in the perivitelline space, inside the zona (6.5-9.5 um thick) with its
 # radius (>= 5 um) to spare: in-focus emulated ones are >= 9.8 um inside the outer contour.
 # Its centre is searched for >= ZONA_RING_UM inside the fitted outer contour, which keeps
@@ -62,6 +66,7 @@ class Estimate:
     orientation_rad: float | None      # counter-clockwise from 3 o'clock (orientation.py)
     timings_ms: dict = field(default_factory=dict)
     candidate: PolarBody | None = None  # the map's maximum even below threshold (for ROC curves)
+    zona_tracked: bool = False          # the contour was refined from the previous frame's (no search)
 
     @property
     def orientation_deg(self) -> float | None:
@@ -107,7 +112,7 @@ class VisionPipeline:
 
     def __init__(self, model: det.PolarBodyNet | str | Path | None = None, threshold: float = det.THRESHOLD,
                  exclude_cytoplasm: bool = True, track: bool = True, threads: int | None = 1,
-                 coarse_to_fine: bool = True) -> None:
+                 coarse_to_fine: bool = True, refine_zona: bool = True) -> None:
         if threads:
             torch.set_num_threads(threads)
         if model is None or isinstance(model, (str, Path)):
@@ -118,6 +123,7 @@ class VisionPipeline:
         self.threshold = threshold
         self.exclude_cytoplasm = exclude_cytoplasm
         self.track = track
+        self.refine_zona = refine_zona
         self.reset()
 
     def reset(self) -> None:
@@ -125,12 +131,41 @@ class VisionPipeline:
         self._prev_work: np.ndarray | None = None
         self._prev_pb: tuple[float, float] | None = None
         self._prev_scale: float | None = None
+        self._prev_zona: Ellipse | None = None     # refined, in the caller's pixels
 
     # --- stages in working pixels -------------------------------------------------
 
     def _zonae(self, work: np.ndarray, thorough: bool = False) -> tuple[list[zn.ZonaFit], np.ndarray]:
         std = zn.local_std(work, max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1))
         return zn.find_zonae(work, std, thorough), std
+
+    def _refined(self, frame: np.ndarray, zf: zn.ZonaFit, scale: float, um_per_px: float,
+                 band_um: float = zr.SEARCH_BAND_UM) -> zn.ZonaFit | None:
+        """zf with its contour refined to sub-pixel on the frame (zona_refine); None if that fails."""
+        rz = zr.refine_zona(frame, zf.ellipse.scaled(1.0 / scale), um_per_px, band_um)
+        if rz is None:
+            return None
+        e = rz.ellipse.scaled(scale)
+        h, w = frame.shape[:2]
+        return zn.ZonaFit(e, round(rz.inlier_fraction * rz.rays_found * zr.N_RAYS), rz.inlier_fraction,
+                          rz.coverage, zn._inside(rz.ellipse, w, h))
+
+    def _zona(self, frame: np.ndarray, work: np.ndarray, scale: float, um_per_px: float
+              ) -> tuple[zn.ZonaFit | None, np.ndarray, bool]:
+        """The zona of a run's frame: tracked from the previous one when possible, else found and refined."""
+        if self.refine_zona and self._prev_zona is not None and self._prev_scale == scale \
+                and self._prev_work is not None and self._prev_work.shape == work.shape:
+            prev = zn.ZonaFit(self._prev_zona.scaled(scale), 0, 1.0, 1.0, True)
+            zf = self._refined(frame, prev, scale, um_per_px, ZONA_TRACK_BAND_UM)
+            if zf is not None:
+                return zf, zn.local_std(work, max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1)), True
+        fits, std = self._zonae(work)
+        if not fits:
+            return None, std, False
+        zf = fits[0]
+        if self.refine_zona:
+            zf = self._refined(frame, zf, scale, um_per_px) or zf
+        return zf, std, False
 
     def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
         """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
@@ -161,14 +196,14 @@ class VisionPipeline:
         scale = work_scale(um_per_px)
         work = to_work(_as_u8(frame), scale)
         t0 = time.perf_counter()
-        fits, std = self._zonae(work)
+        frame_u8 = _as_u8(frame)
+        zf, std, zona_tracked = self._zona(frame_u8, work, scale, um_per_px)
         t1 = time.perf_counter()
         timings = {"resample": (t0 - t_start) * 1e3, "zona": (t1 - t0) * 1e3}
-        if not fits:
-            self._remember(work, scale, None)
+        if zf is None:
+            self._remember(work, scale, None, None)
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Estimate(um_per_px, None, False, None, None, 0.0, None, timings)
-        zf = fits[0]
         cp = cyto.segment_cytoplasm(std, zf.ellipse)
         t2 = time.perf_counter()
         timings["cytoplasm"] = (t2 - t1) * 1e3
@@ -179,7 +214,9 @@ class VisionPipeline:
             if tr.ok and zf.ellipse.radial(np.array([[tr.x_px, tr.y_px]]))[0] < 1.0:
                 d = self._check(work, zf.ellipse, cp, tr.x_px, tr.y_px)
                 if d.found:
-                    pb_work, p, tracked = (tr.x_px, tr.y_px), d.p, True
+                    # the CNN's peak near the track, not the track itself: LK drifts by ~0.1 um
+                    # a frame as the body turns, the CNN's peak does not accumulate error
+                    pb_work, p, tracked = (d.x_px, d.y_px), d.p, True
             timings["tracking"] = (time.perf_counter() - t2) * 1e3
         t3 = time.perf_counter()
         best_p, cand = p, pb_work
@@ -190,18 +227,21 @@ class VisionPipeline:
             if d.found:
                 pb_work, p = (d.x_px, d.y_px), d.p
             timings["detection"] = (time.perf_counter() - t3) * 1e3
-        self._remember(work, scale, pb_work)
+        self._remember(work, scale, pb_work, zf.ellipse.scaled(1.0 / scale) if zf.coverage >= zr.MIN_COVERAGE else None)
         est = self._to_estimate(um_per_px, scale, zf, cp, pb_work, p, tracked, best_p, cand)
         timings["total"] = (time.perf_counter() - t_start) * 1e3
-        return Estimate(**{**est.__dict__, "timings_ms": timings})
+        return Estimate(**{**est.__dict__, "timings_ms": timings, "zona_tracked": zona_tracked})
 
     def analyze_all(self, image: np.ndarray, um_per_px: float) -> list[Estimate]:
         """Vision on every zona found in a still image (no tracking), best-supported, wholly-in-view first."""
         scale = work_scale(um_per_px)
-        work = to_work(_as_u8(image), scale)
+        image = _as_u8(image)
+        work = to_work(image, scale)
         fits, std = self._zonae(work, thorough=True)
         out = []
         for zf in fits:
+            if self.refine_zona:
+                zf = self._refined(image, zf, scale, um_per_px) or zf
             cp, d, _ = self.analyze_work(work, zf, std)
             pb = (d.x_px, d.y_px) if d.found else None
             cand = (d.x_px, d.y_px) if math.isfinite(d.x_px) else None
@@ -220,8 +260,9 @@ class VisionPipeline:
         return det.pick_maximum(prob, x0, y0, _allowed(prob.shape, x0, y0, zona, cp if self.exclude_cytoplasm else None),
                                 self.threshold)
 
-    def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None) -> None:
-        self._prev_work, self._prev_scale, self._prev_pb = work, scale, pb
+    def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None,
+                  zona_px: Ellipse | None) -> None:
+        self._prev_work, self._prev_scale, self._prev_pb, self._prev_zona = work, scale, pb, zona_px
 
     @staticmethod
     def _to_estimate(um_per_px: float, scale: float, zf: zn.ZonaFit, cp: cyto.Cytoplasm | None,
