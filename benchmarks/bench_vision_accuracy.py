@@ -118,6 +118,7 @@ def measure(pipe, frames, track: bool = False) -> dict[str, list[float]]:
             continue
         e = est.zona
         put("zona_missed", 0)
+        put("zona_unrefined", 0 if est.zona_refined else 1)
         put("cx", (e.cx_px - te.cx_px) * s)
         put("cy", (e.cy_px - te.cy_px) * s)
         put("centre", math.hypot(e.cx_px - te.cx_px, e.cy_px - te.cy_px) * s)
@@ -159,7 +160,7 @@ def summary(rows: dict[str, list[float]]) -> dict[str, dict[str, float]]:
     out = {}
     for k, v in rows.items():
         a = np.array(v)
-        if k.endswith("missed"):
+        if k.endswith("missed") or k.endswith("unrefined"):
             out[k] = {"rate": float(a.mean()), "n": len(a)}
             continue
         out[k] = {"bias": float(a.mean()), "median_abs": float(np.median(np.abs(a))),

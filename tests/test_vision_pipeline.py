@@ -86,3 +86,55 @@ def test_coarse_to_fine_agrees_with_the_full_map(pipe: VisionPipeline) -> None:
             assert b.best_p == pytest.approx(a.best_p, abs=1e-4)
             assert math.hypot(a.candidate.x_px - b.candidate.x_px, a.candidate.y_px - b.candidate.y_px) < 1.0
         assert (a.polar_body is None) == (b.polar_body is None)
+
+
+def _angle_err_deg(est, truth) -> float:
+    return (est.orientation_deg - truth["orientation_deg"] + 180.0) % 360.0 - 180.0
+
+
+def test_orientation_and_contour_are_accurate_on_in_focus_frames(pipe: VisionPipeline) -> None:
+    """What the controller stops on: orientation well under 0.5 deg, zona contour within 0.3 um."""
+    from benchmarks.bench_vision_accuracy import _radial_gap_px
+    from orient.vision.geometry import Ellipse
+
+    errs = []
+    for seed in (11, 12, 13, 14, 15, 16):
+        frame, truth = _frame(seed, 0.0)
+        pipe.reset()
+        est = pipe.estimate(frame, 0.36)
+        assert est.zona_refined, seed
+        z = truth["zona"]
+        true = Ellipse(z["cx_px"], z["cy_px"], z["a_px"], z["b_px"], z["angle_deg"])
+        gap = _radial_gap_px(est.zona, true, np.linspace(0, 2 * math.pi, 90, endpoint=False))
+        assert np.abs(gap).max() * 0.36 < 0.3, seed
+        errs.append(abs(_angle_err_deg(est, truth)))
+    assert max(errs) < 0.5 and float(np.median(errs)) < 0.25, errs
+
+
+def test_zona_is_tracked_between_frames(pipe: VisionPipeline) -> None:
+    frame, _ = _frame(11, 0.0)
+    pipe.reset()
+    first = pipe.estimate(frame, 0.36)
+    assert not first.zona_tracked and first.zona_refined
+    moved = cv2.warpAffine(frame, np.float32([[1, 0, 1.6], [0, 1, -1.2]]), (frame.shape[1], frame.shape[0]),
+                           borderMode=cv2.BORDER_REFLECT)
+    second = pipe.estimate(moved, 0.36)
+    assert second.zona_tracked
+    assert second.zona.cx_px - first.zona.cx_px == pytest.approx(1.6, abs=0.1)
+    assert second.zona.cy_px - first.zona.cy_px == pytest.approx(-1.2, abs=0.1)
+    assert second.zona.a_px == pytest.approx(first.zona.a_px, abs=0.2)
+
+
+def test_tracked_polar_body_does_not_drift(pipe: VisionPipeline) -> None:
+    """The polar body moving 1 deg a frame round the zona: the tracked orientation stays on the truth."""
+    from rig.emulated import render_frame
+
+    pipe.reset()
+    errs = []
+    for k in range(16):
+        frame, truth = render_frame(11, polar_body={"elevation_deg": 0.0, "azimuth_deg": 90.0 + k})
+        est = pipe.estimate(frame, 0.36)
+        assert est.polar_body is not None and est.polar_body.tracked == (k > 0)
+        errs.append(abs(_angle_err_deg(est, truth)))
+    # LK alone drifted to 0.45 deg on average over the last five frames (0.59 at the last)
+    assert float(np.mean(errs[-5:])) < 0.35 and max(errs) < 0.5, errs

@@ -105,3 +105,55 @@ def test_cytoplasm_on_emulator_frames(emulator_frames) -> None:
         pb = truth["polar_body_px"]
         if pb is not None and truth["polar_body_in_focus"]:
             assert not cp.excludes(np.array([pb], float))[0]
+
+
+def _contour_gap_um(fit: Ellipse, z: dict, s: float) -> float:
+    """Largest radial distance (um) between the fitted and the true outer contour."""
+    from benchmarks.bench_vision_accuracy import _radial_gap_px
+
+    true = Ellipse(z["cx_px"], z["cy_px"], z["a_px"], z["b_px"], z["angle_deg"])
+    return float(np.abs(_radial_gap_px(fit, true, np.linspace(0, 2 * math.pi, 90, endpoint=False))).max() * s)
+
+
+def test_refined_contour_is_within_a_few_tenths_of_a_micrometre(emulator_frames) -> None:
+    from orient.vision.zona_refine import refine_zona
+
+    for frame, truth in emulator_frames:
+        s = truth["um_per_px"]
+        work = to_work(frame, work_scale(s))
+        coarse = find_zonae(work)[0].ellipse.scaled(2.0)
+        rz = refine_zona(frame, coarse, s)
+        assert rz is not None, truth["seed"]
+        assert _contour_gap_um(rz.ellipse, truth["zona"], s) < 0.3, truth["seed"]
+
+
+def test_refined_contour_ignores_a_deep_dent() -> None:
+    """The injection pipette pressed 4 um into the zona at 3 o'clock: the fit is the undented contour."""
+    from rig.emulated import render_frame
+    from orient.vision.zona_refine import refine_zona
+
+    _, probe = render_frame(7)
+    z, s = probe["zona"], probe["um_per_px"]
+    cx_um, cy_um = (z["cx_px"] - probe["holding_tip_px"][0]) * s, -(z["cy_px"] - probe["holding_tip_px"][1]) * s
+    tip = (cx_um + z["a_px"] * s * 0 + _right_extent_um(z, s) - 4.0, cy_um, 0.0)
+    frame, truth = render_frame(7, injection_tip_um=tip)
+    assert truth["indentation_um"] > 3.0
+    work = to_work(frame, work_scale(s))
+    rz = refine_zona(frame, find_zonae(work)[0].ellipse.scaled(2.0), s)
+    assert rz is not None
+    assert _contour_gap_um(rz.ellipse, truth["zona"], s) < 0.3
+
+
+def _right_extent_um(z: dict, s: float) -> float:
+    t = math.radians(z["angle_deg"])
+    return math.hypot(z["a_px"] * math.cos(t), z["b_px"] * math.sin(t)) * s
+
+
+def test_refinement_refuses_a_guess_off_the_zona() -> None:
+    from rig.emulated import render_frame
+    from orient.vision.zona_refine import refine_zona
+
+    frame, truth = render_frame(3)
+    z = truth["zona"]
+    far = Ellipse(z["cx_px"], z["cy_px"], z["a_px"] + 60.0, z["b_px"] + 60.0, z["angle_deg"])  # in the medium
+    assert refine_zona(frame, far, truth["um_per_px"]) is None

@@ -23,6 +23,7 @@ import torch
 
 from orient.vision import cytoplasm as cyto
 from orient.vision import detector as det
+from orient.vision import polar_body_refine as pbr
 from orient.vision import zona as zn
 from orient.vision import zona_refine as zr
 from orient.vision.geometry import WORK_UM_PER_PX, Ellipse, to_work, work_scale
@@ -67,6 +68,7 @@ class Estimate:
     timings_ms: dict = field(default_factory=dict)
     candidate: PolarBody | None = None  # the map's maximum even below threshold (for ROC curves)
     zona_tracked: bool = False          # the contour was refined from the previous frame's (no search)
+    zona_refined: bool = False          # the contour is the sub-pixel one (zona_refine), not the coarse fit
 
     @property
     def orientation_deg(self) -> float | None:
@@ -112,7 +114,7 @@ class VisionPipeline:
 
     def __init__(self, model: det.PolarBodyNet | str | Path | None = None, threshold: float = det.THRESHOLD,
                  exclude_cytoplasm: bool = True, track: bool = True, threads: int | None = 1,
-                 coarse_to_fine: bool = True, refine_zona: bool = True) -> None:
+                 coarse_to_fine: bool = True, refine_zona: bool = True, refine_polar_body: bool = True) -> None:
         if threads:
             torch.set_num_threads(threads)
         if model is None or isinstance(model, (str, Path)):
@@ -124,6 +126,7 @@ class VisionPipeline:
         self.exclude_cytoplasm = exclude_cytoplasm
         self.track = track
         self.refine_zona = refine_zona
+        self.refine_polar_body = refine_polar_body
         self.reset()
 
     def reset(self) -> None:
@@ -151,21 +154,20 @@ class VisionPipeline:
                           rz.coverage, zn._inside(rz.ellipse, w, h))
 
     def _zona(self, frame: np.ndarray, work: np.ndarray, scale: float, um_per_px: float
-              ) -> tuple[zn.ZonaFit | None, np.ndarray, bool]:
-        """The zona of a run's frame: tracked from the previous one when possible, else found and refined."""
+              ) -> tuple[zn.ZonaFit | None, np.ndarray, bool, bool]:
+        """The zona of a run's frame (and tracked?, refined?): tracked from the previous one when possible,
+        else found and refined."""
         if self.refine_zona and self._prev_zona is not None and self._prev_scale == scale \
                 and self._prev_work is not None and self._prev_work.shape == work.shape:
             prev = zn.ZonaFit(self._prev_zona.scaled(scale), 0, 1.0, 1.0, True)
             zf = self._refined(frame, prev, scale, um_per_px, ZONA_TRACK_BAND_UM)
             if zf is not None:
-                return zf, zn.local_std(work, max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1)), True
+                return zf, zn.local_std(work, max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1)), True, True
         fits, std = self._zonae(work)
         if not fits:
-            return None, std, False
-        zf = fits[0]
-        if self.refine_zona:
-            zf = self._refined(frame, zf, scale, um_per_px) or zf
-        return zf, std, False
+            return None, std, False, False
+        refined = self._refined(frame, fits[0], scale, um_per_px) if self.refine_zona else None
+        return refined or fits[0], std, False, refined is not None
 
     def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
         """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
@@ -194,10 +196,10 @@ class VisionPipeline:
         """Vision on one frame (2-D uint8), tracking the polar body from the previous call when possible."""
         t_start = time.perf_counter()
         scale = work_scale(um_per_px)
-        work = to_work(_as_u8(frame), scale)
-        t0 = time.perf_counter()
         frame_u8 = _as_u8(frame)
-        zf, std, zona_tracked = self._zona(frame_u8, work, scale, um_per_px)
+        work = to_work(frame_u8, scale)
+        t0 = time.perf_counter()
+        zf, std, zona_tracked, zona_refined = self._zona(frame_u8, work, scale, um_per_px)
         t1 = time.perf_counter()
         timings = {"resample": (t0 - t_start) * 1e3, "zona": (t1 - t0) * 1e3}
         if zf is None:
@@ -227,10 +229,15 @@ class VisionPipeline:
             if d.found:
                 pb_work, p = (d.x_px, d.y_px), d.p
             timings["detection"] = (time.perf_counter() - t3) * 1e3
-        self._remember(work, scale, pb_work, zf.ellipse.scaled(1.0 / scale) if zf.coverage >= zr.MIN_COVERAGE else None)
+        if pb_work is not None and self.refine_polar_body:
+            t4 = time.perf_counter()
+            pb_work = self._refine_pb(work, zf.ellipse, pb_work)
+            timings["polar_body_refine"] = (time.perf_counter() - t4) * 1e3
+        self._remember(work, scale, pb_work, zf.ellipse.scaled(1.0 / scale) if zona_refined else None)
         est = self._to_estimate(um_per_px, scale, zf, cp, pb_work, p, tracked, best_p, cand)
         timings["total"] = (time.perf_counter() - t_start) * 1e3
-        return Estimate(**{**est.__dict__, "timings_ms": timings, "zona_tracked": zona_tracked})
+        return Estimate(**{**est.__dict__, "timings_ms": timings, "zona_tracked": zona_tracked,
+                                     "zona_refined": zona_refined})
 
     def analyze_all(self, image: np.ndarray, um_per_px: float) -> list[Estimate]:
         """Vision on every zona found in a still image (no tracking), best-supported, wholly-in-view first."""
@@ -244,6 +251,8 @@ class VisionPipeline:
                 zf = self._refined(image, zf, scale, um_per_px) or zf
             cp, d, _ = self.analyze_work(work, zf, std)
             pb = (d.x_px, d.y_px) if d.found else None
+            if pb is not None and self.refine_polar_body:
+                pb = self._refine_pb(work, zf.ellipse, pb)
             cand = (d.x_px, d.y_px) if math.isfinite(d.x_px) else None
             out.append(self._to_estimate(um_per_px, scale, zf, cp, pb, d.p if d.found else 0.0, False, d.p, cand))
         return out
@@ -259,6 +268,12 @@ class VisionPipeline:
         prob, x0, y0 = self.mapper.probability_map(work, box, stats)
         return det.pick_maximum(prob, x0, y0, _allowed(prob.shape, x0, y0, zona, cp if self.exclude_cytoplasm else None),
                                 self.threshold)
+
+    def _refine_pb(self, work: np.ndarray, zona: Ellipse, pb: tuple[float, float]) -> tuple[float, float]:
+        """The polar body's centre refined from the CNN's peak (polar_body_refine), in the frame's zona normalisation."""
+        zbox = _box(zona, work.shape)
+        stats = det.normalise(work[zbox[1]:zbox[3], zbox[0]:zbox[2]])
+        return pbr.refine_centre(self.mapper.model, work, pb[0], pb[1], stats)
 
     def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None,
                   zona_px: Ellipse | None) -> None:

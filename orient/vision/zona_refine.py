@@ -10,7 +10,10 @@ minimum of the intensity (averaged over three parallel rays ~0.7 um apart) is re
 sub-pixel by a least-squares parabola over +-PEAK_HALF_UM. The ellipse is then refitted on
 these points with a shrinking inlier tolerance (down to FINAL_TOL_UM), which drops the
 stretches a pipette's dent, the holding pipette's mouth or debris displace by more than
-that, so the result is the undeformed contour the contact model wants.
+that, so the result is the undeformed contour the contact model wants. A fit is kept only
+if most rays agree with it, all round, with a line's small scatter (not noise minima in
+the medium); otherwise the caller keeps the coarse fit (e.g. images whose outer edge is
+not a dark line).
 
 Works in the caller's (frame) pixels, so it runs on the frame as grabbed; pixel centres
 at integer coordinates (the convention of cv2.remap and of the emulator's truth).
@@ -34,8 +37,11 @@ SEARCH_BAND_UM = 3.5         # first pass: +-this around the guess (the inner ed
 TRACK_BAND_UM = 1.5          # second pass, around the first refit
 TOLERANCES_UM = (1.5, 0.8, 0.5, 0.4)
 FINAL_TOL_UM = 0.4
-MIN_INLIER_FRACTION = 0.5
+MIN_INLIER_FRACTION = 0.6
 MIN_COVERAGE = 0.7
+# a real line's points scatter ~0.05-0.08 um about the fit; minima of noise in smooth medium,
+# uniform within the tolerance, scatter ~FINAL_TOL_UM / sqrt(3) = 0.23 um
+MAX_RMS_UM = 0.15
 
 
 @dataclass(frozen=True)
@@ -46,6 +52,7 @@ class RefinedZona:
     inlier_fraction: float    # of the rays that found a minimum, those within FINAL_TOL_UM
     coverage: float           # fraction of 10-degree sectors with inliers
     rays_found: float         # fraction of rays that found a minimum inside the image
+    rms_um: float             # scatter of the inliers about the ellipse
 
 
 def _ray_radius(e: Ellipse, th: np.ndarray) -> np.ndarray:
@@ -144,10 +151,11 @@ def refine_zona(image: np.ndarray, guess: Ellipse, um_per_px: float,
     e, inl = res
     frac = float(inl.sum()) / max(int(found.sum()), 1)
     cov = _coverage(e, pts[found][inl])
-    if frac < MIN_INLIER_FRACTION or cov < MIN_COVERAGE:
+    rms_um = float(np.sqrt(np.mean(e.distance(pts[found][inl]) ** 2))) * s
+    if frac < MIN_INLIER_FRACTION or cov < MIN_COVERAGE or rms_um > MAX_RMS_UM:
         return None
     # the refit must stay on the guess's contour: a jump means it locked onto another line
     if abs(e.a_px - guess.a_px) * s > band_um or abs(e.b_px - guess.b_px) * s > band_um \
             or math.hypot(e.cx_px - guess.cx_px, e.cy_px - guess.cy_px) * s > band_um:
         return None
-    return RefinedZona(e, frac, cov, float(found.sum()) / N_RAYS)
+    return RefinedZona(e, frac, cov, float(found.sum()) / N_RAYS, rms_um)
