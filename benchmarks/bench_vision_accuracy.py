@@ -118,7 +118,7 @@ def measure(pipe, frames, track: bool = False) -> dict[str, list[float]]:
             continue
         e = est.zona
         put("zona_missed", 0)
-        put("zona_unrefined", 0 if est.zona_refined else 1)
+        put("zona_unrefined", 0 if getattr(est, "zona_refined", False) else 1)
         put("cx", (e.cx_px - te.cx_px) * s)
         put("cy", (e.cy_px - te.cy_px) * s)
         put("centre", math.hypot(e.cx_px - te.cx_px, e.cy_px - te.cy_px) * s)

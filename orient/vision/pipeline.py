@@ -8,7 +8,13 @@ Every stage runs at the working resolution (geometry.WORK_UM_PER_PX); the Estima
 the caller's pixels plus micrometres via um_per_px. The CNN runs only inside the zona's
 bounding box, and its maximum is taken inside the zona and outside the cytoplasm's
 exclusion region, and at least ZONA_RING_UM inside the zona's outer contour. Between frames the polar body is tracked by Lucas-Kanade and the track
-checked by the CNN on a small window; a lost track falls back to detection.
+checked by the CNN on a small window (the position is the CNN's peak there, so the track
+does not drift); a lost track falls back to detection.
+
+Geometry the controller uses is refined on the frame itself: the zona's contour to sub-pixel
+on its dark outer line (zona_refine; between frames from the previous contour, without the
+coarse search), the polar body's centre from a rotation-averaged CNN map (polar_body_refine).
+benchmarks/bench_vision_accuracy.py measures both against the emulator's truth.
 """
 
 from __future__ import annotations
@@ -162,7 +168,7 @@ class VisionPipeline:
             prev = zn.ZonaFit(self._prev_zona.scaled(scale), 0, 1.0, 1.0, True)
             zf = self._refined(frame, prev, scale, um_per_px, ZONA_TRACK_BAND_UM)
             if zf is not None:
-                return zf, zn.local_std(work, max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1)), True, True
+                return zf, _local_std_around(work, zf.ellipse), True, True
         fits, std = self._zonae(work)
         if not fits:
             return None, std, False, False
@@ -302,6 +308,19 @@ def _as_u8(frame: np.ndarray) -> np.ndarray:
     from orient.vision.imageio import to_gray_u8
 
     return frame if (frame.dtype == np.uint8 and frame.ndim == 2) else to_gray_u8(frame)
+
+
+def _local_std_around(work: np.ndarray, zona: Ellipse, pad_px: int = 8) -> np.ndarray:
+    """The local-std map (zona.local_std) over the zona's square box only, zero elsewhere: all the
+    cytoplasm segmentation reads, at a tenth of the full map's cost."""
+    h, w = work.shape
+    r = zona.a_px + pad_px
+    x0, y0 = max(0, int(zona.cx_px - r)), max(0, int(zona.cy_px - r))
+    x1, y1 = min(w, int(zona.cx_px + r) + 2), min(h, int(zona.cy_px + r) + 2)
+    std = np.zeros(work.shape, np.float32)
+    if x1 - x0 > 8 and y1 - y0 > 8:
+        std[y0:y1, x0:x1] = zn.local_std(work[y0:y1, x0:x1], max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1))
+    return std
 
 
 def _box(zona: Ellipse, shape: tuple[int, int]) -> tuple[int, int, int, int]:

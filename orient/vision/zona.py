@@ -69,7 +69,7 @@ def _fit(points: np.ndarray) -> Ellipse | None:
     if len(points) < 6:
         return None
     try:
-        e = ellipse_from_cv(cv2.fitEllipseDirect(points.astype(np.float32)))
+        e = ellipse_from_cv(cv2.fitEllipseDirect(points if points.dtype == np.float32 else points.astype(np.float32)))
     except cv2.error:
         return None
     if not (np.isfinite([e.cx_px, e.cy_px, e.a_px, e.b_px]).all() and e.b_px > 1):
@@ -102,27 +102,27 @@ def robust_ellipse(points: np.ndarray, tol_px: float, chunks: int = 12, random_s
     if n < 12:
         return None
     bounds = np.linspace(0, n, chunks + 1).astype(int)
-    best: tuple[float, Ellipse] | None = None
     subsets = []
     for length in tuple(lengths) + (chunks,):
         for start in range(chunks if length < chunks else 1):
-            idx = np.concatenate([np.arange(bounds[(start + k) % chunks], bounds[(start + k) % chunks + 1])
-                                  for k in range(length)])
+            end = start + length
+            span = bounds[end % chunks] + (n if end >= chunks else 0) - bounds[start] if length < chunks else n
+            idx = np.arange(bounds[start], bounds[start] + span) % n   # the run of chunks, wrapping
             if len(idx) > 80:
                 idx = idx[:: int(math.ceil(len(idx) / 80))]
             subsets.append(idx)
     rng = np.random.default_rng(0)  # fixed: the fit is a deterministic function of the points
     subsets += [rng.choice(n, 6, replace=False) for _ in range(random_subsets)]
+    cands = []
+    pts32 = points.astype(np.float32)
     for idx in subsets:
-        e = _fit(points[idx])
+        e = _fit(pts32[idx])
         if e is None or not (a_range_px[0] <= e.a_px <= a_range_px[1]) or e.a_px > MAX_AXIS_RATIO * e.b_px:
             continue
-        quality = _support(e, points, tol_px)
-        if best is None or quality > best[0]:
-            best = (quality, e)
-    if best is None:
+        cands.append(e)
+    if not cands:
         return None
-    e = best[1]
+    e = cands[int(np.argmax(_support_many(cands, points, tol_px)))]
     for _ in range(3):
         inl = e.distance(points) < 0.7 * tol_px
         e2 = _fit(points[inl]) if inl.sum() >= 6 else None
@@ -327,6 +327,26 @@ def _support(e: Ellipse, pts: np.ndarray, tol: float) -> float:
     if not inl.any():
         return 0.0
     return float(np.sum(1.0 - np.minimum(d / tol, 1.0) ** 2)) * _coverage(e, pts[inl], bins=72)
+
+
+def _support_many(es: list[Ellipse], pts: np.ndarray, tol: float, bins: int = 72) -> np.ndarray:
+    """_support of each ellipse in es, in one vectorised pass (the RANSAC's scoring)."""
+    par = np.array([[e.cx_px, e.cy_px, e.a_px, e.b_px, math.radians(e.angle_deg)] for e in es])
+    cx, cy, a, b, t = (par[:, i:i + 1] for i in range(5))
+    dx, dy = pts[None, :, 0] - cx, pts[None, :, 1] - cy
+    c, s_ = np.cos(t), np.sin(t)
+    u, v = c * dx + s_ * dy, -s_ * dx + c * dy
+    r = np.sqrt((u / a) ** 2 + (v / b) ** 2)
+    d = np.abs(r - 1.0) * np.hypot(dx, dy) / np.maximum(r, 1e-9)
+    inl = d < tol
+    w = np.where(inl, 1.0 - np.minimum(d / tol, 1.0) ** 2, 0.0).sum(axis=1)
+    # coverage of the inliers over `bins` sectors of the ellipse's own parameter angle, as _coverage
+    phi = np.arctan2(v / b, u / a)
+    k = ((phi + math.pi) * (bins / (2 * math.pi))).astype(int) % bins
+    hit = np.zeros((len(es), bins), bool)
+    rows = np.broadcast_to(np.arange(len(es))[:, None], k.shape)
+    hit[rows[inl], k[inl]] = True
+    return w * (hit.sum(axis=1) / bins)
 
 
 def _perimeter(e: Ellipse) -> float:
