@@ -13,7 +13,9 @@ um and degrees, as median / mean (bias) / 95th percentile of |error| over the fr
   injection pipette points (what the contact model turns into indentation), and
   `left_extent_dx` the error of the zona's leftmost x (the holding-tip calibration);
 - polar body position (in-focus frames with a detection), and the in-plane orientation
-  error (deg), also split into what the centre alone and the polar body alone cause.
+  error (deg), also split into what the centre alone and the polar body alone cause; on
+  run frames also `orientation_step_deg`, the error's change from one frame to the next
+  (what the orchestrator's turn/slip detection sees as noise).
 
 Seeds default to 3_000_000 on: neither training (< 1_000_000) nor evaluation
 (1_000_000 + block * 10_000) seeds. The truth zona is the undeformed outer contour.
@@ -104,6 +106,7 @@ def measure(pipe, frames, track: bool = False) -> dict[str, list[float]]:
         rows.setdefault(k, []).append(float(v))
 
     phis = np.linspace(0, 2 * math.pi, 180, endpoint=False)
+    prev_err = None
     for frame, truth in frames:
         s = truth["um_per_px"]
         if not track:
@@ -137,6 +140,8 @@ def measure(pipe, frames, track: bool = False) -> dict[str, list[float]]:
         if truth["indentation_um"] > 0.2:
             put("contour_at_tip_dented", float(_radial_gap_px(e, te, np.array([phi_tip]))[0] * s))
         pb = truth["polar_body_px"]
+        if pb is None or not truth["polar_body_in_focus"] or est.polar_body is None:
+            prev_err = None
         if pb is None or not truth["polar_body_in_focus"]:
             continue
         if est.polar_body is None:
@@ -148,7 +153,11 @@ def measure(pipe, frames, track: bool = False) -> dict[str, list[float]]:
         put("pb_dy", (p.y_px - pb[1]) * s)
         put("pb", math.hypot(p.x_px - pb[0], p.y_px - pb[1]) * s)
         t_deg = truth["orientation_deg"]
-        put("orientation_deg", _wrap_deg(est.orientation_deg - t_deg))
+        err = _wrap_deg(est.orientation_deg - t_deg)
+        put("orientation_deg", err)
+        if track and prev_err is not None:
+            put("orientation_step_deg", err - prev_err)   # frame-to-frame jitter of the error
+        prev_err = err
         put("orientation_from_centre_deg",
             _wrap_deg(math.degrees(orientation_rad(pb[0], pb[1], e.cx_px, e.cy_px)) - t_deg))
         put("orientation_from_pb_deg",

@@ -40,6 +40,7 @@ TRACK_CHECK_PX = 4
 # Between frames of a run the zona moves well under a micrometre: its contour is refined from
 # the previous frame's within this band, without the coarse search.
 ZONA_TRACK_BAND_UM = 2.5
+TRACK_BLEND = 0.2          # a tracked polar body moves by LK, pulled this far to the CNN's centre
 # A polar body sits in the perivitelline space, inside the zona (6.5-9.5 um thick) with its
 # radius (>= 5 um) to spare: in-focus emulated ones are >= 9.8 um inside the outer contour.
 # Its centre is searched for >= ZONA_RING_UM inside the fitted outer contour, which keeps
@@ -222,9 +223,7 @@ class VisionPipeline:
             if tr.ok and zf.ellipse.radial(np.array([[tr.x_px, tr.y_px]]))[0] < 1.0:
                 d = self._check(work, zf.ellipse, cp, tr.x_px, tr.y_px)
                 if d.found:
-                    # the CNN's peak near the track, not the track itself: LK drifts by ~0.1 um
-                    # a frame as the body turns, the CNN's peak does not accumulate error
-                    pb_work, p, tracked = (d.x_px, d.y_px), d.p, True
+                    pb_work, p, tracked = self._blend(work, zf.ellipse, (tr.x_px, tr.y_px), (d.x_px, d.y_px)), d.p, True
             timings["tracking"] = (time.perf_counter() - t2) * 1e3
         t3 = time.perf_counter()
         best_p, cand = p, pb_work
@@ -235,7 +234,7 @@ class VisionPipeline:
             if d.found:
                 pb_work, p = (d.x_px, d.y_px), d.p
             timings["detection"] = (time.perf_counter() - t3) * 1e3
-        if pb_work is not None and self.refine_polar_body:
+        if pb_work is not None and self.refine_polar_body and not tracked:
             t4 = time.perf_counter()
             pb_work = self._refine_pb(work, zf.ellipse, pb_work)
             timings["polar_body_refine"] = (time.perf_counter() - t4) * 1e3
@@ -274,6 +273,19 @@ class VisionPipeline:
         prob, x0, y0 = self.mapper.probability_map(work, box, stats)
         return det.pick_maximum(prob, x0, y0, _allowed(prob.shape, x0, y0, zona, cp if self.exclude_cytoplasm else None),
                                 self.threshold)
+
+    def _blend(self, work: np.ndarray, zona: Ellipse, lk: tuple[float, float],
+               peak: tuple[float, float]) -> tuple[float, float]:
+        """A tracked position: the LK track pulled TRACK_BLEND of the way to the (refined) CNN centre.
+
+        LK alone drifts (~0.01 um a frame as the body turns: 1.2 um over a run); the CNN's
+        centre alone does not drift but jitters ~0.2 um from frame to frame, which reads as
+        turning to the orchestrator's slip detection. The blend keeps LK's smooth motion and
+        the CNN's absolute position (the drift leaves a lag of drift * (1 - b) / b ~ 0.05 um).
+        """
+        m = self._refine_pb(work, zona, peak) if self.refine_polar_body else peak
+        b = TRACK_BLEND
+        return lk[0] + b * (m[0] - lk[0]), lk[1] + b * (m[1] - lk[1])
 
     def _refine_pb(self, work: np.ndarray, zona: Ellipse, pb: tuple[float, float]) -> tuple[float, float]:
         """The polar body's centre refined from the CNN's peak (polar_body_refine), in the frame's zona normalisation."""
