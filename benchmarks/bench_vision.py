@@ -6,8 +6,8 @@ Stages, as VisionPipeline runs them: resample (to 0.72 um/px), zona (local std, 
 cores, rays, robust ellipse, then the sub-pixel contour on the frame; "zona, tracked": the
 contour refined from the previous frame's, no search), cytoplasm (segmentation + exclusion ellipse), detection
 (the CNN coarse-to-fine over the zona's box), tracking (LK between two frames of a moving
-polar body, with the CNN check), polar_body_refine (the rotation-averaged map's centroid
-around the CNN's peak), and the whole pipeline in detection mode (every frame
+polar body, with the CNN check and the refined centre it is pulled to), polar_body_refine
+(the rotation-averaged map's centroid around a detection's peak), and the whole pipeline in detection mode (every frame
 from scratch) and in tracking mode (frame-to-frame). Prints median and the 10-90 %
 spread of each; the target is < 33 ms per frame (30 frames/s).
 """
@@ -67,12 +67,9 @@ def main() -> int:
             stages.setdefault("tracking", []).append(est2.timings_ms["tracking"])
         if est2.zona_tracked:
             stages.setdefault("zona, tracked", []).append(est2.timings_ms["zona"])
-        if "polar_body_refine" in est2.timings_ms:
-            stages.setdefault("polar_body_refine, tracked", []).append(est2.timings_ms["polar_body_refine"])
     print(f"vision pipeline, {args.frames} emulator frames 1296x966, {args.threads} thread(s), "
           f"torch {torch.__version__}", file=sys.stderr)
-    for k in ("resample", "zona", "zona, tracked", "cytoplasm", "detection", "tracking", "polar_body_refine",
-              "polar_body_refine, tracked"):
+    for k in ("resample", "zona", "zona, tracked", "cytoplasm", "detection", "tracking", "polar_body_refine"):
         if k in stages:
             print(f"  {k:<28} {_spread(stages[k])}")
     print(f"  {'whole frame, detection':<28} {_spread(whole_detect)}")
