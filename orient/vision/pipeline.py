@@ -8,7 +8,13 @@ Every stage runs at the working resolution (geometry.WORK_UM_PER_PX); the Estima
 the caller's pixels plus micrometres via um_per_px. The CNN runs only inside the zona's
 bounding box, and its maximum is taken inside the zona and outside the cytoplasm's
 exclusion region, and at least ZONA_RING_UM inside the zona's outer contour. Between frames the polar body is tracked by Lucas-Kanade and the track
-checked by the CNN on a small window; a lost track falls back to detection.
+checked by the CNN on a small window (the position is the CNN's peak there, so the track
+does not drift); a lost track falls back to detection.
+
+Geometry the controller uses is refined on the frame itself: the zona's contour to sub-pixel
+on its dark outer line (zona_refine; between frames from the previous contour, without the
+coarse search), the polar body's centre from a rotation-averaged CNN map (polar_body_refine).
+benchmarks/bench_vision_accuracy.py measures both against the emulator's truth.
 """
 
 from __future__ import annotations
@@ -23,12 +29,18 @@ import torch
 
 from orient.vision import cytoplasm as cyto
 from orient.vision import detector as det
+from orient.vision import polar_body_refine as pbr
 from orient.vision import zona as zn
+from orient.vision import zona_refine as zr
 from orient.vision.geometry import WORK_UM_PER_PX, Ellipse, to_work, work_scale
 from orient.vision.orientation import deg_to_oclock, orientation_rad
 from orient.vision.tracking import track_point
 
 TRACK_CHECK_PX = 4
+# Between frames of a run the zona moves well under a micrometre: its contour is refined from
+# the previous frame's within this band, without the coarse search.
+ZONA_TRACK_BAND_UM = 2.5
+TRACK_BLEND = 0.2          # a tracked polar body moves by LK, pulled this far to the CNN's centre
 # A polar body sits in the perivitelline space, inside the zona (6.5-9.5 um thick) with its
 # radius (>= 5 um) to spare: in-focus emulated ones are >= 9.8 um inside the outer contour.
 # Its centre is searched for >= ZONA_RING_UM inside the fitted outer contour, which keeps
@@ -62,6 +74,8 @@ class Estimate:
     orientation_rad: float | None      # counter-clockwise from 3 o'clock (orientation.py)
     timings_ms: dict = field(default_factory=dict)
     candidate: PolarBody | None = None  # the map's maximum even below threshold (for ROC curves)
+    zona_tracked: bool = False          # the contour was refined from the previous frame's (no search)
+    zona_refined: bool = False          # the contour is the sub-pixel one (zona_refine), not the coarse fit
 
     @property
     def orientation_deg(self) -> float | None:
@@ -107,7 +121,7 @@ class VisionPipeline:
 
     def __init__(self, model: det.PolarBodyNet | str | Path | None = None, threshold: float = det.THRESHOLD,
                  exclude_cytoplasm: bool = True, track: bool = True, threads: int | None = 1,
-                 coarse_to_fine: bool = True) -> None:
+                 coarse_to_fine: bool = True, refine_zona: bool = True, refine_polar_body: bool = True) -> None:
         if threads:
             torch.set_num_threads(threads)
         if model is None or isinstance(model, (str, Path)):
@@ -118,6 +132,8 @@ class VisionPipeline:
         self.threshold = threshold
         self.exclude_cytoplasm = exclude_cytoplasm
         self.track = track
+        self.refine_zona = refine_zona
+        self.refine_polar_body = refine_polar_body
         self.reset()
 
     def reset(self) -> None:
@@ -125,12 +141,40 @@ class VisionPipeline:
         self._prev_work: np.ndarray | None = None
         self._prev_pb: tuple[float, float] | None = None
         self._prev_scale: float | None = None
+        self._prev_zona: Ellipse | None = None     # refined, in the caller's pixels
 
     # --- stages in working pixels -------------------------------------------------
 
     def _zonae(self, work: np.ndarray, thorough: bool = False) -> tuple[list[zn.ZonaFit], np.ndarray]:
         std = zn.local_std(work, max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1))
         return zn.find_zonae(work, std, thorough), std
+
+    def _refined(self, frame: np.ndarray, zf: zn.ZonaFit, scale: float, um_per_px: float,
+                 band_um: float = zr.SEARCH_BAND_UM) -> zn.ZonaFit | None:
+        """zf with its contour refined to sub-pixel on the frame (zona_refine); None if that fails."""
+        rz = zr.refine_zona(frame, zf.ellipse.scaled(1.0 / scale), um_per_px, band_um)
+        if rz is None:
+            return None
+        e = rz.ellipse.scaled(scale)
+        h, w = frame.shape[:2]
+        return zn.ZonaFit(e, round(rz.inlier_fraction * rz.rays_found * zr.N_RAYS), rz.inlier_fraction,
+                          rz.coverage, zn._inside(rz.ellipse, w, h))
+
+    def _zona(self, frame: np.ndarray, work: np.ndarray, scale: float, um_per_px: float
+              ) -> tuple[zn.ZonaFit | None, np.ndarray, bool, bool]:
+        """The zona of a run's frame (and tracked?, refined?): tracked from the previous one when possible,
+        else found and refined."""
+        if self.refine_zona and self._prev_zona is not None and self._prev_scale == scale \
+                and self._prev_work is not None and self._prev_work.shape == work.shape:
+            prev = zn.ZonaFit(self._prev_zona.scaled(scale), 0, 1.0, 1.0, True)
+            zf = self._refined(frame, prev, scale, um_per_px, ZONA_TRACK_BAND_UM)
+            if zf is not None:
+                return zf, _local_std_around(work, zf.ellipse), True, True
+        fits, std = self._zonae(work)
+        if not fits:
+            return None, std, False, False
+        refined = self._refined(frame, fits[0], scale, um_per_px) if self.refine_zona else None
+        return refined or fits[0], std, False, refined is not None
 
     def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
         """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
@@ -160,16 +204,16 @@ class VisionPipeline:
         """Vision on one frame (2-D uint8), tracking the polar body from the previous call when possible."""
         t_start = time.perf_counter()
         scale = work_scale(um_per_px)
-        work = to_work(_as_u8(frame), scale)
+        frame_u8 = _as_u8(frame)
+        work = to_work(frame_u8, scale)
         t0 = time.perf_counter()
-        fits, std = self._zonae(work)
+        zf, std, zona_tracked, zona_refined = self._zona(frame_u8, work, scale, um_per_px)
         t1 = time.perf_counter()
         timings = {"resample": (t0 - t_start) * 1e3, "zona": (t1 - t0) * 1e3}
-        if not fits:
-            self._remember(work, scale, None)
+        if zf is None:
+            self._remember(work, scale, None, None)
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Estimate(um_per_px, None, False, None, None, 0.0, None, timings)
-        zf = fits[0]
         cp = cyto.segment_cytoplasm(std, zf.ellipse)
         t2 = time.perf_counter()
         timings["cytoplasm"] = (t2 - t1) * 1e3
@@ -180,7 +224,7 @@ class VisionPipeline:
             if tr.ok and zf.ellipse.radial(np.array([[tr.x_px, tr.y_px]]))[0] < 1.0:
                 d = self._check(work, zf.ellipse, cp, tr.x_px, tr.y_px)
                 if d.found:
-                    pb_work, p, tracked = (tr.x_px, tr.y_px), d.p, True
+                    pb_work, p, tracked = self._blend(work, zf.ellipse, (tr.x_px, tr.y_px), (d.x_px, d.y_px)), d.p, True
             timings["tracking"] = (time.perf_counter() - t2) * 1e3
         t3 = time.perf_counter()
         best_p, cand = p, pb_work
@@ -191,20 +235,30 @@ class VisionPipeline:
             if d.found:
                 pb_work, p = (d.x_px, d.y_px), d.p
             timings["detection"] = (time.perf_counter() - t3) * 1e3
-        self._remember(work, scale, pb_work)
+        if pb_work is not None and self.refine_polar_body and not tracked:
+            t4 = time.perf_counter()
+            pb_work = self._refine_pb(work, zf.ellipse, pb_work)
+            timings["polar_body_refine"] = (time.perf_counter() - t4) * 1e3
+        self._remember(work, scale, pb_work, zf.ellipse.scaled(1.0 / scale) if zona_refined else None)
         est = self._to_estimate(um_per_px, scale, zf, cp, pb_work, p, tracked, best_p, cand)
         timings["total"] = (time.perf_counter() - t_start) * 1e3
-        return Estimate(**{**est.__dict__, "timings_ms": timings})
+        return Estimate(**{**est.__dict__, "timings_ms": timings, "zona_tracked": zona_tracked,
+                                     "zona_refined": zona_refined})
 
     def analyze_all(self, image: np.ndarray, um_per_px: float) -> list[Estimate]:
         """Vision on every zona found in a still image (no tracking), best-supported, wholly-in-view first."""
         scale = work_scale(um_per_px)
-        work = to_work(_as_u8(image), scale)
+        image = _as_u8(image)
+        work = to_work(image, scale)
         fits, std = self._zonae(work, thorough=True)
         out = []
         for zf in fits:
+            if self.refine_zona:
+                zf = self._refined(image, zf, scale, um_per_px) or zf
             cp, d, _ = self.analyze_work(work, zf, std)
             pb = (d.x_px, d.y_px) if d.found else None
+            if pb is not None and self.refine_polar_body:
+                pb = self._refine_pb(work, zf.ellipse, pb)
             cand = (d.x_px, d.y_px) if math.isfinite(d.x_px) else None
             out.append(self._to_estimate(um_per_px, scale, zf, cp, pb, d.p if d.found else 0.0, False, d.p, cand))
         return out
@@ -221,8 +275,28 @@ class VisionPipeline:
         return det.pick_maximum(prob, x0, y0, _allowed(prob.shape, x0, y0, zona, cp if self.exclude_cytoplasm else None),
                                 self.threshold)
 
-    def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None) -> None:
-        self._prev_work, self._prev_scale, self._prev_pb = work, scale, pb
+    def _blend(self, work: np.ndarray, zona: Ellipse, lk: tuple[float, float],
+               peak: tuple[float, float]) -> tuple[float, float]:
+        """A tracked position: the LK track pulled TRACK_BLEND of the way to the (refined) CNN centre.
+
+        LK alone drifts (~0.01 um a frame as the body turns: 1.2 um over a run); the CNN's
+        centre alone does not drift but jitters ~0.2 um from frame to frame, which reads as
+        turning to the orchestrator's slip detection. The blend keeps LK's smooth motion and
+        the CNN's absolute position (the drift leaves a lag of drift * (1 - b) / b ~ 0.05 um).
+        """
+        m = self._refine_pb(work, zona, peak) if self.refine_polar_body else peak
+        b = TRACK_BLEND
+        return lk[0] + b * (m[0] - lk[0]), lk[1] + b * (m[1] - lk[1])
+
+    def _refine_pb(self, work: np.ndarray, zona: Ellipse, pb: tuple[float, float]) -> tuple[float, float]:
+        """The polar body's centre refined from the CNN's peak (polar_body_refine), in the frame's zona normalisation."""
+        zbox = _box(zona, work.shape)
+        stats = det.normalise(work[zbox[1]:zbox[3], zbox[0]:zbox[2]])
+        return pbr.refine_centre(self.mapper.model, work, pb[0], pb[1], stats)
+
+    def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None,
+                  zona_px: Ellipse | None) -> None:
+        self._prev_work, self._prev_scale, self._prev_pb, self._prev_zona = work, scale, pb, zona_px
 
     @staticmethod
     def _to_estimate(um_per_px: float, scale: float, zf: zn.ZonaFit, cp: cyto.Cytoplasm | None,
@@ -247,6 +321,19 @@ def _as_u8(frame: np.ndarray) -> np.ndarray:
     from orient.vision.imageio import to_gray_u8
 
     return frame if (frame.dtype == np.uint8 and frame.ndim == 2) else to_gray_u8(frame)
+
+
+def _local_std_around(work: np.ndarray, zona: Ellipse, pad_px: int = 8) -> np.ndarray:
+    """The local-std map (zona.local_std) over the zona's square box only, zero elsewhere: all the
+    cytoplasm segmentation reads, at a tenth of the full map's cost."""
+    h, w = work.shape
+    r = zona.a_px + pad_px
+    x0, y0 = max(0, int(zona.cx_px - r)), max(0, int(zona.cy_px - r))
+    x1, y1 = min(w, int(zona.cx_px + r) + 2), min(h, int(zona.cy_px + r) + 2)
+    std = np.zeros(work.shape, np.float32)
+    if x1 - x0 > 8 and y1 - y0 > 8:
+        std[y0:y1, x0:x1] = zn.local_std(work[y0:y1, x0:x1], max(3, round(zn.STD_WINDOW_UM / WORK_UM_PER_PX) | 1))
+    return std
 
 
 def _box(zona: Ellipse, shape: tuple[int, int]) -> tuple[int, int, int, int]:
