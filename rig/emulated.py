@@ -30,7 +30,8 @@ def make_exact(transport: SerialTransport, server: DeviceServer, clock: SimClock
     """
 
     def settle() -> None:
-        server.wait_received(transport.bytes_written, max_wall_s)
+        if server.bytes_received < transport.bytes_written:  # else: nothing in flight, no lock needed
+            server.wait_received(transport.bytes_written, max_wall_s)
 
     def sync(t: SerialTransport) -> None:
         if server.port.closed:

@@ -18,6 +18,13 @@ does not come back the driver raises and leaves it to the caller to look (`statu
 A node that trips (following error, drive disabled) or stops at a limit during
 `wait_idle` raises DeviceReportedError with the status word; a move that does not end
 in time is aborted (`ab`) and raises DeviceTimeout.
+
+Waiting for a move: the driver knows where each axis came to rest and its own profile
+(SP, AC/DC), so it first sleeps for the move's expected trapezoidal duration, then polls
+`st` every `poll_s`, and only the axes still moving. An axis already at rest at its
+target is left out of the move altogether (no `la`, not in `m`). Where an axis rests is
+known only after a move the driver saw end cleanly; an abort, a fault, a timeout or a
+move not waited for forgets it, and the next move asks `pos` first.
 """
 
 from __future__ import annotations
@@ -43,6 +50,10 @@ DEFAULT_NODES: dict[str, int] = {"t": 1, "x": 2, "y": 3, "z": 4}
 COUNTS_PER_UM = 198.472
 SP_UNIT_COUNTS_S = 2000.0 / 60.0
 """Counts/s per SP unit [INFERRED]: 1 rpm of a 500-line quadrature encoder at SR = 500 µs (§2.3)."""
+SAMPLE_PERIOD_S = 500e-6
+"""The servo's sample period SR [INFERRED]: one AC/DC unit is one SP unit gained per period (§2.3)."""
+MOVE_END_MARGIN_S = 0.001
+"""Slack after a move's expected end before the first status poll."""
 _FAULT_BITS = {
     Status.FOLLOWING_ERROR: "following error",
     Status.DRIVE_DISABLED: "drive disabled",
@@ -95,6 +106,8 @@ class SiskiyouManipulator:
         workspace_um: Mapping[str, tuple[float, float]] | None = None,
         move_timeout_s: float = 120.0,
         sp_unit_counts_s: float = SP_UNIT_COUNTS_S,
+        sample_period_s: float = SAMPLE_PERIOD_S,
+        skip_resting_axes: bool = True,
         limits: "SafetyLimits | None" = None,
         device: str | None = None,
         check_target: Callable[[dict[str, float]], None] | None = None,
@@ -126,6 +139,15 @@ class SiskiyouManipulator:
         self.workspace_um = dict(workspace_um or {})
         self.move_timeout_s = float(move_timeout_s)
         self.sp_unit_counts_s = float(sp_unit_counts_s)
+        self.sample_period_s = float(sample_period_s)
+        # an axis already resting at its target is left out of a move (False: always resend;
+        # for a controller whose axes may also be moved by hand)
+        self.skip_resting_axes = skip_resting_axes
+        # counts at which each axis is known to be at rest, with that target loaded (LA)
+        self._rest_counts: dict[str, int] = {}
+        # axes of the move in flight, with the clock time it is expected to end
+        self._expected_end_s: float | None = None
+        self._targets_in_flight: dict[str, int] = {}
         self.limits = limits
         self.device = device or transport.name
         # Called with every move's targets (µm, this manipulator's own axes) before any byte
@@ -151,6 +173,20 @@ class SiskiyouManipulator:
         return self.speed_sp * self.sp_unit_counts_s / self.counts_per_um
 
     @property
+    def accel_um_s2(self) -> float:
+        """The profile acceleration AC (= DC) in µm/s² (with the inferred scales)."""
+        return max(self.accel_ac, 1) * self.sp_unit_counts_s / self.sample_period_s / self.counts_per_um
+
+    def expected_move_s(self, distance_um: float) -> float:
+        """How long a move of `distance_um` from rest to rest takes on the trapezoidal profile."""
+        d, v, a = abs(distance_um), self.speed_um_s, self.accel_um_s2
+        if d == 0.0:
+            return 0.0
+        if d <= v * v / a:  # triangular: never reaches SP
+            return 2.0 * (d / a) ** 0.5
+        return d / v + v / a
+
+    @property
     def name(self) -> str:
         return self.transport.name
 
@@ -159,6 +195,7 @@ class SiskiyouManipulator:
     def initialise(self) -> None:
         """Abort, enable each node (AB, 33 ms, EN, as EPICS does), set speed and acceleration, check."""
         all_nodes = tuple(self.nodes.values())
+        self._forget()
         if self.acknowledgements:
             self._command(all_nodes, "ok", 1, retry=True, acknowledged=False)
         self._command(all_nodes, "ab", retry=True)
@@ -174,6 +211,9 @@ class SiskiyouManipulator:
                     f"axis {axis} did not come up: {', '.join(status.faults())} (status 0x{int(status.status):04X})",
                     code=status.faults()[0], text=f"0x{int(status.status):04X}", port=self.name,
                     last_exchange=self.transport.last_exchange)
+        for axis, node in self.nodes.items():  # where each axis rests: the first move's start
+            if not self.status(axis).moving:
+                self._rest_counts[axis] = self._query(node, "pos")
 
     def position(self) -> dict[str, float]:
         """Every axis's position in µm."""
@@ -201,11 +241,23 @@ class SiskiyouManipulator:
             counts[axis] = int(round(um * self.counts_per_um))
         if self.check_target is not None:
             self.check_target(dict(targets))
-        for axis, c in counts.items():
+        moving = {axis: c for axis, c in counts.items()
+                  if not self.skip_resting_axes or self._rest_counts.get(axis) != c}
+        if not moving:
+            return
+        start = {axis: self._rest_counts.get(axis) for axis in moving}
+        self._forget(moving)
+        self._expected_end_s = None
+        for axis, c in moving.items():
             self._command((self.nodes[axis],), "la", c, retry=True)
-        self._command(tuple(self.nodes[a] for a in counts), "m", retry=False)
+        self._command(tuple(self.nodes[a] for a in moving), "m", retry=False)
+        if all(c0 is not None for c0 in start.values()):  # else: poll from the start
+            duration = max(self.expected_move_s((c - start[a]) / self.counts_per_um)  # type: ignore[operator]
+                           for a, c in moving.items())
+            self._expected_end_s = self.clock.now() + duration
+        self._targets_in_flight.update(moving)
         if wait:
-            self.wait_idle(list(counts), timeout_s=timeout_s)
+            self.wait_idle(list(moving), timeout_s=timeout_s)
 
     def move_by(self, axes_um: Mapping[str, float] | None = None, *, wait: bool = True,
                 timeout_s: float | None = None, **deltas: float) -> None:
@@ -222,28 +274,43 @@ class SiskiyouManipulator:
 
     def stop(self, axes: Iterable[str] | None = None) -> None:
         """Abort motion (`ab`: the nodes ramp down); does not wait."""
-        nodes = tuple(self._node(a) for a in (axes or self.nodes))
+        names = list(axes or self.nodes)
+        nodes = tuple(self._node(a) for a in names)
+        self._forget(names)
         self._command(nodes, "ab", retry=True)
 
     def wait_idle(self, axes: Iterable[str] | None = None, timeout_s: float | None = None) -> None:
-        """Poll `st` through the clock until no axis moves. Faults raise; a timeout aborts, then raises."""
+        """Sleep the move's expected duration, then poll `st` through the clock until no axis moves.
+
+        Only axes still moving are polled again. Faults raise; a timeout aborts, then raises.
+        """
         names = list(axes or self.nodes)
         timeout = self.move_timeout_s if timeout_s is None else timeout_s
         deadline = self.clock.now() + timeout
+        if self._expected_end_s is not None:
+            first_poll = min(self._expected_end_s + MOVE_END_MARGIN_S, deadline)
+            if first_poll > self.clock.now():
+                self.clock.sleep(first_poll - self.clock.now())
+        self._expected_end_s = None
+        in_flight = self._targets_in_flight
         while True:
             still = []
             for axis in names:
                 st = self.status(axis)
                 bad = st.faults()
                 if bad:
+                    self._forget()
                     raise DeviceReportedError(
                         f"axis {axis} stopped: {', '.join(bad)} (status 0x{int(st.status):04X})",
                         code=bad[0], text=f"0x{int(st.status):04X}", port=self.name,
                         last_exchange=self.transport.last_exchange)
                 if st.moving:
                     still.append(axis)
+                elif axis in in_flight:
+                    self._rest_counts[axis] = in_flight.pop(axis)
             if not still:
                 return
+            names = still
             if self.clock.now() >= deadline:
                 try:
                     self.stop(still)
@@ -252,6 +319,16 @@ class SiskiyouManipulator:
                 raise DeviceTimeout(f"axes {still} still moving after {timeout:g} s; aborted", port=self.name,
                                     last_exchange=self.transport.last_exchange)
             self.clock.sleep(self.poll_s)
+
+    def _forget(self, axes: Iterable[str] | None = None) -> None:
+        """No longer trust where these axes (default all) rest: they move, or may have."""
+        if axes is None:
+            self._rest_counts.clear()
+            self._targets_in_flight.clear()
+            return
+        for axis in axes:
+            self._rest_counts.pop(axis, None)
+            self._targets_in_flight.pop(axis, None)
 
     # -- wire ------------------------------------------------------------------------
 

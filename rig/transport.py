@@ -114,11 +114,14 @@ class SerialTransport:
             if not waiting:
                 # Even with nothing waiting, read: a port that has hung up reports itself
                 # readable with no data, which pyserial raises (a vanished port, not a timeout).
-                self._serial.timeout = block_s
-                try:
+                if block_s > 0:
+                    self._serial.timeout = block_s
+                    try:
+                        first = self._serial.read(1)
+                    finally:
+                        self._serial.timeout = 0
+                else:  # the port's timeout is 0 already: setting it would reconfigure the tty
                     first = self._serial.read(1)
-                finally:
-                    self._serial.timeout = 0
                 if not first:
                     return
                 self._buffer += first

@@ -44,6 +44,11 @@ def rot_vec(w: np.ndarray) -> np.ndarray:
     return np.eye(3) if ang < 1e-15 else rot_axis(w / ang, ang)
 
 
+def reorthonormalise(r: np.ndarray) -> np.ndarray:
+    """One Newton step towards the nearest rotation, for a matrix already within rounding of SO(3)."""
+    return r @ (1.5 * np.eye(3) - 0.5 * (r.T @ r))
+
+
 def orthonormalise(r: np.ndarray) -> np.ndarray:
     """Nearest rotation matrix (keeps a long integration from drifting off SO(3))."""
     u, _, vt = np.linalg.svd(r)
@@ -95,12 +100,15 @@ class SurfacePoint:
 class Oocyte:
     """Geometry (hidden truth) and pose of one oocyte."""
 
+    REORTHO_SVD_EVERY = 64
+
     def __init__(self, scenario: Scenario) -> None:
         o, pb = scenario.oocyte, scenario.polar_body
         # a b = radius² with (a-b)/a = e  ->  a = r / sqrt(1-e)
         self.a_um = o.radius_um / math.sqrt(1.0 - o.ellipticity)
         self.b_um = self.a_um * (1.0 - o.ellipticity)
         self.semi_axes_um = np.array([self.a_um, self.b_um, self.b_um])
+        self._inv2 = 1.0 / self.semi_axes_um**2
         self.zona_thickness_um = o.zona_thickness_um
         inset = o.zona_thickness_um + o.perivitelline_um
         self.cyto_semi_axes_um = np.maximum(self.semi_axes_um - inset, 5.0)
@@ -154,23 +162,33 @@ class Oocyte:
         d = np.asarray(direction, dtype=float)
         return 1.0 / math.sqrt(float(d @ self.shape_matrix() @ d))
 
+    def extent_back_um(self) -> float:
+        """Distance from the centre to the zona surface along bench −x (towards the holder)."""
+        m = self.shape_matrix()
+        return 1.0 / math.sqrt(float(m[0, 0]))
+
     def surface_under(self, probe_um: np.ndarray) -> SurfacePoint:
         """Radial projection of a probe onto the undeformed zona; indentation along the normal."""
         q = self.rot.T @ (np.asarray(probe_um, dtype=float) - self.centre_um)
-        inv2 = 1.0 / self.semi_axes_um**2
+        inv2 = self._inv2
         rho = math.sqrt(float(q @ (q * inv2)))
         if rho < 1e-9:
             q = np.array([self.a_um * 1e-3, 0.0, 0.0])
             rho = math.sqrt(float(q @ (q * inv2)))
         p0 = q / rho
         n = p0 * inv2
-        n /= np.linalg.norm(n)
+        n /= math.sqrt(float(n @ n))
         d = float((p0 - q) @ n)
         return SurfacePoint(self.centre_um + self.rot @ p0, self.rot @ n, d)
 
     def rotate(self, rotvec_rad: np.ndarray) -> None:
-        """Rotate the oocyte about its centre by a bench-frame rotation vector."""
-        self.rot = orthonormalise(rot_vec(rotvec_rad) @ self.rot)
+        """Rotate the oocyte about its centre by a bench-frame rotation vector.
+
+        Each product is pulled back onto SO(3) by a Newton step, and by an SVD every
+        `REORTHO_SVD_EVERY` rotations, so a long integration does not drift."""
+        self._rotations = getattr(self, "_rotations", 0) + 1
+        r = rot_vec(rotvec_rad) @ self.rot
+        self.rot = orthonormalise(r) if self._rotations % self.REORTHO_SVD_EVERY == 0 else reorthonormalise(r)
 
     def in_plane_angle_rad(self) -> float:
         """In-plane part (yaw) of the pose: the angle the texture is turned by on screen."""

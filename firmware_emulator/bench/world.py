@@ -56,6 +56,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def _norm(v: np.ndarray) -> float:
+    """Euclidean norm of a 3-vector (what np.linalg.norm computes, without its overhead)."""
+    return math.sqrt(float(v @ v))
+
+
 @runtime_checkable
 class BenchInputs(Protocol):
     """What the world reads from the emulated devices (implemented by the wiring module).
@@ -191,15 +196,18 @@ class World:
         dt = self.SUBSTEP_S
         while self.t_s + dt <= t_s + 1e-9:
             self.t_s += dt
-            w = min(1.0, (self.t_s - t0) / span)
+            w = (self.t_s - t0) / span
             # positions move continuously: interpolate; the pump's pressure is taken as is
-            cur = {k: (start[k] + (end[k] - start[k]) * w if k != "suction" else end[k]) for k in end}
+            if w >= 1.0:
+                cur = end
+            else:
+                cur = {k: (start[k] + (end[k] - start[k]) * w if k != "suction" else end[k]) for k in end}
             self._step(cur, dt)
         self._sample = end
 
     def _place_on_holder(self, holding: np.ndarray) -> None:
         ooc = self.oocyte
-        r_x = ooc.extent_along_um(-X_HAT)
+        r_x = ooc.extent_back_um()
         ooc.centre_um = holding + X_HAT * (r_x - self._aspirated_um)
 
     def _update_hold(self, inp: dict[str, Any]) -> None:
@@ -266,7 +274,7 @@ class World:
         anchor = ooc.centre_um + ooc.rot @ self._anchor_body
         v = sp.point_um - anchor
         delta = v - (v @ n) * n
-        dl = float(np.linalg.norm(delta))
+        dl = _norm(delta)
         if self.contact == "slip":
             moved = dl - getattr(self, "_slip_dl", dl)
             if abs(moved) < 3.0 * dt and mu_s > 0:  # relative motion (< 3 µm/s) stopped: stick again
@@ -292,8 +300,8 @@ class World:
         # push: only part of the undeformed ellipse's off-centre normal moment acts
         fn_h = fh + max(0.0, -float(f_tip @ X_HAT))
         mu_h = m.mu_holding_static if self._rest else m.mu_holding_kinetic
-        r_h = -X_HAT * ooc.extent_along_um(-X_HAT)  # holding contact, from the centre
-        lever_perp = float(np.linalg.norm(r_h))
+        r_h = -X_HAT * ooc.extent_back_um()  # holding contact, from the centre
+        lever_perp = _norm(r_h)
         lever_par = sc.holding.inner_radius_um
         D = m.rotational_damping_nn_um_s
         omega = np.zeros(3)
@@ -307,26 +315,26 @@ class World:
         drive_f = resist_f = 0.0
         tau_par = float(tau @ X_HAT) * X_HAT
         tau_perp = tau - tau_par
-        mag = float(np.linalg.norm(tau_perp))
+        mag = _norm(tau_perp)
         if mag > 1e-12:
             e_hat = tau_perp / mag
             s_hat = _cross(e_hat, r_h)
-            s_hat /= max(float(np.linalg.norm(s_hat)), 1e-12)
+            s_hat /= max(_norm(s_hat), 1e-12)
             w_grip = min(1.0, ft_mag / (m.mu_injection_static * N)) if N > 0 else 0.0
             drive_f = float(ft @ s_hat) + w_grip * float(-N * n @ s_hat)
             resist_f = mu_h * fn_h + self._weight_nn * float(s_hat[2])  # sliding up costs weight
             excess = drive_f - resist_f
             if excess > 0:
                 omega += e_hat * (excess * lever_perp / D)
-        mag = float(np.linalg.norm(tau_par))
+        mag = _norm(tau_par)
         if mag > 1e-12:
             excess = mag - mu_h * fn_h * lever_par
             if excess > 0:
                 omega += tau_par / mag * (excess / D)
         # never turn past the point where the tip's spring is relaxed (no overshoot)
-        wmag = float(np.linalg.norm(omega))
+        wmag = _norm(omega)
         if wmag > 0 and self.contact == "stick":
-            w_max = 0.5 * dl / max(float(np.linalg.norm(r)), 1e-9) / dt
+            w_max = 0.5 * dl / max(_norm(r), 1e-9) / dt
             if wmag > w_max:
                 omega *= w_max / wmag
                 wmag = w_max

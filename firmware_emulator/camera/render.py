@@ -172,6 +172,10 @@ class Renderer:
         self.hold_ri_px = scenario.holding.inner_radius_um / self.s
         self.hold_ro_px = scenario.holding.outer_radius_um / self.s
         self._static_key: tuple | None = None
+        # the frame's transmittance, kept between frames: equal to the static layer except in
+        # the boxes the last frame drew into, which the next frame restores first
+        self._T: np.ndarray | None = None
+        self._dirty: list[tuple[int, int, int, int]] = []
         self._tex_key: tuple | None = None
         self._static_T: np.ndarray | None = None
         self._static_I: np.ndarray | None = None
@@ -305,8 +309,10 @@ class Renderer:
         key = (round(scene.holding_tip_px[0] * 4), round(scene.holding_tip_px[1] * 4), round(scene.holding_defocus_um, 1))
         if key != self._static_key:
             self._static_T = self._holding_layer(scene.holding_tip_px, scene.holding_defocus_um)
-            self._static_I = (self.illum * self._static_T).astype(F32)
+            self._static_I = cv2.multiply(self.illum, self._static_T)
             self._static_key = key
+            self._T = self._static_T.copy()
+            self._dirty = []
         return self._static_I  # type: ignore[return-value]
 
     # --- per-frame layers ----------------------------------------------------------
@@ -368,11 +374,11 @@ class Renderer:
             T += inside * (F32(self.k_cyto_grain) * tex - F32(self.k_cyto_dark))
             T -= F32(self.k_cyto_edge) * _tri(sc, 2.5)
 
-    def _injection(self, scene: Scene, T: np.ndarray) -> None:
-        """The tapered injection pipette, from its tip to the frame edge, into the frame-sized T."""
+    def _injection(self, scene: Scene, T: np.ndarray) -> tuple[int, int, int, int] | None:
+        """The tapered injection pipette, from its tip to the frame edge, into the frame-sized T; its box."""
         tip = scene.injection_tip_px
         if tip is None:
-            return
+            return None
         tx, ty = tip
         ux, uy = math.cos(scene.injection_axis_rad), math.sin(scene.injection_axis_rad)
         # length of the ray from the tip to the frame's edge (the strip to draw)
@@ -388,7 +394,7 @@ class Renderer:
         x0, x1 = int(max(0, min(tx, ex) - m)), int(min(self.W, max(tx, ex) + m))
         y0, y1 = int(max(0, min(ty, ey) - m)), int(min(self.H, max(ty, ey) + m))
         if x1 <= x0 or y1 <= y0:
-            return
+            return None
         X = self._gx[y0:y1, x0:x1] - F32(tx)
         Y = self._gy[y0:y1, x0:x1] - F32(ty)
         l = X * F32(ux) + Y * F32(uy)
@@ -405,22 +411,27 @@ class Renderer:
         if sigma > 0.6:
             t = cv2.GaussianBlur(t, (0, 0), sigma)
         T[y0:y1, x0:x1] *= t
+        return x0, y0, x1, y1
 
     def render(self, scene: Scene) -> np.ndarray:
-        """One 8-bit mono frame (H × W) of the scene."""
+        """One 8-bit mono frame (H × W) of the scene.
+
+        Only the boxes that change (the oocyte's ROI, the injection pipette's strip, the
+        debris) are drawn and lit; the rest of the frame is the static layer, lit once."""
         W, H = self.W, self.H
         self._static(scene)
-        boxes: list[tuple[int, int, int, int]] = []
+        T = self._T
+        assert T is not None and self._static_T is not None
+        for x0, y0, x1, y1 in self._dirty:  # back to the static layer where the last frame drew
+            T[y0:y1, x0:x1] = self._static_T[y0:y1, x0:x1]
+        dirty: list[tuple[int, int, int, int]] = []
         z = scene.zona
         if z is not None:
             ext = z.a + 16
-            boxes.append((int(z.cx - ext), int(z.cy - ext), int(2 * ext) + 1, int(2 * ext) + 1))
-        T = self._static_T.copy()  # type: ignore[union-attr]
-        if z is not None:
-            bx, by, bw, bh = boxes[0]
-            box = _clip_box(bx, by, bw, bh, W, H)
+            box = _clip_box(int(z.cx - ext), int(z.cy - ext), int(2 * ext) + 1, int(2 * ext) + 1, W, H)
             if box is not None:
                 fx0, fy0, fx1, fy1, _, _ = box
+                dirty.append((fx0, fy0, fx1, fy1))
                 roi = T[fy0:fy1, fx0:fx1]
                 self._oocyte_roi(scene, roi, fx0, fy0)
                 if scene.pb_px is not None:
@@ -429,7 +440,9 @@ class Renderer:
                         sig = defocus_sigma_px(scene.pb_defocus_um, self.s)
                         x0, y0, a, p = self.pb_sprite.placed(scene.pb_px[0], scene.pb_px[1], scene.pb_angle_rad, sig, contrast)
                         _composite(roi, fx0, fy0, x0, y0, a, p)
-        self._injection(scene, T)
+        strip = self._injection(scene, T)
+        if strip is not None:
+            dirty.append(strip)
         for x_px, y_px, spr, dz, ang in self.debris:
             x, y = x_px + scene.stage_px[0], y_px + scene.stage_px[1]
             if -40 < x < W + 40 and -40 < y < H + 40:
@@ -440,9 +453,17 @@ class Renderer:
                     placed = spr.placed(x, y, ang, defocus_sigma_px(dzt, self.s), defocus_contrast(dzt))
                     spr.cache = {key: placed}
                 _composite(T, 0, 0, *placed)
-        I = cv2.multiply(self.illum, T)
+                x0, y0, a, _ = placed
+                box = _clip_box(x0, y0, a.shape[1], a.shape[0], W, H)
+                if box is not None:
+                    dirty.append(box[:4])
+        self._dirty = dirty
         k = scene.frame_index
         rng = np.random.default_rng([self._rng_seed, 0x401E, k])
         oy, ox = rng.integers(0, self.noise_pad, size=2)
-        I = cv2.add(I, self.noise_pool[oy : oy + H, ox : ox + W])
+        noise = self.noise_pool[oy : oy + H, ox : ox + W]
+        I = cv2.add(self._static_I, noise)
+        for x0, y0, x1, y1 in dirty:  # lit as the whole frame would be: illumination × T + noise
+            I[y0:y1, x0:x1] = cv2.add(cv2.multiply(self.illum[y0:y1, x0:x1], T[y0:y1, x0:x1]),
+                                      noise[y0:y1, x0:x1])
         return cv2.convertScaleAbs(I)
