@@ -217,6 +217,7 @@ class MC2000Firmware(LineFirmware):
             c = float(initial.get(n, 0))
             self.nodes[n] = _Node(number=n, phys=c, zero=0.0, target=int(round(c)))
         self._cr_pending = False
+        self._resting_um: dict[int, float] | None = None
 
     # -- the simulated bench reads these ----------------------------------------
 
@@ -231,8 +232,17 @@ class MC2000Firmware(LineFirmware):
             return self._phys(self._node(node)) / self.counts_per_um
 
     def positions_um(self) -> dict[int, float]:
+        """Every node's physical position (µm) at clock.now(); the simulated bench reads it every substep."""
         with self.lock:
-            return {n: self._phys(nd) / self.counts_per_um for n, nd in self.nodes.items()}
+            cached = self._resting_um
+            if cached is not None:  # no node moves and no command came since: nothing changed
+                return dict(cached)
+            cpu = self.counts_per_um
+            out = {n: self._phys(nd) / cpu for n, nd in self.nodes.items()}
+            if all(nd.motion is None for nd in self.nodes.values()):
+                self._resting_um = out
+                return dict(out)
+            return out
 
     def is_moving(self, node: int) -> bool:
         with self.lock:
@@ -287,6 +297,7 @@ class MC2000Firmware(LineFirmware):
             i += 1
 
     def handle_line(self, line: bytes) -> None:
+        self._resting_um = None  # a command may start, stop or re-zero motion
         try:
             request = mvp2001.parse_request(line)
         except mvp2001.MVPCodecError:
@@ -330,6 +341,8 @@ class MC2000Firmware(LineFirmware):
 
     def _state(self, nd: _Node) -> tuple[float, float]:
         """(physical position, velocity) at clock.now()."""
+        if nd.motion is None:
+            return nd.phys, 0.0
         self._settle(nd)
         m = nd.motion
         if m is None:

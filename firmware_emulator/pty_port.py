@@ -249,6 +249,7 @@ class DeviceServer:
         self.errors: list[str] = []
         self._progress = threading.Condition(self.firmware.lock)
         self._stop = threading.Event()
+        self.on_demand = False
         self._thread = threading.Thread(target=self._serve, name=f"emulator-{name}", daemon=True)
         disconnect_at = firmware.faults.disconnect_at_s
         if disconnect_at is not None:
@@ -283,6 +284,57 @@ class DeviceServer:
                 self._progress.wait(min(remaining, 0.05))
         return True
 
+    def serve_on_demand(self) -> None:
+        """Stop the serving thread: from now on `serve_until` handles the client's bytes on
+        the caller's thread (a simulated run, where the one thread that moves the clock
+        also does the emulators' work: no thread hand-over per request)."""
+        with self._progress:
+            self.on_demand = True
+            self._progress.notify_all()
+
+    def serve_until(self, n_bytes: int, max_wall_s: float = 5.0) -> bool:
+        """On demand: read and handle the client's bytes until the first `n_bytes` are handled.
+
+        Waits in select() for the kernel to hand them over (a pty delivers asynchronously);
+        False if the port is gone or the wall-time bound passed (never a hang).
+        """
+        if not self.on_demand:
+            return self.wait_received(n_bytes, max_wall_s)
+        deadline = _monotonic() + max_wall_s
+        fd = self.port.master_fd
+        while self.bytes_received < n_bytes:
+            if self.port.closed or self._stop.is_set():
+                return False
+            remaining = deadline - _monotonic()
+            if remaining <= 0:
+                log.warning("%s: emulator handled %d of %d bytes within %.1f s",
+                            self.name, self.bytes_received, n_bytes, max_wall_s)
+                return False
+            try:
+                ready, _, _ = select.select([fd], [], [], remaining)
+            except (OSError, ValueError):
+                return False
+            if ready:
+                self._handle_available()
+        return True
+
+    def _handle_available(self) -> None:
+        """Hand whatever the client wrote to the firmware (under its lock)."""
+        with self._progress:
+            if self.port.closed:
+                return
+            data = self.port.read()
+            if not data:
+                return
+            try:
+                self.firmware.receive(data)
+            except Exception as exc:  # the emulator keeps serving whatever it is sent
+                log.exception("%s: firmware raised on %r", self.name, data)
+                self.errors.append(f"{type(exc).__name__}: {exc}")
+            finally:
+                self.bytes_received += len(data)
+                self._progress.notify_all()
+
     def disconnect(self) -> None:
         """The port vanishes, as when a USB adapter is pulled."""
         self._stop.set()
@@ -303,7 +355,7 @@ class DeviceServer:
             self.bytes_sent += self.port.write(data)
 
     def _serve(self) -> None:
-        while not self._stop.is_set():
+        while not self._stop.is_set() and not self.on_demand:
             try:
                 ready, _, _ = select.select([self.port.master_fd], [], [], 0.05)
             except (OSError, ValueError):
@@ -311,19 +363,9 @@ class DeviceServer:
             if not ready:
                 continue
             with self._progress:
-                if self.port.closed:
+                if self.port.closed or self.on_demand:  # on demand: the caller reads
                     return
-                data = self.port.read()
-                if not data:
-                    continue
-                try:
-                    self.firmware.receive(data)
-                except Exception as exc:  # the emulator keeps serving whatever it is sent
-                    log.exception("%s: firmware raised on %r", self.name, data)
-                    self.errors.append(f"{type(exc).__name__}: {exc}")
-                finally:
-                    self.bytes_received += len(data)
-                    self._progress.notify_all()
+            self._handle_available()
 
 
 def _monotonic() -> float:

@@ -8,6 +8,7 @@ through ports, the camera interface and the clock, as it would the real one.
 
 from __future__ import annotations
 
+import select
 import threading
 import time
 
@@ -27,11 +28,14 @@ def make_exact(transport: SerialTransport, server: DeviceServer, clock: SimClock
     command is handled at the simulated time it was sent); before the driver looks for a
     reply, every byte the emulator sent must be readable (a pty hands bytes over
     asynchronously, so "nothing there yet" would otherwise depend on thread timing).
+    The emulator is served on demand, on the driver's own thread (no thread hand-over
+    per request): the bytes still go through the pty both ways.
     """
+    server.serve_on_demand()
 
     def settle() -> None:
-        if server.bytes_received < transport.bytes_written:  # else: nothing in flight, no lock needed
-            server.wait_received(transport.bytes_written, max_wall_s)
+        if server.bytes_received < transport.bytes_written:  # else: nothing in flight
+            server.serve_until(transport.bytes_written, max_wall_s)
 
     def sync(t: SerialTransport) -> None:
         if server.port.closed:
@@ -40,12 +44,22 @@ def make_exact(transport: SerialTransport, server: DeviceServer, clock: SimClock
             raise PortLost("port vanished (the device's pty was closed)", port=t.name,
                            last_exchange=t.last_exchange)
         settle()
+        if t.bytes_pulled >= server.bytes_sent:
+            return
         deadline = time.monotonic() + max_wall_s
         waiter = threading.Event()
-        while t.bytes_pulled + t._serial.in_waiting < server.bytes_sent:
-            if server.port.closed or time.monotonic() > deadline:
+        fd = t._serial.fd
+        while True:
+            waiting = t._serial.in_waiting
+            if t.bytes_pulled + waiting >= server.bytes_sent:
                 return
-            waiter.wait(0.0001)
+            remaining = deadline - time.monotonic()
+            if server.port.closed or remaining <= 0:
+                return
+            if waiting == 0:  # the kernel has handed over nothing yet: wait in select()
+                select.select([fd], [], [], min(remaining, 0.05))
+            else:
+                waiter.wait(0.0001)
 
     def wait(deadline_s: float) -> None:
         # Jump to the next event (a reply can only appear when one fires), never past the deadline.
@@ -131,15 +145,21 @@ class DeviceInputs:
         self.origins_um = origins_um
         self.approach_dirs = approach_dirs
         self.nodes = nodes
+        self._last: dict[str, tuple[dict, tuple[float, float, float]]] = {}
 
     def _tip(self, name: str) -> tuple[float, float, float]:
         positions = self.firmware[name].positions_um()
+        last = self._last.get(name)
+        if last is not None and last[0] == positions:  # the axes have not moved (read every substep)
+            return last[1]
         t_um = positions.get(self.nodes["t"], 0.0)
         origin, direction = self.origins_um[name], self.approach_dirs[name]
-        return tuple(  # type: ignore[return-value]
+        tip = tuple(  # type: ignore[assignment]
             o + positions.get(self.nodes[axis], 0.0) + t_um * d
             for axis, o, d in zip("xyz", origin, direction)
         )
+        self._last[name] = (positions, tip)  # type: ignore[assignment]
+        return tip  # type: ignore[return-value]
 
     def injection_tip_um(self) -> tuple[float, float, float]:
         return self._tip("injection")

@@ -20,8 +20,9 @@ A node that trips (following error, drive disabled) or stops at a limit during
 in time is aborted (`ab`) and raises DeviceTimeout.
 
 Waiting for a move: the driver knows where each axis came to rest and its own profile
-(SP, AC/DC), so it first sleeps for the move's expected trapezoidal duration, then polls
-`st` every `poll_s`, and only the axes still moving. An axis already at rest at its
+(SP, AC/DC), so it sleeps through the polls that could only answer "moving" (the first
+poll is the first `poll_s` tick at or after the move's expected end, of its trapezoidal
+profile), then polls `st` every `poll_s`, and only the axes still moving. An axis already at rest at its
 target is left out of the move altogether (no `la`, not in `m`). Where an axis rests is
 known only after a move the driver saw end cleanly; an abort, a fault, a timeout or a
 move not waited for forgets it, and the next move asks `pos` first.
@@ -30,6 +31,7 @@ move not waited for forgets it, and the next move asks `pos` first.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Iterable, Mapping
 
@@ -52,8 +54,6 @@ SP_UNIT_COUNTS_S = 2000.0 / 60.0
 """Counts/s per SP unit [INFERRED]: 1 rpm of a 500-line quadrature encoder at SR = 500 µs (§2.3)."""
 SAMPLE_PERIOD_S = 500e-6
 """The servo's sample period SR [INFERRED]: one AC/DC unit is one SP unit gained per period (§2.3)."""
-MOVE_END_MARGIN_S = 0.001
-"""Slack after a move's expected end before the first status poll."""
 _FAULT_BITS = {
     Status.FOLLOWING_ERROR: "following error",
     Status.DRIVE_DISABLED: "drive disabled",
@@ -288,9 +288,13 @@ class SiskiyouManipulator:
         timeout = self.move_timeout_s if timeout_s is None else timeout_s
         deadline = self.clock.now() + timeout
         if self._expected_end_s is not None:
-            first_poll = min(self._expected_end_s + MOVE_END_MARGIN_S, deadline)
-            if first_poll > self.clock.now():
-                self.clock.sleep(first_poll - self.clock.now())
+            # skip the polls that could only say "moving": the first poll is the first tick of
+            # the poll interval at or after the move's expected end
+            now = self.clock.now()
+            ahead = self._expected_end_s - now
+            if ahead > 0:
+                first_poll = min(now + math.ceil(ahead / self.poll_s - 1e-9) * self.poll_s, deadline)
+                self.clock.sleep(max(0.0, first_poll - now))
         self._expected_end_s = None
         in_flight = self._targets_in_flight
         while True:

@@ -165,11 +165,23 @@ class World:
     def _read_inputs(self) -> dict[str, Any]:
         inp = self.inputs
         return {
-            "tip": np.asarray(inp.injection_tip_um(), dtype=float),
-            "holding": np.asarray(inp.holding_tip_um(), dtype=float),
-            "stage": np.asarray(tuple(inp.stage_um()) + (0.0,), dtype=float)[:3],
+            "tip": self._as_array("tip", inp.injection_tip_um()),
+            "holding": self._as_array("holding", inp.holding_tip_um()),
+            "stage": self._as_array("stage", inp.stage_um()),
             "suction": float(inp.suction_pa()),
         }
+
+    def _as_array(self, key: str, value: Any) -> np.ndarray:
+        """An input as a 3-vector; the same array again while the input is unchanged (read every substep)."""
+        cache = self.__dict__.setdefault("_input_arrays", {})
+        last = cache.get(key)
+        value = tuple(float(v) for v in value)
+        if last is not None and last[0] == value:
+            return last[1]
+        arr = np.asarray(value + (0.0,), dtype=float)[:3] if key == "stage" else np.asarray(value, dtype=float)
+        arr.flags.writeable = False
+        cache[key] = (value, arr)
+        return arr
 
     def effective_suction_pa(self, suction_pa: float, t_s: float) -> float:
         """The suction at the pipette mouth, after faults (a leak drops it)."""

@@ -108,6 +108,7 @@ class Sprite:
     def __init__(self, alpha: np.ndarray, value: np.ndarray) -> None:
         self.alpha = alpha.astype(F32)
         self.premul = (alpha * value).astype(F32)
+        self._both = cv2.merge([self.alpha, self.premul])  # turned and blurred together
         self.size = alpha.shape[0]
         self.cache: dict = {}
 
@@ -122,8 +123,8 @@ class Sprite:
         ox, oy = x - x0, y - y0
         m = np.array([[ca, -sa, c - ca * ox + sa * oy], [sa, ca, c - sa * ox - ca * oy]], dtype=np.float64)
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        a = cv2.warpAffine(self.alpha, m, (n, n), flags=flags, borderValue=0.0)
-        p = cv2.warpAffine(self.premul, m, (n, n), flags=flags, borderValue=0.0)
+        both = cv2.warpAffine(self._both, m, (n, n), flags=flags, borderValue=(0.0, 0.0, 0.0, 0.0))
+        a, p = both[:, :, 0].copy(), both[:, :, 1].copy()
         if sigma_px > 0.5:
             a = cv2.GaussianBlur(a, (0, 0), sigma_px)
             p = cv2.GaussianBlur(p, (0, 0), sigma_px)
@@ -228,6 +229,7 @@ class Renderer:
         t = t + 1.6 * gran
         self.cyto_tex = ((t - t.mean()) / (t.std() + 1e-6)).astype(F32)
         self.zona_tex = _band_noise(rng, (n, n), 1.5)
+        self._textures = cv2.merge([self.cyto_tex, self.zona_tex])  # both turned by one warp
 
     def _polar_body_sprite(self, rng: np.random.Generator, sc: Scenario) -> Sprite:
         pb = sc.polar_body
@@ -359,8 +361,8 @@ class Renderer:
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         key = (round(ang, 5), round(cx_roi, 3), round(cy_roi, 3), w, h)
         if self._tex_key != key:
-            self._tex = cv2.warpAffine(self.cyto_tex, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
-            self._ztex = cv2.warpAffine(self.zona_tex, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
+            both = cv2.warpAffine(self._textures, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
+            self._tex, self._ztex = both[:, :, 0], both[:, :, 1]
             self._tex_key = key
         tex, ztex = self._tex, self._ztex
         band = np.clip(0.5 - s, 0.0, 1.0) * np.clip(0.5 + (s + t_px), 0.0, 1.0)
