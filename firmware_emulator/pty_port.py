@@ -230,7 +230,8 @@ class LineFirmware(Firmware):
 
 
 class DeviceServer:
-    """Serves one firmware on one pty, on its own thread, until `close()`.
+    """Serves one firmware on one pty, on its own thread, until `close()` (or, after
+    `serve_on_demand()`, on the thread that calls `serve_until`: a simulated run).
 
     Counts the bytes it has handled (`bytes_received`, counted once `receive` returned)
     and written (`bytes_sent`), so that whoever wires a simulated run together can

@@ -204,15 +204,16 @@ class SiskiyouManipulator:
         self._command(all_nodes, "sp", self.speed_sp, retry=True)
         self._command(all_nodes, "ac", self.accel_ac, retry=True)
         self._command(all_nodes, "dc", self.accel_ac, retry=True)
+        statuses = {}
         for axis in self.nodes:
-            status = self.status(axis)
+            status = statuses[axis] = self.status(axis)
             if not status.enabled or status.faults():
                 raise DeviceReportedError(
                     f"axis {axis} did not come up: {', '.join(status.faults())} (status 0x{int(status.status):04X})",
                     code=status.faults()[0], text=f"0x{int(status.status):04X}", port=self.name,
                     last_exchange=self.transport.last_exchange)
         for axis, node in self.nodes.items():  # where each axis rests: the first move's start
-            if not self.status(axis).moving:
+            if not statuses[axis].moving:
                 self._rest_counts[axis] = self._query(node, "pos")
 
     def position(self) -> dict[str, float]:

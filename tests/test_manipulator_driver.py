@@ -186,3 +186,43 @@ def test_a_refusing_target_check_stops_the_move_before_the_wire(bench) -> None:
     with pytest.raises(SafetyLimitError, match="refused"):
         m.withdraw(50.0)
     assert m.transport.bytes_written - before == len(b"1 pos\r\n")  # the position query only
+
+
+def _requests(m: SiskiyouManipulator) -> list[bytes]:
+    sent: list[bytes] = []
+    m.transport.taps.append(lambda port, direction, data, t: sent.append(data) if direction == "tx" else None)
+    return sent
+
+
+def test_a_move_sleeps_through_the_polls_that_could_only_say_moving(bench) -> None:
+    clock, fw, server, m = bench()
+    m.initialise()
+    sent = _requests(m)
+    t0 = clock.now()
+    m.move_to(x=100.0, y=-50.0)  # ~0.62 s: 31 poll ticks of 20 ms, polled flat out before
+    took = clock.now() - t0
+    polls = [r for r in sent if r.endswith(b" st\r\n")]
+    assert len(polls) <= 4, polls  # each axis once, perhaps once more on the tick after
+    assert took == pytest.approx(round(took / m.poll_s) * m.poll_s, abs=1e-9)  # on the poll tick
+    assert took - m.expected_move_s(100.0) < m.poll_s + 1e-9
+    assert fw.positions_um()[2] == pytest.approx(100.0, abs=0.01)
+
+
+def test_an_axis_resting_at_its_target_is_left_out_until_it_may_have_moved(bench) -> None:
+    clock, fw, server, m = bench()
+    m.initialise()
+    sent = _requests(m)
+    m.move_to(x=10.0, y=0.0, z=0.0)  # y and z rest at 0 since initialise
+    assert [r for r in sent if b" la " in r] == [b"2 la 1985\r\n"]
+    assert b"2 m\r\n" in sent
+    sent.clear()
+    m.move_to(x=10.0)  # already there: nothing on the wire
+    assert sent == []
+    m.stop(["x"])  # an abort forgets where x rests: the next move is sent again
+    m.move_to(x=10.0)
+    assert b"2 la 1985\r\n" in sent
+    m2 = SiskiyouManipulator(m.transport, skip_resting_axes=False)
+    m2.initialise()
+    sent.clear()
+    m2.move_to(x=10.0, y=0.0)
+    assert b"3 la 0\r\n" in sent
