@@ -14,7 +14,9 @@ be loaded past its spring travel (~1 µm), and the oocyte crept at 0.3–0.5°/s
 A cycle ends at its usable range (90° − (θ + γ), or where the normal turns
 vertical), where the tip's normal passes the grip limit of a cone (`grip_limit_rad`:
 90° − λ − 5°), at the target, when the polar body is lost, or when the oocyte has not
-turned for `stuck_steps` steps. A cycle that ended without the oocyte turning at all is
+turned for `stuck_steps` steps, or after `STEP_BUDGET_FACTOR` times the plan's steps (an
+oocyte that crawls at 0.1–0.5 of a step per step, or vision noise of that size, neither
+counts as stuck nor as turning, and the plan is held while it lags). A cycle that ended without the oocyte turning at all is
 a slipping cycle (`ctx.slip_note`, `ctx.cycles_without_turn`). Near the target the tip
 advances by the rest (at most Δθd) rather than stopping at the target's polar angle:
 the slip it built up stays between tip and oocyte, and a tip held there left the oocyte
@@ -43,6 +45,9 @@ from orient.model.force import friction_angle_rad
 from orient.model.geometry import Ellipse, normal_angle_rad
 from orient.parameters import Parameters
 from orient.planning.path import CyclePlan, PlanningError, choose_start, next_cycle, setpoint, tip_position_um
+
+# A cycle's steps are bounded by this many times its planned steps (plus stuck_steps).
+STEP_BUDGET_FACTOR = 3
 
 if TYPE_CHECKING:
     from .steps import Observation, RunContext
@@ -139,6 +144,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     step = plan.step_rad
     theta0 = first.orientation_rad
     range_rad = plan.max_steps * step
+    step_budget = STEP_BUDGET_FACTOR * plan.max_steps + ctx.stuck_steps
     grip_limit = grip_limit_rad(plan.params)
     gain = ctx.indentation_gain if ctx.controller_kind != "none" else 1.0
 
@@ -190,6 +196,8 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     increment = dt = 0.0
     while True:
         k += 1
+        if k > step_budget:
+            return used_up()
         rest = remaining_rad(ctx, prev.orientation_rad) * direction
         if rest <= ctx.tolerance_rad:
             return "reached"
