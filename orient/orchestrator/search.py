@@ -2,48 +2,196 @@
 
 No polar body passes the CNN's threshold: it is above or below the focal plane. A turn
 about the y axis (through the centre, in the focal plane) carries every point of the
-oocyte round a circle in an X–Z plane, and that circle crosses the focal plane (z = 0)
-twice unless the point lies on the axis itself, so some turn about y always brings the
-polar body into focus. Which way is not known (a defocused blob looks the same above
-and below), so the search turns one way first and then the other:
+oocyte round a circle in an X–Z plane, and that circle crosses the focal plane twice
+(unless the point is on the axis), so within 180° either way the polar body comes into
+focus. The tip works in the X–Z plane through the zona centre (y = centre y): for
+direction −1 it grips the 3 o'clock side below the equator and moves down (elevation χ
+from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop, safe:
 
-1. `search_turns_rad[0]` with `search_directions[0]`: the tip pushes on the 3 o'clock side
-   below the equator downwards (direction −1 in the X–Z plane: the near side goes down,
-   a polar body above the plane on the near half comes down to it);
-2. then the other way for `search_turns_rad[1]` (covering the rest of the circle).
-
-Each push is a cycle planned in the X–Z section (`xz_section`: the in-plane ellipse's
-extent along x, its minor semi-axis along z, centred in the focal plane), with the contact-mechanics
-d of eq. (6) for an out-of-plane turn (net weight included) times `search_gain` (open
-loop: vision cannot measure this turn, so the slip cannot be fed back; the gain is kept
-under the indentation ceiling). After every step a frame is grabbed; the search stops as
-soon as the polar body is found, retracts in the X–Z plane and comes back to z = 0. The
-turn is counted as planned (open loop), the search is bounded by the two budgets and by
-`max_search_cycles`, and a search that never finds it faults with the reason.
+1. The X–Z section is not seen, so it is inferred: the zona is a prolate spheroid (a, b, b).
+   Its central in-plane section always has semi-minor b, and semi-major
+   a' = 1/√(cos²φ/a² + sin²φ/b²), with φ the elevation of the long axis u; the in-plane
+   angle of a' is u's azimuth (`ZonaShape`, `axis_candidates`). a is bounded from the first
+   frame (the axis starts within `search_tilt_max_rad` of the plane); only the sign of u_z
+   is not seen. The radius of the zona along the tip's X–Z direction follows for both signs;
+   the tip goes `depth` inside the LARGER one (`surface_bounds`), so the true indentation
+   never exceeds the depth (≤ `search_ceiling_um`), whatever the sign.
+2. The sign is learnt as soon as the oocyte turns: turning with sense σ changes
+   cos²φ = u_x² + u_y² by −2σ·u_x·u_z·Δβ, so a' growing means sign(u_x u_z) = −σ
+   (`AxisTracker`). Once known, the two bounds close and the depth is the true one.
+3. Contact evidence: the in-plane section (a', its centre) changes once the oocyte turns.
+   The depth starts at eq. (6)'s d for an out-of-plane turn (net weight included) times
+   `search_gain` (later cycles: where the oocyte first turned) and deepens by
+   `search_deepen_um` per step without evidence, never past the ceiling. With the sign
+   unknown and the two bounds far apart, `search_probe_steps` at the ceiling without
+   evidence, where half the tip's travel would have shown (`visible_change_um`), mean the tip is short of the zona (the truth is the smaller radius): the
+   search turns the other way, where the same ambiguity puts the zona at the
+   larger radius (r(χ, s) = r(−χ, −s)), so there the tip is in contact.
+   Where the two radii differ, a cycle starts past the planned start where they agree best
+   (`least_ambiguous_start`), so that the tip grips whichever is true.
+4. After each step a frame is grabbed; the search stops as soon as the polar body is found,
+   retracts in the X–Z plane and comes back to z = 0. Bounded by the turn budgets per
+   direction (`search_directions`, `search_turns_rad`; counted as planned: a slipping turn
+   counts too), each cycle ending before the grip goes (χ ≤ 90° − λ − `search_grip_margin_rad`), `max_search_cycles` and
+   `search_max_s`; a search that never finds it faults with the reason.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from orient.model.geometry import Ellipse
-from orient.planning import between_cycles_um, choose_start
+from orient.planning import choose_start
 from orient.planning.path import PlanningError
 
 if TYPE_CHECKING:
-    from .steps import RunContext
+    from .steps import Observation, RunContext
+
+Vec3 = tuple[float, float, float]
 
 
 def xz_section(el: Ellipse) -> Ellipse:
-    """The zona's X–Z section through its centre: the in-plane extent along x, and b along z (a prolate
-    spheroid's axis out of the image plane is its minor one)."""
+    """A nominal X–Z section through the centre (in-plane extent along x, b along z): for planning d only."""
     t = el.theta_rad
     rx = 1.0 / math.sqrt((math.cos(t) / el.semi_major_um) ** 2 + (math.sin(t) / el.semi_minor_um) ** 2)
     rz = el.semi_minor_um
     if rx >= rz:
         return Ellipse(el.centre_x_um, 0.0, rx, rz, 0.0)
     return Ellipse(el.centre_x_um, 0.0, rz, rx, math.pi / 2)
+
+
+@dataclass
+class ZonaShape:
+    """What the search knows of the zona's 3-D shape, a prolate spheroid (a, b, b), from in-plane sections."""
+
+    a_lo_um: float      # the largest in-plane semi-major seen: a is at least this
+    a_hi_um: float      # a at most this (the first section's axis within the tilt bound of the plane)
+    b_um: float         # the in-plane semi-minor (b for every central section)
+
+    @classmethod
+    def from_first_section(cls, el: Ellipse, tilt_max_rad: float) -> "ZonaShape":
+        a1, b = el.semi_major_um, el.semi_minor_um
+        s2, c2 = math.sin(tilt_max_rad) ** 2, math.cos(tilt_max_rad) ** 2
+        inv = (1.0 / a1 ** 2 - s2 / b ** 2) / c2
+        a_hi = 1.0 / math.sqrt(inv) if inv > 0 else a1
+        return cls(a1, max(a_hi, a1), b)
+
+    def update(self, el: Ellipse) -> None:
+        self.a_lo_um = max(self.a_lo_um, el.semi_major_um)
+        self.a_hi_um = max(self.a_hi_um, self.a_lo_um)
+
+
+def cos2_elevation(el: Ellipse, a_um: float, b_um: float) -> float:
+    """cos²φ of the long axis from the in-plane semi-major a' (1 when the zona is nearly round)."""
+    if a_um - b_um < 0.3:
+        return 1.0
+    a1 = min(max(el.semi_major_um, b_um), a_um)
+    return (1.0 / b_um ** 2 - 1.0 / a1 ** 2) / (1.0 / b_um ** 2 - 1.0 / a_um ** 2)
+
+
+def axis_candidates(el: Ellipse, a_um: float, b_um: float, sign: int | None) -> list[Vec3]:
+    """The long axis u (u_x ≥ 0) that explains the in-plane section; both signs of u_z unless `sign` is known."""
+    c2 = min(max(cos2_elevation(el, a_um, b_um), 0.0), 1.0)
+    c, sz = math.sqrt(c2), math.sqrt(1.0 - c2)
+    ux, uy = c * math.cos(el.theta_rad), c * math.sin(el.theta_rad)
+    if ux < 0:
+        ux, uy = -ux, -uy
+    signs = (+1, -1) if sign is None else (sign,)
+    return [(ux, uy, s * sz) for s in signs]
+
+
+def radius_along_um(u: Vec3, a_um: float, b_um: float, v: Vec3) -> float:
+    """Centre-to-zona distance of the spheroid (long axis u) along the unit direction v."""
+    k = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    return 1.0 / math.sqrt(k * k / a_um ** 2 + (1.0 - k * k) / b_um ** 2)
+
+
+def xz_direction(chi_rad: float) -> Vec3:
+    return (math.cos(chi_rad), 0.0, math.sin(chi_rad))
+
+
+def surface_bounds(el: Ellipse, shape: ZonaShape, chi_rad: float, sign: int | None) -> tuple[float, float]:
+    """(least, largest) distance from the centre to the zona along the X–Z direction χ, over what is not known."""
+    v = xz_direction(chi_rad)
+    radii = [radius_along_um(u, a, shape.b_um, v)
+             for a in (shape.a_lo_um, shape.a_hi_um) for u in axis_candidates(el, a, shape.b_um, sign)]
+    return min(radii), max(radii)
+
+
+class AxisTracker:
+    """The sign of u_x·u_z (u_x ≥ 0), learnt from how a' changes while the oocyte turns with sense σ.
+
+    The sign flips unseen where the long axis crosses the focal plane (a' at its largest)
+    or the vertical plane through y (u_x = 0): a' changes only to second order there. Within
+    `band_rad` of elevation of the first (a' above a'(band)) and with |u_x| < sin
+    `vertical_band_rad`, the sign is taken as unknown again (both radii bound the tip).
+    """
+
+    def __init__(self, el: Ellipse, evidence_um: float, band_rad: float,
+                 vertical_band_rad: float = math.radians(30.0)) -> None:
+        self.sign: int | None = None
+        self.evidence_um = evidence_um
+        self.band_rad = band_rad
+        self.vertical_band_rad = vertical_band_rad
+        self._ref = el.semi_major_um
+        self._trend: int | None = None     # sign(d cos²φ/dβ)·σ seen last while turning: −sign(u_x u_z)
+
+    def in_band(self, el: Ellipse, shape: ZonaShape) -> bool:
+        """Where the sign may flip unseen: the axis near the focal plane (a' near its largest) or near
+        the vertical plane through y (u_x near 0: a' changes only to second order there)."""
+        a, b = shape.a_lo_um, shape.b_um
+        c2, s2 = math.cos(self.band_rad) ** 2, math.sin(self.band_rad) ** 2
+        a_band = 1.0 / math.sqrt(c2 / a ** 2 + s2 / b ** 2)
+        ux = math.sqrt(max(cos2_elevation(el, a, b), 0.0)) * abs(math.cos(el.theta_rad))
+        return el.semi_major_um > a_band - 1e-9 or ux < math.sin(self.vertical_band_rad)
+
+    def update(self, el: Ellipse, shape: ZonaShape, direction: int, turning: bool) -> None:
+        """Called after each step; `turning`: this cycle has shown the oocyte turning."""
+        change = el.semi_major_um - self._ref
+        if abs(change) >= self.evidence_um:
+            # cos²φ grows with a': d(cos²φ)/dβ = −2σ u_x u_z
+            self._trend = (-direction if change > 0 else direction) if turning else None
+            self._ref = el.semi_major_um
+        self.sign = None if self.in_band(el, shape) else self._trend
+
+
+def visible_change_um(el: Ellipse, shape: ZonaShape, direction: int, turn_rad: float) -> float:
+    """The least change of a' that a turn `turn_rad` with sense σ would show, over the axes not told apart."""
+    least = math.inf
+    for u in axis_candidates(el, shape.a_lo_um, shape.b_um, None):
+        chi = math.atan2(u[2], u[0]) + direction * turn_rad
+        rho = math.hypot(u[0], u[2])
+        turned = (rho * math.cos(chi), u[1], rho * math.sin(chi))
+        a_now, a_then = (1.0 / math.sqrt((v[0] ** 2 + v[1] ** 2) / shape.a_lo_um ** 2
+                                         + (1.0 - v[0] ** 2 - v[1] ** 2) / shape.b_um ** 2) for v in (u, turned))
+        least = min(least, abs(a_then - a_now))
+    return least
+
+
+def least_ambiguous_start(el: Ellipse, shape: ZonaShape, sign: int | None, chi0_rad: float, chi_max_rad: float,
+                          step_rad: float, ambiguous_um: float, span_steps: int = 15) -> int:
+    """Steps past the planned start where the possible zona radii agree best over the next `span_steps`
+    (0 when they agree there already): where the tip is deep enough to grip whichever is true."""
+    direction = 1 if chi0_rad >= 0 else -1
+
+    def spread(k: int) -> float:
+        chis = [chi0_rad + direction * (k + j) * step_rad for j in range(0, span_steps, 3)]
+        return sum(hi - lo for lo, hi in (surface_bounds(el, shape, c, sign) for c in chis)) / len(chis)
+
+    if spread(0) <= ambiguous_um:
+        return 0
+    last = int((chi_max_rad - abs(chi0_rad)) / step_rad) - span_steps
+    if last <= 0:
+        return 0
+    return min(range(0, last + 1), key=lambda k: (spread(k), k))
+
+
+def _changed_um(a: Ellipse, b: Ellipse) -> float:
+    """How far the in-plane section moved between two frames: semi-axes and centre (µm)."""
+    return max(abs(a.semi_major_um - b.semi_major_um), abs(a.centre_x_um - b.centre_x_um),
+               abs(a.centre_y_um - b.centre_y_um))
 
 
 def search_out_of_plane(ctx: "RunContext") -> str:
@@ -54,66 +202,144 @@ def search_out_of_plane(ctx: "RunContext") -> str:
     if obs is None or obs.ellipse is None:
         raise OrchestratorError("out-of-plane search without a zona")
     el = obs.ellipse
-    cx, cy = el.centre_um
-    section = xz_section(el)
-    radius = section.semi_major_um
-    ceiling = ctx.params.limits.ceiling_um
-    done: list[str] = []
+    shape = ZonaShape.from_first_section(el, ctx.search_tilt_max_rad)
+    tracker = AxisTracker(el, ctx.search_evidence_um, ctx.search_tilt_max_rad)
+    ceiling = min(ctx.search_ceiling_um, ctx.params.limits.ceiling_um)
+    clearance = ctx.params.planning.clearance_um
+    t_start = ctx.clock.now()
+    entries = [[d, b, 0.0] for d, b in zip(ctx.search_directions, ctx.search_turns_rad)]  # way, budget, turned
+    learnt_depth: float | None = None      # the depth at which the oocyte first turned: later cycles start there
+    chi_max = math.pi / 2 - ctx.params.pipettes.tip_half_apex_angle_rad - ctx.search_grip_margin_rad
+    notes: list[str] = []
     cycles = 0
 
-    def leave(x_z: tuple[float, float] | None = None) -> None:
-        """Out of contact in the X–Z plane, then back to the focal plane."""
+    def r_out() -> float:
+        return shape.a_hi_um + clearance
+
+    def leave() -> None:
+        """Out of contact in the X–Z plane, then back to the focal plane outside the zona."""
+        cx, cy = ctx.observation.ellipse.centre_um if ctx.observation and ctx.observation.ellipse else el.centre_um
         tip = current_tip_um(ctx)
-        r_out = radius + ctx.params.planning.clearance_um
         dx, dz = tip[0] - cx, tip[2]
         r = math.hypot(dx, dz) or 1.0
-        out = (cx + dx / r * max(r, r_out), cy, dz / r * max(r, r_out))
+        out = (cx + dx / r * max(r, r_out()), cy, dz / r * max(r, r_out()))
         command_tip(ctx, out)
-        command_tip(ctx, (max(out[0], cx + r_out), cy, out[2]))
-        command_tip(ctx, (max(out[0], cx + r_out), cy, 0.0))
+        command_tip(ctx, (max(out[0], cx + r_out()), cy, out[2]))
+        command_tip(ctx, (max(out[0], cx + r_out()), cy, 0.0))
 
-    for direction, budget in zip(ctx.search_directions, ctx.search_turns_rad):
-        turned = 0.0
-        while turned < budget - 1e-9:
-            if cycles >= ctx.max_search_cycles:
-                break
-            try:
-                plan = choose_start(section, ctx.params, direction, True)
-            except PlanningError as exc:
-                raise OrchestratorError(f"out-of-plane search: {exc}") from exc
-            cycles += 1
-            ctx.search_cycles += 1
+    def approach(centre: tuple[float, float], chi_rad: float) -> None:
+        """From outside at χ = 0 round an arc at r_out to χ, clear of the zona."""
+        cx, cy = centre
+        tip = current_tip_um(ctx)
+        if abs(tip[1] - cy) > 1e-6 and abs(tip[2]) < 1e-6:    # in the focal plane elsewhere: round to 3 o'clock
+            psi = math.atan2(tip[1] - cy, tip[0] - cx)
+            r = max(math.hypot(tip[0] - cx, tip[1] - cy), r_out())
+            command_tip(ctx, (cx + r * math.cos(psi), cy + r * math.sin(psi), 0.0))
+            n = max(1, int(math.ceil(abs(psi) / math.radians(10.0))))
+            for j in range(n - 1, -1, -1):
+                command_tip(ctx, (cx + r * math.cos(psi * j / n), cy + r * math.sin(psi * j / n), 0.0))
             tip = current_tip_um(ctx)
-            for x, z in between_cycles_um(section, (tip[0], tip[2]), plan):
-                command_tip(ctx, (x, cy, z))
-            steps = min(plan.max_steps, max(1, int(math.ceil((budget - turned) / plan.step_rad))))
-            now = section
-            for k in range(0, steps + 1):
-                try:   # on the section as seen now (the in-plane extent along x, measured): contact kept
-                    sp = plan.setpoint(k, ellipse=now)
-                except ValueError:
+        if abs(tip[2]) > 1e-6 or tip[0] < cx + r_out() - 1e-6:
+            command_tip(ctx, (max(tip[0], cx + r_out()), cy, tip[2]))
+            command_tip(ctx, (max(tip[0], cx + r_out()), cy, 0.0))
+        n = max(1, int(math.ceil(abs(chi_rad) / math.radians(10.0))))
+        for i in range(1, n + 1):
+            c = chi_rad * i / n
+            command_tip(ctx, (cx + r_out() * math.cos(c), cy, r_out() * math.sin(c)))
+
+    def found_now(o: "Observation") -> bool:
+        if o.orientation_rad is None:
+            return False
+        leave()
+        return observe(ctx).orientation_rad is not None
+
+    i = 0
+    while i < len(entries):
+        direction, budget, done_rad = entries[i]
+        if done_rad >= budget - 1e-9:
+            i += 1
+            continue
+        if cycles >= ctx.max_search_cycles or ctx.clock.now() - t_start > ctx.search_max_s:
+            break
+        o = observe(ctx)
+        if o.ellipse is None:
+            raise OrchestratorError("vision: no zona in view during the out-of-plane search")
+        if found_now(o):
+            return "found"
+        el_now = o.ellipse
+        section = xz_section(el_now)
+        try:
+            plan = choose_start(section, ctx.params, direction, True)
+        except PlanningError as exc:
+            raise OrchestratorError(f"out-of-plane search: {exc}") from exc
+        cycles += 1
+        ctx.search_cycles += 1
+        chi0 = direction * plan.start_polar_angle_rad        # X–Z elevation of the start (bench)
+        offset = least_ambiguous_start(el_now, shape, tracker.sign, chi0, chi_max, plan.step_rad,
+                                       ctx.search_ambiguity_um)
+        chi0 += direction * offset * plan.step_rad
+        approach(el_now.centre_um, chi0)
+        steps = min(plan.max_steps - offset, max(ctx.search_min_cycle_steps, int(math.ceil((budget - done_rad) / plan.step_rad))))
+        extra, turning, k_done, at_ceiling = 0.0, False, 0, 0
+        r_lo = r_hi = 0.0
+        first = el_now
+        aborted = False
+        for k in range(0, steps + 1):
+            try:
+                sp = plan.setpoint(k + offset, ellipse=section)
+            except ValueError:
+                break
+            chi = chi0 + direction * k * plan.step_rad
+            if abs(chi) > chi_max:          # the cone's flank turns onto the zona: the grip goes
+                break
+            cx, cy = el_now.centre_um
+            r_lo, r_hi = surface_bounds(el_now, shape, chi, tracker.sign)
+            start = ctx.search_gain * sp.contact_indentation_um if learnt_depth is None else learnt_depth
+            depth = min(start + extra, ceiling)
+            r_tip = r_hi - depth
+            command_tip(ctx, (cx + r_tip * math.cos(chi), cy, r_tip * math.sin(chi)), depth)
+            if ctx.search_settle_s > 0:     # let the oocyte keep up with the tip (it lags a moving tip)
+                ctx.clock.sleep(ctx.search_settle_s)
+            ctx.commanded_um.append(depth)
+            ctx.steps += 1
+            o = observe(ctx)
+            ctx.sample_truth()
+            if o.ellipse is None:
+                leave()
+                raise OrchestratorError("vision: no zona in view during the out-of-plane search")
+            if found_now(o):
+                ctx.search_turned_rad += k * plan.step_rad
+                return "found"
+            el_now = o.ellipse
+            shape.update(el_now)
+            if not turning and _changed_um(el_now, first) >= ctx.search_evidence_um:
+                turning = True
+                learnt_depth = max(depth - ctx.search_evidence_um / 2, ctx.search_gain * sp.contact_indentation_um)
+            tracker.update(el_now, shape, direction, turning)
+            k_done = k
+            if not turning:
+                extra += ctx.search_deepen_um
+                at_ceiling += depth >= ceiling - 1e-9
+                if (at_ceiling >= ctx.search_probe_steps and tracker.sign is None
+                        and r_hi - r_lo > ctx.search_ambiguity_um
+                        and visible_change_um(first, shape, direction, 0.5 * k * plan.step_rad)
+                        >= 2 * ctx.search_evidence_um):
+                    aborted = True     # short of the zona: the truth is the smaller radius on this side
                     break
-                d = min(ctx.search_gain * sp.contact_indentation_um, ceiling)
-                px, pz = plan.tip_position_um(k, d, ellipse=now)
-                command_tip(ctx, (px, cy, pz), d)
-                ctx.commanded_um.append(d)
-                ctx.steps += 1
-                o = observe(ctx)
-                ctx.sample_truth()
-                if o.ellipse is None:
-                    leave()
-                    raise OrchestratorError("vision: no zona in view during the out-of-plane search")
-                now = xz_section(o.ellipse)
-                if o.orientation_rad is not None:
-                    ctx.search_turned_rad += turned + k * plan.step_rad
-                    leave()
-                    o = observe(ctx)
-                    if o.orientation_rad is not None:
-                        return "found"
-                    # lost again on the way out: go on searching the same way
-            turned += steps * plan.step_rad
-            leave()
-        ctx.search_turned_rad += turned
-        done.append(f"{math.degrees(turned):.0f}° {'down' if direction < 0 else 'up'} at 3 o'clock")
-    raise OrchestratorError(f"polar body not found by the out-of-plane search ({', '.join(done)}; "
-                            f"{cycles} cycle(s), budget {ctx.max_search_cycles})")
+        leave()
+        ctx.search_turned_rad += k_done * plan.step_rad
+        if not turning and r_hi - r_lo > ctx.search_ambiguity_um and not aborted:
+            continue             # nothing seen where the radius is ambiguous: not counted, again (least ambiguous start)
+        if aborted:              # short of the zona: the other way
+            note = f"no contact turning {'down' if direction < 0 else 'up'} (zona radius ambiguous)"
+            if note not in notes:
+                notes.append(note)
+            other = [j for j in range(i + 1, len(entries)) if entries[j][0] != direction]
+            if other:                    # the other way first, this one after it
+                entries[i], entries[other[0]] = entries[other[0]], entries[i]
+            continue
+        entries[i][2] += max(k_done, 1) * plan.step_rad     # as planned: seen turning, or cannot be seen to
+    done = ", ".join(f"{math.degrees(t):.0f}° {'down' if d < 0 else 'up'}" for d, _, t in entries)
+    raise OrchestratorError(f"polar body not found by the out-of-plane search ({done}; {cycles} cycle(s), "
+                            f"budget {ctx.max_search_cycles} cycles / {ctx.search_max_s:.0f} s"
+                            + (f"; {'; '.join(notes)}" if notes else "") + ")")

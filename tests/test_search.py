@@ -1,0 +1,105 @@
+"""The out-of-plane search (orient/orchestrator/search.py): its zona model, and end to end.
+
+The model tests cut the emulator's own spheroid (firmware_emulator.bench.oocyte) with the
+focal plane, as the camera does, and check the search's bounds on the X–Z radius hold the
+true one; the e2e test runs the out_of_focus scenario with the shipped vision pipeline.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_emulator.bench.oocyte import rot_axis, section
+from orient.model.geometry import Ellipse
+from orient.orchestrator.search import AxisTracker, ZonaShape, surface_bounds, xz_direction
+
+ROOT = Path(__file__).resolve().parents[1]
+Y = np.array([0.0, 1.0, 0.0])
+TILT_MAX = math.radians(10.0)
+
+
+def spheroid(a_um: float, b_um: float, rot: np.ndarray) -> np.ndarray:
+    return rot @ np.diag(1.0 / np.array([a_um, b_um, b_um]) ** 2) @ rot.T
+
+
+def in_plane(shape: np.ndarray) -> Ellipse:
+    """The central section as vision reports it (bench frame, angle counter-clockwise)."""
+    e = section(shape, np.zeros(3), 0.0)
+    return Ellipse(e.cx, e.cy, e.a, e.b, e.angle_rad)
+
+
+def true_radius_um(shape: np.ndarray, chi_rad: float) -> float:
+    v = np.array(xz_direction(chi_rad))
+    return 1.0 / math.sqrt(float(v @ shape @ v))
+
+
+def true_sign(rot: np.ndarray) -> int:
+    u = rot[:, 0] * (1 if rot[0, 0] >= 0 else -1)
+    return 1 if u[2] > 0 else -1
+
+
+@pytest.mark.parametrize("azimuth_deg", [0.0, 30.0, 75.0, 150.0])
+@pytest.mark.parametrize("tilt_deg", [-10.0, -4.0, 0.0, 6.0, 10.0])
+def test_bounds_hold_the_true_radius_at_the_start(azimuth_deg: float, tilt_deg: float) -> None:
+    a, b = 67.0, 53.6                       # ellipticity 0.2, the paper's largest
+    rot = rot_axis(np.array([0.0, 0.0, 1.0]), math.radians(azimuth_deg)) @ rot_axis(Y, math.radians(tilt_deg))
+    shape_m = spheroid(a, b, rot)
+    el = in_plane(shape_m)
+    zona = ZonaShape.from_first_section(el, TILT_MAX)
+    assert zona.a_lo_um - 1e-6 <= a <= zona.a_hi_um + 1e-6
+    for chi_deg in range(-85, 86, 5):
+        lo, hi = surface_bounds(el, zona, math.radians(chi_deg), None)
+        r = true_radius_um(shape_m, math.radians(chi_deg))
+        assert r <= hi + 1e-6, (chi_deg, lo, r, hi)      # safety: the tip never deeper than planned
+        assert r >= lo - 0.2, (chi_deg, lo, r, hi)
+        # with the sign known, the bound is as tight as the unknown a allows
+        lo_k, hi_k = surface_bounds(el, zona, math.radians(chi_deg), true_sign(rot))
+        assert lo_k - 0.2 <= r <= hi_k + 1e-6
+        assert hi_k - lo_k <= hi - lo + 1e-9
+
+
+@pytest.mark.parametrize("direction", [-1, +1])
+@pytest.mark.parametrize("tilt_deg", [-8.0, 5.0])
+@pytest.mark.parametrize("azimuth_deg", [0.0, 20.0, 60.0])
+def test_tracker_learns_the_sign_while_turning_and_never_holds_a_wrong_one(direction: int, tilt_deg: float,
+                                                                           azimuth_deg: float) -> None:
+    a, b = 66.0, 54.0
+    rot = rot_axis(np.array([0.0, 0.0, 1.0]), math.radians(azimuth_deg)) @ rot_axis(Y, math.radians(tilt_deg))
+    el = in_plane(spheroid(a, b, rot))
+    zona = ZonaShape.from_first_section(el, TILT_MAX)
+    tracker = AxisTracker(el, 0.6, TILT_MAX)
+    known = 0
+    for _ in range(180):           # 1° steps: the tip's direction σ moves material points towards σχ
+        rot = rot_axis(Y, -direction * math.radians(1.0)) @ rot
+        shape_m = spheroid(a, b, rot)
+        el = in_plane(shape_m)
+        zona.update(el)
+        tracker.update(el, zona, direction, turning=True)
+        if tracker.sign is not None:
+            known += 1
+            if abs(rot[0, 0]) > 0.15:     # near a vertical axis the sign is moot (and flips with u_x)
+                assert tracker.sign == true_sign(rot)
+        for chi_deg in (-60, -40, 40, 60):
+            lo, hi = surface_bounds(el, zona, math.radians(chi_deg), tracker.sign)
+            r = true_radius_um(shape_m, math.radians(chi_deg))
+            assert r <= hi + 0.15        # the sign lags a little where the axis passes the vertical
+    if azimuth_deg <= 20.0:          # long axis mostly along x: learnt for most of the turn
+        assert known > 60
+
+
+def test_out_of_focus_polar_body_found_and_reached_safely_with_the_vision_pipeline() -> None:
+    """Issue 6: polar body 35° above the focal plane; found by the search, then oriented, < 4 µm true."""
+    from orient.orchestrator.api import run_emulated
+
+    summary = run_emulated(0, scenario=ROOT / "firmware_emulator/scenarios/out_of_focus.toml")
+    states = summary["states"]
+    assert "out_of_plane_search" in states
+    assert summary["outcome"] == "reached", summary["fault"] or summary["not_reached_reason"]
+    truth = summary["truth"]
+    assert truth["final_error_deg"] < 1.0
+    assert truth["max_deformation_um"] < 4.0
+    assert summary["safety_refusals"] == []
