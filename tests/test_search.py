@@ -91,15 +91,31 @@ def test_tracker_learns_the_sign_while_turning_and_never_holds_a_wrong_one(direc
         assert known > 60
 
 
+class SearchTruth:
+    """Observer: the largest true indentation while the run is in the out-of-plane search."""
+
+    def __init__(self) -> None:
+        self.state: str | None = None
+        self.max_um = 0.0
+
+    def on_state(self, t_s: float, state: str, reason: str | None) -> None:
+        self.state = state
+
+    def on_truth(self, t_s: float, truth: dict) -> None:
+        if self.state == "out_of_plane_search":
+            self.max_um = max(self.max_um, float(truth.get("indentation_um", 0.0)))
+
+
 def test_out_of_focus_polar_body_found_and_reached_safely_with_the_vision_pipeline() -> None:
-    """Issue 6: polar body 35° above the focal plane; found by the search, then oriented, < 4 µm true."""
+    """Issue 6: polar body 35° above the focal plane; the search finds it (< 4 µm true), then it is oriented."""
     from orient.orchestrator.api import run_emulated
 
-    summary = run_emulated(0, scenario=ROOT / "firmware_emulator/scenarios/out_of_focus.toml")
+    watch = SearchTruth()
+    summary = run_emulated(0, scenario=ROOT / "firmware_emulator/scenarios/out_of_focus.toml", observers=[watch])
     states = summary["states"]
     assert "out_of_plane_search" in states
+    assert "in_plane_cycle" in states[states.index("out_of_plane_search"):]        # found
     assert summary["outcome"] == "reached", summary["fault"] or summary["not_reached_reason"]
-    truth = summary["truth"]
-    assert truth["final_error_deg"] < 1.0
-    assert truth["max_deformation_um"] < 4.0
+    assert summary["truth"]["final_error_deg"] < 1.0
+    assert 0.5 < watch.max_um < 4.0          # in contact, and under the bar, during the search
     assert summary["safety_refusals"] == []

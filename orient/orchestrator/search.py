@@ -12,8 +12,9 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    Its central in-plane section always has semi-minor b, and semi-major
    a' = 1/√(cos²φ/a² + sin²φ/b²), with φ the elevation of the long axis u; the in-plane
    angle of a' is u's azimuth (`ZonaShape`, `axis_candidates`). a is bounded from the first
-   frame (the axis starts within `search_tilt_max_rad` of the plane); only the sign of u_z
-   is not seen. The radius of the zona along the tip's X–Z direction follows for both signs;
+   search's first frame (the axis starts within `search_tilt_max_rad` of the plane; kept in
+   `ctx.search_shape` for later searches, which start with the axis turned); only the sign
+   of u_z is not seen. The radius of the zona along the tip's X–Z direction follows for both signs;
    the tip goes `depth` inside the LARGER one (`surface_bounds`), so the true indentation
    never exceeds the depth (≤ `search_ceiling_um`), whatever the sign.
 2. The sign is learnt as soon as the oocyte turns: turning with sense σ changes
@@ -202,7 +203,10 @@ def search_out_of_plane(ctx: "RunContext") -> str:
     if obs is None or obs.ellipse is None:
         raise OrchestratorError("out-of-plane search without a zona")
     el = obs.ellipse
-    shape = ZonaShape.from_first_section(el, ctx.search_tilt_max_rad)
+    if ctx.search_shape is None:   # from the first search's first frame: later ones start with the axis turned
+        ctx.search_shape = ZonaShape.from_first_section(el, ctx.search_tilt_max_rad)
+    shape = ctx.search_shape
+    shape.update(el)
     tracker = AxisTracker(el, ctx.search_evidence_um, ctx.search_tilt_max_rad)
     ceiling = min(ctx.search_ceiling_um, ctx.params.limits.ceiling_um)
     clearance = ctx.params.planning.clearance_um
@@ -276,7 +280,7 @@ def search_out_of_plane(ctx: "RunContext") -> str:
         ctx.search_cycles += 1
         chi0 = direction * plan.start_polar_angle_rad        # X–Z elevation of the start (bench)
         offset = least_ambiguous_start(el_now, shape, tracker.sign, chi0, chi_max, plan.step_rad,
-                                       ctx.search_ambiguity_um)
+                                       ctx.search_ambiguity_um, ctx.search_min_cycle_steps)
         chi0 += direction * offset * plan.step_rad
         approach(el_now.centre_um, chi0)
         steps = min(plan.max_steps - offset, max(ctx.search_min_cycle_steps, int(math.ceil((budget - done_rad) / plan.step_rad))))

@@ -70,7 +70,7 @@ class RunContext:
     search_directions: tuple[int, ...] = (-1, +1)   # X–Z plane: −1 near side down first, then up
     search_turns_rad: tuple[float, ...] = (math.radians(120.0), math.radians(360.0))
     search_gain: float = 1.0          # the search's first depth: eq. (6)'s d (out of plane) times this
-    search_ceiling_um: float = 3.2    # the search's depth inside the largest possible zona radius, at most
+    search_ceiling_um: float = 2.9    # depth inside the largest possible zona radius, at most (CNN zona fit: true ran 0.9 over)
     search_tilt_max_rad: float = math.radians(10.0)  # the long axis starts within this of the focal plane
     search_evidence_um: float = 0.6   # the in-plane section moved this much: the oocyte turns
     search_deepen_um: float = 0.25    # deeper by this per step without that evidence
@@ -81,6 +81,7 @@ class RunContext:
     search_min_cycle_steps: int = 20  # a search cycle at least this many steps (its start only reaches contact)
     search_settle_s: float = 0.1      # pause after each search step: the oocyte lags a moving tip
     search_cycles: int = 0
+    search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
     search_turned_rad: float = 0.0
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
     truth_probe: Callable[[], dict] | None = None
