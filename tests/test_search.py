@@ -15,7 +15,7 @@ import pytest
 
 from firmware_emulator.bench.oocyte import rot_axis, section
 from orient.model.geometry import Ellipse
-from orient.orchestrator.search import AxisTracker, ZonaShape, surface_bounds, xz_direction
+from orient.orchestrator.search import AxisTracker, TurnTracker, ZonaShape, surface_bounds, xz_direction
 
 ROOT = Path(__file__).resolve().parents[1]
 Y = np.array([0.0, 1.0, 0.0])
@@ -89,6 +89,35 @@ def test_tracker_learns_the_sign_while_turning_and_never_holds_a_wrong_one(direc
             assert r <= hi + 0.15        # the sign lags a little where the axis passes the vertical
     if azimuth_deg <= 20.0:          # long axis mostly along x: learnt for most of the turn
         assert known > 60
+
+
+@pytest.mark.parametrize("direction", [-1, +1])
+@pytest.mark.parametrize("tilt_deg", [-8.0, 5.0])
+@pytest.mark.parametrize("azimuth_deg", [0.0, 40.0])
+def test_turn_tracker_follows_the_axis_through_a_half_turn(direction: int, tilt_deg: float, azimuth_deg: float) -> None:
+    """The set of X–Z axis angles keeps the truth (its bounds hold the true radius) over 180°, the axis passing
+    the vertical and the plane, and past the first turn it is tighter than both signs (what a' alone allows)."""
+    a, b = 66.0, 54.0
+    rot = rot_axis(np.array([0.0, 0.0, 1.0]), math.radians(azimuth_deg)) @ rot_axis(Y, math.radians(tilt_deg))
+    el = in_plane(spheroid(a, b, rot))
+    zona = ZonaShape.from_first_section(el, TILT_MAX)
+    tracker = TurnTracker(el, zona, 0.25, TILT_MAX)
+    tighter = 0
+    for step in range(180):
+        turn_deg = 0.6 if step % 3 else 0.0          # lags the tip (1° a step), sometimes not at all
+        rot = rot_axis(Y, -direction * math.radians(turn_deg)) @ rot
+        shape_m = spheroid(a, b, rot)
+        el = in_plane(shape_m)
+        zona.update(el)
+        tracker.update(el, zona, direction, math.radians(1.25))
+        for chi_deg in (-60, -40, 40, 60):
+            lo, hi = tracker.bounds(el, zona, math.radians(chi_deg), None)
+            r = true_radius_um(shape_m, math.radians(chi_deg))
+            assert lo - 0.2 <= r <= hi + 1e-6, (step, chi_deg, lo, r, hi)     # hi: safety
+            lo_a, hi_a = surface_bounds(el, zona, math.radians(chi_deg), None)
+            tighter += step > 30 and hi - lo < hi_a - lo_a - 0.5
+    assert tracker.resets == 0
+    assert tighter > 100
 
 
 class SearchTruth:

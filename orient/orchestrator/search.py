@@ -20,6 +20,14 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
 2. The sign is learnt as soon as the oocyte turns: turning with sense σ changes
    cos²φ = u_x² + u_y² by −2σ·u_x·u_z·Δβ, so a' growing means sign(u_x u_z) = −σ
    (`AxisTracker`). Once known, the two bounds close and the depth is the true one.
+   Where a' is flat (the axis near the plane or near the vertical) the sign may flip unseen,
+   and `AxisTracker` forgets it; `TurnTracker` keeps the axis's X–Z angle as the set of
+   angles the frames allow (a turn only with σ, no faster than the tip, none for an axis that
+   puts the zona off the tip), which follows the axis through the vertical. The tip's bound
+   is the tighter of the two. A cycle at the ceiling that did not turn the oocyte, though a
+   shallower indentation did before (+ `search_contact_margin_um`), rules out the angles that
+   put the zona that far round the tip (`TurnTracker.rule_out_short`): the search misses no
+   longer stall there with the tip short of the zona (seed 27: 25 idle cycles).
 3. Contact evidence: the in-plane section (a', its centre) changes once the oocyte turns.
    The depth starts at eq. (6)'s d for an out-of-plane turn (net weight included) times
    `search_gain` (later cycles: where the oocyte first turned) and deepens by
@@ -41,7 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 from orient.model.geometry import Ellipse
 from orient.planning import choose_start
@@ -155,7 +163,117 @@ class AxisTracker:
             # cos²φ grows with a': d(cos²φ)/dβ = −2σ u_x u_z
             self._trend = (-direction if change > 0 else direction) if turning else None
             self._ref = el.semi_major_um
-        self.sign = None if self.in_band(el, shape) else self._trend
+        if self.in_band(el, shape):    # the sign may flip here unseen: forget it, learn it again past the band
+            self._trend, self._ref = None, el.semi_major_um
+        self.sign = self._trend
+
+
+class TurnTracker:
+    """The X–Z angle ψ of the long axis, u = (ρ cos ψ, u_y, ρ sin ψ), as the set of angles the frames allow.
+
+    A turn about y keeps u_y (and ρ = √(1 − u_y²)) and moves ψ one way only, with the tip's
+    sense σ and never faster than the tip (the oocyte lags it, never overshoots). a' gives
+    u_z² = ρ² sin²ψ, so each frame cuts the set to the ψ that explain a' (within `tol_um`,
+    over a ∈ [a_lo, a_hi]) and are reachable from the last set by a turn of 0 … `max_turn`
+    with sense σ. The wrong sign dies as soon as a' moves (its mirror would have to turn
+    against σ), and the set follows the axis through the vertical, where the sign flips unseen
+    (`AxisTracker` must forget it there). If no angle is left (the model or a frame is off),
+    the set falls back to every angle a' allows: both signs, safe. `bounds` gives the least and
+    largest zona radius along an X–Z direction over the set.
+    """
+
+    STEP_RAD = math.radians(0.5)
+    U_Y_MARGIN_UM = 0.1         # u_y is estimated from the first section (its angle is not quite the axis's)
+    SPAN_RAD = 2.0 * math.pi
+
+    def __init__(self, el: Ellipse, shape: ZonaShape, tol_um: float, psi_max_rad: float) -> None:
+        import numpy as np
+
+        self._np = np
+        self.tol_um = tol_um
+        n = int(round(self.SPAN_RAD / self.STEP_RAD))
+        self.psi = np.arange(-n, n + 1) * self.STEP_RAD
+        c2 = min(max(cos2_elevation(el, shape.a_lo_um, shape.b_um), 0.0), 1.0)
+        self.u_y = math.sqrt(c2) * math.sin(el.theta_rad)
+        self.rho = math.sqrt(max(1.0 - self.u_y ** 2, 0.0))
+        self.alive = (np.abs(self.psi) <= psi_max_rad + 1e-9) & self._consistent(el, shape)
+        if not self.alive.any():
+            self.alive = self._fallback(el, shape)
+        self.turned_rad = 0.0          # the measured turn (least turn the set has had to make)
+        self.resets = 0
+
+    def _consistent(self, el: Ellipse, shape: ZonaShape):
+        np = self._np
+        s2 = (self.rho * np.sin(self.psi)) ** 2
+        pred = [1.0 / np.sqrt((1.0 - s2) / a ** 2 + s2 / shape.b_um ** 2) for a in (shape.a_lo_um, shape.a_hi_um)]
+        return (el.semi_major_um >= pred[0] - self.tol_um) & (el.semi_major_um <= pred[1] + self.tol_um)
+
+    def _fallback(self, el: Ellipse, shape: ZonaShape):
+        np = self._np
+        return (np.abs(self.psi) <= math.pi / 2 + 1e-9) & self._consistent(el, shape)
+
+    def radius_um(self, a_um: float, b_um: float, chi_rad: float):
+        """The zona radius along the X–Z direction χ for every angle of the grid (long axis a)."""
+        np = self._np
+        k = self.rho * np.cos(self.psi - chi_rad)
+        return 1.0 / np.sqrt(k * k / a_um ** 2 + (1.0 - k * k) / b_um ** 2)
+
+    def update(self, el: Ellipse, shape: ZonaShape, direction: int, max_turn_rad: float,
+               tip: tuple[float, float] | None = None) -> None:
+        """After a frame: the set turned by 0 … `max_turn_rad` with sense `direction`, cut to what a' allows.
+        `tip` (χ, r_tip): only the angles that put the zona round the tip can have turned (no contact, no turn)."""
+        np = self._np
+        before = self.psi[self.alive]
+        reach = self.alive.copy()
+        movers = self.alive.copy()
+        if tip is not None:
+            movers &= self.radius_um(shape.a_hi_um, shape.b_um, tip[0]) > tip[1]
+        for j in range(1, int(math.ceil(max_turn_rad / self.STEP_RAD)) + 1):
+            shifted = np.roll(movers, direction * j)
+            if direction > 0:
+                shifted[:j] = False
+            else:
+                shifted[-j:] = False
+            reach |= shifted
+        alive = reach & self._consistent(el, shape)
+        if not alive.any():
+            self.resets += 1
+            alive = self._fallback(el, shape)
+            self.alive = alive
+            return
+        self.alive = alive
+        mid = lambda v: 0.5 * float(v.min() + v.max())   # noqa: E731
+        self.turned_rad += max(0.0, direction * (mid(self.psi[alive]) - mid(before)))
+
+    def rule_out_short(self, shape: ZonaShape, probes: list[tuple[float, float]], turns_um: float) -> bool:
+        """The tip at (χ, r_tip) for each probe did not turn the oocyte, though `turns_um` of indentation did
+        before: the axis angles that put the zona `turns_um` or more outside the tip there are not the truth.
+        Returns whether the set changed (not when it would leave nothing: then the model is off)."""
+        np = self._np
+        out = np.zeros_like(self.alive)
+        for chi, r_tip in probes:
+            k = self.rho * np.cos(self.psi - chi)
+            r_least = 1.0 / np.sqrt(k * k / shape.a_lo_um ** 2 + (1.0 - k * k) / shape.b_um ** 2)
+            out |= r_least - r_tip >= turns_um
+        kept = self.alive & ~out
+        if not kept.any() or kept.sum() == self.alive.sum():
+            return False
+        self.alive = kept
+        return True
+
+    def bounds(self, el: Ellipse, shape: ZonaShape, chi_rad: float, sign: int | None) -> tuple[float, float]:
+        """(least, largest) distance from the centre to the zona along the X–Z direction χ: over the set and a,
+        within `surface_bounds` for the sign `AxisTracker` holds (each bounds the truth; together tighter)."""
+        np = self._np
+        k = self.rho * np.cos(self.psi[self.alive] - chi_rad)
+        radii = [1.0 / np.sqrt(k * k / a ** 2 + (1.0 - k * k) / shape.b_um ** 2)
+                 for a in (shape.a_lo_um, shape.a_hi_um)]
+        lo = float(min(r.min() for r in radii))
+        hi = float(max(r.max() for r in radii)) + self.U_Y_MARGIN_UM
+        lo_s, hi_s = surface_bounds(el, shape, chi_rad, sign)
+        if max(lo, lo_s) > min(hi, hi_s):      # they disagree: the frames are not as modelled, the wider one
+            return min(lo, lo_s), max(hi, hi_s)
+        return max(lo, lo_s), min(hi, hi_s)
 
 
 def visible_change_um(el: Ellipse, shape: ZonaShape, direction: int, turn_rad: float) -> float:
@@ -171,7 +289,7 @@ def visible_change_um(el: Ellipse, shape: ZonaShape, direction: int, turn_rad: f
     return least
 
 
-def least_ambiguous_start(el: Ellipse, shape: ZonaShape, sign: int | None, chi0_rad: float, chi_max_rad: float,
+def least_ambiguous_start(bounds: "Callable[[float], tuple[float, float]]", chi0_rad: float, chi_max_rad: float,
                           step_rad: float, ambiguous_um: float, span_steps: int = 15) -> int:
     """Steps past the planned start where the possible zona radii agree best over the next `span_steps`
     (0 when they agree there already): where the tip is deep enough to grip whichever is true."""
@@ -179,7 +297,7 @@ def least_ambiguous_start(el: Ellipse, shape: ZonaShape, sign: int | None, chi0_
 
     def spread(k: int) -> float:
         chis = [chi0_rad + direction * (k + j) * step_rad for j in range(0, span_steps, 3)]
-        return sum(hi - lo for lo, hi in (surface_bounds(el, shape, c, sign) for c in chis)) / len(chis)
+        return sum(hi - lo for lo, hi in (bounds(c) for c in chis)) / len(chis)
 
     if spread(0) <= ambiguous_um:
         return 0
@@ -203,16 +321,20 @@ def search_out_of_plane(ctx: "RunContext") -> str:
     if obs is None or obs.ellipse is None:
         raise OrchestratorError("out-of-plane search without a zona")
     el = obs.ellipse
-    if ctx.search_shape is None:   # from the first search's first frame: later ones start with the axis turned
+    first_search = ctx.search_shape is None
+    if first_search:   # from the first search's first frame: later ones start with the axis turned
         ctx.search_shape = ZonaShape.from_first_section(el, ctx.search_tilt_max_rad)
     shape = ctx.search_shape
     shape.update(el)
-    tracker = AxisTracker(el, ctx.search_evidence_um, ctx.search_tilt_max_rad)
+    signs = AxisTracker(el, ctx.search_evidence_um, ctx.search_tilt_max_rad)
+    tracker = TurnTracker(el, shape, ctx.search_section_tol_um,
+                          ctx.search_tilt_max_rad if first_search else math.pi / 2)
     ceiling = min(ctx.search_ceiling_um, ctx.params.limits.ceiling_um)
     clearance = ctx.params.planning.clearance_um
     t_start = ctx.clock.now()
     entries = [[d, b, 0.0] for d, b in zip(ctx.search_directions, ctx.search_turns_rad)]  # way, budget, turned
     learnt_depth: float | None = None      # the depth at which the oocyte first turned: later cycles start there
+    learnt_way = 0                         # the way it turned then (up costs the net weight, down gains it)
     chi_max = math.pi / 2 - ctx.params.pipettes.tip_half_apex_angle_rad - ctx.search_grip_margin_rad
     notes: list[str] = []
     cycles = 0
@@ -271,6 +393,8 @@ def search_out_of_plane(ctx: "RunContext") -> str:
         if found_now(o):
             return "found"
         el_now = o.ellipse
+        shape.update(el_now)
+        tracker.update(el_now, shape, direction, 0.0)
         section = xz_section(el_now)
         try:
             plan = choose_start(section, ctx.params, direction, True)
@@ -279,12 +403,15 @@ def search_out_of_plane(ctx: "RunContext") -> str:
         cycles += 1
         ctx.search_cycles += 1
         chi0 = direction * plan.start_polar_angle_rad        # X–Z elevation of the start (bench)
-        offset = least_ambiguous_start(el_now, shape, tracker.sign, chi0, chi_max, plan.step_rad,
+        el_start = el_now
+        offset = least_ambiguous_start(lambda c: tracker.bounds(el_start, shape, c, signs.sign), chi0, chi_max,
+                                       plan.step_rad,
                                        ctx.search_ambiguity_um, ctx.search_min_cycle_steps)
         chi0 += direction * offset * plan.step_rad
         approach(el_now.centre_um, chi0)
         steps = min(plan.max_steps - offset, max(ctx.search_min_cycle_steps, int(math.ceil((budget - done_rad) / plan.step_rad))))
         extra, turning, k_done, at_ceiling = 0.0, False, 0, 0
+        probes: list[tuple[float, float]] = []      # (χ, r_tip) at the ceiling without the oocyte turning
         r_lo = r_hi = 0.0
         first = el_now
         aborted = False
@@ -297,7 +424,7 @@ def search_out_of_plane(ctx: "RunContext") -> str:
             if abs(chi) > chi_max:          # the cone's flank turns onto the zona: the grip goes
                 break
             cx, cy = el_now.centre_um
-            r_lo, r_hi = surface_bounds(el_now, shape, chi, tracker.sign)
+            r_lo, r_hi = tracker.bounds(el_now, shape, chi, signs.sign)
             start = ctx.search_gain * sp.contact_indentation_um if learnt_depth is None else learnt_depth
             depth = min(start + extra, ceiling)
             r_tip = r_hi - depth
@@ -319,12 +446,16 @@ def search_out_of_plane(ctx: "RunContext") -> str:
             if not turning and _changed_um(el_now, first) >= ctx.search_evidence_um:
                 turning = True
                 learnt_depth = max(depth - ctx.search_evidence_um / 2, ctx.search_gain * sp.contact_indentation_um)
-            tracker.update(el_now, shape, direction, turning)
+                learnt_way = direction
+            tracker.update(el_now, shape, direction, ctx.search_turn_slack * plan.step_rad, (chi, r_tip))
+            signs.update(el_now, shape, direction, turning)
             k_done = k
             if not turning:
                 extra += ctx.search_deepen_um
                 at_ceiling += depth >= ceiling - 1e-9
-                if (at_ceiling >= ctx.search_probe_steps and tracker.sign is None
+                if depth >= ceiling - 1e-9:
+                    probes.append((chi, r_tip))
+                if (learnt_depth is None and at_ceiling >= ctx.search_probe_steps
                         and r_hi - r_lo > ctx.search_ambiguity_um
                         and visible_change_um(first, shape, direction, 0.5 * k * plan.step_rad)
                         >= 2 * ctx.search_evidence_um):
@@ -332,6 +463,10 @@ def search_out_of_plane(ctx: "RunContext") -> str:
                     break
         leave()
         ctx.search_turned_rad += k_done * plan.step_rad
+        if (not turning and learnt_depth is not None and learnt_way == direction
+                and at_ceiling >= ctx.search_probe_steps
+                and tracker.rule_out_short(shape, probes, learnt_depth + ctx.search_contact_margin_um)):
+            continue             # short of the zona where it turned before: the larger radii are not the truth
         if not turning and r_hi - r_lo > ctx.search_ambiguity_um and not aborted:
             continue             # nothing seen where the radius is ambiguous: not counted, again (least ambiguous start)
         if aborted:              # short of the zona: the other way

@@ -80,6 +80,9 @@ class RunContext:
     search_max_s: float = 150.0       # the search's time budget (simulated s)
     search_min_cycle_steps: int = 20  # a search cycle at least this many steps (its start only reaches contact)
     search_settle_s: float = 0.1      # pause after each search step: the oocyte lags a moving tip
+    search_section_tol_um: float = 0.25  # a' explains an axis angle within this (zona fit noise)
+    search_contact_margin_um: float = 0.75  # this much deeper than where it turned (same way) turns it again
+    search_turn_slack: float = 1.25   # the oocyte turns at most this many tip steps per step (it lags the tip)
     search_cycles: int = 0
     search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
     search_turned_rad: float = 0.0
