@@ -12,6 +12,7 @@ from orient.control import make_controller
 from orient.orchestrator import RunContext, run, run_emulated, summarise
 from orient.orchestrator import steps as st
 from orient.orchestrator.machine import STEPS, OrientationMachine
+from firmware_emulator.clock import SimClock
 from rig.emulated import TruthVision, open_emulated_rig
 
 SEED = 6  # polar body in focus at the start
@@ -154,3 +155,32 @@ def test_run_emulated_tells_observers_everything_in_clock_order_and_a_broken_one
     assert summary["observer_errors"] and "observer bug" in summary["observer_errors"][0]
     assert summary["realtime_factor"] == pytest.approx(summary["sim_time_s"] / summary["wall_time_s"])
     json.dumps(summary)
+
+
+def test_the_cycle_budget_holds_when_the_run_comes_back_through_detect(monkeypatch) -> None:
+    """A polar body lost and found again re-enters in_plane_cycle from detect, not reset_cycle: the
+    budget must hold there too (it let a run go to 29 cycles, or to the transition budget)."""
+    monkeypatch.setattr(st, "retract", lambda ctx: None)
+    ctx = fake_ctx()
+    ctx.cycles = ctx.max_cycles
+    assert st.step_in_plane_cycle(ctx) == "give_up"
+    assert f"within {ctx.max_cycles} cycles" in ctx.not_reached_reason
+
+
+def test_the_run_s_out_of_plane_searches_share_one_time_budget(monkeypatch) -> None:
+    budgets = []
+
+    def search(ctx, max_s=None):
+        budgets.append(max_s)
+        ctx.clock.sleep(90.0)
+        return "found"
+
+    monkeypatch.setattr(st, "search_out_of_plane", search)
+    ctx = fake_ctx()
+    ctx.rig.clock = SimClock()
+    assert st.step_out_of_plane_search(ctx) == "found"
+    assert st.step_out_of_plane_search(ctx) == "found"
+    assert st.step_out_of_plane_search(ctx) == "found"     # 20 s were left
+    with pytest.raises(st.OrchestratorError, match="searches used their 200 s"):
+        st.step_out_of_plane_search(ctx)
+    assert budgets == [ctx.search_max_s, pytest.approx(110.0), pytest.approx(20.0)]

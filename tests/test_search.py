@@ -148,3 +148,18 @@ def test_out_of_focus_polar_body_found_and_reached_safely_with_the_vision_pipeli
     assert summary["truth"]["final_error_deg"] < 1.0
     assert 0.5 < watch.max_um < 4.0          # in contact, and under the bar, during the search
     assert summary["safety_refusals"] == []
+
+
+def test_turn_tracker_never_left_empty_by_a_frame_nothing_explains() -> None:
+    """A section no axis angle explains (a fit gone wrong) leaves every angle, not none (which crashed
+    `bounds` with an empty reduction in the experiment)."""
+    a, b = 67.0, 53.6
+    rot = rot_axis(Y, math.radians(6.0))
+    el = in_plane(spheroid(a, b, rot))
+    zona = ZonaShape.from_first_section(el, TILT_MAX)
+    tracker = TurnTracker(el, zona, 0.25, TILT_MAX)
+    odd = Ellipse(el.centre_x_um, el.centre_y_um, zona.a_hi_um + 15.0, b, el.theta_rad)
+    tracker.update(odd, zona, +1, math.radians(1.0))
+    assert tracker.alive.any()
+    lo, hi = tracker.bounds(el, zona, math.radians(-30.0), None)
+    assert math.isfinite(lo) and math.isfinite(hi) and lo <= hi

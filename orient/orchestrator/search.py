@@ -42,7 +42,8 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    retracts in the X–Z plane and comes back to z = 0. Bounded by the turn budgets per
    direction (`search_directions`, `search_turns_rad`; counted as planned: a slipping turn
    counts too), each cycle ending before the grip goes (χ ≤ 90° − λ − `search_grip_margin_rad`), `max_search_cycles` and
-   `search_max_s`; a search that never finds it faults with the reason.
+   `search_max_s` (less what earlier searches of the run used of `search_total_max_s`); a search
+   that never finds it faults with the reason.
 """
 
 from __future__ import annotations
@@ -209,8 +210,11 @@ class TurnTracker:
         return (el.semi_major_um >= pred[0] - self.tol_um) & (el.semi_major_um <= pred[1] + self.tol_um)
 
     def _fallback(self, el: Ellipse, shape: ZonaShape):
+        """Every angle a' allows; if even none does (the frame is not as modelled), every angle: never empty."""
         np = self._np
-        return (np.abs(self.psi) <= math.pi / 2 + 1e-9) & self._consistent(el, shape)
+        every = np.abs(self.psi) <= math.pi / 2 + 1e-9
+        allowed = every & self._consistent(el, shape)
+        return allowed if allowed.any() else every
 
     def radius_um(self, a_um: float, b_um: float, chi_rad: float):
         """The zona radius along the X–Z direction χ for every angle of the grid (long axis a)."""
@@ -313,8 +317,9 @@ def _changed_um(a: Ellipse, b: Ellipse) -> float:
                abs(a.centre_y_um - b.centre_y_um))
 
 
-def search_out_of_plane(ctx: "RunContext") -> str:
-    """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises."""
+def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
+    """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises.
+    `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
     from .steps import OrchestratorError, command_tip, current_tip_um, observe
 
     obs = ctx.observation
@@ -332,6 +337,7 @@ def search_out_of_plane(ctx: "RunContext") -> str:
     ceiling = min(ctx.search_ceiling_um, ctx.params.limits.ceiling_um)
     clearance = ctx.params.planning.clearance_um
     t_start = ctx.clock.now()
+    budget_s = ctx.search_max_s if max_s is None else max_s
     entries = [[d, b, 0.0] for d, b in zip(ctx.search_directions, ctx.search_turns_rad)]  # way, budget, turned
     learnt_depth: float | None = None      # the depth at which the oocyte first turned: later cycles start there
     learnt_way = 0                         # the way it turned then (up costs the net weight, down gains it)
@@ -385,7 +391,7 @@ def search_out_of_plane(ctx: "RunContext") -> str:
         if done_rad >= budget - 1e-9:
             i += 1
             continue
-        if cycles >= ctx.max_search_cycles or ctx.clock.now() - t_start > ctx.search_max_s:
+        if cycles >= ctx.max_search_cycles or ctx.clock.now() - t_start > budget_s:
             break
         o = observe(ctx)
         if o.ellipse is None:
@@ -480,5 +486,5 @@ def search_out_of_plane(ctx: "RunContext") -> str:
         entries[i][2] += max(k_done, 1) * plan.step_rad     # as planned: seen turning, or cannot be seen to
     done = ", ".join(f"{math.degrees(t):.0f}° {'down' if d < 0 else 'up'}" for d, _, t in entries)
     raise OrchestratorError(f"polar body not found by the out-of-plane search ({done}; {cycles} cycle(s), "
-                            f"budget {ctx.max_search_cycles} cycles / {ctx.search_max_s:.0f} s"
+                            f"budget {ctx.max_search_cycles} cycles / {budget_s:.0f} s"
                             + (f"; {'; '.join(notes)}" if notes else "") + ")")

@@ -83,7 +83,9 @@ class RunContext:
     search_section_tol_um: float = 0.25  # a' explains an axis angle within this (zona fit noise)
     search_contact_margin_um: float = 0.75  # this much deeper than where it turned (same way) turns it again
     search_turn_slack: float = 1.25   # the oocyte turns at most this many tip steps per step (it lags the tip)
+    search_total_max_s: float = 200.0  # all the run's out-of-plane searches together (simulated s)
     search_cycles: int = 0
+    search_time_s: float = 0.0
     search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
     search_turned_rad: float = 0.0
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
@@ -336,8 +338,19 @@ def step_detect(ctx: RunContext) -> str:
 
 
 def step_out_of_plane_search(ctx: RunContext) -> str:
-    """Turn the oocyte about the in-plane y axis, one way then the other, until the polar body shows (search.py)."""
-    return search_out_of_plane(ctx)
+    """Turn the oocyte about the in-plane y axis, one way then the other, until the polar body shows (search.py).
+
+    A polar body near the edge of focus can be lost and searched for again several times in a
+    run; all the searches together get `search_total_max_s`, so such a run ends in bounded time."""
+    left_s = ctx.search_total_max_s - ctx.search_time_s
+    if left_s <= 0:
+        raise OrchestratorError(f"polar body lost again: the run's out-of-plane searches used their "
+                                f"{ctx.search_total_max_s:.0f} s")
+    started = ctx.clock.now()
+    try:
+        return search_out_of_plane(ctx, max_s=min(ctx.search_max_s, left_s))
+    finally:
+        ctx.search_time_s += ctx.clock.now() - started
 
 
 def _start_plan(ctx: RunContext, ellipse: Ellipse, direction: int) -> CyclePlan:
@@ -354,8 +367,21 @@ def _lost(ctx: RunContext) -> str:
     return "lost"
 
 
+def _cycles_used_up(ctx: RunContext) -> str:
+    """The run's cycle budget is used up: out of contact, not reached, with the reason."""
+    retract(ctx)
+    ctx.not_reached_reason = f"target not reached within {ctx.max_cycles} cycles" + (
+        f"; {ctx.slip_note}" if ctx.slip_note else "")
+    return "give_up"
+
+
 def step_in_plane_cycle(ctx: RunContext) -> str:
-    """One cycle (Appendix B) under the controller, slip-aware (orient/orchestrator/cycle.py)."""
+    """One cycle (Appendix B) under the controller, slip-aware (orient/orchestrator/cycle.py).
+
+    The cycle budget is checked here too: after a lost polar body the run comes back through
+    detect, not through the reset cycle."""
+    if ctx.cycles >= ctx.max_cycles:
+        return _cycles_used_up(ctx)
     obs = ctx.observation
     if obs is None or obs.ellipse is None or obs.orientation_rad is None:
         return _lost(ctx)
@@ -388,10 +414,7 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
 def step_reset_cycle(ctx: RunContext) -> str:
     """Retract, move round to a new start point (never past 9 o'clock), approach."""
     if ctx.cycles >= ctx.max_cycles:
-        retract(ctx)
-        ctx.not_reached_reason = f"target not reached within {ctx.max_cycles} cycles" + (
-            f"; {ctx.slip_note}" if ctx.slip_note else "")
-        return "give_up"
+        return _cycles_used_up(ctx)
     obs = observe(ctx)
     if obs.ellipse is None:
         raise OrchestratorError("vision: no zona in view between cycles")
