@@ -15,7 +15,8 @@ import pytest
 
 from firmware_emulator.bench.oocyte import rot_axis, section
 from orient.model.geometry import Ellipse
-from orient.orchestrator.search import AxisTracker, TurnTracker, ZonaShape, surface_bounds, xz_direction
+from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, clear_waypoints_xz, surface_bounds,
+                                       xz_direction)
 
 ROOT = Path(__file__).resolve().parents[1]
 Y = np.array([0.0, 1.0, 0.0])
@@ -163,3 +164,33 @@ def test_turn_tracker_never_left_empty_by_a_frame_nothing_explains() -> None:
     assert tracker.alive.any()
     lo, hi = tracker.bounds(el, zona, math.radians(-30.0), None)
     assert math.isfinite(lo) and math.isfinite(hi) and lo <= hi
+
+
+def _nearest_um(path: list[tuple[float, float]]) -> float:
+    """The least distance from the centre over a polyline of straight moves."""
+    least = math.inf
+    for (x0, z0), (x1, z1) in zip(path, path[1:]):
+        for t in np.linspace(0.0, 1.0, 201):
+            least = min(least, math.hypot(x0 + t * (x1 - x0), z0 + t * (z1 - z0)))
+    return least
+
+
+@pytest.mark.parametrize("chi_end_deg", [-63.0, -80.0, 60.0, 75.0])
+def test_moves_to_a_setpoint_never_cut_through_the_zona(chi_end_deg: float) -> None:
+    """Seed 5 of out_of_focus.toml: a found-then-lost frame left the tip at 3 o'clock, r_out = 79.9 µm, and the
+    next setpoint (χ = −63°, 59.8 µm, 2.9 µm deep) was a straight move: 6.2 µm deep on the way."""
+    r_zona, r_out, depth = 62.7, 79.9, 2.9
+    chi = math.radians(chi_end_deg)
+    end = ((r_zona - depth) * math.cos(chi), (r_zona - depth) * math.sin(chi))
+    start = (r_out, 0.0)
+    assert _nearest_um([start, end]) < r_zona - depth - 1.0         # the straight move would go deeper
+    path = [start] + clear_waypoints_xz(start, end, r_out)
+    assert path[-1] == end
+    assert _nearest_um(path) >= r_zona - depth - 0.05
+
+
+def test_small_steps_go_straight() -> None:
+    """A search step (1° along the zona, a little deeper) is one move."""
+    a, b = (59.8 * math.cos(math.radians(-40.0)), 59.8 * math.sin(math.radians(-40.0))), \
+        (59.7 * math.cos(math.radians(-41.0)), 59.7 * math.sin(math.radians(-41.0)))
+    assert clear_waypoints_xz(a, b, 79.9) == [b]

@@ -39,7 +39,8 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    Where the two radii differ, a cycle starts past the planned start where they agree best
    (`least_ambiguous_start`), so that the tip grips whichever is true.
 4. After each step a frame is grabbed; the search stops as soon as the polar body is found,
-   retracts in the X–Z plane and comes back to z = 0. Bounded by the turn budgets per
+   retracts in the X–Z plane and comes back to z = 0. A frame that showed it and, out of contact, no
+   longer does, goes on from there: every move to a setpoint keeps clear of the zona (`clear_waypoints_xz`). Bounded by the turn budgets per
    direction (`search_directions`, `search_turns_rad`; counted as planned: a slipping turn
    counts too), each cycle ending before the grip goes (χ ≤ 90° − λ − `search_grip_margin_rad`), `max_search_cycles` and
    `search_max_s` (less what earlier searches of the run used of `search_total_max_s`); a search
@@ -311,6 +312,29 @@ def least_ambiguous_start(bounds: "Callable[[float], tuple[float, float]]", chi0
     return min(range(0, last + 1), key=lambda k: (spread(k), k))
 
 
+def clear_waypoints_xz(start_xz_um: tuple[float, float], end_xz_um: tuple[float, float], r_out_um: float,
+                       arc_step_rad: float = math.radians(10.0),
+                       tol_um: float = 0.05) -> list[tuple[float, float]]:
+    """Points (x, z from the zona centre, µm) the tip goes through from `start` to `end` (last), so that no
+    straight move comes closer to the centre than the nearer end of it: the move itself, if its chord keeps
+    clear; else radially out to `r_out_um`, round an arc there, radially in. A straight move between two
+    points near the zona that are far apart in χ cuts through it (seed 5 of out_of_focus.toml: from 3 o'clock
+    at r_out to χ = −63° at the setpoint, 6.2 µm deep, after a found-then-lost frame)."""
+    (x0, z0), (x1, z1) = start_xz_um, end_xz_um
+    dx, dz = x1 - x0, z1 - z0
+    n2 = dx * dx + dz * dz
+    t = 0.0 if n2 == 0 else min(max(-(x0 * dx + z0 * dz) / n2, 0.0), 1.0)
+    nearest = math.hypot(x0 + t * dx, z0 + t * dz)
+    if nearest >= min(math.hypot(x0, z0), math.hypot(x1, z1)) - tol_um:
+        return [end_xz_um]
+    r = max(r_out_um, math.hypot(x0, z0), math.hypot(x1, z1))
+    a0, a1 = math.atan2(z0, x0), math.atan2(z1, x1)
+    span = math.remainder(a1 - a0, 2.0 * math.pi)
+    n = max(1, int(math.ceil(abs(span) / arc_step_rad)))
+    arc = [(r * math.cos(a0 + span * j / n), r * math.sin(a0 + span * j / n)) for j in range(0, n + 1)]
+    return arc + [end_xz_um]
+
+
 def _changed_um(a: Ellipse, b: Ellipse) -> float:
     """How far the in-plane section moved between two frames: semi-axes and centre (µm)."""
     return max(abs(a.semi_major_um - b.semi_major_um), abs(a.centre_x_um - b.centre_x_um),
@@ -434,6 +458,10 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             start = ctx.search_gain * sp.contact_indentation_um if learnt_depth is None else learnt_depth
             depth = min(start + extra, ceiling)
             r_tip = r_hi - depth
+            tip_now = current_tip_um(ctx)      # clear of the zona from wherever the tip is (a lost find left it)
+            target_xz = (r_tip * math.cos(chi), r_tip * math.sin(chi))
+            for wx, wz in clear_waypoints_xz((tip_now[0] - cx, tip_now[2]), target_xz, r_out())[:-1]:
+                command_tip(ctx, (cx + wx, cy, wz))
             command_tip(ctx, (cx + r_tip * math.cos(chi), cy, r_tip * math.sin(chi)), depth)
             if ctx.search_settle_s > 0:     # let the oocyte keep up with the tip (it lags a moving tip)
                 ctx.clock.sleep(ctx.search_settle_s)
