@@ -275,15 +275,23 @@ class DeviceServer:
         deadline = _monotonic() + max_wall_s
         with self._progress:
             while self.bytes_received < n_bytes:
-                if self.port.closed or self._stop.is_set():
-                    return False
-                remaining = deadline - _monotonic()
-                if remaining <= 0:
-                    log.warning("%s: emulator handled %d of %d bytes within %.1f s",
-                                self.name, self.bytes_received, n_bytes, max_wall_s)
+                remaining = self._time_left_s(n_bytes, deadline, max_wall_s)
+                if remaining is None:
                     return False
                 self._progress.wait(min(remaining, 0.05))
         return True
+
+    def _time_left_s(self, n_bytes: int, deadline: float, max_wall_s: float) -> float | None:
+        """Wall time left to wait for the first `n_bytes` to be handled; None when the port is gone
+        or the bound passed (said in the log)."""
+        if self.port.closed or self._stop.is_set():
+            return None
+        remaining = deadline - _monotonic()
+        if remaining <= 0:
+            log.warning("%s: emulator handled %d of %d bytes within %.1f s",
+                        self.name, self.bytes_received, n_bytes, max_wall_s)
+            return None
+        return remaining
 
     def serve_on_demand(self) -> None:
         """Stop the serving thread: from now on `serve_until` handles the client's bytes on
@@ -304,12 +312,8 @@ class DeviceServer:
         deadline = _monotonic() + max_wall_s
         fd = self.port.master_fd
         while self.bytes_received < n_bytes:
-            if self.port.closed or self._stop.is_set():
-                return False
-            remaining = deadline - _monotonic()
-            if remaining <= 0:
-                log.warning("%s: emulator handled %d of %d bytes within %.1f s",
-                            self.name, self.bytes_received, n_bytes, max_wall_s)
+            remaining = self._time_left_s(n_bytes, deadline, max_wall_s)
+            if remaining is None:
                 return False
             try:
                 ready, _, _ = select.select([fd], [], [], remaining)
