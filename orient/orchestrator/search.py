@@ -473,7 +473,6 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                 leave()
                 raise OrchestratorError("vision: no zona in view during the out-of-plane search")
             if found_now(o):
-                ctx.search_turned_rad += k * plan.step_rad
                 return "found"
             el_now = o.ellipse
             shape.update(el_now)
@@ -496,7 +495,6 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                     aborted = True     # short of the zona: the truth is the smaller radius on this side
                     break
         leave()
-        ctx.search_turned_rad += k_done * plan.step_rad
         if (not turning and learnt_depth is not None and learnt_way == direction
                 and at_ceiling >= ctx.search_probe_steps
                 and tracker.rule_out_short(shape, probes, learnt_depth + ctx.search_contact_margin_um)):

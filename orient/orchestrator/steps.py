@@ -87,7 +87,6 @@ class RunContext:
     search_cycles: int = 0
     search_time_s: float = 0.0
     search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
-    search_turned_rad: float = 0.0
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
     truth_probe: Callable[[], dict] | None = None
     # what the run found and did
