@@ -64,3 +64,8 @@ def test_eval_detector_json(tiny_model, capsys) -> None:
             "n_images", "ms_per_frame"}
     assert keys <= set(out) and keys <= set(out["ablation"])
     assert out["n_images"] == 6 and out["seeds"][0] >= 1_000_000
+    kinds = out["frame_kinds"]
+    assert kinds.get("in_focus", 0) + kinds.get("none_visible", 0) == 6  # Table I: issue 4's mix only
+    ap = out["apart"]
+    assert ap["n"] == kinds.get("gray", 0) + kinds.get("defocused", 0)
+    assert set(ap) >= {"as_negatives", "as_positives", "alone"} and isinstance(out["errors"], list)

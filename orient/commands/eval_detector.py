@@ -2,15 +2,17 @@
 
 Frames come from seeds 1_000_000 + seed*10000 on (training uses seeds below 1_000_000),
 drawn with the emulator's varied oocytes (size, shape, focus, debris, look-alikes). The
-N scored frames are those with the polar body in focus (|defocus| <= 4 um) and those with
-none in sight (clearly out of focus, turned away, out of frame); frames 4-6 um out of
-focus, neither, are scored apart and also reported counted as negatives
-(orient/vision/evaluate.py). Counted per frame (orient/vision/metrics.py). The main model
-is the CNN with its second stage (orient/vision/verifier.py: p = p_cnn * q >= 0.33);
---no-stage2 measures the CNN alone. The ablation runs the model trained without data
-balancing (shipped beside the main one, see orient/models/MODEL_CARD.md; it has no
-second stage) with no cytoplasm exclusion. Exit status 1 if the paper's figures (accuracy >= 97.6 %, ROC AUC
->= 0.977) are not met.
+N Table-I frames are, as issue 4 says, those with the polar body in focus (|defocus| <=
+4 um) and those where none is visible (the emulator's `polar_body_visible` false: out of
+focus beyond visibility, turned away, out of frame); seeds are rendered until N such
+frames are scored. Frames with a visible polar body 4-12 um out of focus are in neither
+class: they are reported apart (`apart` in --json), counted both as negatives and as
+positives (orient/vision/evaluate.py). Counted per frame (orient/vision/metrics.py).
+The main model is the CNN with its second stage (orient/vision/verifier.py: p =
+min(p_cnn, sqrt(q)) >= 0.33); --no-stage2 measures the CNN alone. The ablation runs the
+model trained without data balancing (shipped beside the main one, see
+orient/models/MODEL_CARD.md; it has no second stage) with no cytoplasm exclusion. Exit
+status 1 if the paper's figures (accuracy >= 97.6 %, ROC AUC >= 0.977) are not met.
 """
 
 from __future__ import annotations
@@ -39,9 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="one JSON document on stdout")
 
 
-def _clean(d: dict) -> dict:
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else (_clean(v) if isinstance(v, dict) else v))
-            for k, v in d.items()}
+def _clean(v):
+    """JSON-safe: non-finite floats become null, in nested dicts and lists too."""
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_clean(x) for x in v]
+    return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
 def _row(name: str, t: dict) -> str:
@@ -49,22 +55,66 @@ def _row(name: str, t: dict) -> str:
             f"spec {t['specificity']:.3f}  F1 {t['f1']:.3f}  ROC AUC {t['roc_auc']:.3f}  PR AUC {t['pr_auc']:.3f}")
 
 
+METRICS = ("accuracy", "precision", "sensitivity", "specificity", "f1", "roc_auc", "pr_auc", "counts")
+
+
+def _apart(res, threshold: float) -> dict:
+    """The frames outside Table I (visible polar body 4-12 um out of focus), counted both ways."""
+    from orient.vision.metrics import table
+
+    recs = res.apart_records
+    kinds = {k: sum(r.kind == k for r in recs) for k in ("gray", "defocused")}
+    hits = [r for r in recs if r.p >= threshold]
+    as_neg = table(res.outcomes + res.apart_outcomes(False), threshold)
+    as_pos = table(res.outcomes + res.apart_outcomes(True), threshold)
+    return {
+        "n": len(recs), "frame_kinds": kinds,
+        "note": "visible polar body 4-12 um out of focus: neither in focus nor out of sight; not in Table I",
+        "alone": {"detected": len(hits), "detected_on_it": sum(r.near for r in hits),
+                  "detected_elsewhere": sum(not r.near for r in hits), "not_detected": len(recs) - len(hits),
+                  "by_kind": {k: {"n": kinds[k], "detected": sum(r.kind == k for r in hits),
+                                  "detected_on_it": sum(r.kind == k and r.near for r in hits)} for k in kinds}},
+        "as_negatives": {k: as_neg[k] for k in METRICS},
+        "as_positives": {k: as_pos[k] for k in METRICS},
+    }
+
+
 def _summary(res, threshold: float, n_images: int) -> dict:
+    from orient.vision.evaluate import errors
     from orient.vision.metrics import table
 
     out = table(res.outcomes, threshold)
-    strict = table(res.outcomes + res.gray, threshold)
     out.update({
         "n_images": n_images, "n_positive_frames": res.n_positive, "frame_kinds": res.kinds,
         "seeds": list(res.seeds), "ms_per_frame": res.ms_per_frame,
         "zona_centre_error_px_median": res.zona_centre_err_px, "zona_axis_error_px_median": res.zona_axis_err_px,
-        "gray_zone": {"n": len(res.gray), "detected": sum(o.p >= threshold for o in res.gray),
-                      "note": "visible polar body 4-6 um out of focus: neither in focus nor out of sight; "
-                              "scored apart"},
-        "with_gray_zone_as_negatives": {k: strict[k] for k in ("accuracy", "precision", "sensitivity",
-                                                               "specificity", "f1", "roc_auc", "pr_auc", "counts")},
+        "errors": errors(res, threshold),
+        "apart": _apart(res, threshold),
     })
     return out
+
+
+def _print_apart(ap: dict) -> None:
+    a = ap["alone"]
+    print(f"  apart (not in Table I): {ap['n']} frames with a visible polar body 4-12 um out of focus "
+          f"({ap['frame_kinds']['gray']} at 4-6 um, {ap['frame_kinds']['defocused']} at 6-12 um): "
+          f"detected {a['detected']} ({a['detected_on_it']} on it, {a['detected_elsewhere']} elsewhere)",
+          file=sys.stderr)
+    print(_row("  Table I + apart as negatives", ap["as_negatives"]), file=sys.stderr)
+    print(_row("  Table I + apart as positives", ap["as_positives"]), file=sys.stderr)
+
+
+def _print_errors(errs: list[dict]) -> None:
+    for e in errs:
+        dz = "-" if e["defocus_um"] is None else f"{e['defocus_um']:+.1f} um"
+        d = "-" if e["dist_px"] is None else f"{e['dist_px']:.0f} px"
+        print(f"    error: seed {e['seed']} {e['kind']}, {e['error']}, p {e['p']:.2f}, defocus {dz}, "
+              f"candidate to polar body {d}", file=sys.stderr)
+
+
+def _counts(t: dict) -> str:
+    c = t["counts"]
+    return f"  TP/FP/TN/FN {c['tp']}/{c['fp']}/{c['tn']}/{c['fn']}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -107,14 +157,16 @@ def run(args: argparse.Namespace) -> int:
     out.update({"seed": args.seed, "stage2": pipe.fast.stage2 is not None,
                 "paper": {"accuracy": 0.976, "precision": 0.983, "sensitivity": 0.978, "specificity": 0.974,
                           "f1": 0.980, "roc_auc": 0.977, "ablation": {"accuracy": 0.905, "roc_auc": 0.919}}})
-    print(_row("balanced, cytoplasm excluded", out), file=sys.stderr)
-    print(_row("  same, gray-zone frames as negatives", out["with_gray_zone_as_negatives"]), file=sys.stderr)
+    print(_row("balanced, cytoplasm excluded", out) + _counts(out), file=sys.stderr)
+    _print_apart(out["apart"])
+    _print_errors(out["errors"])
     if abl is not None:
         ra = evaluate(abl, seeds.start, args.images, renderer=renderer, progress=progress)
         ab = _summary(ra, args.threshold, args.images)
         ab.update({"model": str(ablation_model), "exclude_cytoplasm": False})
         out["ablation"] = ab
-        print(_row("no balancing, no exclusion", ab), file=sys.stderr)
+        print(_row("no balancing, no exclusion", ab) + _counts(ab), file=sys.stderr)
+        _print_apart(ab["apart"])
     else:
         out["ablation"] = None
     print(f"  median {res.ms_per_frame:.1f} ms per frame (whole pipeline, 1 thread)", file=sys.stderr)
