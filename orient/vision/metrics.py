@@ -6,6 +6,8 @@ Per frame (issue 4): the detector reports its best candidate (position, smoothed
 - visible, p >= threshold but elsewhere: FP (a wrong detection) and FN (the body was
   missed) -- both are counted, so wrong-place detections are punished twice, not hidden;
 - none visible (out of focus, turned away), p >= threshold: FP; p < threshold: TN.
+(Frames with a polar body visible but not in focus are in neither class; evaluate.py
+scores them apart, both ways.)
 For the curves, each frame adds its candidate as one scored item, positive iff it is a
 correct find; a visible polar body whose candidate is elsewhere also adds a positive
 item with score -inf (no threshold finds it). At the threshold the curves' counts are
