@@ -165,26 +165,3 @@ def test_verifier_learns_from_real_candidates() -> None:
     with torch.inference_mode():
         z = net(*inputs(cands.crops, cands.stats, cands.p_cnn))
     assert float(((z > 0).numpy() == (cands.labels > 0.5)).mean()) > base
-
-
-def test_fine_verifier_reads_the_full_resolution_frame(tmp_path) -> None:
-    """A fine second stage (0.36 um/px crops) survives save/load and is fed the frame itself on the rig."""
-    from rig.emulated import render_frame
-
-    from orient.vision.pipeline import VisionPipeline
-    from orient.vision.verifier import FINE_CROP_PX, VerifierNet, fine_crop_at
-
-    frame, _ = render_frame(0, polar_body={"elevation_deg": 0.0})
-    c = fine_crop_at(frame, 300.0, 200.0)
-    assert c.shape == (FINE_CROP_PX, FINE_CROP_PX) and c[FINE_CROP_PX // 2, FINE_CROP_PX // 2] == frame[400, 600]
-    model, _ = load_model()
-    torch.manual_seed(0)
-    save_model(model, tmp_path / "f.pt", {}, stage2=VerifierNet(channels=2, hidden=4, fine=True))
-    back, _ = load_model(tmp_path / "f.pt")
-    assert back.stage2.fine
-    pipe = VisionPipeline(back)
-    e = pipe.estimate(frame, 0.36)
-    cands = pipe.fast.last_candidates
-    pts = [(d.x_px, d.y_px, d.p_cnn) for d in cands]
-    q_frame = back.stage2.q(np.zeros((1, 1), np.uint8), pipe.fast.last_stats, pts, fine=frame)
-    assert e.best_p == pytest.approx(max(min(d.p_cnn, float(np.sqrt(q))) for d, q in zip(cands, q_frame)), abs=1e-6)

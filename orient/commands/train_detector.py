@@ -32,8 +32,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stage2-images", type=int, default=None,
                         help="frames for the second stage's candidates (default 2 x --images, at most 5000)")
     parser.add_argument("--stage2-epochs", type=int, default=20, help="second stage epochs (default 20)")
-    parser.add_argument("--stage2-fine", action="store_true",
-                        help="second stage on full-resolution crops (0.36 um/px) instead of working-resolution ones")
     parser.add_argument("--no-stage2", action="store_true", help="first stage only (always so with --no-balancing)")
     parser.add_argument("--cnn-from", default=None, help="take the first stage from this weights file, train stage 2")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
@@ -101,7 +99,6 @@ def run(args: argparse.Namespace) -> int:
                    + (" --no-balancing" if args.no_balancing else "") + (" --no-stage2" if args.no_stage2 else "")
                    + (f" --stage2-images {args.stage2_images}" if args.stage2_images is not None else "")
                    + (f" --stage2-epochs {args.stage2_epochs}" if args.stage2_epochs != 20 else "")
-                   + (" --stage2-fine" if args.stage2_fine else "")
                    + (f" --cnn-from {args.cnn_from}" if args.cnn_from else "") + f" --out {args.out}",
         "wall_seconds": round(wall, 1), "threads": args.threads, "torch": str(torch.__version__),
     })
@@ -141,11 +138,10 @@ def _train_stage2(cnn, args: argparse.Namespace, frames_progress) -> tuple:
         raise InputError(str(exc)) from None
     print(f"  second stage: candidates on {n} frames (seeds {seeds.start}..{seeds.stop - 1})", file=sys.stderr)
     t0 = time.perf_counter()
-    cands = collect_candidates(cnn, seeds, progress=frames_progress, fine=args.stage2_fine)
+    cands = collect_candidates(cnn, seeds, progress=frames_progress)
     t_data = time.perf_counter() - t0
     print(f"  {len(cands.labels)} candidates ({int(cands.labels.sum())} correct) in {t_data:.0f} s", file=sys.stderr)
     net, info = train_verifier(cands, epochs=args.stage2_epochs, seed=args.seed,
-                               config={"fine": True} if args.stage2_fine else None,
                                progress=lambda e, a, l: print(f"  stage 2 epoch {e}/{args.stage2_epochs}: validation "
                                                               f"accuracy {a:.4f}, loss {l:.4f}", file=sys.stderr))
     info.update({"images": n, "frame_seeds": [seeds.start, seeds.stop - 1], "frame_offset": VERIFIER_FRAME_OFFSET,

@@ -216,10 +216,8 @@ class CoarseToFineDetector:
 
     @torch.inference_mode()
     def detect(self, work: np.ndarray, box: tuple[int, int, int, int], stats: tuple[float, float],
-               allowed: Callable[[np.ndarray, np.ndarray], np.ndarray] | None, threshold: float,
-               fine: np.ndarray | None = None) -> Detection:
-        """Best polar body candidate with centre in box; allowed(xs, ys) -> bool mask of permitted centres;
-        `fine` (the frame at 0.36 um/px) for a second stage that reads full-resolution crops."""
+               allowed: Callable[[np.ndarray, np.ndarray], np.ndarray] | None, threshold: float) -> Detection:
+        """Best polar body candidate with centre in box; allowed(xs, ys) -> bool mask of permitted centres."""
         self.last_candidates, self.last_stats = [], stats
         h, w = work.shape
         x0, y0, x1, y1 = max(0, box[0]), max(0, box[1]), min(w, box[2]), min(h, box[3])
@@ -271,20 +269,20 @@ class CoarseToFineDetector:
             d = pick_maximum(dense, fx0, fy0, keep & edge if (keep & edge).any() else keep, threshold)
             found.append(Detection(d.x_px, d.y_px, d.p, d.found, d.p))
         self.last_candidates = found
-        found = self.rescore(work, stats, found, threshold, fine)
+        found = self.rescore(work, stats, found, threshold)
         for d in found:
             if d.p > result.p:
                 result = d
         return result
 
     def rescore(self, work: np.ndarray, stats: tuple[float, float], cands: list[Detection],
-                threshold: float, fine: np.ndarray | None = None) -> list[Detection]:
+                threshold: float) -> list[Detection]:
         """The second stage on first-stage maxima: p = min(p_cnn, sqrt(q)) (the CNN must still clear the
         threshold, and the verifier vetoes q < threshold**2); unchanged without a second stage."""
         cands = [Detection(d.x_px, d.y_px, d.p, d.found, d.p if math.isnan(d.p_cnn) else d.p_cnn) for d in cands]
         live = [d for d in cands if math.isfinite(d.x_px)]
         if self.stage2 is None or not live:
             return cands
-        q = self.stage2.q(work, stats, [(d.x_px, d.y_px, d.p_cnn) for d in live], fine)
+        q = self.stage2.q(work, stats, [(d.x_px, d.y_px, d.p_cnn) for d in live])
         return [Detection(d.x_px, d.y_px, min(d.p_cnn, math.sqrt(float(qi))),
                           min(d.p_cnn, math.sqrt(float(qi))) >= threshold, d.p_cnn) for d, qi in zip(live, q)]

@@ -176,35 +176,25 @@ class VisionPipeline:
         refined = self._refined(frame, fits[0], scale, um_per_px) if self.refine_zona else None
         return refined or fits[0], std, False, refined is not None
 
-    def _fine(self, frame_u8: np.ndarray, scale: float) -> np.ndarray | None:
-        """The frame at 0.36 um/px (twice the working resolution) if the second stage reads such crops, else None."""
-        s2 = self.fast.stage2
-        if s2 is None or not getattr(s2, "fine", False):
-            return None
-        return to_work(frame_u8, 2.0 * scale)
-
-    def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None,
-                fine: np.ndarray | None = None) -> tuple[det.Detection, tuple]:
-        """Probability map over the zona's box, maximum inside the zona and outside the exclusion region
-        (`fine`: the frame at 0.36 um/px, for a second stage that reads full-resolution crops)."""
+    def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
+        """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
         box = _box(zona, work.shape)
         stats = det.normalise(work[box[1]:box[3], box[0]:box[2]])
         excl = cp if self.exclude_cytoplasm else None
         if self.coarse_to_fine:
             return self.fast.detect(work, box, stats, lambda xs, ys: _allowed_at(xs, ys, zona, excl),
-                                    self.threshold, fine), stats
+                                    self.threshold), stats
         prob, x0, y0 = self.mapper.probability_map(work, box, stats)
         allowed = _allowed(prob.shape, x0, y0, zona, excl)
         d = det.pick_maximum(prob, x0, y0, allowed, self.threshold)
-        return (self.fast.rescore(work, stats, [d], self.threshold, fine) or [d])[0], stats  # the model's second stage
+        return (self.fast.rescore(work, stats, [d], self.threshold) or [d])[0], stats  # the model's second stage
 
-    def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray,
-                     fine: np.ndarray | None = None) -> tuple:
+    def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray) -> tuple:
         """Cytoplasm and polar body detection for one zona (working pixels)."""
         t0 = time.perf_counter()
         cp = cyto.segment_cytoplasm(std, zona_fit.ellipse)
         t1 = time.perf_counter()
-        d, _ = self._search(work, zona_fit.ellipse, cp, fine)
+        d, _ = self._search(work, zona_fit.ellipse, cp)
         t2 = time.perf_counter()
         return cp, d, {"cytoplasm": (t1 - t0) * 1e3, "detection": (t2 - t1) * 1e3}
 
@@ -239,7 +229,7 @@ class VisionPipeline:
         t3 = time.perf_counter()
         best_p, cand = p, pb_work
         if pb_work is None:
-            d, _ = self._search(work, zf.ellipse, cp, self._fine(frame_u8, scale))
+            d, _ = self._search(work, zf.ellipse, cp)
             best_p = d.p
             cand = (d.x_px, d.y_px) if math.isfinite(d.x_px) else None
             if d.found:
@@ -261,12 +251,11 @@ class VisionPipeline:
         image = _as_u8(image)
         work = to_work(image, scale)
         fits, std = self._zonae(work, thorough=True)
-        fine = self._fine(image, scale) if fits else None
         out = []
         for zf in fits:
             if self.refine_zona:
                 zf = self._refined(image, zf, scale, um_per_px) or zf
-            cp, d, _ = self.analyze_work(work, zf, std, fine)
+            cp, d, _ = self.analyze_work(work, zf, std)
             pb = (d.x_px, d.y_px) if d.found else None
             if pb is not None and self.refine_polar_body:
                 pb = self._refine_pb(work, zf.ellipse, pb)

@@ -205,7 +205,7 @@ def verifier_seeds(seed: int, n_images: int) -> range:
 
 
 def collect_candidates(model: PolarBodyNet, seeds: range, renderer: Callable | None = None,
-                       progress: Callable[[int, int], None] | None = None, fine: bool = False) -> CandidateSet:
+                       progress: Callable[[int, int], None] | None = None) -> CandidateSet:
     """Run the whole pipeline (first stage only) on each frame and label its candidates against the truth.
 
     Label 1: within the evaluation's tolerance of an in-focus polar body; 0: anything else,
@@ -219,7 +219,7 @@ def collect_candidates(model: PolarBodyNet, seeds: range, renderer: Callable | N
     from orient.vision.metrics import TOL_PX_RIG
     from orient.vision.geometry import RIG_UM_PER_PX
     from orient.vision.pipeline import VisionPipeline
-    from orient.vision.verifier import crop_at, fine_crop_at
+    from orient.vision.verifier import crop_at
 
     render = renderer or stage2_render
     pipe = VisionPipeline(model, threads=None)
@@ -232,7 +232,6 @@ def collect_candidates(model: PolarBodyNet, seeds: range, renderer: Callable | N
         pipe.estimate(frame, um)
         ft = truth_to_work(truth)
         work = to_work(frame, ft.scale)
-        fine_img = to_work(frame, 2.0 * ft.scale) if fine else None
         kind = frame_kind(truth)
         tol = TOL_PX_RIG * RIG_UM_PER_PX / um * ft.scale
         kept: list[tuple[float, float]] = []
@@ -248,15 +247,14 @@ def collect_candidates(model: PolarBodyNet, seeds: range, renderer: Callable | N
                 continue
             else:
                 label = 0
-            C.append(fine_crop_at(fine_img, d.x_px, d.y_px) if fine else crop_at(work, d.x_px, d.y_px)), S.append(pipe.fast.last_stats), P.append(d.p_cnn)
+            C.append(crop_at(work, d.x_px, d.y_px)), S.append(pipe.fast.last_stats), P.append(d.p_cnn)
             L.append(label), F.append(i)
         if progress:
             progress(i + 1, len(seeds))
-    from orient.vision.verifier import CROP_PX, FINE_CROP_PX
+    from orient.vision.verifier import CROP_PX
 
     if not C:
-        size = FINE_CROP_PX if fine else CROP_PX
-        return CandidateSet(np.empty((0, size, size), np.uint8), np.empty((0, 2), np.float32),
+        return CandidateSet(np.empty((0, CROP_PX, CROP_PX), np.uint8), np.empty((0, 2), np.float32),
                             np.empty(0, np.float32), np.empty(0, np.float32), np.empty(0, np.int32))
     return CandidateSet(np.stack(C), np.array(S, np.float32), np.array(P, np.float32), np.array(L, np.float32),
                         np.array(F, np.int32))

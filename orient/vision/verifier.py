@@ -11,11 +11,6 @@ min(p_cnn, sqrt(q)), thresholded at the paper's 0.33: nothing the CNN puts below
 ever taken, and the verifier vetoes candidates with q < 0.33**2 = 0.11. (This rule, rather
 than p_cnn * q, min(p_cnn, q) or sqrt(p_cnn * q), was chosen on the held-out selection
 block, evaluation seed 50, never on seed 0.)
-
-With `fine=True` (VerifierNet config) the crop is FINE_CROP_PX x FINE_CROP_PX (81 px) at
-half the working pixel, 0.36 um/px (the rig's full resolution: the same 29.5 um), where
-a polar body's thin dark membrane and bright inner halo are resolved; one more conv-pool
-in front brings it to the same stack. Its focus cues use the same ~11 um centre.
 """
 
 from __future__ import annotations
@@ -31,73 +26,52 @@ CROP_PX = 41
 CROP_HALF = CROP_PX // 2
 FOCUS_HALF = 7          # centre window of the focus cues: 15x15 working px (~11 um)
 N_SCALARS = 3
-FINE_FACTOR = 2         # fine pixels per working pixel (0.36 um/px)
-FINE_CROP_PX = 2 * CROP_PX - 1
 
 
 class VerifierNet(nn.Module):
     """conv3-pool-conv3-pool-conv3 (41 -> 19 -> 8 -> 6 px), global mean+max pool, scalars, FC-ReLU-FC."""
 
-    def __init__(self, channels: int = 8, hidden: int = 32, fine: bool = False) -> None:
+    def __init__(self, channels: int = 8, hidden: int = 32) -> None:
         super().__init__()
         c = channels
-        self.fine = fine
-        self.config = {"channels": channels, "hidden": hidden} | ({"fine": True} if fine else {})
-        front = [nn.Conv2d(1, c, 3), nn.ReLU(), nn.MaxPool2d(2), nn.Conv2d(c, c, 3)] if fine else [nn.Conv2d(1, c, 3)]
+        self.config = {"channels": channels, "hidden": hidden}
         self.features = nn.Sequential(
-            *front, nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(1, c, 3), nn.ReLU(), nn.MaxPool2d(2),
             nn.Conv2d(c, 2 * c, 3), nn.ReLU(), nn.MaxPool2d(2),
             nn.Conv2d(2 * c, 2 * c, 3), nn.ReLU())
         self.head = nn.Sequential(nn.Linear(4 * c + N_SCALARS, hidden), nn.ReLU(), nn.Linear(hidden, 1))
 
     def forward(self, crops: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
-        """Logits (N,) of (N,1,41,41) normalised crops (81x81 if fine) and (N,3) scalars."""
+        """Logits (N,) of (N,1,41,41) normalised crops and (N,3) scalars."""
         f = self.features(crops)
         g = torch.cat([f.mean((2, 3)), f.amax((2, 3)), scalars], 1)
         return self.head(g).reshape(-1)
 
 
-def crop_at(work: np.ndarray, x_px: float, y_px: float, size: int = CROP_PX) -> np.ndarray:
-    """The size x size uint8 crop of an image centred on the nearest pixel (reflected at edges)."""
+def crop_at(work: np.ndarray, x_px: float, y_px: float) -> np.ndarray:
+    """The CROP_PX x CROP_PX uint8 crop of a working image centred on the nearest pixel (reflected at edges)."""
     h, w = work.shape
-    half = size // 2
     cx, cy = int(round(x_px)), int(round(y_px))
-    x0, y0, x1, y1 = cx - half, cy - half, cx + half + 1, cy + half + 1
+    x0, y0, x1, y1 = cx - CROP_HALF, cy - CROP_HALF, cx + CROP_HALF + 1, cy + CROP_HALF + 1
     if x0 >= 0 and y0 >= 0 and x1 <= w and y1 <= h:
         return work[y0:y1, x0:x1].copy()
     sub = work[max(0, y0):min(h, y1), max(0, x0):min(w, x1)]
-    if sub.size == 0:
-        return np.full((size, size), int(work.mean()) if work.size else 0, np.uint8)
     return cv2.copyMakeBorder(sub, max(0, -y0), max(0, y1 - h), max(0, -x0), max(0, x1 - w), cv2.BORDER_REFLECT_101)
 
 
-def fine_crop_at(fine: np.ndarray, x_work: float, y_work: float) -> np.ndarray:
-    """The FINE_CROP_PX crop of the fine (0.36 um/px) image around a working-pixel position."""
-    f = FINE_FACTOR
-    return crop_at(fine, (x_work + 0.5) * f - 0.5, (y_work + 0.5) * f - 0.5, FINE_CROP_PX)
-
-
-def fine_image(work: np.ndarray) -> np.ndarray:
-    """A stand-in fine image when only the working image is at hand (upsampled: no new detail)."""
-    h, w = work.shape
-    return cv2.resize(work, (w * FINE_FACTOR, h * FINE_FACTOR), interpolation=cv2.INTER_LINEAR)
-
-
 def scalars(crop_norm: np.ndarray, p_cnn: float) -> np.ndarray:
-    """The three scalar inputs of one normalised crop: first-stage logit, log Laplacian energy, log gradient energy
-    (over the centre ~11 um: 15x15 working px, or 29x29 fine px)."""
+    """The three scalar inputs of one normalised crop: first-stage logit, log Laplacian energy, log gradient energy."""
     p = min(max(p_cnn, 1e-4), 1 - 1e-4)
     c = crop_norm.astype(np.float32)
     lap = cv2.Laplacian(c, cv2.CV_32F, ksize=3)
     gx, gy = cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3)
-    half, fh = c.shape[0] // 2, FOCUS_HALF * (FINE_FACTOR if c.shape[0] > CROP_PX else 1)
-    k = slice(half - fh, half + fh + 1)
+    k = slice(CROP_HALF - FOCUS_HALF, CROP_HALF + FOCUS_HALF + 1)
     return np.array([math.log(p / (1 - p)), math.log(float((lap[k, k] ** 2).mean()) + 1e-3),
                      math.log(float((gx[k, k] ** 2 + gy[k, k] ** 2).mean()) + 1e-3)], np.float32)
 
 
 def inputs(crops_u8: np.ndarray, stats: np.ndarray, p_cnn: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-    """Network inputs of (N,S,S) uint8 crops, per-crop (mean, std) (N,2) and first-stage p (N,)."""
+    """Network inputs of (N,41,41) uint8 crops, per-crop (mean, std) (N,2) and first-stage p (N,)."""
     norm = (crops_u8.astype(np.float32) - stats[:, :1, None]) / stats[:, 1:, None]
     sc = np.stack([scalars(c, float(p)) for c, p in zip(norm, p_cnn)]) if len(norm) else np.zeros((0, N_SCALARS))
     return torch.from_numpy(norm[:, None]), torch.from_numpy(sc.astype(np.float32))
@@ -109,23 +83,12 @@ class CandidateVerifier:
     def __init__(self, net: VerifierNet) -> None:
         self.net = net.eval()
 
-    @property
-    def fine(self) -> bool:
-        """Whether it reads 0.36 um/px crops (the caller should pass the fine image)."""
-        return bool(getattr(self.net, "fine", False))
-
     @torch.inference_mode()
-    def q(self, work: np.ndarray, stats: tuple[float, float], points: list[tuple[float, float, float]],
-          fine: np.ndarray | None = None) -> np.ndarray:
-        """P(in-focus polar body) for each (x_px, y_px, p_cnn) candidate (working px); `fine`: the frame at
-        0.36 um/px, used by a fine verifier (upsampled from `work` when not given)."""
+    def q(self, work: np.ndarray, stats: tuple[float, float], points: list[tuple[float, float, float]]) -> np.ndarray:
+        """P(in-focus polar body) for each (x_px, y_px, p_cnn) candidate."""
         if not points:
             return np.zeros(0, np.float32)
-        if self.fine:
-            img = fine if fine is not None else fine_image(work)
-            crops = np.stack([fine_crop_at(img, x, y) for x, y, _ in points])
-        else:
-            crops = np.stack([crop_at(work, x, y) for x, y, _ in points])
+        crops = np.stack([crop_at(work, x, y) for x, y, _ in points])
         st = np.tile(np.array(stats, np.float32), (len(points), 1))
         c, s = inputs(crops, st, np.array([p for _, _, p in points], np.float32))
         return torch.sigmoid(self.net(c, s)).numpy()
