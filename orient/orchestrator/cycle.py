@@ -13,7 +13,8 @@ be loaded past its spring travel (~1 µm), and the oocyte crept at 0.3–0.5°/s
 
 A cycle ends at its usable range (90° − (θ + γ), or where the normal turns
 vertical), where the tip's normal passes the grip limit of a cone (`grip_limit_rad`:
-90° − λ − 5°), at the target, when the polar body is lost, or when the oocyte has not
+90° − λ − 5°), at the target (decided on the settled oocyte: settle.py; past it, the cycle
+ends and the next turns back), when the polar body is lost, or when the oocyte has not
 turned for `stuck_steps` steps, or after `STEP_BUDGET_FACTOR` times the plan's steps (an
 oocyte that crawls at 0.1–0.5 of a step per step, or vision noise of that size, neither
 counts as stuck nor as turning, and the plan is held while it lags). A cycle that ended without the oocyte turning at all is
@@ -45,6 +46,8 @@ from orient.model.force import friction_angle_rad
 from orient.model.geometry import Ellipse, normal_angle_rad
 from orient.parameters import Parameters
 from orient.planning.path import CyclePlan, PlanningError, choose_start, next_cycle, setpoint, tip_position_um
+
+from .settle import settled_verdict
 
 # A cycle's steps are bounded by this many times its planned steps (plus stuck_steps).
 STEP_BUDGET_FACTOR = 3
@@ -199,8 +202,10 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         if k > step_budget:
             return used_up()
         rest = remaining_rad(ctx, prev.orientation_rad) * direction
-        if rest <= ctx.tolerance_rad:
-            return "reached"
+        if rest <= ctx.tolerance_rad:     # decided on the settled oocyte (settle.py)
+            event, prev, rest = settled_verdict(ctx, direction)
+            if event is not None:
+                return event
         rotated = rotated_since(theta0, prev.orientation_rad, direction)
         # the plan steps by Δθd, but never more than max_lead_steps ahead of the measured rotation,
         # and the tip never by more than the rest (the slip it built up stays between tip and oocyte)

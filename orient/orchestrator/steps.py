@@ -117,6 +117,9 @@ class RunContext:
     stuck_steps: int = 30              # steps without turning before a cycle is given up as slipping
     max_slipping_cycles: int = 2       # cycles without any turn before the run gives up (not reached)
     settle_s: float = 0.0              # extra pause after each step's move (the tip re-sticks at rest)
+    final_settle_s: float = 0.1        # within tolerance: hold the tip this long, then look again (settle.py)
+    final_settle_frames: int = 3       # ...on the median of this many frames
+    settle_checks: int = 0
     indentation_gain: float = 1.0      # d'/d learnt where the oocyte first kept up; scales later cycles' d
     cycle_gain: float | None = None
     slip_steps: int = 0
