@@ -138,3 +138,28 @@ def test_tracked_polar_body_does_not_drift(pipe: VisionPipeline) -> None:
         errs.append(abs(_angle_err_deg(est, truth)))
     # LK alone drifted to 0.45 deg on average over the last five frames (0.59 at the last)
     assert float(np.mean(errs[-5:])) < 0.35 and max(errs) < 0.5, errs
+
+
+@pytest.mark.parametrize("seed", [11, 12, 14])
+def test_tracked_polar_body_does_not_lag_the_motion(pipe: VisionPipeline, seed: int) -> None:
+    """The polar body turning 1.5 deg a frame one way, then the other, from the same start: the tracked
+    orientation's error differs between the two by twice any lag behind the motion (a static bias of
+    the body's centre is the same both ways). A track that trailed by 1.5 frames of motion would lag
+    2.2 deg; measured 0.02-0.12 deg (experiment seed 1's "reached" runs with 1-2 deg true error are
+    the detector's static bias on defocused bodies, the same tracked and detected afresh)."""
+    from rig.emulated import render_frame
+
+    mean_err = {}
+    for rate in (+1.5, -1.5):
+        pipe.reset()
+        errs = []
+        for k in range(14):
+            frame, truth = render_frame(seed, polar_body={"elevation_deg": 0.0, "azimuth_deg": 90.0 + rate * k},
+                                        frame_index=k)
+            est = pipe.estimate(frame, 0.36)
+            assert est.polar_body is not None and est.polar_body.tracked == (k > 0), (rate, k)
+            errs.append(_angle_err_deg(est, truth))
+        assert max(abs(e) for e in errs) < 0.75, (rate, errs)
+        mean_err[rate] = float(np.mean(errs[6:]))     # once the blend has settled
+    lag_deg = (mean_err[-1.5] - mean_err[+1.5]) / 2   # > 0: the estimate trails the motion
+    assert abs(lag_deg) < 0.3, mean_err
