@@ -283,6 +283,11 @@ class VisionPipeline:
         centre alone does not drift but jitters ~0.2 um from frame to frame, which reads as
         turning to the orchestrator's slip detection. The blend keeps LK's smooth motion and
         the CNN's absolute position (the drift leaves a lag of drift * (1 - b) / b ~ 0.05 um).
+        It does not lag a turning body: on run frames (experiment seed 1, oocyte/trial 4/2, 3/5,
+        14/2) LK's step is 0.98-1.11 of the true one, and the tracked orientation's mean error is
+        a fresh detection's on the same frames to 0.1 deg (both -1.0 deg on 4/2 and 14/2: the
+        refined centre's own bias on those defocused bodies, which the blend follows, as it should).
+        tests/test_vision_pipeline.py::test_tracked_polar_body_does_not_lag_the_motion guards it.
         """
         m = self._refine_pb(work, zona, peak) if self.refine_polar_body else peak
         b = TRACK_BLEND
