@@ -44,3 +44,48 @@ def test_decides_on_the_settled_rest(held, offset_deg: float, direction: int, ev
     assert ctx.settle_checks == checks + 1
     # costs the settle time and a few frames (30 frames/s), not seconds
     assert ctx.clock.now() - t0 <= ctx.final_settle_s + (ctx.final_settle_frames + 1) / 30.0 + 1e-6
+
+
+class DropsOneFrame:
+    """The truth stand-in for vision, without the polar body on its `drop`-th estimate from now (vision's noise)."""
+
+    def __init__(self, inner: TruthVision, drop: int) -> None:
+        self.inner, self.calls, self.drop = inner, 0, drop
+
+    def estimate(self, image, um_per_px):
+        est = self.inner.estimate(image, um_per_px)
+        self.calls += 1
+        if self.calls == self.drop:
+            est.polar_body = None
+        return est
+
+
+@pytest.mark.parametrize("drop", [1, 2, 3])
+def test_one_frame_without_the_polar_body_is_not_a_lost_one(held, drop: int) -> None:
+    ctx, theta = held
+    truth_vision = ctx.estimator
+    ctx.estimator = DropsOneFrame(truth_vision, drop)
+    try:
+        ctx.target_rad = theta
+        got, obs, rest = settled_verdict(ctx, +1)
+    finally:
+        ctx.estimator = truth_vision
+    assert got == "reached" and obs is not None and abs(math.degrees(rest)) < 0.1
+
+
+def test_no_frame_with_the_polar_body_is_lost(held) -> None:
+    ctx, theta = held
+
+    class Blind:
+        def estimate(self, image, um_per_px):
+            est = truth_vision.estimate(image, um_per_px)
+            est.polar_body = None
+            return est
+
+    truth_vision = ctx.estimator
+    ctx.estimator = Blind()
+    try:
+        got, obs, _ = settled_verdict(ctx, +1)
+    finally:
+        ctx.estimator = truth_vision
+    assert got == "lost" and obs is None

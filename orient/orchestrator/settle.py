@@ -6,7 +6,9 @@ the tip viscously (0.1–1.5° on the emulated bench) and while one frame's visi
 first frame within tolerance stopped runs short, or past the target on an overshoot (the
 test `rest <= tolerance` also passes there). So the tip is held where it is for
 `ctx.final_settle_s`, `ctx.final_settle_frames` frames are observed, and the decision is
-taken on their median rest (in the cycle's direction):
+taken on the median rest (in the cycle's direction) of those with a polar body (lost
+only when none has one: on experiment seed 1, oocyte 0 trial 0, one frame without it
+sent a run 0.9° from the target back through detection, to end 1° past it the other way):
 
 - |rest| ≤ tolerance: "reached";
 - rest > tolerance (short of the target): keep turning the same way, from the settled rest;
@@ -37,10 +39,12 @@ def settled_verdict(ctx: "RunContext", direction: int) -> tuple[str | None, "Obs
     rests: list[float] = []
     last = None
     for _ in range(max(1, ctx.final_settle_frames)):
-        last = observe(ctx)
-        if last.orientation_rad is None or last.ellipse is None:
-            return _lost(ctx), None, float("nan")
-        rests.append(remaining_rad(ctx, last.orientation_rad) * direction)
+        obs = observe(ctx)
+        if obs.orientation_rad is not None and obs.ellipse is not None:
+            last = obs
+            rests.append(remaining_rad(ctx, obs.orientation_rad) * direction)
+    if last is None:        # not one frame of them: lost (one frame without it is vision's noise)
+        return _lost(ctx), None, float("nan")
     rest = statistics.median(rests)
     ctx.settle_checks += 1
     if abs(rest) <= ctx.tolerance_rad:
