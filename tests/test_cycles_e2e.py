@@ -42,3 +42,43 @@ def test_a_learnt_gain_cuts_the_start_budget_to_what_fits_under_the_ceiling() ->
     assert p.planning.start_indentation_max_um == pytest.approx(RUN_PARAMETERS.limits.ceiling_um / 2.5)
     ctx.controller_kind = "none"
     assert learnt_parameters(ctx) is RUN_PARAMETERS
+
+
+class StuckPolarBody:
+    """The truth's zona, but the polar body held where it was first seen: a false or stuck detection
+    (experiment trial 4 4: the CNN reported a polar body that was out of view and did not move)."""
+
+    def __init__(self, bench) -> None:
+        self.inner = TruthVision(bench)
+        self.pb = None
+
+    def estimate(self, image, um_per_px: float):
+        est = self.inner.estimate(image, um_per_px)
+        if self.pb is None:
+            self.pb = est.polar_body
+        est.polar_body = self.pb
+        return est
+
+
+def test_a_polar_body_that_does_not_follow_the_zona_does_not_drive_the_tip_into_it() -> None:
+    """The tip is planned on the start contour turned by the polar body's turn: with the reading stuck,
+    that contour stays while the oocyte (e = 0.2) turns under the tip. Bounded by the zona as seen, the
+    true indentation stays near the commanded d' (without the bound: 7.3 µm true at d' ≤ 3.5 µm; with it 3.9)."""
+    s = run_emulated(5, scenario=str(SCENARIOS / "high_ellipticity.toml"), controller="lqr", estimator=StuckPolarBody)
+    assert s["fault"] is None and s["safety_refusals"] == []
+    assert s["depth_bounded"]["steps"] > 0
+    assert s["truth"]["max_deformation_um"] < RUN_PARAMETERS.limits.ceiling_um + 0.5
+
+
+def test_the_tip_is_pulled_out_to_d_prime_inside_the_zona_as_seen_and_left_where_the_plan_agrees() -> None:
+    from orient.model.geometry import Ellipse, depth_inside_um
+    from orient.orchestrator.cycle import within_seen_zona
+    from orient.planning.path import tip_position_um
+
+    seen = Ellipse(10.0, -4.0, 70.0, 56.0, 0.6)
+    deep = tip_position_um(seen, 0.9, 7.0)
+    p, pulled = within_seen_zona(deep, seen, 3.5, 0.15)
+    assert pulled == pytest.approx(7.0 - 3.65, abs=0.05)
+    assert depth_inside_um(seen, *p)[0] == pytest.approx(3.65, abs=0.05)
+    near = tip_position_um(seen, 0.9, 3.6)
+    assert within_seen_zona(near, seen, 3.5, 0.15) == (near, 0.0)

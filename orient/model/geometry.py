@@ -123,3 +123,22 @@ def wrap_angle_rad(angle_rad: float) -> float:
     """The angle brought into (−π, π]."""
     wrapped = math.remainder(angle_rad, 2.0 * math.pi)
     return math.pi if wrapped == -math.pi else wrapped
+
+
+def depth_inside_um(ellipse: Ellipse, x_um: float, y_um: float) -> tuple[float, tuple[float, float]]:
+    """How far a point lies inside the contour, and the outward normal there (bench frame).
+
+    The point is projected radially (from the centre) onto the contour and its depth taken
+    along the contour's outward normal at that projection: the indentation of a tip at the
+    point into the undeformed zona (> 0 inside, < 0 outside)."""
+    rho = math.sqrt(ellipse.implicit(x_um, y_um))
+    dx, dy = x_um - ellipse.centre_x_um, y_um - ellipse.centre_y_um
+    if rho < 1e-9:
+        dx, dy, rho = ellipse.semi_major_um * 1e-3 * math.cos(ellipse.theta_rad), \
+            ellipse.semi_major_um * 1e-3 * math.sin(ellipse.theta_rad), 1e-3
+    px, py = dx / rho, dy / rho                      # the contour point, from the centre
+    xb, yb = rotate(px, py, -ellipse.theta_rad)      # in the body frame
+    nx, ny = rotate(xb / ellipse.semi_major_um ** 2, yb / ellipse.semi_minor_um ** 2, ellipse.theta_rad)
+    norm = math.hypot(nx, ny)
+    nx, ny = nx / norm, ny / norm
+    return (px - dx) * nx + (py - dy) * ny, (nx, ny)

@@ -42,7 +42,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from orient.model.force import friction_angle_rad
-from orient.model.geometry import Ellipse, normal_angle_rad
+from orient.model.geometry import Ellipse, depth_inside_um, normal_angle_rad
 from orient.parameters import Parameters
 from orient.planning.path import CyclePlan, PlanningError, choose_start, next_cycle, setpoint, tip_position_um
 
@@ -136,6 +136,32 @@ def grip_limit_rad(params: Parameters) -> float:
 GRIP_MARGIN_RAD = math.radians(5.0)
 
 
+def within_seen_zona(point_um: tuple[float, float], seen: Ellipse, d_prime_um: float,
+                     slack_um: float) -> tuple[tuple[float, float], float]:
+    """The tip no deeper than d' + `slack_um` inside the zona as vision sees it now; and how far it was pulled out.
+
+    The tip is placed on the start contour turned by the polar body's measured turn. When
+    that turn is wrong (a false or stuck polar body: the zona turns, the reading does not),
+    the tip stays on a contour the oocyte has left and digs in: experiment trial 4 4
+    (e = 0.19) reached 8.5 µm true at d' 3.5 µm, 7.9 µm inside the contour vision fitted.
+    The fitted contour is noisier than the turn (the slack keeps that noise out), but it
+    is where the zona is: the tip is moved out along its normal."""
+    depth, (nx, ny) = depth_inside_um(seen, *point_um)
+    excess = depth - (d_prime_um + slack_um)
+    if excess <= 0.0:
+        return point_um, 0.0
+    return (point_um[0] + excess * nx, point_um[1] + excess * ny), excess
+
+
+def place_tip(ctx: "RunContext", point_um: tuple[float, float], seen: Ellipse, d_prime_um: float) -> tuple[float, float]:
+    """The planned tip, bounded by the zona vision sees (`within_seen_zona`); the bound counted in the context."""
+    p, pulled = within_seen_zona(point_um, seen, d_prime_um, ctx.seen_depth_slack_um)
+    if pulled > 0.0:
+        ctx.depth_bounded_steps += 1
+        ctx.depth_bounded_max_um = max(ctx.depth_bounded_max_um, pulled)
+    return p
+
+
 def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     """Steps of one cycle from the observation at its start; the event for the machine."""
     from .steps import _lost, command_tip, decide, observe, remaining_rad
@@ -165,7 +191,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     _, el, gamma = geometry(first, 0.0)
     sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
     d0 = ctx.params.limits.clip(gain * sp.contact_indentation_um)
-    p0 = to_bench(tip_position_um(el, gamma, d0), direction)
+    p0 = place_tip(ctx, to_bench(tip_position_um(el, gamma, d0), direction), first.ellipse, d0)
     command_tip(ctx, p0, d0)
     ctx.commanded_um.append(d0)
     ctx.mark_contact()
@@ -223,7 +249,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         else:
             measured = increment
             d_prime = ctx.controller.update(step, increment, dt, d, sp.torque_coefficient_un_per_um)
-        p = to_bench(tip_position_um(el, gamma, d_prime), direction)
+        p = place_tip(ctx, to_bench(tip_position_um(el, gamma, d_prime), direction), prev.ellipse, d_prime)
         command_tip(ctx, p, d_prime)
         ctx.commanded_um.append(d_prime)
         if not moved_in_cycle and sp.contact_indentation_um > 0:

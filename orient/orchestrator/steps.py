@@ -117,6 +117,9 @@ class RunContext:
     stuck_steps: int = 30              # steps without turning before a cycle is given up as slipping
     max_slipping_cycles: int = 2       # cycles without any turn before the run gives up (not reached)
     settle_s: float = 0.0              # extra pause after each step's move (the tip re-sticks at rest)
+    seen_depth_slack_um: float = 0.15  # the tip at most d' + this inside the zona as vision sees it (cycle.within_seen_zona)
+    depth_bounded_steps: int = 0       # steps whose tip that bound pulled out
+    depth_bounded_max_um: float = 0.0  # the most it pulled one out
     indentation_gain: float = 1.0      # d'/d learnt where the oocyte first kept up; scales later cycles' d
     cycle_gain: float | None = None
     slip_steps: int = 0
