@@ -194,3 +194,27 @@ def test_small_steps_go_straight() -> None:
     a, b = (59.8 * math.cos(math.radians(-40.0)), 59.8 * math.sin(math.radians(-40.0))), \
         (59.7 * math.cos(math.radians(-41.0)), 59.7 * math.sin(math.radians(-41.0)))
     assert clear_waypoints_xz(a, b, 79.9) == [b]
+
+
+def _axes_path(points: list[tuple[float, float]], n: int = 50) -> list[tuple[float, float]]:
+    """The points the tip passes through when each axis runs at the same speed on its own (the MC-2000's
+    nodes): both together, then the longer alone."""
+    out = [points[0]]
+    for (x0, z0), (x1, z1) in zip(points, points[1:]):
+        dx, dz = x1 - x0, z1 - z0
+        m = min(abs(dx), abs(dz))
+        corner = (x0 + math.copysign(m, dx), z0 + math.copysign(m, dz))
+        for a, b in (((x0, z0), corner), (corner, (x1, z1))):
+            out += [(a[0] + (b[0] - a[0]) * j / n, a[1] + (b[1] - a[1]) * j / n) for j in range(1, n + 1)]
+    return out
+
+
+def test_a_long_move_across_chi_goes_round_though_its_chord_keeps_clear() -> None:
+    """Experiment seed 1, trial 11 6: after a found-then-lost frame the tip at 3 o'clock (77.4 µm from the centre)
+    went straight to the setpoint at χ = −38° (59.2 µm): the chord keeps clear, but the axes cut the corner,
+    5.6 µm deep on the way for 2.2 µm at the setpoint."""
+    start, end = (77.4, 0.0), (46.5, -36.7)
+    assert _nearest_um(_axes_path([start, end])) < math.hypot(*end) - 3.0      # the axes' own path: the corner
+    path = [start] + clear_waypoints_xz(start, end, 74.0)
+    assert path[-1] == end and len(path) > 2
+    assert _nearest_um(_axes_path(path)) >= math.hypot(*end) - 0.05

@@ -314,18 +314,24 @@ def least_ambiguous_start(bounds: "Callable[[float], tuple[float, float]]", chi0
 
 def clear_waypoints_xz(start_xz_um: tuple[float, float], end_xz_um: tuple[float, float], r_out_um: float,
                        arc_step_rad: float = math.radians(10.0),
-                       tol_um: float = 0.05) -> list[tuple[float, float]]:
+                       tol_um: float = 0.05, lateral_max_um: float = 3.0) -> list[tuple[float, float]]:
     """Points (x, z from the zona centre, µm) the tip goes through from `start` to `end` (last), so that no
-    straight move comes closer to the centre than the nearer end of it: the move itself, if its chord keeps
-    clear; else radially out to `r_out_um`, round an arc there, radially in. A straight move between two
-    points near the zona that are far apart in χ cuts through it (seed 5 of out_of_focus.toml: from 3 o'clock
-    at r_out to χ = −63° at the setpoint, 6.2 µm deep, after a found-then-lost frame)."""
+    move comes closer to the centre than the nearer end of it: the move itself, if its chord keeps clear
+    and it is nearly radial (at most `lateral_max_um` across: a search step of 1° is ~1 µm); else
+    radially out to `r_out_um`, round an arc there, radially in. A straight move between two points near the zona that are far apart in χ cuts
+    through it (seed 5 of out_of_focus.toml: from 3 o'clock at r_out to χ = −63° at the setpoint, 6.2 µm
+    deep, after a found-then-lost frame). So does a move whose chord keeps clear: the manipulator's axes
+    run each at its own speed, not along the chord (both together, then the longer alone), so a long move
+    across χ cuts the corner (experiment seed 1, trial 11 6: from 3 o'clock at 77 µm to χ = −38°, 2.2 µm
+    deep at the setpoint, 5.6 µm on the way). A radial move's corner lies outside its end."""
     (x0, z0), (x1, z1) = start_xz_um, end_xz_um
     dx, dz = x1 - x0, z1 - z0
     n2 = dx * dx + dz * dz
     t = 0.0 if n2 == 0 else min(max(-(x0 * dx + z0 * dz) / n2, 0.0), 1.0)
     nearest = math.hypot(x0 + t * dx, z0 + t * dz)
-    if nearest >= min(math.hypot(x0, z0), math.hypot(x1, z1)) - tol_um:
+    r0, r1 = math.hypot(x0, z0), math.hypot(x1, z1)
+    lateral = abs(x0 * z1 - z0 * x1) / max(r0, r1, 1e-9)     # how far across the radial line the move goes
+    if nearest >= min(r0, r1) - tol_um and lateral <= lateral_max_um:
         return [end_xz_um]
     r = max(r_out_um, math.hypot(x0, z0), math.hypot(x1, z1))
     a0, a1 = math.atan2(z0, x0), math.atan2(z1, x1)
