@@ -120,6 +120,9 @@ class RunContext:
     final_settle_s: float = 0.1        # within tolerance: hold the tip this long, then look again (settle.py)
     final_settle_frames: int = 3       # ...on the median of this many frames
     settle_checks: int = 0
+    seen_depth_slack_um: float = 0.15  # the tip at most d' + this inside the zona as vision sees it (cycle.within_seen_zona)
+    depth_bounded_steps: int = 0       # steps whose tip that bound pulled out
+    depth_bounded_max_um: float = 0.0  # the most it pulled one out
     indentation_gain: float = 1.0      # d'/d learnt where the oocyte first kept up; scales later cycles' d
     cycle_gain: float | None = None
     slip_steps: int = 0
