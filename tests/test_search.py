@@ -15,8 +15,9 @@ import pytest
 
 from firmware_emulator.bench.oocyte import rot_axis, section
 from orient.model.geometry import Ellipse
-from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, clear_waypoints_xz, surface_bounds,
-                                       xz_direction)
+from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, clear_waypoints_xz, frame_needed,
+                                       search_entries, surface_bounds, xz_direction)
+from orient.orchestrator.steps import RunContext
 
 ROOT = Path(__file__).resolve().parents[1]
 Y = np.array([0.0, 1.0, 0.0])
@@ -194,3 +195,28 @@ def test_small_steps_go_straight() -> None:
     a, b = (59.8 * math.cos(math.radians(-40.0)), 59.8 * math.sin(math.radians(-40.0))), \
         (59.7 * math.cos(math.radians(-41.0)), 59.7 * math.sin(math.radians(-41.0)))
     assert clear_waypoints_xz(a, b, 79.9) == [b]
+
+
+def test_each_way_gets_the_whole_turn_and_a_lost_polar_body_is_looked_for_near_first() -> None:
+    """Kept to, one way brings the polar body into focus within 180°: down first for the whole of it (it was
+    120°, then back up through the start: 240° + the way there). A polar body lost after a find is near the
+    focal plane: a short turn the way that found it first, then the other way, then that way again."""
+    ctx = RunContext(None, None, None, 0.0)
+    ways = search_entries(ctx)
+    assert [w[0] for w in ways] == [-1, +1]
+    assert all(w[1] >= math.radians(180.0) for w in ways)
+    assert ctx.search_turn_max_rad >= math.radians(180.0)
+    ctx.search_found_way = +1
+    ways = search_entries(ctx)
+    assert [w[0] for w in ways] == [+1, -1, +1]
+    assert ways[0][1] == ctx.search_lost_turn_rad < math.radians(90.0)
+    assert all(w[2] == w[3] == 0.0 for w in ways)
+
+
+def test_frames_are_skipped_only_once_the_oocyte_follows_the_tip_and_the_cnn_sees_no_hint() -> None:
+    kw = dict(steps=30, every=2, hint_p=0.05)
+    assert all(frame_needed(k, turning=False, centring=False, last_p=0.0, **kw) for k in range(31))
+    following = [frame_needed(k, turning=True, centring=False, last_p=0.0, **kw) for k in range(31)]
+    assert sum(following) == 16 and following[-1]          # one in two, and the cycle's last step
+    assert all(frame_needed(k, turning=True, centring=True, last_p=0.0, **kw) for k in range(31))
+    assert all(frame_needed(k, turning=True, centring=False, last_p=0.2, **kw) for k in range(31))

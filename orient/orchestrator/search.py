@@ -38,13 +38,25 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    larger radius (r(χ, s) = r(−χ, −s)), so there the tip is in contact.
    Where the two radii differ, a cycle starts past the planned start where they agree best
    (`least_ambiguous_start`), so that the tip grips whichever is true.
-4. After each step a frame is grabbed; the search stops as soon as the polar body is found,
-   retracts in the X–Z plane and comes back to z = 0. A frame that showed it and, out of contact, no
-   longer does, goes on from there: every move to a setpoint keeps clear of the zona (`clear_waypoints_xz`). Bounded by the turn budgets per
-   direction (`search_directions`, `search_turns_rad`; counted as planned: a slipping turn
-   counts too), each cycle ending before the grip goes (χ ≤ 90° − λ − `search_grip_margin_rad`), `max_search_cycles` and
-   `search_max_s` (less what earlier searches of the run used of `search_total_max_s`); a search
-   that never finds it faults with the reason.
+4. After each step a frame is grabbed (once the oocyte follows the tip, one step in
+   `search_frame_every` unless the CNN's p shows a hint: `frame_needed`); a find is centred: the
+   search keeps turning while the CNN's p rises (up to `search_centre_steps`, `search_centre_extra_steps`
+   past `search_centre_p`), so that the polar body is handed over in focus, not at the edge of
+   detection; then it retracts in the X–Z plane and comes back to z = 0. A frame that showed it and,
+   out of contact, no longer does, goes on from there: every move to a setpoint keeps clear of the
+   zona (`clear_waypoints_xz`).
+5. Ways and budgets (`search_entries`): one way, kept to, brings the polar body into focus within
+   180° (its circle about y crosses the focal plane), so each way gets the whole turn: counted as
+   planned (`search_turns_rad`; a slipping turn counts too) and as measured (`TurnTracker.turned_rad`,
+   done past `search_turn_max_rad`). A polar body lost after a find is near the plane: first
+   `search_lost_turn_rad` the way that found it, then the other way, then that way again. Cycles not
+   seen turning where the radius is ambiguous are not counted, but `search_idle_cycles` of them in a
+   row turn the search the other way, and when both ways stall it ends (it burnt 26-29 identical
+   cycles, 100+ s, before); each cycle ends before the grip goes (χ ≤ 90° − λ − `search_grip_margin_rad`);
+   `max_search_cycles` and `search_max_s` (less what earlier searches of the run used of
+   `search_total_max_s`) bound it; a search that never finds it faults with the reason. A frame
+   without a zona (an odd section, the pipette over it) takes the tip out of contact and looks again
+   (`search_zona_retries`) before it faults.
 """
 
 from __future__ import annotations
@@ -341,6 +353,30 @@ def _changed_um(a: Ellipse, b: Ellipse) -> float:
                abs(a.centre_y_um - b.centre_y_um))
 
 
+def frame_needed(k: int, steps: int, turning: bool, centring: bool, last_p: float, every: int,
+                 hint_p: float) -> bool:
+    """Whether step `k` of a search cycle (of `steps`) needs a frame. Each frame costs a render and vision
+    (most of the search's wall time); once the oocyte follows the tip this cycle and the CNN's last p
+    shows no hint of the polar body, one step in `every` is enough (the polar body stays in the CNN's
+    range for 10+ steps as it crosses). Every step before contact (the depth is decided on each), while
+    a find is centred, when the CNN sees a hint, and at the cycle's end."""
+    return not turning or centring or last_p >= hint_p or k >= steps or k % max(every, 1) == 0
+
+
+def search_entries(ctx: "RunContext") -> list[list]:
+    """The ways to turn, in order, each [way, planned budget, planned so far, measured so far].
+
+    One way, kept to, brings the polar body into focus within 180° (its circle about y crosses the
+    focal plane); turning back costs the way out again, so each way gets the whole turn. A polar body
+    lost after a find is near the focal plane: first a short turn the way that found it, then the
+    other way (back through the start), then that way again."""
+    ways = [[d, b, 0.0, 0.0] for d, b in zip(ctx.search_directions, ctx.search_turns_rad)]
+    last = ctx.search_found_way
+    if last in (-1, 1):
+        ways = [[last, ctx.search_lost_turn_rad, 0.0, 0.0]] + sorted(ways, key=lambda w: w[0] == last)
+    return ways
+
+
 def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises.
     `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
@@ -362,7 +398,11 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     clearance = ctx.params.planning.clearance_um
     t_start = ctx.clock.now()
     budget_s = ctx.search_max_s if max_s is None else max_s
-    entries = [[d, b, 0.0] for d, b in zip(ctx.search_directions, ctx.search_turns_rad)]  # way, budget, turned
+    entries = search_entries(ctx)          # [way, budget (planned), planned so far, measured so far]
+    idle: dict[int, int] = {}              # cycles in a row, per way, not seen turning where the radius is ambiguous
+    ruled: dict[int, int] = {}             # cycles in a row, per way, that ruled zona radii out
+    best_p: float | None = None            # centring a find: the CNN's best p since (it goes on over cycles)
+    centre_left = 0
     learnt_depth: float | None = None      # the depth at which the oocyte first turned: later cycles start there
     learnt_way = 0                         # the way it turned then (up costs the net weight, down gains it)
     chi_max = math.pi / 2 - ctx.params.pipettes.tip_half_apex_angle_rad - ctx.search_grip_margin_rad
@@ -403,25 +443,52 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             c = chi_rad * i / n
             command_tip(ctx, (cx + r_out() * math.cos(c), cy, r_out() * math.sin(c)))
 
+    def found(direction: int) -> str:
+        ctx.search_found_way = direction
+        return "found"
+
     def found_now(o: "Observation") -> bool:
         if o.orientation_rad is None:
             return False
         leave()
         return observe(ctx).orientation_rad is not None
 
+    def look_again() -> "Observation":
+        """No zona in a frame (an odd section, the pipette over it): out of contact, a few more frames."""
+        leave()
+        for _ in range(ctx.search_zona_retries):
+            o = observe(ctx)
+            if o.ellipse is not None:
+                return o
+        raise OrchestratorError("vision: no zona in view during the out-of-plane search")
+
+    def give_up_way(i: int, direction: int, why: str) -> bool:
+        """This way cannot turn the oocyte now: the other way next (this one after it); False if none left."""
+        if why not in notes:
+            notes.append(why)
+        other = [j for j in range(i + 1, len(entries)) if entries[j][0] != direction]
+        if not other:
+            return False
+        entries[i], entries[other[0]] = entries[other[0]], entries[i]
+        return True
+
     i = 0
     while i < len(entries):
-        direction, budget, done_rad = entries[i]
-        if done_rad >= budget - 1e-9:
+        direction, budget, done_rad, measured_rad = entries[i]
+        if done_rad >= budget - 1e-9 or measured_rad >= ctx.search_turn_max_rad:
             i += 1
             continue
         if cycles >= ctx.max_search_cycles or ctx.clock.now() - t_start > budget_s:
             break
+        if all(idle.get(d, 0) >= ctx.search_idle_cycles for d in {w[0] for w in entries}):
+            break                    # neither way turns the oocyte: more cycles will not either
         o = observe(ctx)
         if o.ellipse is None:
-            raise OrchestratorError("vision: no zona in view during the out-of-plane search")
-        if found_now(o):
-            return "found"
+            o = look_again()
+        if best_p is None and found_now(o):
+            return found(direction)
+        if best_p is not None and o.orientation_rad is None:
+            best_p = None                    # a find left unfinished by the last cycle, gone at rest
         el_now = o.ellipse
         shape.update(el_now)
         tracker.update(el_now, shape, direction, 0.0)
@@ -432,6 +499,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             raise OrchestratorError(f"out-of-plane search: {exc}") from exc
         cycles += 1
         ctx.search_cycles += 1
+        turned_before = tracker.turned_rad
         chi0 = direction * plan.start_polar_angle_rad        # X–Z elevation of the start (bench)
         el_start = el_now
         offset = least_ambiguous_start(lambda c: tracker.bounds(el_start, shape, c, signs.sign), chi0, chi_max,
@@ -445,6 +513,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         r_lo = r_hi = 0.0
         first = el_now
         aborted = False
+        k_frame, last_p = -1, 0.0                   # the step of the last frame, the CNN's p on it
         for k in range(0, steps + 1):
             try:
                 sp = plan.setpoint(k + offset, ellipse=section)
@@ -467,20 +536,45 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                 ctx.clock.sleep(ctx.search_settle_s)
             ctx.commanded_um.append(depth)
             ctx.steps += 1
+            if not frame_needed(k, steps, turning, best_p is not None, last_p, ctx.search_frame_every,
+                                ctx.search_hint_p):
+                ctx.sample_truth()
+                k_done = k
+                continue
             o = observe(ctx)
             ctx.sample_truth()
+            last_p = o.polar_body_p if o.polar_body_p is not None else 0.0
             if o.ellipse is None:
-                leave()
-                raise OrchestratorError("vision: no zona in view during the out-of-plane search")
-            if found_now(o):
-                return "found"
+                look_again()
+                break                        # the zona is back: a new cycle from where the oocyte is now
+            seen = o.orientation_rad is not None
+            if seen or best_p is not None:
+                # a find: keep turning while the CNN grows surer (the polar body nears the focal plane), so that
+                # it is handed over well in focus, not at the edge of detection (0 9: found at 7 µm, lost, 4 times)
+                p = o.polar_body_p if o.polar_body_p is not None else 0.0
+                if best_p is None:
+                    best_p, centre_left = p, ctx.search_centre_steps
+                    centred = centre_left <= 0
+                else:
+                    centre_left -= 1
+                    centred = not seen or p < best_p - ctx.search_centre_drop or centre_left <= 0
+                    best_p = max(best_p, p)
+                if p >= ctx.search_centre_p:     # sure: the CNN is from 5-6 µm of defocus; a few steps more
+                    centre_left = min(centre_left, ctx.search_centre_extra_steps)
+                    centred = centred or centre_left <= 0
+                if centred:
+                    leave()
+                    if observe(ctx).orientation_rad is not None:
+                        return found(direction)
+                    best_p = None            # not in view at rest: go on from there
             el_now = o.ellipse
             shape.update(el_now)
             if not turning and _changed_um(el_now, first) >= ctx.search_evidence_um:
                 turning = True
                 learnt_depth = max(depth - ctx.search_evidence_um / 2, ctx.search_gain * sp.contact_indentation_um)
                 learnt_way = direction
-            tracker.update(el_now, shape, direction, ctx.search_turn_slack * plan.step_rad, (chi, r_tip))
+            tracker.update(el_now, shape, direction, ctx.search_turn_slack * plan.step_rad * (k - k_frame), (chi, r_tip))
+            k_frame = k
             signs.update(el_now, shape, direction, turning)
             k_done = k
             if not turning:
@@ -495,22 +589,33 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                     aborted = True     # short of the zona: the truth is the smaller radius on this side
                     break
         leave()
-        if (not turning and learnt_depth is not None and learnt_way == direction
-                and at_ceiling >= ctx.search_probe_steps
-                and tracker.rule_out_short(shape, probes, learnt_depth + ctx.search_contact_margin_um)):
-            continue             # short of the zona where it turned before: the larger radii are not the truth
-        if not turning and r_hi - r_lo > ctx.search_ambiguity_um and not aborted:
-            continue             # nothing seen where the radius is ambiguous: not counted, again (least ambiguous start)
-        if aborted:              # short of the zona: the other way
-            note = f"no contact turning {'down' if direction < 0 else 'up'} (zona radius ambiguous)"
-            if note not in notes:
-                notes.append(note)
-            other = [j for j in range(i + 1, len(entries)) if entries[j][0] != direction]
-            if other:                    # the other way first, this one after it
-                entries[i], entries[other[0]] = entries[other[0]], entries[i]
+        entries[i][3] += max(0.0, tracker.turned_rad - turned_before)
+        if turning:
+            idle[direction] = ruled[direction] = 0
+        elif (learnt_depth is not None and learnt_way == direction and at_ceiling >= ctx.search_probe_steps
+              and ruled.get(direction, 0) < ctx.search_rule_outs
+              and tracker.rule_out_short(shape, probes, min(learnt_depth + ctx.search_contact_margin_um,
+                                                            ceiling - ctx.search_rule_out_gap_um))):
+            # short of the zona where it turned before: the larger radii are not the truth, the next cycle
+            # goes deeper (capped below the ceiling, else nothing is ruled out when it first turned near it)
+            ruled[direction] = ruled.get(direction, 0) + 1
             continue
+        elif aborted or r_hi - r_lo > ctx.search_ambiguity_um:
+            # nothing seen where the radius is ambiguous: the tip may be short of the zona (the truth the smaller
+            # radius). Once again from the least ambiguous start, not counted; after `search_idle_cycles` such
+            # cycles (or a probe at the ceiling that would have shown a turn) the other way, where the same
+            # ambiguity puts the zona at the larger radius (9 7, 6 0, 2 4, 10 5: 26-29 cycles alike, 100+ s)
+            idle[direction] = idle.get(direction, 0) + 1
+            if not aborted and idle[direction] < ctx.search_idle_cycles:
+                continue
+            way = 'down' if direction < 0 else 'up'
+            why = (f"no contact turning {way} (zona radius ambiguous)" if aborted
+                   else f"the oocyte did not turn {way} in {idle[direction]} cycle(s) (zona radius ambiguous)")
+            if give_up_way(i, direction, why):
+                continue
         entries[i][2] += max(k_done, 1) * plan.step_rad     # as planned: seen turning, or cannot be seen to
-    done = ", ".join(f"{math.degrees(t):.0f}° {'down' if d < 0 else 'up'}" for d, _, t in entries)
+    done = ", ".join(f"{math.degrees(t):.0f}° {'down' if d < 0 else 'up'}"
+                     + (f" (measured {math.degrees(m):.0f}°)" if m > 0 else "") for d, _, t, m in entries)
     raise OrchestratorError(f"polar body not found by the out-of-plane search ({done}; {cycles} cycle(s), "
                             f"budget {ctx.max_search_cycles} cycles / {budget_s:.0f} s"
                             + (f"; {'; '.join(notes)}" if notes else "") + ")")

@@ -54,6 +54,7 @@ class Observation:
     ellipse: Ellipse | None                 # bench frame
     orientation_rad: float | None           # None: polar body not found
     polar_body_um: tuple[float, float] | None
+    polar_body_p: float | None = None       # the CNN's probability of the polar body (its best below threshold)
 
 
 @dataclass
@@ -68,7 +69,7 @@ class RunContext:
     max_cycles: int = 12
     max_search_cycles: int = 30
     search_directions: tuple[int, ...] = (-1, +1)   # X–Z plane: −1 near side down first, then up
-    search_turns_rad: tuple[float, ...] = (math.radians(120.0), math.radians(360.0))
+    search_turns_rad: tuple[float, ...] = (math.radians(360.0), math.radians(360.0))  # planned, each way
     search_gain: float = 1.0          # the search's first depth: eq. (6)'s d (out of plane) times this
     search_ceiling_um: float = 2.9    # depth inside the largest possible zona radius, at most (CNN zona fit: true ran 0.9 over)
     search_tilt_max_rad: float = math.radians(10.0)  # the long axis starts within this of the focal plane
@@ -84,6 +85,19 @@ class RunContext:
     search_contact_margin_um: float = 0.75  # this much deeper than where it turned (same way) turns it again
     search_turn_slack: float = 1.25   # the oocyte turns at most this many tip steps per step (it lags the tip)
     search_total_max_s: float = 200.0  # all the run's out-of-plane searches together (simulated s)
+    search_turn_max_rad: float = math.radians(200.0)  # measured turn one way: past 180° the polar body has crossed
+    search_idle_cycles: int = 2       # cycles in a row one way without the oocyte turning: turn the other way
+    search_rule_outs: int = 3         # stalled cycles in a row one way that may each rule radii out (deeper next)
+    search_rule_out_gap_um: float = 0.4  # a stalled cycle rules out zona radii this much short of the ceiling
+    search_centre_steps: int = 20     # after a find, up to this many steps more while the CNN's p still rises
+    search_centre_p: float = 0.95     # ... until it is this sure, then `search_centre_extra_steps` more ...
+    search_centre_extra_steps: int = 3
+    search_centre_drop: float = 0.2   # ... or its p falls this far below the best (past focus; p is noisy)
+    search_lost_turn_rad: float = math.radians(30.0)  # a lost polar body: first this far the way that found it
+    search_frame_every: int = 2       # once the oocyte follows the tip, a frame every this many steps ...
+    search_hint_p: float = 0.05       # ... unless the CNN's p shows a hint of the polar body
+    search_zona_retries: int = 2      # frames without a zona during the search: out of contact, look again
+    search_found_way: int = 0         # the way the last search found the polar body (0: none yet)
     search_cycles: int = 0
     search_time_s: float = 0.0
     search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
@@ -184,12 +198,14 @@ def observe(ctx: RunContext) -> Observation:
             ctx.calibration = ImageCalibration.from_held_zona(zona, ctx.um_per_px)
         ellipse = ctx.calibration.ellipse_to_bench(zona)
         pb = getattr(est, "polar_body", None)
+        p = getattr(est, "best_p", None)
+        p = None if p is None else float(p)
         if pb is None:
-            obs = Observation(frame.t_s, ellipse, None, None)
+            obs = Observation(frame.t_s, ellipse, None, None, p)
         else:
             px, py = ctx.calibration.to_bench(pb.x_px, pb.y_px)
             angle = math.atan2(py - ellipse.centre_y_um, px - ellipse.centre_x_um)
-            obs = Observation(frame.t_s, ellipse, angle, (px, py))
+            obs = Observation(frame.t_s, ellipse, angle, (px, py), p)
     ctx.observation = obs
     if obs.orientation_rad is not None:
         ctx.last_error_rad = wrap(ctx.target_rad - obs.orientation_rad)
