@@ -123,18 +123,31 @@ def test_turn_tracker_follows_the_axis_through_a_half_turn(direction: int, tilt_
 
 
 class SearchTruth:
-    """Observer: the largest true indentation while the run is in the out-of-plane search."""
+    """Observer: the largest true indentation while the run is in the out-of-plane search, its time, and the
+    polar body's true defocus on the search's last sample (where it hands over)."""
 
     def __init__(self) -> None:
         self.state: str | None = None
         self.max_um = 0.0
+        self.entered_s: list[float] = []
+        self.left_s: list[float] = []
+        self.defocus_um: float | None = None
 
     def on_state(self, t_s: float, state: str, reason: str | None) -> None:
+        if state == "out_of_plane_search" and self.state != state:
+            self.entered_s.append(t_s)
+        elif self.state == "out_of_plane_search" and state != self.state:
+            self.left_s.append(t_s)
         self.state = state
 
     def on_truth(self, t_s: float, truth: dict) -> None:
         if self.state == "out_of_plane_search":
             self.max_um = max(self.max_um, float(truth.get("indentation_um", 0.0)))
+            self.defocus_um = truth.get("polar_body_defocus_um")
+
+    @property
+    def search_s(self) -> float:
+        return sum(b - a for a, b in zip(self.entered_s, self.left_s))
 
 
 def test_out_of_focus_polar_body_found_and_reached_safely_with_the_vision_pipeline() -> None:
@@ -220,3 +233,24 @@ def test_frames_are_skipped_only_once_the_oocyte_follows_the_tip_and_the_cnn_see
     assert sum(following) == 16 and following[-1]          # one in two, and the cycle's last step
     assert all(frame_needed(k, turning=True, centring=True, last_p=0.0, **kw) for k in range(31))
     assert all(frame_needed(k, turning=True, centring=False, last_p=0.2, **kw) for k in range(31))
+
+
+def test_a_way_that_cannot_grip_is_left_for_the_other_and_the_find_is_handed_over_in_focus() -> None:
+    """Default experiment (seed 1), oocyte 9 trial 7: turning down, the tip stayed short of the zona (the radius
+    ambiguous, the truth the smaller one: 1.6 µm true for 2.9 commanded) for 30 identical uncounted cycles, 142 s,
+    and the run faulted. Now two such cycles turn the search up, which grips and finds the polar body; the find
+    is centred (the CNN first fires 9 µm out of focus) and the run reaches the target."""
+    from orient.experiment.design import draw_design
+    from orient.orchestrator.api import run_emulated
+
+    design = draw_design(1)
+    trial = next(t for t in design.trials if (t.oocyte, t.trial) == (9, 7))
+    watch = SearchTruth()
+    summary = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad,
+                           observers=[watch])
+    assert summary["outcome"] == "reached", summary["fault"] or summary["not_reached_reason"]
+    assert 0.5 < watch.max_um < 4.0
+    assert watch.search_s < 40.0, watch.search_s
+    assert watch.defocus_um is not None and abs(watch.defocus_um) < 6.0, watch.defocus_um
+    assert summary["truth"]["max_deformation_um"] < 4.0
+    assert summary["safety_refusals"] == []
