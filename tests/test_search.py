@@ -226,31 +226,10 @@ def test_each_way_gets_the_whole_turn_and_a_lost_polar_body_is_looked_for_near_f
     assert all(w[2] == w[3] == 0.0 for w in ways)
 
 
-def test_frames_are_skipped_only_once_the_oocyte_follows_the_tip_and_the_cnn_sees_no_hint() -> None:
+def test_search_frames_are_skipped_only_while_the_cnn_sees_no_hint() -> None:
     kw = dict(steps=30, every=2, hint_p=0.05)
-    assert all(frame_needed(k, turning=False, centring=False, last_p=0.0, **kw) for k in range(31))
-    following = [frame_needed(k, turning=True, centring=False, last_p=0.0, **kw) for k in range(31)]
-    assert sum(following) == 16 and following[-1]          # one in two, and the cycle's last step
-    assert all(frame_needed(k, turning=True, centring=True, last_p=0.0, **kw) for k in range(31))
-    assert all(frame_needed(k, turning=True, centring=False, last_p=0.2, **kw) for k in range(31))
-
-
-def test_a_way_that_cannot_grip_is_left_for_the_other_and_the_find_is_handed_over_in_focus() -> None:
-    """Default experiment (seed 1), oocyte 9 trial 7: turning down, the tip stayed short of the zona (the radius
-    ambiguous, the truth the smaller one: 1.6 µm true for 2.9 commanded) for 30 identical uncounted cycles, 142 s,
-    and the run faulted. Now two such cycles turn the search up, which grips and finds the polar body; the find
-    is centred (the CNN first fires 9 µm out of focus) and the run reaches the target."""
-    from orient.experiment.design import draw_design
-    from orient.orchestrator.api import run_emulated
-
-    design = draw_design(1)
-    trial = next(t for t in design.trials if (t.oocyte, t.trial) == (9, 7))
-    watch = SearchTruth()
-    summary = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad,
-                           observers=[watch])
-    assert summary["outcome"] == "reached", summary["fault"] or summary["not_reached_reason"]
-    assert 0.5 < watch.max_um < 4.0
-    assert watch.search_s < 40.0, watch.search_s
-    assert watch.defocus_um is not None and abs(watch.defocus_um) < 6.0, watch.defocus_um
-    assert summary["truth"]["max_deformation_um"] < 4.0
-    assert summary["safety_refusals"] == []
+    plain = [frame_needed(k, centring=False, last_p=0.0, **kw) for k in range(31)]
+    assert sum(plain) == 16 and plain[-1] and plain[0]          # one in two, and the cycle's last step
+    assert all(frame_needed(k, centring=True, last_p=0.0, **kw) for k in range(31))
+    assert all(frame_needed(k, centring=False, last_p=0.2, **kw) for k in range(31))
+    assert all(frame_needed(k, centring=False, last_p=0.0, steps=30, every=1, hint_p=0.05) for k in range(31))

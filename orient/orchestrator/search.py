@@ -353,14 +353,13 @@ def _changed_um(a: Ellipse, b: Ellipse) -> float:
                abs(a.centre_y_um - b.centre_y_um))
 
 
-def frame_needed(k: int, steps: int, turning: bool, centring: bool, last_p: float, every: int,
-                 hint_p: float) -> bool:
+def frame_needed(k: int, steps: int, centring: bool, last_p: float, every: int, hint_p: float) -> bool:
     """Whether step `k` of a search cycle (of `steps`) needs a frame. Each frame costs a render and vision
-    (most of the search's wall time); once the oocyte follows the tip this cycle and the CNN's last p
-    shows no hint of the polar body, one step in `every` is enough (the polar body stays in the CNN's
-    range for 10+ steps as it crosses). Every step before contact (the depth is decided on each), while
-    a find is centred, when the CNN sees a hint, and at the cycle's end."""
-    return not turning or centring or last_p >= hint_p or k >= steps or k % max(every, 1) == 0
+    (most of the search's wall time, ~0.15 s a frame against ~0.02 s for the step's moves); while the
+    CNN's last p shows no hint of the polar body, one step in `every` is enough (it stays in the CNN's
+    range for 10+ steps as it crosses; the depth deepens per step between frames, as it would have).
+    Every step while a find is centred, when the CNN sees a hint, and at the cycle's end."""
+    return centring or last_p >= hint_p or k >= steps or k % max(every, 1) == 0
 
 
 def search_entries(ctx: "RunContext") -> list[list]:
@@ -536,8 +535,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                 ctx.clock.sleep(ctx.search_settle_s)
             ctx.commanded_um.append(depth)
             ctx.steps += 1
-            if not frame_needed(k, steps, turning, best_p is not None, last_p, ctx.search_frame_every,
-                                ctx.search_hint_p):
+            if not frame_needed(k, steps, best_p is not None, last_p, ctx.search_frame_every, ctx.search_hint_p):
                 ctx.sample_truth()
                 k_done = k
                 continue
@@ -573,13 +571,14 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                 turning = True
                 learnt_depth = max(depth - ctx.search_evidence_um / 2, ctx.search_gain * sp.contact_indentation_um)
                 learnt_way = direction
-            tracker.update(el_now, shape, direction, ctx.search_turn_slack * plan.step_rad * (k - k_frame), (chi, r_tip))
+            since = k - k_frame                      # steps since the last frame (1, or `search_frame_every`)
             k_frame = k
+            tracker.update(el_now, shape, direction, ctx.search_turn_slack * plan.step_rad * since, (chi, r_tip))
             signs.update(el_now, shape, direction, turning)
             k_done = k
             if not turning:
-                extra += ctx.search_deepen_um
-                at_ceiling += depth >= ceiling - 1e-9
+                extra += ctx.search_deepen_um * since
+                at_ceiling += since if depth >= ceiling - 1e-9 else 0
                 if depth >= ceiling - 1e-9:
                     probes.append((chi, r_tip))
                 if (learnt_depth is None and at_ceiling >= ctx.search_probe_steps

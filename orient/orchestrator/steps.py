@@ -94,7 +94,7 @@ class RunContext:
     search_centre_extra_steps: int = 3
     search_centre_drop: float = 0.2   # ... or its p falls this far below the best (past focus; p is noisy)
     search_lost_turn_rad: float = math.radians(30.0)  # a lost polar body: first this far the way that found it
-    search_frame_every: int = 2       # once the oocyte follows the tip, a frame every this many steps ...
+    search_frame_every: int = 2       # a frame every this many search steps ...
     search_hint_p: float = 0.05       # ... unless the CNN's p shows a hint of the polar body
     search_zona_retries: int = 2      # frames without a zona during the search: out of contact, look again
     search_found_way: int = 0         # the way the last search found the polar body (0: none yet)
