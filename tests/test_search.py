@@ -15,8 +15,9 @@ import pytest
 
 from firmware_emulator.bench.oocyte import rot_axis, section
 from orient.model.geometry import Ellipse
-from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, clear_waypoints_xz, surface_bounds,
-                                       xz_direction)
+from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, clear_waypoints_xz, frame_needed,
+                                       search_entries, surface_bounds, xz_direction)
+from orient.orchestrator.steps import RunContext
 
 ROOT = Path(__file__).resolve().parents[1]
 Y = np.array([0.0, 1.0, 0.0])
@@ -122,18 +123,31 @@ def test_turn_tracker_follows_the_axis_through_a_half_turn(direction: int, tilt_
 
 
 class SearchTruth:
-    """Observer: the largest true indentation while the run is in the out-of-plane search."""
+    """Observer: the largest true indentation while the run is in the out-of-plane search, its time, and the
+    polar body's true defocus on the search's last sample (where it hands over)."""
 
     def __init__(self) -> None:
         self.state: str | None = None
         self.max_um = 0.0
+        self.entered_s: list[float] = []
+        self.left_s: list[float] = []
+        self.defocus_um: float | None = None
 
     def on_state(self, t_s: float, state: str, reason: str | None) -> None:
+        if state == "out_of_plane_search" and self.state != state:
+            self.entered_s.append(t_s)
+        elif self.state == "out_of_plane_search" and state != self.state:
+            self.left_s.append(t_s)
         self.state = state
 
     def on_truth(self, t_s: float, truth: dict) -> None:
         if self.state == "out_of_plane_search":
             self.max_um = max(self.max_um, float(truth.get("indentation_um", 0.0)))
+            self.defocus_um = truth.get("polar_body_defocus_um")
+
+    @property
+    def search_s(self) -> float:
+        return sum(b - a for a, b in zip(self.entered_s, self.left_s))
 
 
 def test_out_of_focus_polar_body_found_and_reached_safely_with_the_vision_pipeline() -> None:
@@ -218,3 +232,28 @@ def test_a_long_move_across_chi_goes_round_though_its_chord_keeps_clear() -> Non
     path = [start] + clear_waypoints_xz(start, end, 74.0)
     assert path[-1] == end and len(path) > 2
     assert _nearest_um(_axes_path(path)) >= math.hypot(*end) - 0.05
+
+
+def test_each_way_gets_the_whole_turn_and_a_lost_polar_body_is_looked_for_near_first() -> None:
+    """Kept to, one way brings the polar body into focus within 180°: down first for the whole of it (it was
+    120°, then back up through the start: 240° + the way there). A polar body lost after a find is near the
+    focal plane: a short turn the way that found it first, then the other way, then that way again."""
+    ctx = RunContext(None, None, None, 0.0)
+    ways = search_entries(ctx)
+    assert [w[0] for w in ways] == [-1, +1]
+    assert all(w[1] >= math.radians(180.0) for w in ways)
+    assert ctx.search_turn_max_rad >= math.radians(180.0)
+    ctx.search_found_way = +1
+    ways = search_entries(ctx)
+    assert [w[0] for w in ways] == [+1, -1, +1]
+    assert ways[0][1] == ctx.search_lost_turn_rad < math.radians(90.0)
+    assert all(w[2] == w[3] == 0.0 for w in ways)
+
+
+def test_search_frames_are_skipped_only_while_the_cnn_sees_no_hint() -> None:
+    kw = dict(steps=30, every=2, hint_p=0.05)
+    plain = [frame_needed(k, centring=False, last_p=0.0, **kw) for k in range(31)]
+    assert sum(plain) == 16 and plain[-1] and plain[0]          # one in two, and the cycle's last step
+    assert all(frame_needed(k, centring=True, last_p=0.0, **kw) for k in range(31))
+    assert all(frame_needed(k, centring=False, last_p=0.2, **kw) for k in range(31))
+    assert all(frame_needed(k, centring=False, last_p=0.0, steps=30, every=1, hint_p=0.05) for k in range(31))
