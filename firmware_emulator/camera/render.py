@@ -77,6 +77,24 @@ def defocus_sigma_px(dz_um: float, um_per_px: float) -> float:
     return math.sqrt(0.3**2 + (0.35 * dz_um) ** 2) / um_per_px
 
 
+def defocus_blur(t: np.ndarray, sigma_px: float, fine_sigma_px: float = 3.0) -> np.ndarray:
+    """Gaussian blur by `sigma_px`; a wide one on a grid coarsened to keep it `fine_sigma_px` wide.
+
+    A pipette 40–60 µm out of focus blurs by ~50 px: the full-resolution kernel cost ~20 ms a
+    frame, two thirds of an out-of-plane search's rendering. Such a blur leaves nothing finer
+    than its width, so blurring the area-averaged copy and interpolating back differs by
+    < 0.005 of the transmission (< 1 grey level), at ~1 ms."""
+    if sigma_px <= 2.0 * fine_sigma_px:
+        return cv2.GaussianBlur(t, (0, 0), sigma_px)
+    f = int(sigma_px // fine_sigma_px)
+    h, w = t.shape
+    hp, wp = -(-h // f) * f, -(-w // f) * f          # padded to whole blocks, so the grids align exactly
+    padded = cv2.copyMakeBorder(t, 0, hp - h, 0, wp - w, cv2.BORDER_REFLECT_101) if (hp, wp) != (h, w) else t
+    small = cv2.resize(padded, (wp // f, hp // f), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma_px / f)
+    return cv2.resize(small, (wp, hp), interpolation=cv2.INTER_LINEAR)[:h, :w]
+
+
 def defocus_contrast(dz_um: float) -> float:
     """Fraction of an object's contrast left at `dz_um` from focus (vanishes far out)."""
     return math.exp(-((dz_um / 14.0) ** 2))
@@ -303,7 +321,7 @@ class Renderer:
         t += 0.10 * _tri(d + 5.0, 3.5) * inside
         sigma = defocus_sigma_px(defocus_um, self.s)
         if sigma > 0.6:
-            t = cv2.GaussianBlur(t, (0, 0), sigma)
+            t = defocus_blur(t, sigma)
         T[y0:y1, x0:x1] = t
         return T
 
@@ -411,7 +429,7 @@ class Renderer:
         lumen = np.where(l > 3 * self.inj_tip_px, _tri(d + wall, 1.6), 0.0)
         t -= F32(0.22) * lumen
         if sigma > 0.6:
-            t = cv2.GaussianBlur(t, (0, 0), sigma)
+            t = defocus_blur(t, sigma)
         T[y0:y1, x0:x1] *= t
         return x0, y0, x1, y1
 
