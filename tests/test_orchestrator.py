@@ -184,3 +184,78 @@ def test_the_run_s_out_of_plane_searches_share_one_time_budget(monkeypatch) -> N
     with pytest.raises(st.OrchestratorError, match="searches used their 200 s"):
         st.step_out_of_plane_search(ctx)
     assert budgets == [ctx.search_max_s, pytest.approx(110.0), pytest.approx(20.0)]
+
+
+class FlickeringVision(TruthVision):
+    """The bench's truth, missing the polar body on every `every`-th frame (as the CNN does near the edge
+    of focus, where its probability sits at the threshold), or on every frame from `gone_after` on."""
+
+    def __init__(self, bench, every: int = 5, gone_after: int | None = None) -> None:
+        super().__init__(bench)
+        self.every, self.gone_after, self.frames = every, gone_after, 0
+
+    def estimate(self, image, um_per_px):
+        est = super().estimate(image, um_per_px)
+        self.frames += 1
+        if self.frames % self.every == 0 or (self.gone_after is not None and self.frames > self.gone_after):
+            est.polar_body = None
+        return est
+
+
+def test_a_polar_body_missed_on_single_frames_does_not_end_the_cycle() -> None:
+    """One frame in 5 without the polar body: with the frames grabbed again the run goes as with full sight;
+    taking each miss as lost ended a cycle each time (the default experiment: 229 of the 240 cycles of its
+    20 "not reached within 12 cycles" LQR runs ended so)."""
+    steady = run_emulated(SEED, controller="lqr", estimator=TruthVision)
+    flicker = run_emulated(SEED, controller="lqr", estimator=lambda b: FlickeringVision(b, every=5))
+    assert flicker["reached"] and flicker["fault"] is None
+    assert flicker["polar_body_dropouts"] > 0
+    assert "detect" not in flicker["states"][3:]            # never lost after the first detect
+    assert flicker["cycles"] <= steady["cycles"] + 1
+    assert flicker["truth"]["final_error_deg"] < 1.0
+    # without the frames grabbed again, the same misses end cycles as "lost"
+    lossy = run_emulated(SEED, controller="lqr", estimator=lambda b: FlickeringVision(b, every=5),
+                         dropout_frames=0)
+    assert lossy["states"][3:].count("detect") >= 3
+    assert lossy["polar_body_dropouts"] == 0
+
+
+def test_a_polar_body_gone_for_good_is_lost_after_a_bounded_number_of_frames() -> None:
+    with open_emulated_rig(SEED) as bench:
+        vision = FlickeringVision(bench, every=10 ** 9, gone_after=0)
+        ctx = RunContext(bench.rig, vision, make_controller("lqr"), math.radians(90))
+        obs = st.observe_polar_body(ctx)
+    assert obs.ellipse is not None and obs.orientation_rad is None
+    assert vision.frames == ctx.dropout_frames + 1 and ctx.dropouts == ctx.dropout_frames
+
+
+class JumpingVision(TruthVision):
+    """The bench's truth; frames 2–3 miss the polar body and from frame 4 on it is `shift_px` away."""
+
+    def __init__(self, bench, shift_px: float) -> None:
+        super().__init__(bench)
+        self.shift_px, self.frames = shift_px, 0
+
+    def estimate(self, image, um_per_px):
+        est = super().estimate(image, um_per_px)
+        self.frames += 1
+        if self.frames in (2, 3):
+            est.polar_body = None
+        elif self.frames >= 4 and est.polar_body is not None:
+            est.polar_body.x_px += self.shift_px
+        return est
+
+
+@pytest.mark.parametrize("shift_px, kept", [(0.0, True), (40.0, False)])
+def test_a_polar_body_found_again_elsewhere_after_a_miss_is_another_object(shift_px: float, kept: bool) -> None:
+    """After a miss vision detects afresh over the whole zona and may find another object: lost, not a
+    turn of the oocyte for the tip to follow."""
+    with open_emulated_rig(SEED) as bench:
+        vision = JumpingVision(bench, shift_px)
+        ctx = RunContext(bench.rig, vision, make_controller("lqr"), math.radians(90))
+        first = st.observe_polar_body(ctx)
+        again = st.observe_polar_body(ctx)
+    assert first.orientation_rad is not None and vision.frames == 4 and ctx.dropouts == 2
+    assert (again.orientation_rad is not None) is kept
+    if not kept:     # the run's error stays the last one seen of the polar body it had
+        assert ctx.last_error_rad == st.wrap(ctx.target_rad - first.orientation_rad)

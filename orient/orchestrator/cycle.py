@@ -13,7 +13,8 @@ be loaded past its spring travel (~1 µm), and the oocyte crept at 0.3–0.5°/s
 
 A cycle ends at its usable range (90° − (θ + γ), or where the normal turns
 vertical), where the tip's normal passes the grip limit of a cone (`grip_limit_rad`:
-90° − λ − 5°), at the target, when the polar body is lost, or when the oocyte has not
+90° − λ − 5°), at the target, when the polar body is lost (`steps.observe_polar_body`: not
+seen in a few frames in a row, or found again elsewhere), or when the oocyte has not
 turned for `stuck_steps` steps, or after `STEP_BUDGET_FACTOR` times the plan's steps (an
 oocyte that crawls at 0.1–0.5 of a step per step, or vision noise of that size, neither
 counts as stuck nor as turning, and the plan is held while it lags). A cycle that ended without the oocyte turning at all is
@@ -138,7 +139,7 @@ GRIP_MARGIN_RAD = math.radians(5.0)
 
 def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     """Steps of one cycle from the observation at its start; the event for the machine."""
-    from .steps import _lost, command_tip, decide, observe, remaining_rad
+    from .steps import _lost, command_tip, decide, observe_polar_body, remaining_rad
 
     direction = plan.direction
     step = plan.step_rad
@@ -170,7 +171,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     ctx.commanded_um.append(d0)
     ctx.mark_contact()
     decide(ctx, 0, None, None, sp.contact_indentation_um, d0, p0)
-    prev = observe(ctx)
+    prev = observe_polar_body(ctx)
     ctx.sample_truth()
     if prev.orientation_rad is None or prev.ellipse is None:
         return _lost(ctx)
@@ -231,7 +232,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         decide(ctx, k, step, measured, sp.contact_indentation_um, d_prime, p)
         if ctx.settle_s > 0:
             ctx.clock.sleep(ctx.settle_s)
-        o = observe(ctx)
+        o = observe_polar_body(ctx)
         ctx.steps += 1
         ctx.sample_truth()
         if o.orientation_rad is None or o.ellipse is None:

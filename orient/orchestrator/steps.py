@@ -117,6 +117,9 @@ class RunContext:
     stuck_steps: int = 30              # steps without turning before a cycle is given up as slipping
     max_slipping_cycles: int = 2       # cycles without any turn before the run gives up (not reached)
     settle_s: float = 0.0              # extra pause after each step's move (the tip re-sticks at rest)
+    dropout_frames: int = 4            # frames grabbed again while the zona shows but the polar body does not
+    dropout_jump_um: float = 5.0       # found again farther than this from where it was last: another object
+    dropouts: int = 0                  # frames that missed the polar body and were grabbed again
     indentation_gain: float = 1.0      # d'/d learnt where the oocyte first kept up; scales later cycles' d
     cycle_gain: float | None = None
     slip_steps: int = 0
@@ -195,6 +198,34 @@ def observe(ctx: RunContext) -> Observation:
         ctx.last_error_rad = wrap(ctx.target_rad - obs.orientation_rad)
     if ctx.observers:
         ctx.notify("on_estimate", estimate_payload(obs))
+    return obs
+
+
+def observe_polar_body(ctx: RunContext) -> Observation:
+    """`observe`, grabbing up to `ctx.dropout_frames` more frames while the zona shows but the polar body does not.
+
+    Near the edge of focus (polar body elevation 4–10°) the CNN's probability sits at its
+    threshold and single frames miss a polar body that the next frame finds again. Taken as
+    lost, each miss ended the cycle, cost a detect (often an out-of-plane search) and a cycle of
+    the budget: in the default experiment (seed 1) 20 of 150 LQR runs ended "not reached within
+    12 cycles", and 229 of their 240 cycles had ended "lost" after 0–30 steps (the next detect found it
+    again). The tip holds still meanwhile; a polar body really gone is lost 4 frames (0.13 s) later.
+    One found again more than `dropout_jump_um` from where it was last seen is taken as another
+    object (after a miss vision detects afresh, over the whole zona): lost, as before, rather than
+    a turn of the oocyte that the tip would follow (the polar body turns ~1 µm a step).
+    """
+    last = ctx.observation.polar_body_um if ctx.observation is not None else None
+    last_error_rad = ctx.last_error_rad
+    obs = observe(ctx)
+    missed = 0
+    while missed < ctx.dropout_frames and obs.ellipse is not None and obs.orientation_rad is None:
+        missed += 1
+        ctx.dropouts += 1
+        obs = observe(ctx)
+    if missed and last is not None and obs.polar_body_um is not None \
+            and math.dist(last, obs.polar_body_um) > ctx.dropout_jump_um:
+        obs = replace(obs, orientation_rad=None, polar_body_um=None)
+        ctx.observation, ctx.last_error_rad = obs, last_error_rad
     return obs
 
 
@@ -326,7 +357,7 @@ def remaining_rad(ctx: RunContext, orientation_rad: float) -> float:
 
 
 def step_detect(ctx: RunContext) -> str:
-    obs = observe(ctx)
+    obs = observe_polar_body(ctx)
     if obs.ellipse is None:
         raise OrchestratorError("vision: no zona in view")
     if obs.orientation_rad is None:
@@ -394,7 +425,7 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
         tip = current_tip_um(ctx)
         for p in between_cycles_um(obs.ellipse, (tip[0], tip[1]), ctx.plan):
             command_tip(ctx, p)
-        obs = observe(ctx)
+        obs = observe_polar_body(ctx)
         if obs.ellipse is None or obs.orientation_rad is None:
             return _lost(ctx)
     ctx.controller.reset()
@@ -414,7 +445,7 @@ def step_reset_cycle(ctx: RunContext) -> str:
     """Retract, move round to a new start point (never past 9 o'clock), approach."""
     if ctx.cycles >= ctx.max_cycles:
         return _cycles_used_up(ctx)
-    obs = observe(ctx)
+    obs = observe_polar_body(ctx)
     if obs.ellipse is None:
         raise OrchestratorError("vision: no zona in view between cycles")
     if obs.orientation_rad is None:

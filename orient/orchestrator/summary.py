@@ -11,7 +11,8 @@ Also: outcome (reached / not_reached / fault), not_reached_reason (e.g. "the pip
 ..."), slipping {slipped, slip_steps, slipping_cycles, cycles_without_turn, note},
 time_to_zero_error_s and total_deformation_to_zero_error_um {commanded, truth} (from the
 first push to the first step that kept up with Δθd: the paper's "until the error reaches
-0"), steps_to_zero_error, gains.
+0"), steps_to_zero_error, gains, polar_body_dropouts (frames that missed the polar body and were
+grabbed again, `steps.observe_polar_body`).
 """
 
 from __future__ import annotations
@@ -70,6 +71,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
             "commanded": ctx.zero_error["commanded_um"], "truth": ctx.zero_error["truth_um"]},
         "steps_to_zero_error": None if ctx.zero_error is None else ctx.zero_error["steps"],
         "indentation_gain": ctx.indentation_gain,
+        "polar_body_dropouts": ctx.dropouts,
         "gains": gains(ctx),
         "fault_cleanup": ctx.fault_cleanup,
         "observer_errors": ctx.observer_errors,
