@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -194,3 +195,60 @@ def test_small_steps_go_straight() -> None:
     a, b = (59.8 * math.cos(math.radians(-40.0)), 59.8 * math.sin(math.radians(-40.0))), \
         (59.7 * math.cos(math.radians(-41.0)), 59.7 * math.sin(math.radians(-41.0)))
     assert clear_waypoints_xz(a, b, 79.9) == [b]
+
+
+
+class EdgeVision:
+    """The bench's truth, seeing the polar body out to `edge_um` of defocus (the CNN sees a blurred one)."""
+
+    def __init__(self, bench, edge_um: float = 7.0) -> None:
+        from rig.emulated import TruthVision
+
+        self.truth = TruthVision(bench)
+        self.edge_um = edge_um
+
+    def estimate(self, image, um_per_px):
+        est = self.truth.estimate(image, um_per_px)
+        t = self.truth.last or {}
+        pb = t.get("polar_body_px")
+        seen = pb is not None and abs(float(t.get("polar_body_defocus_um", 99.0))) <= self.edge_um
+        est.polar_body = SimpleNamespace(x_px=pb[0], y_px=pb[1], p=1.0) if seen else None
+        return est
+
+
+class SearchSightings:
+    """Observer: the polar body's true defocus on each search frame that showed it (truth follows each step)."""
+
+    def __init__(self) -> None:
+        self.state: str | None = None
+        self.seen = False
+        self.defocus_um: list[float] = []
+
+    def on_state(self, t_s: float, state: str, reason: str | None) -> None:
+        self.state = state
+
+    def on_estimate(self, t_s: float, estimate: dict) -> None:
+        self.seen = self.state == "out_of_plane_search" and estimate["polar_body_um"] is not None
+
+    def on_truth(self, t_s: float, truth: dict) -> None:
+        if self.seen:
+            self.defocus_um.append(abs(float(truth["polar_body_defocus_um"])))
+            self.seen = False
+
+
+def test_the_search_turns_on_past_the_edge_of_focus() -> None:
+    """Stopped at the first frame that showed it, the search left the polar body at the edge of focus, where
+    vision misses it frame after frame and every miss ended an in-plane cycle (default experiment, seed 1:
+    229 of the 240 cycles of its 20 LQR runs not reached within 12 cycles ended so). It turns on until the
+    polar body has shown on `search_focus_steps` steps in a row."""
+    from orient.orchestrator.api import run_emulated
+
+    scenario = ROOT / "firmware_emulator/scenarios/out_of_focus.toml"
+    runs = {}
+    for steps in (1, 3):
+        watch = SearchSightings()
+        s = run_emulated(0, scenario=scenario, estimator=EdgeVision, observers=[watch], search_focus_steps=steps)
+        assert s["outcome"] == "reached" and s["truth"]["final_error_deg"] < 1.0
+        runs[steps] = watch.defocus_um
+    assert len(runs[1]) == 1 and len(runs[3]) == 3      # found on the first sighting / on the third in a row
+    assert runs[3][-1] < runs[1][-1] - 1.0                # deeper in focus

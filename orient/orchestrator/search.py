@@ -38,7 +38,10 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    larger radius (r(χ, s) = r(−χ, −s)), so there the tip is in contact.
    Where the two radii differ, a cycle starts past the planned start where they agree best
    (`least_ambiguous_start`), so that the tip grips whichever is true.
-4. After each step a frame is grabbed; the search stops as soon as the polar body is found,
+4. After each step a frame is grabbed; the search stops once the polar body has shown on
+   `search_focus_steps` steps in a row (stopped at the first, it left the polar body at the edge of
+   focus, 5–10° of elevation, where vision misses it frame after frame and each miss ended an
+   in-plane cycle: seed 1's default experiment, 20 LQR runs not reached within 12 cycles),
    retracts in the X–Z plane and comes back to z = 0. A frame that showed it and, out of contact, no
    longer does, goes on from there: every move to a setpoint keeps clear of the zona (`clear_waypoints_xz`). Bounded by the turn budgets per
    direction (`search_directions`, `search_turns_rad`; counted as planned: a slipping turn
@@ -445,6 +448,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         r_lo = r_hi = 0.0
         first = el_now
         aborted = False
+        seen_steps = 0
         for k in range(0, steps + 1):
             try:
                 sp = plan.setpoint(k + offset, ellipse=section)
@@ -472,8 +476,9 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             if o.ellipse is None:
                 leave()
                 raise OrchestratorError("vision: no zona in view during the out-of-plane search")
-            if found_now(o):
-                return "found"
+            seen_steps = seen_steps + 1 if o.orientation_rad is not None else 0
+            if seen_steps >= ctx.search_focus_steps and found_now(o):
+                return "found"          # seen on that many steps in a row: turned past the edge of focus
             el_now = o.ellipse
             shape.update(el_now)
             if not turning and _changed_um(el_now, first) >= ctx.search_evidence_um:

@@ -84,6 +84,7 @@ class RunContext:
     search_contact_margin_um: float = 0.75  # this much deeper than where it turned (same way) turns it again
     search_turn_slack: float = 1.25   # the oocyte turns at most this many tip steps per step (it lags the tip)
     search_total_max_s: float = 200.0  # all the run's out-of-plane searches together (simulated s)
+    search_focus_steps: int = 3       # turn on until the polar body is seen on this many steps in a row
     search_cycles: int = 0
     search_time_s: float = 0.0
     search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
