@@ -259,3 +259,31 @@ def test_a_polar_body_found_again_elsewhere_after_a_miss_is_another_object(shift
     assert (again.orientation_rad is not None) is kept
     if not kept:     # the run's error stays the last one seen of the polar body it had
         assert ctx.last_error_rad == st.wrap(ctx.target_rad - first.orientation_rad)
+
+
+class SwitchingVision(TruthVision):
+    """The bench's truth, with the polar body turned `turn_deg` about the zona centre from frame `at_frame` on
+    (vision gone over to another object, without a frame that missed it)."""
+
+    def __init__(self, bench, at_frame: int, turn_deg: float) -> None:
+        super().__init__(bench)
+        self.at_frame, self.turn_rad, self.frames = at_frame, math.radians(turn_deg), 0
+
+    def estimate(self, image, um_per_px):
+        est = super().estimate(image, um_per_px)
+        self.frames += 1
+        if self.frames >= self.at_frame and est.polar_body is not None:
+            z, pb = est.zona, est.polar_body
+            dx, dy = pb.x_px - z.cx_px, pb.y_px - z.cy_px
+            c, s = math.cos(self.turn_rad), math.sin(self.turn_rad)
+            pb.x_px, pb.y_px = z.cx_px + c * dx - s * dy, z.cy_px + s * dx + c * dy
+        return est
+
+
+@pytest.mark.parametrize("turn_deg", [-40.0, 40.0])
+def test_a_turn_the_tip_cannot_have_made_ends_the_cycle_as_lost(turn_deg: float) -> None:
+    s = run_emulated(SEED, controller="lqr", estimator=lambda b: SwitchingVision(b, 12, turn_deg))
+    states = s["states"]
+    first = states.index("in_plane_cycle")
+    assert states[first + 1] == "detect", states       # the first cycle ends lost at the jump
+    assert s["steps"] > 3

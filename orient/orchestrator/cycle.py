@@ -135,6 +135,10 @@ def grip_limit_rad(params: Parameters) -> float:
 
 
 GRIP_MARGIN_RAD = math.radians(5.0)
+# The oocyte turns with the tip and lags it: a step's measured turn more than this past the tip's lead (or
+# back) is vision on another object, not a turn (lost). Taken as a turn past the target it ends the cycle
+# "reached" (trial 4 6 with frames grabbed again: vision 51.9° to 147.0° in a cycle, the truth at 51.9°).
+JUMP_MARGIN_RAD = math.radians(5.0)
 
 
 def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
@@ -238,6 +242,8 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         if o.orientation_rad is None or o.ellipse is None:
             return _lost(ctx)
         increment = rotated_since(prev.orientation_rad, o.orientation_rad, direction)
+        if increment > lead + JUMP_MARGIN_RAD or increment < -JUMP_MARGIN_RAD:
+            return _lost(ctx)       # ahead of the tip, or back: vision has another object, not this turn
         dt = max(o.t_s - prev.t_s, 1e-3)
         kept_up = increment >= ctx.keep_up_fraction * step
         streak = streak + 1 if kept_up else 0
