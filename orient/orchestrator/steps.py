@@ -209,9 +209,10 @@ def observe_polar_body(ctx: RunContext) -> Observation:
     threshold and single frames miss a polar body that the next frame finds again. Taken as
     lost, each miss ended the cycle, cost a detect (often an out-of-plane search) and a cycle of
     the budget: in the default experiment (seed 1) 20 of 150 LQR runs ended "not reached within
-    12 cycles", and 229 of their 240 cycles had ended "lost" after 0–30 steps (the next detect, or a short
-    search, found it again; waiting 30 frames instead of 4 did worse on trial 1 0: long gaps remain
-    at the edge of focus, which `search_focus_steps` deals with). The tip holds still meanwhile; a polar body really gone is lost 4 frames (0.13 s) later.
+    12 cycles", and 229 of their 240 cycles had ended "lost" after 0–30 steps (the next detect,
+    or a short search, found it again). Waiting 30 frames instead of 4 did worse on trial 1 0:
+    long gaps remain at the edge of focus, which `search_focus_steps` deals with. The tip holds
+    still meanwhile; a polar body really gone is lost 4 frames (0.13 s) later.
     One found again more than `dropout_jump_um` from where it was last seen is taken as another
     object (after a miss vision detects afresh, over the whole zona): lost, as before, rather than
     a turn of the oocyte that the tip would follow (the polar body turns ~1 µm a step).
