@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -257,3 +258,65 @@ def test_search_frames_are_skipped_only_while_the_cnn_sees_no_hint() -> None:
     assert all(frame_needed(k, centring=True, last_p=0.0, **kw) for k in range(31))
     assert all(frame_needed(k, centring=False, last_p=0.2, **kw) for k in range(31))
     assert all(frame_needed(k, centring=False, last_p=0.0, steps=30, every=1, hint_p=0.05) for k in range(31))
+
+
+class EdgeVision:
+    """The bench's truth, seeing the polar body out to `edge_um` of defocus (the CNN sees a blurred one), with a
+    probability that rises towards focus."""
+
+    def __init__(self, bench, edge_um: float = 7.0) -> None:
+        from rig.emulated import TruthVision
+
+        self.truth = TruthVision(bench)
+        self.edge_um = edge_um
+
+    def estimate(self, image, um_per_px):
+        est = self.truth.estimate(image, um_per_px)
+        t = self.truth.last or {}
+        pb = t.get("polar_body_px")
+        dz = abs(float(t.get("polar_body_defocus_um", 99.0)))
+        seen = pb is not None and dz <= self.edge_um
+        p = 0.33 + 0.67 * (1.0 - dz / self.edge_um)      # surer nearer focus, as the CNN is
+        est.polar_body = SimpleNamespace(x_px=pb[0], y_px=pb[1], p=p) if seen else None
+        est.best_p = p if seen else 0.0
+        return est
+
+
+class SearchSightings:
+    """Observer: the polar body's true defocus on each search frame that showed it (truth follows each step)."""
+
+    def __init__(self) -> None:
+        self.state: str | None = None
+        self.seen = False
+        self.defocus_um: list[float] = []
+
+    def on_state(self, t_s: float, state: str, reason: str | None) -> None:
+        self.state = state
+
+    def on_estimate(self, t_s: float, estimate: dict) -> None:
+        self.seen = self.state == "out_of_plane_search" and estimate["polar_body_um"] is not None
+
+    def on_truth(self, t_s: float, truth: dict) -> None:
+        if self.seen:
+            self.defocus_um.append(abs(float(truth["polar_body_defocus_um"])))
+            self.seen = False
+
+
+def test_the_search_turns_on_past_the_edge_of_focus() -> None:
+    """Stopped at the first frame that showed it, the search left the polar body at the edge of focus, where
+    vision misses it frame after frame and every miss ended an in-plane cycle (default experiment, seed 1:
+    229 of the 240 cycles of its 20 LQR runs not reached within 12 cycles ended so). A find is centred: the
+    search turns on while the polar body shows (`search_centre_steps`; 0 hands it over at the first sighting)."""
+    from orient.orchestrator.api import run_emulated
+
+    scenario = ROOT / "firmware_emulator/scenarios/out_of_focus.toml"
+    runs = {}
+    for centre_steps in (0, RunContext(None, None, None, 0.0).search_centre_steps):
+        watch = SearchSightings()
+        s = run_emulated(0, scenario=scenario, estimator=EdgeVision, observers=[watch],
+                         search_centre_steps=centre_steps)
+        assert s["outcome"] == "reached" and s["truth"]["final_error_deg"] < 1.0
+        runs[centre_steps] = watch.defocus_um
+    first, centred = runs.values()
+    assert len(first) >= 1 and len(centred) > len(first)     # handed over at the first sighting / turned on
+    assert centred[-1] < first[-1] - 1.0                       # deeper in focus

@@ -137,6 +137,10 @@ def grip_limit_rad(params: Parameters) -> float:
 
 
 GRIP_MARGIN_RAD = math.radians(5.0)
+# The oocyte turns with the tip and lags it: a step's measured turn more than this past the tip's lead (or
+# back) is vision on another object, not a turn (lost). Taken as a turn past the target it ends the cycle
+# "reached" (trial 4 6 with frames grabbed again: vision 51.9° to 147.0° in a cycle, the truth at 51.9°).
+JUMP_MARGIN_RAD = math.radians(5.0)
 
 
 def within_seen_zona(point_um: tuple[float, float], seen: Ellipse, d_prime_um: float,
@@ -167,7 +171,7 @@ def place_tip(ctx: "RunContext", point_um: tuple[float, float], seen: Ellipse, d
 
 def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     """Steps of one cycle from the observation at its start; the event for the machine."""
-    from .steps import _lost, command_tip, decide, observe, remaining_rad
+    from .steps import _lost, command_tip, decide, observe_polar_body, remaining_rad
 
     direction = plan.direction
     step = plan.step_rad
@@ -199,7 +203,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     ctx.commanded_um.append(d0)
     ctx.mark_contact()
     decide(ctx, 0, None, None, sp.contact_indentation_um, d0, p0)
-    prev = observe(ctx)
+    prev = observe_polar_body(ctx)
     ctx.sample_truth()
     if prev.orientation_rad is None or prev.ellipse is None:
         return _lost(ctx)
@@ -262,12 +266,14 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         decide(ctx, k, step, measured, sp.contact_indentation_um, d_prime, p)
         if ctx.settle_s > 0:
             ctx.clock.sleep(ctx.settle_s)
-        o = observe(ctx)
+        o = observe_polar_body(ctx)
         ctx.steps += 1
         ctx.sample_truth()
         if o.orientation_rad is None or o.ellipse is None:
             return _lost(ctx)
         increment = rotated_since(prev.orientation_rad, o.orientation_rad, direction)
+        if increment > lead + JUMP_MARGIN_RAD or increment < -JUMP_MARGIN_RAD:
+            return _lost(ctx)       # ahead of the tip, or back: vision has another object, not this turn
         dt = max(o.t_s - prev.t_s, 1e-3)
         kept_up = increment >= ctx.keep_up_fraction * step
         streak = streak + 1 if kept_up else 0

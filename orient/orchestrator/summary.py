@@ -13,6 +13,8 @@ time_to_zero_error_s and total_deformation_to_zero_error_um {commanded, truth} (
 first push to the first step that kept up with Δθd: the paper's "until the error reaches
 0"), steps_to_zero_error, gains, depth_bounded {steps, max_um} (steps whose tip was pulled out to
 d' + slack inside the zona as vision sees it: the plan's contour had the tip deeper, see cycle.within_seen_zona).
+0"), steps_to_zero_error, gains, polar_body_dropouts (frames that missed the polar body and were
+grabbed again, `steps.observe_polar_body`).
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "steps_to_zero_error": None if ctx.zero_error is None else ctx.zero_error["steps"],
         "indentation_gain": ctx.indentation_gain,
         "depth_bounded": {"steps": ctx.depth_bounded_steps, "max_um": ctx.depth_bounded_max_um},
+        "polar_body_dropouts": ctx.dropouts,
         "gains": gains(ctx),
         "fault_cleanup": ctx.fault_cleanup,
         "observer_errors": ctx.observer_errors,
