@@ -85,42 +85,21 @@ def call(fn: Callable, **candidates: Any) -> Any:
 
 
 def bench_vision(quick: bool, seed: int) -> list[dict]:
+    """Per-frame vision time by stage, and the whole frame in detection and tracking mode (benchmarks/bench_vision.py)."""
     frames = 3 if quick else 20
     ref = "< 33 ms (30 frames/s); paper: detection 200 ms (i7 + GTX 1080)"
+    module = load_benchmark("bench_vision")
     try:
-        module = load_benchmark("bench_vision")
-    except NotAvailable:
-        module = None
-    if module is not None and hasattr(module, "measure"):
-        return generic_rows(call(module.measure, frames=frames, repeats=frames, seed=seed, threads=1, quick=quick),
-                            unit="ms", reference=ref)
-    # bench_vision.py has no measuring function (only a main): the same measurement here
-    try:
-        import torch
-
-        from orient.vision.pipeline import VisionPipeline
-
-        torch.set_num_threads(1)
-        pipe = VisionPipeline(threads=1)
+        times = module.measure(frames=frames, seed=seed, threads=1)
     except Exception as exc:  # noqa: BLE001 - no model yet: say so
-        raise NotAvailable(f"vision pipeline cannot load ({type(exc).__name__}: {exc})") from exc
-    from rig.emulated import render_frame
-
-    images = [render_frame(seed + i)[0] for i in range(frames)]
-    pipe.estimate(images[0], 0.36)  # warm-up
-    stages: dict[str, list[float]] = {}
-    whole: list[float] = []
-    for image in images:
-        pipe.reset()
-        t0 = time.perf_counter()
-        est = pipe.estimate(image, 0.36)
-        whole.append((time.perf_counter() - t0) * 1e3)
-        for k, v in (getattr(est, "timings_ms", None) or {}).items():
-            if k != "total":
-                stages.setdefault(k, []).append(float(v))
-    h, w = images[0].shape[:2]
-    rows = [row(f"vision stage: {k}", "ms", "", spread(v)) for k, v in stages.items()]
-    rows.append(row(f"vision, whole frame {w}×{h} (detection mode, 1 thread)", "ms", ref, spread(whole)))
+        raise NotAvailable(f"vision pipeline cannot run ({type(exc).__name__}: {exc})") from exc
+    rows = []
+    for k, v in times.items():
+        if k.startswith("whole frame"):
+            mode = k.split(", ", 1)[1]
+            rows.append(row(f"vision, whole frame 1296×966 ({mode} mode, 1 thread)", "ms", ref, spread(v)))
+        else:
+            rows.append(row(f"vision stage: {k}", "ms", "", spread(v)))
     return rows
 
 
