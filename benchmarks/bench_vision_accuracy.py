@@ -13,7 +13,10 @@ um and degrees, as median / mean (bias) / 95th percentile of |error| over the fr
   injection pipette points (what the contact model turns into indentation), and
   `left_extent_dx` the error of the zona's leftmost x (the holding-tip calibration);
 - polar body position (in-focus frames with a detection), and the in-plane orientation
-  error (deg), also split into what the centre alone and the polar body alone cause; on
+  error (deg), also split into what the centre alone and the polar body alone cause, and
+  the position error along the zona's radial / tangential directions (the tangential one is
+  what turns into orientation error); the same for a 4-6 um defocus bucket
+  (`*_defocus_4_6um`, bodies visible but not "in focus"; `--pb-elevation-deg 6` fills it); on
   run frames also `orientation_step_deg`, the error's change from one frame to the next
   (what the orchestrator's turn/slip detection sees as noise).
 
@@ -62,12 +65,41 @@ def _left_x(e) -> float:
     return e.cx_px - math.hypot(e.a_px * math.cos(t), e.b_px * math.sin(t))
 
 
-def still_frames(seeds: range):
-    """(frame, truth) of render_frame(seed) for each seed."""
+def still_frames(seeds: range, pb_elevation_deg: float | None = None):
+    """(frame, truth) of render_frame(seed) for each seed; with `pb_elevation_deg`, the polar body
+    that far above (odd seeds) / below (even seeds) the focal plane (6 deg: |defocus| ~4-6 um)."""
     from rig.emulated import render_frame
 
     for seed in seeds:
-        yield render_frame(seed)
+        if pb_elevation_deg is None:
+            yield render_frame(seed)
+        else:
+            yield render_frame(seed, polar_body={"elevation_deg": pb_elevation_deg * (1 if seed % 2 else -1)})
+
+
+def _radial_tangential_um(p, pb, te, s: float) -> tuple[float, float]:
+    """Polar body error (vision - truth) along the zona's radial (outward) and tangential directions, um."""
+    ux, uy = pb[0] - te.cx_px, pb[1] - te.cy_px
+    n = math.hypot(ux, uy) or 1.0
+    ux, uy = ux / n, uy / n
+    dx, dy = p.x_px - pb[0], p.y_px - pb[1]
+    return (dx * ux + dy * uy) * s, (dy * ux - dx * uy) * s
+
+
+def _defocused_rows(put, est, truth, te, s: float) -> None:
+    """The 4-6 um defocus bucket (not "in focus" for the truth, yet visible and detected in runs)."""
+    pb = truth["polar_body_px"]
+    dz = abs(truth.get("polar_body_defocus_um", 0.0))
+    if pb is None or not 4.0 < dz <= 6.0:
+        return
+    if est.polar_body is None:
+        put("pb_defocus_4_6um_missed", 1)
+        return
+    put("pb_defocus_4_6um_missed", 0)
+    rad, tan = _radial_tangential_um(est.polar_body, pb, te, s)
+    put("pb_radial_defocus_4_6um", rad)
+    put("pb_tangential_defocus_4_6um", tan)
+    put("orientation_deg_defocus_4_6um", _wrap_deg(est.orientation_deg - truth["orientation_deg"]))
 
 
 def run_frames(seeds: list[int], keep_every: int = 1):
@@ -139,6 +171,7 @@ def measure(pipe, frames, track: bool = False) -> dict[str, list[float]]:
         put("contour_at_tip", float(_radial_gap_px(e, te, np.array([phi_tip]))[0] * s))
         if truth["indentation_um"] > 0.2:
             put("contour_at_tip_dented", float(_radial_gap_px(e, te, np.array([phi_tip]))[0] * s))
+        _defocused_rows(put, est, truth, te, s)
         pb = truth["polar_body_px"]
         if pb is None or not truth["polar_body_in_focus"] or est.polar_body is None:
             prev_err = None
@@ -152,6 +185,9 @@ def measure(pipe, frames, track: bool = False) -> dict[str, list[float]]:
         put("pb_dx", (p.x_px - pb[0]) * s)
         put("pb_dy", (p.y_px - pb[1]) * s)
         put("pb", math.hypot(p.x_px - pb[0], p.y_px - pb[1]) * s)
+        rad, tan = _radial_tangential_um(p, pb, te, s)
+        put("pb_radial", rad)
+        put("pb_tangential", tan)
         t_deg = truth["orientation_deg"]
         err = _wrap_deg(est.orientation_deg - t_deg)
         put("orientation_deg", err)
@@ -186,6 +222,8 @@ def main() -> int:
                     "closed-loop runs instead of stills (tracking between frames, as in a run)")
     ap.add_argument("--save", default=None, help="with --runs: save the frames and truth to this .npz")
     ap.add_argument("--load", default=None, help="measure on frames saved by --save")
+    ap.add_argument("--pb-elevation-deg", type=float, default=None, help="stills: the polar body this far "
+                    "above/below the focal plane (6: |defocus| 4-6 um, filling the *_defocus_4_6um rows)")
     args = ap.parse_args()
     import torch
 
@@ -206,7 +244,9 @@ def main() -> int:
         res = summary(measure(pipe, frames, track=True))
     else:
         what = f"stills, seeds {args.seed}..{args.seed + args.frames - 1}"
-        res = summary(measure(pipe, still_frames(range(args.seed, args.seed + args.frames))))
+        if args.pb_elevation_deg is not None:
+            what += f", polar body at +-{args.pb_elevation_deg} deg elevation"
+        res = summary(measure(pipe, still_frames(range(args.seed, args.seed + args.frames), args.pb_elevation_deg)))
     if args.json:
         json.dump(res, sys.stdout, indent=1)
         print()

@@ -163,3 +163,32 @@ def test_tracked_polar_body_does_not_lag_the_motion(pipe: VisionPipeline, seed: 
         mean_err[rate] = float(np.mean(errs[6:]))     # once the blend has settled
     lag_deg = (mean_err[-1.5] - mean_err[+1.5]) / 2   # > 0: the estimate trails the motion
     assert abs(lag_deg) < 0.3, mean_err
+
+
+def test_defocused_polar_body_centre_has_no_tangential_bias(pipe: VisionPipeline) -> None:
+    """Bodies 4-6 um out of focus (faint, as in the runs that end 1-1.6 deg off): the centre's error
+    along the zona's tangent (what turns into orientation error) scatters but has no direction.
+
+    Measured (benchmarks/bench_vision_accuracy.py --pb-elevation-deg 6, 124 bodies): median signed
+    tangential error +0.1 um, median |.| 0.45 um; a bias (e.g. a centroid pulled along an edge, or a
+    systematic shift of the CNN's map) would move the median; the scatter is per body (its texture)."""
+    tangential, orient = [], []
+    for seed in range(3_100_000, 3_100_040):
+        frame, truth = _frame(seed, 6.0 if seed % 2 else -6.0)
+        pb = truth["polar_body_px"]
+        if pb is None or not 4.0 < abs(truth["polar_body_defocus_um"]) <= 6.0:
+            continue
+        pipe.reset()
+        est = pipe.estimate(frame, truth["um_per_px"])
+        if est.polar_body is None:
+            continue
+        z = truth["zona"]
+        ux, uy = pb[0] - z["cx_px"], pb[1] - z["cy_px"]
+        n = math.hypot(ux, uy)
+        dx, dy = est.polar_body.x_px - pb[0], est.polar_body.y_px - pb[1]
+        tangential.append((dy * ux - dx * uy) / n * truth["um_per_px"])
+        orient.append((est.orientation_deg - truth["orientation_deg"] + 180) % 360 - 180)
+    assert len(tangential) >= 20
+    assert abs(float(np.median(tangential))) < 0.3
+    assert float(np.median(np.abs(tangential))) < 0.7
+    assert float(np.median(np.abs(orient))) < 0.8
