@@ -31,6 +31,7 @@ from orient.planning.path import CyclePlan, PlanningError
 from .cycle import plan_cycle, run_cycle
 from .observer import jsonable, notify
 from .search import search_out_of_plane
+from .turn_check import rejected
 
 
 class Estimator(Protocol):
@@ -147,6 +148,15 @@ class RunContext:
     cycles_without_turn: int = 0
     slip_note: str | None = None
     not_reached_reason: str | None = None
+    # the turn check (orient/orchestrator/turn_check.py): the polar body reading must turn with the zona's axis
+    turn_check: bool = True
+    turn_check_min_ellipticity: float = 0.08   # (a − b)/a of the fitted zona: its axis angle is measurable
+    turn_check_min_rad: float = math.radians(8.0)   # the zona's axis turned this much in the cycle ...
+    turn_check_share: float = 0.5      # ... and the reading's turn is off it by more than this share of it
+    turn_check_reject_um: float = 5.0  # later readings this close to a rejected one are not the polar body
+    rejected_polar_body_um: tuple[float, float] | None = None
+    false_polar_bodies: int = 0
+    turn_check_note: str | None = None
     contact: dict | None = None        # first push of the first cycle: t_s, commanded/truth sample index
     zero_error: dict | None = None     # first step that kept up: t_s, cumulative deformation since contact
 
@@ -209,10 +219,11 @@ def observe(ctx: RunContext) -> Observation:
         pb = getattr(est, "polar_body", None)
         p = getattr(est, "best_p", None)
         p = None if p is None else float(p)
-        if pb is None:
+        bench_pb = None if pb is None else ctx.calibration.to_bench(pb.x_px, pb.y_px)
+        if bench_pb is None or rejected(ctx, bench_pb):   # not there, or a false one (turn_check.py)
             obs = Observation(frame.t_s, ellipse, None, None, p)
         else:
-            px, py = ctx.calibration.to_bench(pb.x_px, pb.y_px)
+            px, py = bench_pb
             angle = math.atan2(py - ellipse.centre_y_um, px - ellipse.centre_x_um)
             obs = Observation(frame.t_s, ellipse, angle, (px, py), p)
     ctx.observation = obs

@@ -14,7 +14,8 @@ first push to the first step that kept up with Δθd: the paper's "until the err
 0"), steps_to_zero_error, gains, depth_bounded {steps, max_um} (steps whose tip was pulled out to
 d' + slack inside the zona as vision sees it: the plan's contour had the tip deeper, see cycle.within_seen_zona).
 0"), steps_to_zero_error, gains, polar_body_dropouts (frames that missed the polar body and were
-grabbed again, `steps.observe_polar_body`).
+grabbed again, `steps.observe_polar_body`), false_polar_bodies {count, note} (readings rejected because
+they did not turn with the zona's axis, turn_check.py).
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "indentation_gain": ctx.indentation_gain,
         "depth_bounded": {"steps": ctx.depth_bounded_steps, "max_um": ctx.depth_bounded_max_um},
         "polar_body_dropouts": ctx.dropouts,
+        "false_polar_bodies": {"count": ctx.false_polar_bodies, "note": ctx.turn_check_note},
         "gains": gains(ctx),
         "fault_cleanup": ctx.fault_cleanup,
         "observer_errors": ctx.observer_errors,

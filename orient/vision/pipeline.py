@@ -134,7 +134,25 @@ class VisionPipeline:
         self.track = track
         self.refine_zona = refine_zona
         self.refine_polar_body = refine_polar_body
+        self.excluded_px: list[tuple[float, float, float]] = []   # (x, y, radius): not the polar body (`exclude`)
+        self._excluded_work: list[tuple[float, float, float]] = []
         self.reset()
+
+    def exclude(self, x_px: float, y_px: float, radius_px: float) -> None:
+        """A place (frame pixels) that is not the polar body: never detected or tracked within `radius_px` again.
+
+        The orchestrator's turn check (orient/orchestrator/turn_check.py) calls it when a reading did not
+        turn with the zona (debris, an edge, while the true polar body is out of focus). Without it the
+        tracker held that reading at p 0.9 while the true polar body crossed the focal plane (experiment
+        trial 4 4), so the out-of-plane search never saw the real one. Kept over `reset` (a run's)."""
+        self.excluded_px.append((float(x_px), float(y_px), float(radius_px)))
+        self._prev_pb = None
+
+    def _not_excluded(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        ok = np.ones(np.shape(xs), dtype=bool)
+        for x, y, r in self._excluded_work:
+            ok &= (np.asarray(xs) - x) ** 2 + (np.asarray(ys) - y) ** 2 > r * r
+        return ok
 
     def reset(self) -> None:
         """Forget the previous frame (the next estimate detects from scratch)."""
@@ -182,10 +200,14 @@ class VisionPipeline:
         stats = det.normalise(work[box[1]:box[3], box[0]:box[2]])
         excl = cp if self.exclude_cytoplasm else None
         if self.coarse_to_fine:
-            return self.fast.detect(work, box, stats, lambda xs, ys: _allowed_at(xs, ys, zona, excl),
+            return self.fast.detect(work, box, stats,
+                                    lambda xs, ys: _allowed_at(xs, ys, zona, excl) & self._not_excluded(xs, ys),
                                     self.threshold), stats
         prob, x0, y0 = self.mapper.probability_map(work, box, stats)
         allowed = _allowed(prob.shape, x0, y0, zona, excl)
+        if self._excluded_work:
+            ys, xs = np.mgrid[y0:y0 + prob.shape[0], x0:x0 + prob.shape[1]]
+            allowed &= self._not_excluded(xs, ys)
         d = det.pick_maximum(prob, x0, y0, allowed, self.threshold)
         return (self.fast.rescore(work, stats, [d], self.threshold) or [d])[0], stats  # the model's second stage
 
@@ -206,6 +228,8 @@ class VisionPipeline:
         scale = work_scale(um_per_px)
         frame_u8 = _as_u8(frame)
         work = to_work(frame_u8, scale)
+        self._excluded_work = [((x + 0.5) * scale - 0.5, (y + 0.5) * scale - 0.5, r * scale)
+                               for x, y, r in self.excluded_px]
         t0 = time.perf_counter()
         zf, std, zona_tracked, zona_refined = self._zona(frame_u8, work, scale, um_per_px)
         t1 = time.perf_counter()
@@ -221,7 +245,8 @@ class VisionPipeline:
         if self.track and self._prev_pb is not None and self._prev_work is not None \
                 and self._prev_work.shape == work.shape and self._prev_scale == scale:
             tr = track_point(self._prev_work, work, *self._prev_pb)
-            if tr.ok and zf.ellipse.radial(np.array([[tr.x_px, tr.y_px]]))[0] < 1.0:
+            if tr.ok and zf.ellipse.radial(np.array([[tr.x_px, tr.y_px]]))[0] < 1.0 \
+                    and bool(self._not_excluded(np.array([tr.x_px]), np.array([tr.y_px]))[0]):
                 d = self._check(work, zf.ellipse, cp, tr.x_px, tr.y_px)
                 if d.found:
                     pb_work, p, tracked = self._blend(work, zf.ellipse, (tr.x_px, tr.y_px), (d.x_px, d.y_px)), d.p, True

@@ -1,0 +1,77 @@
+"""The turn check: on an elliptical oocyte the polar body reading must turn with the zona's long axis.
+
+Why: when the true polar body is far out of focus, the CNN's "polar body" can be something
+else (debris, an edge) that does not turn with the oocyte. The cycle then measures no turn,
+takes it for slip, and plans the tip on the start contour turned by that (nil) turn, so the
+tip digs in. Default experiment at main (/tmp/exp_s3, 130/150 LQR runs at the bar): trial
+4 4 (e 0.194, polar body at 29.4° elevation) ended "the pipette slips" at true 4.17 µm,
+vision's polar body at 169.8° throughout while the truth went 152° → 93°, and vision's
+fitted zona axis followed the real turn (37.8° → 159.5°, true 37.6° → 158.1°); 1 4 and
+12 3 alike ("slips"), 5 1 and 9 5 (not reached in 12 cycles, 9 5 at 5.71 µm true), and
+7 0 "reached" 86° from the target.
+
+The check (`false_polar_body`): for a zona with (a − b)/a ≥ `ctx.turn_check_min_ellipticity`
+(where vision's axis angle is measurable), once the zona's axis has turned by at least
+`ctx.turn_check_min_rad` since the cycle's start (mod 180°), the polar body's measured turn
+must be within `ctx.turn_check_share` of it. If not, the reading is not the polar body:
+its position is rejected for the rest of the run (vision's `exclude`, when it has one: neither
+detected nor tracked there again, else the tracker held it at p 0.9 while the true polar body
+crossed focus; and `rejected`, used by `steps.observe`: a reading within
+`ctx.turn_check_reject_um` of it is taken as not found), and the cycle ends
+"lost", so detect sends the run to the out-of-plane search (search.py), which turns the
+oocyte until the real one comes into focus. `ctx.turn_check` False turns it off.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from orient.model.geometry import Ellipse
+
+if TYPE_CHECKING:
+    from .steps import Observation, RunContext
+
+
+def ellipticity(el: Ellipse) -> float:
+    """(a − b)/a of a fitted zona."""
+    return (el.semi_major_um - el.semi_minor_um) / el.semi_major_um
+
+
+def axis_turn_rad(start: Ellipse, now: Ellipse, direction: int) -> float:
+    """The zona long axis's turn from `start` to `now` in the cycle's direction (mod 180°, in (−90°, 90°])."""
+    return math.remainder(now.theta_rad - start.theta_rad, math.pi) * direction
+
+
+def false_polar_body(ctx: "RunContext", first: "Observation", now: "Observation", direction: int) -> bool:
+    """Whether the polar body reading failed to follow the zona's turn since `first` (the cycle's start)."""
+    if not ctx.turn_check or first.ellipse is None or now.ellipse is None:
+        return False
+    if first.orientation_rad is None or now.orientation_rad is None:
+        return False
+    if min(ellipticity(first.ellipse), ellipticity(now.ellipse)) < ctx.turn_check_min_ellipticity:
+        return False
+    zona = axis_turn_rad(first.ellipse, now.ellipse, direction)
+    if abs(zona) < ctx.turn_check_min_rad:
+        return False
+    pb = math.remainder(now.orientation_rad - first.orientation_rad, 2 * math.pi) * direction
+    return abs(pb - zona) > ctx.turn_check_share * abs(zona)
+
+
+def reject(ctx: "RunContext", obs: "Observation", zona_turn_rad: float) -> None:
+    """Remember the false reading's position (not the polar body) and say so in the context."""
+    ctx.false_polar_bodies += 1
+    if obs.polar_body_um is not None:
+        ctx.rejected_polar_body_um = obs.polar_body_um
+        exclude = getattr(ctx.estimator, "exclude", None)      # vision: never there again (tracking included)
+        if exclude is not None and ctx.calibration is not None:
+            x_px, y_px = ctx.calibration.to_image(*obs.polar_body_um)
+            exclude(x_px, y_px, ctx.turn_check_reject_um / ctx.um_per_px)
+    ctx.turn_check_note = (f"cycle {ctx.cycles}: the zona turned {math.degrees(zona_turn_rad):.1f}° and the polar "
+                           f"body reading did not follow: not the polar body")
+
+
+def rejected(ctx: "RunContext", polar_body_um: tuple[float, float]) -> bool:
+    """Whether a reading sits where a false polar body was rejected."""
+    r = ctx.rejected_polar_body_um
+    return r is not None and math.dist(r, polar_body_um) <= ctx.turn_check_reject_um
