@@ -63,11 +63,18 @@ class StuckPolarBody:
 def test_a_polar_body_that_does_not_follow_the_zona_does_not_drive_the_tip_into_it() -> None:
     """The tip is planned on the start contour turned by the polar body's turn: with the reading stuck,
     that contour stays while the oocyte (e = 0.2) turns under the tip. Bounded by the zona as seen, the
-    true indentation stays near the commanded d' (without the bound: 7.3 µm true at d' ≤ 3.5 µm; with it 3.9)."""
-    s = run_emulated(5, scenario=str(SCENARIOS / "high_ellipticity.toml"), controller="lqr", estimator=StuckPolarBody)
+    true indentation stays near the commanded d' (without the bound: 7.3 µm true at d' ≤ 3.5 µm; with it 3.9).
+    The bound alone is tested with the turn check off; with it on (turn_check.py) the stuck reading is
+    rejected once the zona has turned 8°, and as this double never shows another polar body the
+    out-of-plane search cannot find one (a fault, with the tip within the same bound)."""
+    path = str(SCENARIOS / "high_ellipticity.toml")
+    s = run_emulated(5, scenario=path, controller="lqr", estimator=StuckPolarBody, turn_check=False)
     assert s["fault"] is None and s["safety_refusals"] == []
     assert s["depth_bounded"]["steps"] > 0
     assert s["truth"]["max_deformation_um"] < RUN_PARAMETERS.limits.ceiling_um + 0.5
+    checked = run_emulated(5, scenario=path, controller="lqr", estimator=StuckPolarBody)
+    assert checked["false_polar_bodies"]["count"] == 1 and checked["safety_refusals"] == []
+    assert checked["truth"]["max_deformation_um"] < RUN_PARAMETERS.limits.ceiling_um + 0.5
 
 
 def test_the_tip_is_pulled_out_to_d_prime_inside_the_zona_as_seen_and_left_where_the_plan_agrees() -> None:
