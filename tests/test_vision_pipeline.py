@@ -163,3 +163,19 @@ def test_tracked_polar_body_does_not_lag_the_motion(pipe: VisionPipeline, seed: 
         mean_err[rate] = float(np.mean(errs[6:]))     # once the blend has settled
     lag_deg = (mean_err[-1.5] - mean_err[+1.5]) / 2   # > 0: the estimate trails the motion
     assert abs(lag_deg) < 0.3, mean_err
+
+
+def test_an_excluded_place_is_neither_detected_nor_tracked() -> None:
+    """`exclude` (the orchestrator's turn check rejected a reading there): the polar body there is not found
+    again, fresh or tracked; elsewhere vision is as before."""
+    frame, truth = _frame(11, 0.0)
+    pipe = VisionPipeline()
+    first = pipe.estimate(frame, truth["um_per_px"])
+    assert first.polar_body is not None
+    pipe.exclude(first.polar_body.x_px, first.polar_body.y_px, 5.0 / truth["um_per_px"])
+    for _ in range(2):        # fresh (the track was dropped), then with nothing to track
+        est = pipe.estimate(frame, truth["um_per_px"])
+        assert est.polar_body is None or math.hypot(est.polar_body.x_px - first.polar_body.x_px,
+                                                    est.polar_body.y_px - first.polar_body.y_px) > 5.0 / 0.36
+    pipe.reset()
+    assert pipe.excluded_px        # a run's: kept over reset

@@ -13,7 +13,9 @@ fitted zona axis followed the real turn (37.8° → 159.5°, true 37.6° → 158
 The check (`false_polar_body`): for a zona with (a − b)/a ≥ `ctx.turn_check_min_ellipticity`
 (where vision's axis angle is measurable), once the zona's axis has turned by at least
 `ctx.turn_check_min_rad` since the cycle's start (mod 180°), the polar body's measured turn
-must be within `ctx.turn_check_share` of it. If not, the reading is not the polar body:
+must be within `ctx.turn_check_share` of it. Vision's fitted axis angle was within 0.3° of the truth on
+trial 4 4 (e 0.194), 0.5° on 5 1 (e 0.113), 0.8° on 9 5 (e 0.125): 8° is far above that noise.
+On 10 "ok" LQR trials with e > 0.1 (10 5, 1 1, 2 6, 7 1, 2 4, 6 6, 9 9, 14 9, 1 7, 6 2) it never fired. If not, the reading is not the polar body:
 its position is rejected for the rest of the run (vision's `exclude`, when it has one: neither
 detected nor tracked there again, else the tracker held it at p 0.9 while the true polar body
 crossed focus; and `rejected`, used by `steps.observe`: a reading within
