@@ -192,3 +192,19 @@ def test_defocused_polar_body_centre_has_no_tangential_bias(pipe: VisionPipeline
     assert abs(float(np.median(tangential))) < 0.3
     assert float(np.median(np.abs(tangential))) < 0.7
     assert float(np.median(np.abs(orient))) < 0.8
+
+
+def test_an_excluded_place_is_neither_detected_nor_tracked() -> None:
+    """`exclude` (the orchestrator's turn check rejected a reading there): the polar body there is not found
+    again, fresh or tracked; elsewhere vision is as before."""
+    frame, truth = _frame(11, 0.0)
+    pipe = VisionPipeline()
+    first = pipe.estimate(frame, truth["um_per_px"])
+    assert first.polar_body is not None
+    pipe.exclude(first.polar_body.x_px, first.polar_body.y_px, 5.0 / truth["um_per_px"])
+    for _ in range(2):        # fresh (the track was dropped), then with nothing to track
+        est = pipe.estimate(frame, truth["um_per_px"])
+        assert est.polar_body is None or math.hypot(est.polar_body.x_px - first.polar_body.x_px,
+                                                    est.polar_body.y_px - first.polar_body.y_px) > 5.0 / 0.36
+    pipe.reset()
+    assert pipe.excluded_px        # a run's: kept over reset
