@@ -92,39 +92,43 @@ def test_faulted_runs_are_failures_and_are_left_out_of_the_measurements() -> Non
 
 
 def test_a_small_experiment_runs_counts_faults_and_writes_json_and_plots(tmp_path: Path) -> None:
-    """The harness end to end (spawned workers, real runs with vision on the emulated bench), on 1 × 1 × 2
-    runs to stay well inside CI's time (a whole run costs ~10–75 s wall on this 2-core machine; seed 10 starts
-    in focus, 30° from the target); not a performance check."""
+    """The harness end to end in issue 8's quick mode (`--oocytes 3 --trials 2`: spawned workers, 18 real runs
+    with vision on the emulated bench, every controller; ~36 s wall on this 2-core machine); not a
+    performance check."""
     out = tmp_path / "exp"
-    p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--oocytes", "1", "--trials", "1",
-                        "--controllers", "lqr,pid", "--seed", "10", "--workers", "2", "--json", "--out", str(out)],
+    p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--oocytes", "3", "--trials", "2",
+                        "--seed", "10", "--workers", "2", "--json", "--out", str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert p.returncode in (0, 1, 3), p.stderr
     doc = json.loads(p.stdout)
     assert doc["seed"] == 10 and "seed 10" in p.stderr
-    assert doc["runs"] == 2 and set(doc["controllers"]) == {"lqr", "pid"}
+    assert doc["runs"] == 18 and set(doc["controllers"]) == {"lqr", "pid", "none"}
     for c in doc["controllers"].values():
-        assert c["runs"] == 1
+        assert c["runs"] == 6
         for m in METRICS:
             assert set(c[m]) == {"mean", "sd", "n"}
         assert c["reached"] + c["faults"] <= c["runs"]
         assert math.isclose(c["success_rate"], c["reached"] / c["runs"])
     faults = sum(c["faults"] for c in doc["controllers"].values())
-    assert p.returncode == (3 if faults == 2 else 1 if faults else 0)
+    assert p.returncode == (3 if faults == 18 else 1 if faults else 0)
     assert "lqr_vs_pid_p" in doc and "note" in doc
     assert "| metric" in p.stderr and "20.61 ± 5.16" in p.stderr
     runs = json.loads((out / "runs.json").read_text())
-    assert len(runs) == 2 and {(r["oocyte"], r["trial"], r["controller"]) for r in runs} == {(0, 0, "lqr"), (0, 0, "pid")}
-    assert runs[0]["seed"] == runs[1]["seed"]  # the same start for both controllers
+    assert len(runs) == 18 and {(r["oocyte"], r["trial"], r["controller"]) for r in runs} == {
+        (o, t, c) for o in range(3) for t in range(2) for c in ("lqr", "pid", "none")}
+    seeds = {}
+    for r in runs:
+        seeds.setdefault((r["oocyte"], r["trial"]), set()).add(r["seed"])
+    assert all(len(v) == 1 for v in seeds.values())  # the same start for every controller
     for name in ("fig9a_deformation_per_oocyte.png", "fig8f_total_deformation.png"):
         assert (out / name).stat().st_size > 1000
-    assert len((out / "runs.jsonl").read_text().splitlines()) == 2
+    assert len((out / "runs.jsonl").read_text().splitlines()) == 18
     # the same records analysed again (as of an experiment stopped part way): the same figures
     again = subprocess.run([sys.executable, "-m", "orient", "experiment", "--analyse", str(out / "runs.jsonl"),
                             "--json"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert again.returncode == p.returncode, again.stderr
     redo = json.loads(again.stdout)
-    assert redo["controllers"] == doc["controllers"] and redo["oocytes"] == 1 and redo["trials"] == 1
+    assert redo["controllers"] == doc["controllers"] and redo["oocytes"] == 3 and redo["trials"] == 2
 
 
 def test_bad_controllers_are_exit_2() -> None:
