@@ -3,7 +3,7 @@
 Why: when the true polar body is far out of focus, the CNN's "polar body" can be something
 else (debris, an edge) that does not turn with the oocyte. The cycle then measures no turn,
 takes it for slip, and plans the tip on the start contour turned by that (nil) turn, so the
-tip digs in. Default experiment at main (/tmp/exp_s3, 130/150 LQR runs at the bar): trial
+tip digs in. Default experiment (seed 1) at c896d94, 130/150 LQR runs at the bar: trial
 4 4 (e 0.194, polar body at 29.4° elevation) ended "the pipette slips" at true 4.17 µm,
 vision's polar body at 169.8° throughout while the truth went 152° → 93°, and vision's
 fitted zona axis followed the real turn (37.8° → 159.5°, true 37.6° → 158.1°); 1 4 and
