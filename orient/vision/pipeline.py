@@ -197,7 +197,7 @@ class VisionPipeline:
     def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
         """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
         box = _box(zona, work.shape)
-        stats = det.normalise(work[box[1]:box[3], box[0]:box[2]])
+        stats = _zona_stats(work, zona)
         excl = cp if self.exclude_cytoplasm else None
         if self.coarse_to_fine:
             return self.fast.detect(work, box, stats,
@@ -242,19 +242,21 @@ class VisionPipeline:
         t2 = time.perf_counter()
         timings["cytoplasm"] = (t2 - t1) * 1e3
         pb_work, p, tracked = None, 0.0, False
+        stats = None                       # the CNN's normalisation over the zona's box, once per frame
         if self.track and self._prev_pb is not None and self._prev_work is not None \
                 and self._prev_work.shape == work.shape and self._prev_scale == scale:
             tr = track_point(self._prev_work, work, *self._prev_pb)
             if tr.ok and zf.ellipse.radial(np.array([[tr.x_px, tr.y_px]]))[0] < 1.0 \
                     and bool(self._not_excluded(np.array([tr.x_px]), np.array([tr.y_px]))[0]):
-                d = self._check(work, zf.ellipse, cp, tr.x_px, tr.y_px)
+                stats = _zona_stats(work, zf.ellipse)
+                d = self._check(work, zf.ellipse, cp, tr.x_px, tr.y_px, stats)
                 if d.found:
-                    pb_work, p, tracked = self._blend(work, zf.ellipse, (tr.x_px, tr.y_px), (d.x_px, d.y_px)), d.p, True
+                    pb_work, p, tracked = self._blend(work, (tr.x_px, tr.y_px), (d.x_px, d.y_px), stats), d.p, True
             timings["tracking"] = (time.perf_counter() - t2) * 1e3
         t3 = time.perf_counter()
         best_p, cand = p, pb_work
         if pb_work is None:
-            d, _ = self._search(work, zf.ellipse, cp)
+            d, stats = self._search(work, zf.ellipse, cp)
             best_p = d.p
             cand = (d.x_px, d.y_px) if math.isfinite(d.x_px) else None
             if d.found:
@@ -262,7 +264,7 @@ class VisionPipeline:
             timings["detection"] = (time.perf_counter() - t3) * 1e3
         if pb_work is not None and self.refine_polar_body and not tracked:
             t4 = time.perf_counter()
-            pb_work = self._refine_pb(work, zf.ellipse, pb_work)
+            pb_work = self._refine_pb(work, pb_work, stats)
             timings["polar_body_refine"] = (time.perf_counter() - t4) * 1e3
         self._remember(work, scale, pb_work, zf.ellipse.scaled(1.0 / scale) if zona_refined else None)
         est = self._to_estimate(um_per_px, scale, zf, cp, pb_work, p, tracked, best_p, cand)
@@ -283,25 +285,24 @@ class VisionPipeline:
             cp, d, _ = self.analyze_work(work, zf, std)
             pb = (d.x_px, d.y_px) if d.found else None
             if pb is not None and self.refine_polar_body:
-                pb = self._refine_pb(work, zf.ellipse, pb)
+                pb = self._refine_pb(work, pb, _zona_stats(work, zf.ellipse))
             cand = (d.x_px, d.y_px) if math.isfinite(d.x_px) else None
             out.append(self._to_estimate(um_per_px, scale, zf, cp, pb, d.p if d.found else 0.0, False, d.p, cand))
         return out
 
     # --- helpers ------------------------------------------------------------------
 
-    def _check(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None, x: float, y: float) -> det.Detection:
+    def _check(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None, x: float, y: float,
+               stats: tuple[float, float]) -> det.Detection:
         """CNN probability on a small window around a tracked point (in the frame's zona normalisation)."""
-        zbox = _box(zona, work.shape)
-        stats = det.normalise(work[zbox[1]:zbox[3], zbox[0]:zbox[2]])
         r = TRACK_CHECK_PX
         box = (int(x) - r, int(y) - r, int(x) + r + 2, int(y) + r + 2)
         prob, x0, y0 = self.mapper.probability_map(work, box, stats)
         return det.pick_maximum(prob, x0, y0, _allowed(prob.shape, x0, y0, zona, cp if self.exclude_cytoplasm else None),
                                 self.threshold)
 
-    def _blend(self, work: np.ndarray, zona: Ellipse, lk: tuple[float, float],
-               peak: tuple[float, float]) -> tuple[float, float]:
+    def _blend(self, work: np.ndarray, lk: tuple[float, float], peak: tuple[float, float],
+               stats: tuple[float, float]) -> tuple[float, float]:
         """A tracked position: the LK track pulled TRACK_BLEND of the way to the (refined) CNN centre.
 
         LK alone drifts (~0.01 um a frame as the body turns: 1.2 um over a run); the CNN's
@@ -314,14 +315,12 @@ class VisionPipeline:
         refined centre's own bias on those defocused bodies, which the blend follows, as it should).
         tests/test_vision_pipeline.py::test_tracked_polar_body_does_not_lag_the_motion guards it.
         """
-        m = self._refine_pb(work, zona, peak) if self.refine_polar_body else peak
+        m = self._refine_pb(work, peak, stats) if self.refine_polar_body else peak
         b = TRACK_BLEND
         return lk[0] + b * (m[0] - lk[0]), lk[1] + b * (m[1] - lk[1])
 
-    def _refine_pb(self, work: np.ndarray, zona: Ellipse, pb: tuple[float, float]) -> tuple[float, float]:
+    def _refine_pb(self, work: np.ndarray, pb: tuple[float, float], stats: tuple[float, float]) -> tuple[float, float]:
         """The polar body's centre refined from the CNN's peak (polar_body_refine), in the frame's zona normalisation."""
-        zbox = _box(zona, work.shape)
-        stats = det.normalise(work[zbox[1]:zbox[3], zbox[0]:zbox[2]])
         return pbr.refine_centre(self.mapper.model, work, pb[0], pb[1], stats)
 
     def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None,
@@ -345,6 +344,12 @@ class VisionPipeline:
         if cand_work is not None:
             cand = PolarBody((cand_work[0] + 0.5) * inv - 0.5, (cand_work[1] + 0.5) * inv - 0.5, best_p, tracked)
         return Estimate(um_per_px, zona, zf.in_view, cyt, pb, best_p, angle, candidate=cand)
+
+
+def _zona_stats(work: np.ndarray, zona: Ellipse) -> tuple[float, float]:
+    """The CNN's intensity normalisation for a frame: over the zona's bounding box (detector.normalise)."""
+    x0, y0, x1, y1 = _box(zona, work.shape)
+    return det.normalise(work[y0:y1, x0:x1])
 
 
 def _as_u8(frame: np.ndarray) -> np.ndarray:
