@@ -52,6 +52,13 @@ from .turn_check import axis_turn_rad, false_polar_body, reject
 
 # A cycle's steps are bounded by this many times its planned steps (plus stuck_steps).
 STEP_BUDGET_FACTOR = 3
+START_HEADROOM = 1.0                 # a later cycle's d budget: this share of ceiling / learnt gain (learnt_parameters)
+MIN_RANGE_RAD = math.radians(25.0)   # a cycle's start at least this far before the grip limit (plan_cycle)
+GRIP_MARGIN_RAD = math.radians(5.0)  # the grip limit this short of where the cone lies flat (grip_limit_rad)
+# The oocyte turns with the tip and lags it: a step's measured turn more than this past the tip's lead (or
+# back) is vision on another object, not a turn (lost). Taken as a turn past the target it ends the cycle
+# "reached" (trial 4 6 with frames grabbed again: vision 51.9° to 147.0° in a cycle, the truth at 51.9°).
+JUMP_MARGIN_RAD = math.radians(5.0)
 
 if TYPE_CHECKING:
     from .steps import Observation, RunContext
@@ -121,10 +128,6 @@ def plan_cycle(ctx: "RunContext", ellipse: Ellipse, direction: int) -> CyclePlan
     return choose(ctx.params)
 
 
-START_HEADROOM = 1.0
-MIN_RANGE_RAD = math.radians(25.0)
-
-
 def grip_limit_rad(params: Parameters) -> float:
     """The normal angle α past which the conical tip no longer grips: 90° − λ less a margin.
 
@@ -135,13 +138,6 @@ def grip_limit_rad(params: Parameters) -> float:
     """
     return min(params.planning.normal_limit_rad, math.pi / 2 - params.pipettes.tip_half_apex_angle_rad
                - GRIP_MARGIN_RAD)
-
-
-GRIP_MARGIN_RAD = math.radians(5.0)
-# The oocyte turns with the tip and lags it: a step's measured turn more than this past the tip's lead (or
-# back) is vision on another object, not a turn (lost). Taken as a turn past the target it ends the cycle
-# "reached" (trial 4 6 with frames grabbed again: vision 51.9° to 147.0° in a cycle, the truth at 51.9°).
-JUMP_MARGIN_RAD = math.radians(5.0)
 
 
 def within_seen_zona(point_um: tuple[float, float], seen: Ellipse, d_prime_um: float,
@@ -168,6 +164,13 @@ def place_tip(ctx: "RunContext", point_um: tuple[float, float], seen: Ellipse, d
         ctx.depth_bounded_steps += 1
         ctx.depth_bounded_max_um = max(ctx.depth_bounded_max_um, pulled)
     return p
+
+
+def note_slip(ctx: "RunContext", steps_stuck: int) -> None:
+    """A slipping cycle, counted and said: the oocyte did not turn for the last `steps_stuck` steps."""
+    ctx.slip_cycles += 1
+    ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {steps_stuck} "
+                     f"steps at d' up to {max(ctx.commanded_um[-steps_stuck:]):.2f} µm")
 
 
 def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
@@ -217,11 +220,8 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         """The cycle ends; one that never turned the oocyte is a slipping cycle, said so, and the next
         starts from the d'/d its controller had reached (not from scratch: it was not enough)."""
         if not moved_in_cycle and k > 1:
-            steps_stuck = max(stuck, 1)
-            ctx.slip_cycles += 1
             ctx.cycles_without_turn += 1
-            ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {steps_stuck} "
-                             f"steps at d' up to {max(ctx.commanded_um[-steps_stuck:]):.2f} µm")
+            note_slip(ctx, max(stuck, 1))
             if ctx.controller_kind != "none":
                 ctx.cycle_gain = peak_gain
         return "cycle_used_up"
@@ -293,8 +293,6 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
             ctx.slip_steps += 1
             if stuck >= ctx.stuck_steps:
                 if moved_in_cycle:
-                    ctx.slip_cycles += 1
-                    ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {stuck} "
-                                     f"steps at d' up to {max(ctx.commanded_um[-stuck:]):.2f} µm")
+                    note_slip(ctx, stuck)
                 return used_up()
         prev = o

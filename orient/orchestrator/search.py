@@ -503,7 +503,6 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         except PlanningError as exc:
             raise OrchestratorError(f"out-of-plane search: {exc}") from exc
         cycles += 1
-        ctx.search_cycles += 1
         turned_before = tracker.turned_rad
         chi0 = direction * plan.start_polar_angle_rad        # X–Z elevation of the start (bench)
         el_start = el_now

@@ -99,7 +99,6 @@ class RunContext:
     search_hint_p: float = 0.05       # ... unless the CNN's p shows a hint of the polar body
     search_zona_retries: int = 2      # frames without a zona during the search: out of contact, look again
     search_found_way: int = 0         # the way the last search found the polar body (0: none yet)
-    search_cycles: int = 0
     search_time_s: float = 0.0
     search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)

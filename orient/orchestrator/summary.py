@@ -12,8 +12,8 @@ Also: outcome (reached / not_reached / fault), not_reached_reason (e.g. "the pip
 time_to_zero_error_s and total_deformation_to_zero_error_um {commanded, truth} (from the
 first push to the first step that kept up with Δθd: the paper's "until the error reaches
 0"), steps_to_zero_error, gains, depth_bounded {steps, max_um} (steps whose tip was pulled out to
-d' + slack inside the zona as vision sees it: the plan's contour had the tip deeper, see cycle.within_seen_zona).
-0"), steps_to_zero_error, gains, polar_body_dropouts (frames that missed the polar body and were
+d' + slack inside the zona as vision sees it: the plan's contour had the tip deeper, see cycle.within_seen_zona),
+polar_body_dropouts (frames that missed the polar body and were
 grabbed again, `steps.observe_polar_body`), false_polar_bodies {count, note} (readings rejected because
 they did not turn with the zona's axis, turn_check.py).
 """
