@@ -34,7 +34,7 @@ def _rec(seed: int, kind: str, p: float, near: bool) -> FrameRecord:
 def test_table_one_is_in_focus_and_none_visible_only() -> None:
     recs = [_rec(1, "in_focus", 0.9, True), _rec(2, "none_visible", 0.1, False), _rec(3, "gray", 0.8, True),
             _rec(4, "defocused", 0.7, True), _rec(5, "none_visible", 0.6, False), _rec(6, "in_focus", 0.2, True)]
-    res = EvalResult(recs, {}, (1, 6), 1.0, 0.0, 0.0)
+    res = EvalResult(recs, (1, 6), 1.0, 0.0, 0.0)
     assert [r.seed for r in res.table_records] == [1, 2, 5, 6]
     assert [r.seed for r in res.apart_records] == [3, 4]
     assert [o.positive for o in res.outcomes] == [True, False, False, True]

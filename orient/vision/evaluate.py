@@ -63,11 +63,18 @@ class FrameRecord:
 @dataclass(frozen=True)
 class EvalResult:
     records: list[FrameRecord]            # every frame rendered, in seed order
-    kinds: dict                           # frame_kind -> count
     seeds: tuple[int, int]                # first and last seed rendered
     ms_per_frame: float                   # median over frames, whole pipeline
     zona_centre_err_px: float             # median, against truth
     zona_axis_err_px: float               # median (|a - a_true| + |b - b_true|) / 2
+
+    @property
+    def kinds(self) -> dict[str, int]:
+        """frame_kind -> count, over every frame rendered (in the order first seen)."""
+        out: dict[str, int] = {}
+        for r in self.records:
+            out[r.kind] = out.get(r.kind, 0) + 1
+        return out
 
     @property
     def table_records(self) -> list[FrameRecord]:
@@ -98,13 +105,11 @@ def evaluate(pipe: VisionPipeline, first_seed: int, n_images: int,
              progress: Callable[[int, int], None] | None = None) -> EvalResult:
     """Render seeds from first_seed on until n_images Table-I frames are scored (the others apart)."""
     records, times, cerr, aerr = [], [], [], []
-    kinds: dict[str, int] = {}
     n_table = 0
     s = first_seed
     while n_table < n_images:
         frame, truth = renderer(s)
         kind = frame_kind(truth)
-        kinds[kind] = kinds.get(kind, 0) + 1
         um = float(truth["um_per_px"])
         pipe.reset()
         t0 = time.perf_counter()
@@ -117,7 +122,7 @@ def evaluate(pipe: VisionPipeline, first_seed: int, n_images: int,
         s += 1
         if progress:
             progress(n_table, n_images)
-    return EvalResult(records, kinds, (first_seed, s - 1), float(np.median(times)), float(np.median(cerr)),
+    return EvalResult(records, (first_seed, s - 1), float(np.median(times)), float(np.median(cerr)),
                       float(np.median(aerr)))
 
 
