@@ -82,8 +82,10 @@ def defocus_blur(t: np.ndarray, sigma_px: float, fine_sigma_px: float = 3.0) -> 
 
     A pipette 40–60 µm out of focus blurs by ~50 px: the full-resolution kernel cost ~20 ms a
     frame, two thirds of an out-of-plane search's rendering. Such a blur leaves nothing finer
-    than its width, so blurring the area-averaged copy and interpolating back differs by
-    < 0.005 of the transmission (< 1 grey level), at ~1 ms."""
+    than its width, so the area-averaged copy is blurred and interpolated back, at ~1 ms: on
+    rendered frames with the pipette 10–60 µm out of focus that is at most 1 grey level from
+    the full-resolution blur (up to ~0.03 of the transmission within 3σ of a box's edge, where
+    the coarse grid reflects the border at another place)."""
     if sigma_px <= 2.0 * fine_sigma_px:
         return cv2.GaussianBlur(t, (0, 0), sigma_px)
     f = int(sigma_px // fine_sigma_px)
