@@ -8,6 +8,14 @@ along a straight line, computed on demand from the clock, so `P`/`PS`/`$` answer
 during a move show the interpolated state; the move's `R` is an event due at the end
 of the move, fired when the clock passes it.
 
+A focus drive (the Z axis) is fitted by default (`ProScanOptions.focus_fitted`): a real
+H117 bench normally has a Prior focus drive on the microscope, on the same controller.
+It keeps its own position (microsteps, user unit `RES,z` µm, 0.1 µm by default), runs
+its own trapezoidal moves (`U,n` up, `D,n` down, `V,z` absolute; each `R` at the end of
+its move, `$` bit D02 while it moves) alongside the XY stage's, and is read by `PZ` and
+as the third field of `P`. With `focus_fitted=False` the controller answers as one
+without a focus drive: `FOCUS = NONE`, `P` → `x,y,0`, Z commands → `E,7` (NO FOCUS).
+
 Points the public sources leave open are options ([INFERRED] or [3RD-PARTY] in
 `ProScanOptions`); the defaults follow protocols.md's recommendations.
 """
@@ -65,6 +73,21 @@ class ProScanOptions:
     baud: int = 9600
     # Commands answered E,5 as on other models/firmware (e.g. ("SCS",) for an OptiScan II).
     unsupported_commands: tuple[str, ...] = ()
+    # --- focus drive (Z). Fitted on the emulated bench by default (a real H117 bench has one).
+    focus_fitted: bool = True
+    focus_name: str = "PS3H122R"  # a Prior stepper focus drive; [INFERRED] the FOCUS line's text
+    focus_resolution_um: float = 0.1  # [3RD-PARTY] default user unit on the focus axis
+    focus_microsteps_per_micron: int = 250  # [INFERRED] (no public source for the H122 scaling)
+    # [INFERRED] focus travel from the power-on position (the objective's room: no public source)
+    focus_limits_um: tuple[float, float] = (-5000.0, 5000.0)
+    focus_start_um: float = 0.0
+    # [INFERRED] SMZ/SAZ are percent of these (linear), as for the stage
+    focus_full_speed_um_s: float = 300.0
+    focus_full_acceleration_um_s2: float = 3000.0
+    # [INFERRED] U ("up") raises the focal plane and counts PZ up; False: U counts PZ down.
+    focus_up_is_plus: bool = True
+    # [INFERRED] a focus move runs alongside an XY move (True) instead of waiting behind it.
+    focus_concurrent: bool = True
 
     def __post_init__(self) -> None:
         def bad(what: str) -> ValueError:
@@ -91,6 +114,13 @@ class ProScanOptions:
             raise bad(f"compatibility_mode must be 0 or 1, got {self.compatibility_mode}")
         if len(self.version) != 3 or not self.version.isdigit():
             raise bad(f"version must be three digits, got {self.version!r}")
+        if not self.focus_resolution_um > 0 or self.focus_microsteps_per_micron <= 0:
+            raise bad("focus_resolution_um and focus_microsteps_per_micron must be > 0")
+        lo, hi = self.focus_limits_um
+        if not lo <= self.focus_start_um <= hi or not lo < hi:
+            raise bad(f"focus_start_um {self.focus_start_um} must lie in focus_limits_um {(lo, hi)}")
+        if not (self.focus_full_speed_um_s > 0 and self.focus_full_acceleration_um_s2 > 0):
+            raise bad("focus_full_speed_um_s and focus_full_acceleration_um_s2 must be > 0")
 
 
 @dataclass
@@ -160,8 +190,33 @@ def _trapezoid(distance: float, speed: float, accel: float) -> tuple[tuple[float
     return ((t_acc, 0.0, accel), (cruise, speed, 0.0), (t_acc, speed, -accel))
 
 
+@dataclass
+class _FocusMove:
+    """One focus move in physical microsteps (rest to rest, trapezoidal)."""
+
+    t0: float
+    start: float
+    end: float
+    phases: tuple[tuple[float, float, float], ...]
+
+    @property
+    def duration(self) -> float:
+        return sum(p[0] for p in self.phases)
+
+    def position_at(self, t: float) -> float:
+        tau = min(max(t - self.t0, 0.0), self.duration)
+        s = 0.0
+        for d, v0, a in self.phases:
+            dt = min(tau, d)
+            s += v0 * dt + 0.5 * a * dt * dt
+            tau -= dt
+            if tau <= 0:
+                break
+        return self.start + math.copysign(s, self.end - self.start)
+
+
 class ProScanFirmware(LineFirmware):
-    """A ProScan III in standard mode driving an H117 stage (no focus, no filter wheels)."""
+    """A ProScan III in standard mode driving an H117 stage and (optionally) a focus drive."""
 
     def __init__(self, clock: Scheduler, options: ProScanOptions | None = None) -> None:
         super().__init__(clock)
@@ -187,6 +242,16 @@ class ProScanFirmware(LineFirmware):
         self._motion: _Motion | None = None
         self._end_timer = None
         self._queue: deque[_Queued] = deque()
+        fmpu = o.focus_microsteps_per_micron
+        self.focus_resolution_um = o.focus_resolution_um
+        self.smz = 100
+        self.saz = 100
+        self._focus_limits_ms = (o.focus_limits_um[0] * fmpu, o.focus_limits_um[1] * fmpu)
+        self._focus_ms = o.focus_start_um * fmpu
+        self._focus_origin_ms = self._focus_ms
+        self._focus_move: _FocusMove | None = None
+        self._focus_timer = None
+        self._focus_queue: deque[tuple[str, float]] = deque()  # (abs | rel, user units)
         self.commands_handled = 0
         self._unsupported = {name.upper() for name in o.unsupported_commands}
         self._handlers: dict[str, Callable[[P.Command], None]] = {
@@ -202,20 +267,31 @@ class ProScanFirmware(LineFirmware):
             "FILTER": self._cmd_filter, "VERSION": self._cmd_version, "DATE": self._cmd_date,
             "SERIAL": self._cmd_serial, "ERRORSTAT": self._cmd_errorstat, "ERROR": self._cmd_error,
             "BAUD": self._cmd_baud, "COMP": self._cmd_comp, "V": self._cmd_v,
+            "U": self._cmd_u, "D": self._cmd_d, "PZ": self._cmd_pz, "SMZ": self._cmd_smz,
+            "SAZ": self._cmd_saz,
         }
 
     # ------------------------------------------------------------ for the bench
 
     def position_um(self) -> tuple[float, float, float]:
-        """The stage's true physical position (µm from the power-on position) at `clock.now()`."""
+        """The stage's and focus drive's true physical position (µm from power-on) at `clock.now()`.
+
+        z is the focus drive's (0 when none is fitted): + raises the focal plane.
+        """
         with self.lock:
             x, y = self._current_ms()
             mpu = self.options.microsteps_per_micron
-            return (x / mpu, y / mpu, 0.0)
+            return (x / mpu, y / mpu, self._focus_now_ms() / self.options.focus_microsteps_per_micron)
+
+    def focus_um(self) -> float:
+        """The focus drive's true physical position (µm from power-on, + up) at `clock.now()`."""
+        with self.lock:
+            return self._focus_now_ms() / self.options.focus_microsteps_per_micron
 
     def is_moving(self) -> bool:
+        """Any axis moving (XY or the focus drive)."""
         with self.lock:
-            return self._motion is not None
+            return self._motion is not None or self._focus_move is not None
 
     # ------------------------------------------------------------- the wire
 
@@ -275,7 +351,90 @@ class ProScanFirmware(LineFirmware):
         return self._motion is not None or bool(self._queue)
 
     def _status_bits(self) -> P.MotionBit:
-        return self._motion.axes if self._motion is not None else P.MotionBit(0)
+        bits = self._motion.axes if self._motion is not None else P.MotionBit(0)
+        if self._focus_move is not None:
+            bits |= P.MotionBit.Z
+        return bits
+
+    # ------------------------------------------------------------- focus drive
+
+    @property
+    def _focus_ms_per_unit(self) -> float:
+        return self.focus_resolution_um * self.options.focus_microsteps_per_micron
+
+    def _focus_now_ms(self) -> float:
+        if self._focus_move is not None:
+            return self._focus_move.position_at(self.clock.now())
+        return self._focus_ms
+
+    def _focus_user(self) -> int:
+        return int(round((self._focus_now_ms() - self._focus_origin_ms) / self._focus_ms_per_unit))
+
+    def _need_focus(self) -> None:
+        if not self.options.focus_fitted:
+            raise _Refused(P.ErrorCode.NO_FOCUS)
+
+    def _focus_enqueue(self, kind: str, user: float) -> None:
+        """Queue a focus move (abs: target; rel: offset, user units, + = PZ up)."""
+        self._need_focus()
+        if self._focus_move is not None or self._focus_queue or (not self.options.focus_concurrent and self._busy()):
+            if self.comp == 1:
+                raise _Refused(P.ErrorCode.COMPATIBILITY_MODE_SET)
+            if len(self._focus_queue) >= self.options.queue_capacity:
+                raise _Refused(P.ErrorCode.QUEUE_FULL)
+        if not self.options.r_at_end_of_move:
+            self.send(P.encode_move_done())
+        self._focus_queue.append((kind, user))
+        if self._focus_move is None:
+            self._focus_start_next()
+
+    def _focus_start_next(self) -> None:
+        if not self.options.focus_concurrent and self._busy():
+            return  # waits behind the XY moves; _finish starts it
+        while self._focus_move is None and self._focus_queue:
+            kind, user = self._focus_queue.popleft()
+            here = self._focus_ms
+            if kind == "rel":
+                end = here + user * self._focus_ms_per_unit
+            else:
+                end = self._focus_origin_ms + user * self._focus_ms_per_unit
+            lo, hi = self._focus_limits_ms
+            end = min(max(end, lo), hi)
+            fmpu = self.options.focus_microsteps_per_micron
+            speed = self.options.focus_full_speed_um_s * self.smz / 100.0 * fmpu
+            accel = self.options.focus_full_acceleration_um_s2 * self.saz / 100.0 * fmpu
+            move = _FocusMove(self.clock.now(), here, end, _trapezoid(abs(end - here), speed, accel))
+            self._focus_move = move
+            if move.duration <= 0:
+                self._focus_finish()
+                continue
+            self._focus_timer = self.schedule(move.duration, self._focus_finish)
+
+    def _focus_finish(self) -> None:
+        move = self._focus_move
+        if move is None:
+            return
+        self._focus_timer = None
+        self._focus_ms = move.end
+        self._focus_move = None
+        lo, hi = self._focus_limits_ms
+        if move.end <= lo and move.end < move.start:
+            self.limit_latch |= P.LimitBit.MINUS_Z
+        if move.end >= hi and move.end > move.start:
+            self.limit_latch |= P.LimitBit.PLUS_Z
+        if self.options.r_at_end_of_move:
+            self.send(P.encode_move_done())
+        self._focus_start_next()
+
+    def _focus_stop(self) -> None:
+        """K or I: the focus stops where it is (no deceleration modelled [INFERRED]), queue emptied."""
+        self._focus_queue.clear()
+        if self._focus_move is not None:
+            if self._focus_timer is not None:
+                self._focus_timer.cancel()
+                self._focus_timer = None
+            self._focus_ms = self._focus_move.position_at(self.clock.now())
+            self._focus_move = None
 
     # ------------------------------------------------------------- motion
 
@@ -354,6 +513,8 @@ class ProScanFirmware(LineFirmware):
         if motion.owes_r:
             self.send(P.encode_move_done())
         self._start_next()
+        if self._focus_queue and self._focus_move is None:
+            self._focus_start_next()
 
     def _latch_limits(self, motion: _Motion) -> None:
         bits = (P.LimitBit.MINUS_X, P.LimitBit.PLUS_X), (P.LimitBit.MINUS_Y, P.LimitBit.PLUS_Y)
@@ -366,6 +527,7 @@ class ProScanFirmware(LineFirmware):
                 self.limit_latch |= bits[axis][1]
 
     def _stop(self, controlled: bool) -> None:
+        self._focus_stop()
         self._queue.clear()
         motion = self._motion
         if motion is not None:
@@ -402,7 +564,7 @@ class ProScanFirmware(LineFirmware):
         return [P.parse_int_arg(command, i) for i in range(len(command.args))]
 
     def _cmd_g(self, c: P.Command) -> None:
-        values = self._ints(c, 2, 3)  # a z value is accepted and ignored: no focus fitted
+        values = self._ints(c, 2, 3)  # a z value is accepted and ignored [INFERRED]: the driver moves Z by U/D
         self._enqueue(_Queued("abs", values[0], values[1]))
 
     def _cmd_gr(self, c: P.Command) -> None:
@@ -470,13 +632,55 @@ class ProScanFirmware(LineFirmware):
             self._end_timer = self.schedule(duration, self._finish)
 
     def _cmd_v(self, c: P.Command) -> None:
-        self.send(P.encode_move_done())  # a Z move; no focus is fitted (a real H117 answers R)
+        """`V,z`: absolute focus move [INFERRED]; a bare `V` answers R (a real H117 does, MEBP notes)."""
+        if not c.args:
+            return self.send(P.encode_move_done())
+        self._focus_enqueue("abs", self._ints(c, 1, 1)[0])
+
+    def _focus_step(self, c: P.Command, up: bool) -> None:
+        n = self._ints(c, 1, 1)[0]  # [INFERRED] a bare U/D (the `C` step size) is not modelled: E,4
+        plus = up == self.options.focus_up_is_plus
+        self._focus_enqueue("rel", n if plus else -n)
+
+    def _cmd_u(self, c: P.Command) -> None:
+        self._need_focus()
+        self._focus_step(c, up=True)
+
+    def _cmd_d(self, c: P.Command) -> None:
+        self._need_focus()
+        self._focus_step(c, up=False)
+
+    def _cmd_pz(self, c: P.Command) -> None:
+        """`PZ` → focus position (user units); `PZ,z` redefines it (refused while it moves)."""
+        self._need_focus()
+        if not c.args:
+            return self.send(P.encode_int(self._focus_user()))
+        value = self._ints(c, 1, 1)[0]
+        self._redefine_focus(value)
+        self._ack()
+
+    def _redefine_focus(self, user: int) -> None:
+        if self._focus_move is not None or self._focus_queue:
+            raise _Refused(P.ErrorCode.NOT_IDLE)
+        self._focus_origin_ms = self._focus_ms - user * self._focus_ms_per_unit
+
+    def _cmd_smz(self, c: P.Command) -> None:
+        self._need_focus()
+        value = self._percent(c, self.smz, self.options.max_speed_percent)
+        if value is not None:
+            self.smz = value
+
+    def _cmd_saz(self, c: P.Command) -> None:
+        self._need_focus()
+        value = self._percent(c, self.saz, self.options.max_speed_percent)
+        if value is not None:
+            self.saz = value
 
     # ------------------------------------------------------------- commands: position
 
     def _cmd_position(self, c: P.Command) -> None:
         x, y = self._user_position()
-        self.send(P.encode_position(x, y, 0))
+        self.send(P.encode_position(x, y, self._focus_user() if self.options.focus_fitted else 0))
 
     def _redefine(self, values: dict[int, int]) -> None:
         if self._busy():
@@ -489,6 +693,8 @@ class ProScanFirmware(LineFirmware):
         if not c.args:
             return self._cmd_position(c)
         values = self._ints(c, 2, 3)
+        if len(values) == 3 and self.options.focus_fitted:
+            self._redefine_focus(values[2])
         self._redefine({0: values[0], 1: values[1]})
 
     def _cmd_ps(self, c: P.Command) -> None:
@@ -509,6 +715,8 @@ class ProScanFirmware(LineFirmware):
         self._redefine({1: self._ints(c, 1, 1)[0]})
 
     def _cmd_z(self, c: P.Command) -> None:
+        if self.options.focus_fitted:
+            self._redefine_focus(0)
         self._redefine({0: 0, 1: 0})
 
     def _cmd_status(self, c: P.Command) -> None:
@@ -541,6 +749,12 @@ class ProScanFirmware(LineFirmware):
             bits |= P.LimitBit.PLUS_Y
         if y <= ylo:
             bits |= P.LimitBit.MINUS_Y
+        if self.options.focus_fitted:
+            z, (zlo, zhi) = self._focus_now_ms(), self._focus_limits_ms
+            if z >= zhi:
+                bits |= P.LimitBit.PLUS_Z
+            if z <= zlo:
+                bits |= P.LimitBit.MINUS_Z
         return bits
 
     def _cmd_lmt(self, c: P.Command) -> None:
@@ -553,7 +767,18 @@ class ProScanFirmware(LineFirmware):
         if not selector:
             raise _Refused(P.ErrorCode.STRING_PARSE)
         if selector == "Z":
-            raise _Refused(P.ErrorCode.NO_FOCUS)
+            self._need_focus()
+            if len(c.args) == 1:
+                return self.send(P.encode_float(self.focus_resolution_um))
+            value = P.parse_float_arg(c, 1)
+            if not (math.isfinite(value) and 1e-3 <= value <= 1e4):
+                raise _Refused(P.ErrorCode.VALUE_OUT_OF_RANGE)  # [INFERRED] range
+            if self._focus_move is not None:
+                raise _Refused(P.ErrorCode.NOT_IDLE)  # [INFERRED]
+            user = self._focus_user()
+            self.focus_resolution_um = value
+            self._focus_origin_ms = self._focus_ms - user * self._focus_ms_per_unit
+            return self._ack()
         if selector not in ("S", "X", "Y"):
             raise _Refused(P.ErrorCode.ARG1_OUT_OF_RANGE)
         if len(c.args) == 1:
@@ -659,7 +884,7 @@ class ProScanFirmware(LineFirmware):
             joystick = "JOYSTICK ACTIVE" if self.joystick_enabled else "JOYSTICK NOT ACTIVE"
         self.send(P.encode_block([
             "PROSCAN INFORMATION", "DSP_1 IS 4 AXIS STEPPER VERSION 1.3", "DSP_2 IS NOT FITTED",
-            "DRIVE CHIPS 110000", joystick, f"STAGE = {self.options.stage_name}", "FOCUS = NONE",
+            "DRIVE CHIPS 110000", joystick, f"STAGE = {self.options.stage_name}", f"FOCUS = {self._focus_line()}",
             "FOURTH = NONE", "FILTER_1 = NONE", "FILTER_2 = NONE", "SHUTTERS = 000", "LED = 0000",
             "AUTOFOCUS = NONE", "VIDEO = NONE", "HARDWARE REV A",
         ]))
@@ -673,8 +898,16 @@ class ProScanFirmware(LineFirmware):
             f"MICROSTEPS/MICRON = {o.microsteps_per_micron}", "LIMITS = NORMALLY CLOSED",
         ]))
 
+    def _focus_line(self) -> str:
+        return self.options.focus_name if self.options.focus_fitted else "NONE"
+
     def _cmd_focus(self, c: P.Command) -> None:
-        self.send(P.encode_block(["FOCUS = NONE"]))
+        lines = [f"FOCUS = {self._focus_line()}"]
+        if self.options.focus_fitted:  # [INFERRED] what else the block says
+            o = self.options
+            lines += [f"MICROSTEPS/MICRON = {o.focus_microsteps_per_micron}",
+                      f"RANGE = {round(o.focus_limits_um[1] - o.focus_limits_um[0])} UM"]
+        self.send(P.encode_block(lines))
 
     def _cmd_filter(self, c: P.Command) -> None:
         # python-microscope's ProScanIII probes `FILTER 1..3` and reads up to END.

@@ -200,6 +200,11 @@ class MotionStatus:
         return bool(self.bits & (MotionBit.X | MotionBit.Y))
 
     @property
+    def focus_busy(self) -> bool:
+        """Z (the focus drive) moving: bit D02, what Micro-Manager's Prior ZStage::Busy tests."""
+        return bool(self.bits & MotionBit.Z)
+
+    @property
     def busy(self) -> bool:
         return bool(self.bits)
 
@@ -255,6 +260,24 @@ class StageInfo:
     def microsteps_per_micron(self) -> int | None:
         value = self.get("MICROSTEPS/MICRON")
         return int(value) if value is not None and _INT.fullmatch(value) else None
+
+
+@dataclass(frozen=True)
+class FocusInfo:
+    """`FOCUS` block: the drive's name (`FOCUS = NONE` when none is fitted) and its other lines."""
+
+    fields: tuple[tuple[str, str], ...]
+
+    @property
+    def name(self) -> str:
+        for k, v in self.fields:
+            if k == "FOCUS":
+                return v
+        return ""
+
+    @property
+    def fitted(self) -> bool:
+        return self.name.upper() not in ("", "NONE")
 
 
 Reply = Ack | MoveDone | ErrorReply | str
@@ -504,6 +527,28 @@ def parse_stage_info(lines: Sequence[bytes | str]) -> StageInfo | ErrorReply:
     return StageInfo(parse_key_values(body))
 
 
+def parse_focus_info(lines: Sequence[bytes | str]) -> FocusInfo | ErrorReply:
+    """The `FOCUS` block (with its END line): `FOCUS = <drive>` first, `FOCUS = NONE` if none.
+
+    [INFERRED] the block's first line: protocols.md §1.2 lists `FOCUS` among the END-closed
+    blocks and the `?` block has a `FOCUS = NONE` line; the lines after it are not documented.
+    """
+    body = parse_block(lines)
+    if isinstance(body, ErrorReply):
+        return body
+    if not body or not body[0].upper().startswith("FOCUS"):
+        raise PriorParseError("a FOCUS block starting 'FOCUS = '", "\r".join(map(str, body)), 0)
+    return FocusInfo(parse_key_values(body))
+
+
+def info_focus_name(body: Iterable[str]) -> str | None:
+    """The `FOCUS = …` line of a parsed `?` block (None if the block has none)."""
+    for key, value in parse_key_values(body):
+        if key == "FOCUS":
+            return value
+    return None
+
+
 def parse_info(lines: Sequence[bytes | str]) -> tuple[str, ...] | ErrorReply:
     """The `?` block: first line `PROSCAN INFORMATION`; returns the lines after it."""
     body = parse_block(lines)
@@ -568,6 +613,25 @@ def encode_move_by(dx: int, dy: int) -> bytes:
 def encode_set_position(x: int, y: int) -> bytes:
     """`PS,x,y`: redefine the current position (no motion)."""
     return encode_command("PS", int(x), int(y))
+
+
+def encode_focus_by(dz: int) -> bytes:
+    """`U,n` (up, dz > 0) or `D,n` (down): relative focus move in focus user units, `R` at its end.
+
+    [CLIENT] Micro-Manager DeviceAdapters/Prior ZStage::SetPositionSteps sends `U,<delta>` or
+    `D,<-delta>` and expects `R`; that up means +PZ is [INFERRED] (the emulator has a switch).
+    """
+    dz = int(dz)
+    return encode_command("U", dz) if dz >= 0 else encode_command("D", -dz)
+
+
+def encode_focus_to(z: int) -> bytes:
+    """`V,z`: absolute focus move in focus user units, `R` at its end.
+
+    [INFERRED] protocols.md §1.2 (bare `V` → `R` on a real H117; "V is a Z-move command").
+    The driver moves the focus with `U`/`D` (seen in client code) and keeps this for tests.
+    """
+    return encode_command("V", int(z))
 
 
 def encode_set_resolution(resolution_um: float) -> bytes:

@@ -106,6 +106,8 @@ class SafetyConfig:
     indentation_ceiling_um: float = 5.0  # well under the ~8 µm zona thickness
     speed_ceiling_um_s: float = 500.0
     suction_pa: Range = field(default_factory=lambda: Range(0.0, 3000.0))
+    # the focus drive (µm from where it was at power-on, + up): a few oocyte radii each way
+    focus_range_um: Range = field(default_factory=lambda: Range(-200.0, 200.0))
 
 
 @dataclass

@@ -174,6 +174,10 @@ class DeviceInputs:
     def suction_pa(self) -> float:
         return self.firmware["pump"].suction_pa()
 
+    def focus_um(self) -> float:
+        """The focus drive's position (µm, + up; 0 when the ProScan has none fitted)."""
+        return self.firmware["stage"].focus_um()
+
 
 class EmulatedBench:
     """An emulated bench, running: the `Rig` the controller drives, and the hidden world.
@@ -212,8 +216,12 @@ def open_emulated_rig(
     config=None,
     world_step_s: float = 0.002,
     link_dir: str | None = None,
+    device_options: dict[str, dict] | None = None,
 ) -> EmulatedBench:
     """Start the emulated bench for `seed` (and a scenario dict or TOML path) on one simulated clock.
+
+    `device_options` gives emulator options per device name (e.g. `{"stage": {"focus_fitted":
+    False}}` for a ProScan without a focus drive; the bench has one by default).
 
     The oocyte starts held at the scenario's suction; the injection manipulator's
     calibration origin is the scenario's tip start (what a calibration would find).
@@ -245,8 +253,9 @@ def open_emulated_rig(
     config.injection.workspace_z_um = Range(-120.0, 120.0)
     line = HoldingLine(clock, pa_per_ul=config.pump.suction.pa_per_ul, leak_tau_s=config.pump.suction.leak_tau_s,
                        initial_suction_pa=drawn.holding.suction_pa)
-    servers = serve_devices(clock, faults=faults, seed=seed, link_dir=link_dir,
-                            options={"pump": {"line": line, "diameter_mm": config.pump.syringe_diameter_mm}})
+    options = {name: dict(value) for name, value in (device_options or {}).items()}
+    options.setdefault("pump", {}).update({"line": line, "diameter_mm": config.pump.syringe_diameter_mm})
+    servers = serve_devices(clock, faults=faults, seed=seed, link_dir=link_dir, options=options)
     try:
         nodes = {"t": config.injection.node_t, "x": config.injection.node_x,
                  "y": config.injection.node_y, "z": config.injection.node_z}

@@ -25,6 +25,7 @@ class SafetyLimits:
     speed_ceiling_um_s: float
     suction_pa: Range
     workspaces_um: dict[str, tuple[Range, Range, Range]] = field(default_factory=dict)
+    focus_um: Range | None = None  # the focus drive's allowed range (objective clear of the dish)
     refusals: list[str] = field(default_factory=list)
 
     @classmethod
@@ -38,6 +39,7 @@ class SafetyLimits:
             speed_ceiling_um_s=s.speed_ceiling_um_s,
             suction_pa=s.suction_pa,
             workspaces_um={"holding": box(config.holding), "injection": box(config.injection)},
+            focus_um=s.focus_range_um,
         )
 
     def _refuse(self, device: str, message: str) -> SafetyLimitError:
@@ -62,6 +64,13 @@ class SafetyLimits:
                     device,
                     f"{axis} = {value:.2f} µm is outside the workspace [{bounds.min:g}, {bounds.max:g}] µm",
                 )
+
+    def check_focus(self, device: str, z_um: float) -> None:
+        """A focus target outside the allowed range (or not finite) is refused."""
+        bounds = self.focus_um
+        if not math.isfinite(z_um) or (bounds is not None and not bounds.contains(z_um)):
+            lo, hi = (bounds.min, bounds.max) if bounds is not None else (math.nan, math.nan)
+            raise self._refuse(device, f"focus {z_um:.2f} µm is outside the focus range [{lo:g}, {hi:g}] µm")
 
     def check_speed(self, device: str, speed_um_s: float) -> None:
         if not math.isfinite(speed_um_s) or speed_um_s < 0 or speed_um_s > self.speed_ceiling_um_s:

@@ -43,6 +43,8 @@ class StageState:
     resolution_um: float
     speed_percent: int
     acceleration_percent: int
+    has_focus: bool = False
+    focus_resolution_um: float | None = None
 
 
 class PriorStage:
@@ -53,6 +55,12 @@ class PriorStage:
     mean on this stage; they turn speeds into percents and bound the move timeouts.
     `travel_um` ((x_min, x_max), (y_min, y_max)) refuses targets off the stage before
     they are sent; `limits` (a `rig.safety.SafetyLimits`) is consulted likewise.
+
+    Focus drive (Z, on the same controller): `initialise` asks `FOCUS` whether one is
+    fitted (`has_focus`) and reads its user unit (`RES,z`, 0.1 µm by default); then
+    `focus_um()` reads `PZ` and `move_focus_to(z_um)` / `move_focus_by(dz_um)` move it
+    with `U,n` / `D,n` (as Micro-Manager's Prior ZStage does), in µm at the API, + up.
+    Every focus target is checked against `limits.check_focus` before it is sent.
     """
 
     def __init__(
@@ -70,6 +78,8 @@ class PriorStage:
         move_timeout_factor: float = 2.0,
         move_timeout_margin_s: float = 1.0,
         confirm_idle_after_move: bool = True,
+        focus_full_speed_um_s: float = 300.0,
+        focus_full_acceleration_um_s2: float = 3000.0,
     ) -> None:
         if resolution_um is not None and not resolution_um > 0:
             raise ValueError(f"{transport.name}: resolution_um must be > 0, got {resolution_um}")
@@ -98,6 +108,11 @@ class PriorStage:
         self._deferred: DeviceError | None = None
         self._known_um: tuple[float, float] | None = None
         self._move_deadline_s = -math.inf
+        self.has_focus = False
+        self.focus_resolution_um = 0.1
+        self._known_focus: int | None = None  # focus position (user units) after our last move or PZ
+        self.focus_full_speed_um_s = float(focus_full_speed_um_s)
+        self.focus_full_acceleration_um_s2 = float(focus_full_acceleration_um_s2)
 
     @classmethod
     def from_config(cls, transport: SerialTransport, config: "StageConfig", *, limits: object | None = None,
@@ -135,7 +150,21 @@ class PriorStage:
             speed = target_speed
         self.speed_percent = speed
         self.acceleration_percent = self._query(P.encode_command("SAS"), P.parse_int)
-        return StageState(version.text, self.resolution_um, self.speed_percent, self.acceleration_percent)
+        self.has_focus = self._detect_focus()
+        if self.has_focus:
+            self.focus_resolution_um = self._query(P.encode_command("RES", "z"), P.parse_float)
+            if not self.focus_resolution_um > 0:
+                raise ProtocolError(f"controller reports focus resolution {self.focus_resolution_um} µm",
+                                    port=self.transport.name, last_exchange=self.transport.last_exchange)
+        return StageState(version.text, self.resolution_um, self.speed_percent, self.acceleration_percent,
+                          self.has_focus, self.focus_resolution_um if self.has_focus else None)
+
+    def _detect_focus(self) -> bool:
+        """`FOCUS`: a drive named (fitted) or `FOCUS = NONE`; a controller that refuses it has none."""
+        try:
+            return self._block(P.encode_command("FOCUS"), P.parse_focus_info).fitted
+        except DeviceReportedError:
+            return False
 
     def stage_info(self) -> P.StageInfo:
         """The `STAGE` block (stage name, MICROSTEPS/MICRON …)."""
@@ -196,7 +225,81 @@ class PriorStage:
         self._exchange(request, P.parse_move_done, retry=True, skip_r=False)
         self._owed_r = 0  # the aborted moves' R's will not come (or are dropped as stale)
         self._known_um = None
+        self._known_focus = None
         self._move_deadline_s = -math.inf
+
+    # ------------------------------------------------------------------ focus drive
+
+    def focus_um(self) -> float:
+        """Focus drive position (µm, + up), from `PZ`."""
+        self._require_focus()
+        self._known_focus = self._query(P.encode_command("PZ"), P.parse_int)
+        return self._known_focus * self.focus_resolution_um
+
+    def move_focus_to(self, z_um: float) -> None:
+        """Absolute focus move (µm): checked against the focus limit, sent as `U`/`D` from where
+        the focus is (known after our last move, else read with `PZ`), waited for."""
+        self._require_focus()
+        self._check_focus(z_um)
+        here = self._known_focus if self._known_focus is not None else self._query(P.encode_command("PZ"), P.parse_int)
+        target = self._focus_units(z_um)
+        if target != here:
+            self._known_focus = None
+            self._focus_move(target - here)
+        self._known_focus = target
+
+    def move_focus_by(self, dz_um: float) -> None:
+        """Relative focus move (µm, + up): the target is checked before `U`/`D` is sent."""
+        self._require_focus()
+        self.move_focus_to(self.focus_um() + dz_um)
+
+    def focus_move_timeout_s(self, distance_um: float) -> float:
+        """How long a focus move of `distance_um` may take before it counts as lost."""
+        v, a, d = self.focus_full_speed_um_s, self.focus_full_acceleration_um_s2, abs(distance_um)
+        expected = 2 * math.sqrt(d / a) if d <= v * v / a else d / v + v / a
+        return self.move_timeout_margin_s + self.move_timeout_factor * expected
+
+    def _require_focus(self) -> None:
+        if not self.has_focus:
+            raise DeviceError("no focus drive fitted on this controller", port=self.transport.name)
+
+    def _focus_units(self, value_um: float) -> int:
+        try:
+            return P.um_to_user_units(value_um, self.focus_resolution_um)
+        except ValueError as exc:
+            raise ValueError(f"{self.transport.name}: {exc}") from None
+
+    def _check_focus(self, z_um: float) -> None:
+        if not math.isfinite(z_um):
+            raise SafetyLimitError(f"refused: focus target {z_um} µm is not finite", port=self.device)
+        if self.limits is not None and hasattr(self.limits, "check_focus"):
+            self.limits.check_focus(self.device, z_um)
+
+    def _focus_move(self, dz_units: int) -> None:
+        """Send `U,n`/`D,n`, wait for its `R`, then for `$` to show Z idle."""
+        t = self.transport
+        timeout = self.focus_move_timeout_s(abs(dz_units) * self.focus_resolution_um)
+        with t.lock:
+            self._resync()
+            t.write(P.encode_focus_by(dz_units))
+            deadline = self.clock.now() + timeout
+            try:
+                while True:
+                    line = t.read_until(P.TERMINATOR, timeout_s=max(deadline - self.clock.now(), 0.0))
+                    if line == b"R\r" and self._owed_r > 0:  # an earlier XY move's, late
+                        self._owed_r -= 1
+                        continue
+                    break
+            except DeviceTimeout:
+                self._emergency_stop()
+                raise
+            reply = self._parse(line, P.parse_move_done)
+        if isinstance(reply, P.ErrorReply):
+            raise self._device_error(reply)
+        while self._query(P.encode_command("$"), P.parse_status).focus_busy:
+            if self.clock.now() >= deadline:
+                raise DeviceTimeout("focus still moving after its R", port=t.name, last_exchange=t.last_exchange)
+            self.clock.sleep(self.poll_s)
 
     # ------------------------------------------------------------------ queries and settings
 
@@ -291,6 +394,7 @@ class PriorStage:
             log.warning("%s: stop after a silent move failed: %s", self.transport.name, exc)
         self._owed_r = 0
         self._known_um = None
+        self._known_focus = None
 
     def _ack(self, request: bytes) -> None:
         self._exchange(request, P.parse_ack, retry=True)

@@ -77,11 +77,11 @@ def move_time_s(distance_um: float, speed_um_s: float = 5000.0, accel_um_s2: flo
     ([], "XD", b"E,4\r"),
     ([], "G,1.5,2", b"E,4\r"),
     ([], "G,1", b"E,4\r"),
-    ([], "RES,z", b"E,7\r"),
+    ([], "RES,z", b"0.1\r"),
+    ([], "PZ", b"0\r"),
     ([], "SMS,0", b"E,10\r"),
     ([], "BAUD,38", b"0\r"),
     ([], "FILTER 1", b"FILTER_1 = NONE\rEND\r"),
-    ([], "FOCUS", b"FOCUS = NONE\rEND\r"),
     (["ERROR,1"], "NOPE", b"ERROR 5\r"),
 ])
 def test_literal_exchanges(setup: list[str], request_: str, reply: bytes) -> None:
@@ -115,6 +115,104 @@ def test_identity_blocks() -> None:
 
 def _lines(data: bytes) -> list[bytes]:
     return [line + b"\r" for line in data.split(b"\r")[:-1]]
+
+
+# ---------------------------------------------------------------- focus drive (Z)
+
+
+@pytest.mark.parametrize("request_,reply", [
+    ("FOCUS", b"FOCUS = NONE\rEND\r"),
+    ("RES,z", b"E,7\r"),
+    ("PZ", b"E,7\r"),
+    ("U,10", b"E,7\r"),
+    ("D,10", b"E,7\r"),
+    ("V,10", b"E,7\r"),
+    ("V", b"R\r"),      # a bare V answers R whatever is fitted (a real H117, MEBP notes)
+    ("P", b"0,0,0\r"),
+    ("SMZ", b"E,7\r"),
+])
+def test_without_a_focus_drive_Z_commands_answer_NO_FOCUS(request_: str, reply: bytes) -> None:
+    bench = Bench(focus_fitted=False)
+    assert bench.cmd(request_) == reply
+    assert b"FOCUS = NONE" in bench.cmd("?")
+
+
+def test_focus_block_and_info_name_the_drive() -> None:
+    bench = Bench()
+    focus = P.parse_focus_info(_lines(bench.cmd("FOCUS")))
+    assert focus.fitted and focus.name == "PS3H122R"
+    assert P.info_focus_name(P.parse_info(_lines(bench.cmd("?")))) == "PS3H122R"
+    assert not P.parse_focus_info(_lines(Bench(focus_fitted=False).cmd("FOCUS"))).fitted
+
+
+def test_focus_moves_take_time_set_Z_bit_and_answer_R_at_the_end() -> None:
+    bench = Bench()
+    assert bench.cmd("U,100") == b""            # 10 µm up in 0.1 µm units
+    t_end = move_time_s(10.0, 300.0, 3000.0)
+    assert bench.cmd("$") == b"4\r" and bench.cmd("$,Z") == b"1\r" and bench.cmd("$,S") == b"0\r"
+    bench.clock.sleep(t_end / 2)
+    assert bench.cmd("PZ") == b"50\r" and bench.cmd("P") == b"0,0,50\r"
+    assert bench.fw.focus_um() == pytest.approx(5.0, abs=0.05)
+    bench.clock.sleep(t_end / 2 - 1e-4)
+    assert bench.take() == b""
+    bench.clock.sleep(2e-4)
+    assert bench.take() == b"R\r"
+    assert bench.cmd("$") == b"0\r" and bench.cmd("PZ") == b"100\r"
+    bench.cmd("D,250")
+    bench.clock.sleep(1.0)
+    assert bench.take() == b"R\r" and bench.cmd("PZ") == b"-150\r"
+    bench.cmd("V,30")
+    bench.clock.sleep(1.0)
+    assert bench.take() == b"R\r" and bench.cmd("PZ") == b"30\r"
+    assert bench.fw.position_um()[2] == pytest.approx(3.0)
+
+
+def test_focus_runs_alongside_an_xy_move_and_both_answer_R() -> None:
+    bench = Bench()
+    bench.cmd("G,1000,0")
+    bench.cmd("U,10")
+    assert bench.cmd("$") == b"5\r"            # X and Z
+    bench.clock.sleep(1.0)
+    assert bench.take() == b"R\rR\r"
+    serial_bench = Bench(focus_concurrent=False)  # the switch: Z waits behind the XY move
+    serial_bench.cmd("G,1000,0")
+    serial_bench.cmd("U,10")
+    assert serial_bench.cmd("$") == b"1\r"
+    serial_bench.clock.sleep(move_time_s(1000.0) + 1e-3)
+    assert serial_bench.take() == b"R\r" and serial_bench.cmd("$") == b"4\r"
+    serial_bench.clock.sleep(1.0)
+    assert serial_bench.take() == b"R\r" and serial_bench.cmd("PZ") == b"10\r"
+
+
+def test_focus_user_unit_direction_redefine_speed_and_limits() -> None:
+    bench = Bench(focus_limits_um=(-20.0, 20.0))
+    assert bench.cmd("RES,z,1") == b"0\r" and bench.cmd("RES,z") == b"1\r"
+    bench.cmd("U,5")
+    bench.clock.sleep(1.0)
+    assert bench.take() == b"R\r" and bench.cmd("PZ") == b"5\r"
+    assert bench.fw.focus_um() == pytest.approx(5.0)
+    assert bench.cmd("PZ,0") == b"0\r" and bench.cmd("PZ") == b"0\r" and bench.fw.focus_um() == pytest.approx(5.0)
+    assert bench.cmd("SMZ,50") == b"0\r" and bench.cmd("SMZ") == b"50\r"
+    bench.cmd("U,100")                            # past the +20 µm limit: stops there, latches +Z
+    bench.clock.sleep(2.0)
+    assert bench.take() == b"R\r" and bench.fw.focus_um() == pytest.approx(20.0)
+    assert P.parse_limit_latch(bench.cmd("=")) == P.LimitBit.PLUS_Z
+    assert P.parse_limits_active(bench.cmd("LMT")) & P.LimitBit.PLUS_Z
+    flipped = Bench(focus_up_is_plus=False)
+    flipped.cmd("U,10")
+    flipped.clock.sleep(1.0)
+    assert flipped.take() == b"R\r" and flipped.cmd("PZ") == b"-10\r"
+    assert Bench().cmd("U") == b"E,4\r"
+
+
+def test_K_stops_the_focus_too() -> None:
+    bench = Bench()
+    bench.cmd("U,10000")                          # 1 mm: takes seconds
+    bench.clock.sleep(0.5)
+    assert bench.cmd("K") == b"R\r"
+    z = bench.fw.focus_um()
+    bench.clock.sleep(5.0)
+    assert bench.take() == b"" and bench.fw.focus_um() == z and bench.cmd("$") == b"0\r"
 
 
 # ---------------------------------------------------------------- motion model
@@ -439,7 +537,8 @@ def _well_formed(data: bytes) -> bool:
 _commands = st.sampled_from(["G", "GR", "GX", "GY", "M", "P", "PS", "PX", "PY", "$", "K", "I", "Z",
                              "RES", "SMS", "SAS", "SCS", "X", "L", "R", "F", "B", "VS", "SIS", "H", "J",
                              "=", "LMT", "BLSH", "?", "STAGE", "VERSION", "DATE", "SERIAL", "ERRORSTAT",
-                             "BAUD", "COMP", "XD", "YD", "ERROR", "FILTER", "V", "FOO", ""])
+                             "BAUD", "COMP", "XD", "YD", "ERROR", "FILTER", "V", "FOO", "",
+                             "U", "D", "PZ", "SMZ", "SAZ", "FOCUS"])
 _args = st.lists(st.one_of(st.integers(-10**20, 10**20).map(str), st.sampled_from(["s", "x", "z", "S", "1e400", ".", "-"]),
                            st.text(alphabet="0123456789.-eE", max_size=6)), max_size=3)
 _delims = st.sampled_from([",", " ", "\t", ";", ":", ",,", ", "])

@@ -272,3 +272,19 @@ def test_fuzz_block_parsers_give_a_result_or_the_codec_error(lines: list[bytes],
 def test_fuzz_encode_then_parse_round_trips(name: str, args: list) -> None:
     command = P.parse_command(P.encode_command(name, *args))
     assert command == P.Command(name, tuple(str(a) for a in args))
+
+
+def test_focus_requests_and_replies() -> None:
+    assert P.encode_focus_by(25) == b"U,25\r" and P.encode_focus_by(-25) == b"D,25\r"
+    assert P.encode_focus_by(0) == b"U,0\r"
+    assert P.encode_focus_to(-30) == b"V,-30\r"
+    assert P.parse_status(b"4\r").focus_busy and not P.parse_status(b"4\r").stage_busy
+    assert not P.parse_status(b"3\r").focus_busy
+    info = P.parse_focus_info([b"FOCUS = PS3H122R\r", b"MICROSTEPS/MICRON = 250\r", b"END\r"])
+    assert info.fitted and info.name == "PS3H122R"
+    assert not P.parse_focus_info([b"FOCUS = NONE\r", b"END\r"]).fitted
+    assert P.parse_focus_info([b"E,5\r"]) == P.ErrorReply(5)
+    with pytest.raises(P.PriorParseError):
+        P.parse_focus_info([b"STAGE = H117\r", b"END\r"])
+    assert P.info_focus_name(("DSP_1 IS 4 AXIS", "FOCUS = NONE")) == "NONE"
+    assert P.info_focus_name(("DSP_1 IS 4 AXIS",)) is None

@@ -296,3 +296,76 @@ def test_from_config(rig) -> None:
     assert state.resolution_um == pytest.approx(0.1) and state.speed_percent == 50 and rig.fw.sms == 50
     with pytest.raises(SafetyLimitError):
         stage.move_to(20.0, 0.0)
+
+
+# ---------------------------------------------------------------- focus drive (Z)
+
+
+def test_initialise_finds_the_focus_drive_and_its_unit(rig) -> None:
+    state = rig.stage.initialise()
+    assert state.has_focus and rig.stage.has_focus and state.focus_resolution_um == pytest.approx(0.1)
+    assert b"FOCUS" in rig.commands and b"RES,z" in rig.commands
+
+
+def test_without_a_focus_drive_has_focus_is_false_and_focus_calls_refuse(make_rig) -> None:
+    r = make_rig(ProScanOptions(focus_fitted=False))
+    state = r.stage.initialise()
+    assert not state.has_focus and state.focus_resolution_um is None
+    assert b"RES,z" not in r.commands
+    before = r.transport.bytes_written
+    with pytest.raises(DeviceError, match="no focus drive"):
+        r.stage.move_focus_to(1.0)
+    with pytest.raises(DeviceError, match="no focus drive"):
+        r.stage.focus_um()
+    assert r.transport.bytes_written == before
+
+
+def test_focus_moves_in_um_on_the_wire_in_tenths_with_U_and_D(rig) -> None:
+    rig.stage.initialise()
+    t0 = rig.clock.now()
+    rig.stage.move_focus_to(3.25)
+    # 3.25 µm → 32 units of 0.1 µm (nearest, half to even); the move took its time on the clock
+    assert rig.commands[rig.commands.index(b"U,32") - 1] == b"PZ" and rig.commands[-1] == b"$"
+    assert rig.commands.count(b"PZ") == 1     # the next move starts from the known position
+    assert rig.clock.now() - t0 >= 2 * (3.2 / 3000.0) ** 0.5 - 1e-9
+    assert rig.stage.focus_um() == pytest.approx(3.2) and rig.fw.focus_um() == pytest.approx(3.2)
+    assert not rig.fw.is_moving() and rig.fw.position_um()[2] == pytest.approx(3.2)
+    rig.stage.move_focus_to(4.0)
+    assert rig.commands.count(b"PZ") == 2 and b"U,8" in rig.commands
+    rig.stage.move_focus_by(-5.8)
+    assert b"D,58" in rig.commands and rig.stage.focus_um() == pytest.approx(-1.8)
+    n = len(rig.commands)
+    rig.stage.move_focus_to(-1.8)               # already there: nothing moves
+    assert all(not c.startswith((b"U", b"D")) for c in rig.commands[n:])
+
+
+def test_focus_outside_its_safety_range_is_refused_before_it_is_sent(make_rig) -> None:
+    from rig.config import RigConfig
+    from rig.safety import SafetyLimits
+
+    limits = SafetyLimits.from_config(RigConfig())
+    r = make_rig(limits=limits)
+    r.stage.initialise()
+    before = r.transport.bytes_written
+    for z in (250.0, -201.0, float("nan")):
+        with pytest.raises(SafetyLimitError, match="focus"):
+            r.stage.move_focus_to(z)
+    assert r.transport.bytes_written == before
+    with pytest.raises(SafetyLimitError, match="focus range"):
+        r.stage.move_focus_by(500.0)           # checked from where the focus is
+    assert not any(c.startswith((b"U", b"D")) for c in r.commands)
+    assert len(limits.refusals) == 3 and "focus" in limits.refusals[0]
+    r.stage.move_focus_to(199.0)
+    assert r.fw.focus_um() == pytest.approx(199.0)
+
+
+def test_a_silent_focus_move_is_stopped_and_reported(make_rig) -> None:
+    r = make_rig()
+    r.stage.initialise()
+    r.stage.focus_um()
+    r.fw.faults = FaultPlan(drop_prob=1.0)
+    with pytest.raises(DeviceTimeout):
+        r.stage.move_focus_to(10.0)
+    r.fw.faults = FaultPlan()
+    assert r.commands.count(b"U,100") == 1 and r.commands[-1] == b"K"   # never resent; stopped
+    assert not r.fw.is_moving() and r.stage.focus_um() == pytest.approx(10.0)  # it moved; only its R was lost

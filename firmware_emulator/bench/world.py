@@ -69,7 +69,9 @@ class BenchInputs(Protocol):
       the injection manipulator's emulated axes;
     - `holding_tip_um()`: the holding pipette tip (x, y, z), bench frame ((0, 0, 0) at start);
     - `stage_um()`: the stage (x, y) position; the dish moves with it;
-    - `suction_pa()`: the holding line's suction (positive = aspiration).
+    - `suction_pa()`: the holding line's suction (positive = aspiration);
+    - optionally `focus_um()`: the microscope's focus drive (µm, + raises the focal plane;
+      read as 0 when an inputs object has no such method, i.e. no focus drive).
     """
 
     def injection_tip_um(self) -> tuple[float, float, float]: ...
@@ -89,6 +91,7 @@ class StaticInputs:
     holding_tip: tuple[float, float, float] = (0.0, 0.0, 0.0)
     stage: tuple[float, float] = (0.0, 0.0)
     suction: float = 40.0
+    focus: float = 0.0
 
     def injection_tip_um(self) -> tuple[float, float, float]:
         return self.injection_tip
@@ -101,6 +104,9 @@ class StaticInputs:
 
     def suction_pa(self) -> float:
         return self.suction
+
+    def focus_um(self) -> float:
+        return self.focus
 
 
 class World:
@@ -169,6 +175,7 @@ class World:
             "holding": self._as_array("holding", inp.holding_tip_um()),
             "stage": self._as_array("stage", inp.stage_um()),
             "suction": float(inp.suction_pa()),
+            "focus": float(inp.focus_um()) if hasattr(inp, "focus_um") else 0.0,
         }
 
     def _as_array(self, key: str, value: Any) -> np.ndarray:
@@ -191,8 +198,10 @@ class World:
         return suction_pa
 
     def focal_plane_z_um(self, t_s: float | None = None) -> float:
+        """The focal plane's z (bench µm): the scenario's offset, the focus drive (as sampled
+        at the last `advance_to`) and any focus drift."""
         t = self.t_s if t_s is None else t_s
-        z = self.scenario.camera.focus_offset_um
+        z = self.scenario.camera.focus_offset_um + self._sample.get("focus", 0.0)
         for f in self.scenario.faults:
             if f.kind == "focus_drift" and t >= f.at_s:
                 z += f.rate_um_s * (t - f.at_s)

@@ -61,15 +61,16 @@ def run_on_rig(rig: Any, *, controller: str = "lqr", target_rad: float = math.pi
 def run_emulated(seed: int, *, scenario: Any = None, controller: str = "lqr", target_rad: float = math.pi / 2,
                  faults: dict | None = None, params: Parameters | None = None, observers: Iterable = (),
                  estimator: Any = None, on_state: Callable | None = None, bench_hook: Callable | None = None,
-                 **context: Any) -> dict:
+                 device_options: dict | None = None, **context: Any) -> dict:
     """One orientation on the emulated bench for `seed` (scenario: dict, TOML path or None); the summary.
 
     `estimator=None` uses the shipped VisionPipeline; `bench_hook(bench)` is called once the
-    bench is up, before the run (tests attach taps there).
+    bench is up, before the run (tests attach taps there); `device_options` goes to the
+    emulators (e.g. `{"stage": {"focus_fitted": False}}`: a bench without a focus drive).
     """
     from rig.emulated import open_emulated_rig
 
-    with open_emulated_rig(seed, scenario, faults=faults) as bench:
+    with open_emulated_rig(seed, scenario, faults=faults, device_options=device_options) as bench:
         if bench_hook is not None:
             bench_hook(bench)
         if isinstance(estimator, type) or (callable(estimator) and not hasattr(estimator, "estimate")):

@@ -31,6 +31,7 @@ from orient.planning.path import CyclePlan, PlanningError
 from .cycle import plan_cycle, run_cycle
 from .observer import jsonable, notify
 from .search import search_out_of_plane
+from .settle import focused_rest
 from .turn_check import rejected
 
 
@@ -134,6 +135,13 @@ class RunContext:
     final_settle_s: float = 0.1        # within tolerance: hold the tip this long, then look again (settle.py)
     final_settle_frames: int = 3       # ...on the median of this many frames
     settle_checks: int = 0
+    refocus: bool = True               # the final check with the polar body in focus, on a rig with a focus drive (refocus.py)
+    refocus_span_um: float = 5.0       # ... sweeping the focus this far each way of the working plane
+    refocus_coarse_um: float = 1.0     # ... in steps of this
+    refocus_fine_um: float = 0.25      # ... then in these around the sharpest
+    refocus_window_um: float = 9.0     # half-size of the window around the polar body that is scored
+    refocus_frames: int = 5            # frames read in focus (each a fresh detection), on their median
+    refocus_offsets_um: list[float] = field(default_factory=list)  # where each final check found it sharpest
     seen_depth_slack_um: float = 0.15  # the tip at most d' + this inside the zona as vision sees it (cycle.within_seen_zona)
     depth_bounded_steps: int = 0       # steps whose tip that bound pulled out
     depth_bounded_max_um: float = 0.0  # the most it pulled one out
@@ -396,7 +404,8 @@ def step_detect(ctx: RunContext) -> str:
         raise OrchestratorError("vision: no zona in view")
     if obs.orientation_rad is None:
         return "search"
-    if abs(remaining_rad(ctx, obs.orientation_rad)) <= ctx.tolerance_rad:
+    rest = remaining_rad(ctx, obs.orientation_rad)
+    if abs(rest) <= ctx.tolerance_rad and abs(focused_rest(ctx, rest)) <= ctx.tolerance_rad:
         return "reached"
     return "found"
 
@@ -451,7 +460,10 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
         return _lost(ctx)
     rest = remaining_rad(ctx, obs.orientation_rad)
     if abs(rest) <= ctx.tolerance_rad:
-        return "reached"
+        rest = focused_rest(ctx, rest)    # checked with the polar body in focus, where the rig can (settle.py)
+        if abs(rest) <= ctx.tolerance_rad:
+            return "reached"
+        obs = ctx.observation
     direction = +1 if rest > 0 else -1
     if ctx.plan is None or ctx.plan.direction != direction:
         ctx.direction = direction

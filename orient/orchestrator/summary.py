@@ -15,7 +15,9 @@ first push to the first step that kept up with Δθd: the paper's "until the err
 d' + slack inside the zona as vision sees it: the plan's contour had the tip deeper, see cycle.within_seen_zona),
 polar_body_dropouts (frames that missed the polar body and were
 grabbed again, `steps.observe_polar_body`), false_polar_bodies {count, note} (readings rejected because
-they did not turn with the zona's axis, turn_check.py).
+they did not turn with the zona's axis, turn_check.py), refocus_offsets_um (where each settled
+final check found the polar body sharpest, µm from the working plane; empty without a focus drive,
+refocus.py).
 """
 
 from __future__ import annotations
@@ -77,6 +79,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "depth_bounded": {"steps": ctx.depth_bounded_steps, "max_um": ctx.depth_bounded_max_um},
         "polar_body_dropouts": ctx.dropouts,
         "false_polar_bodies": {"count": ctx.false_polar_bodies, "note": ctx.turn_check_note},
+        "refocus_offsets_um": list(ctx.refocus_offsets_um),
         "gains": gains(ctx),
         "fault_cleanup": ctx.fault_cleanup,
         "observer_errors": ctx.observer_errors,
