@@ -16,6 +16,7 @@ Topics (JSON schemas unless said; times on the run's clock, in ns):
 | `/orchestrator/state` | state entered | state, reason |
 | `/vision/estimate` | estimate (bench frame) | the orchestrator's on_estimate payload |
 | `/vision/image_estimate` | estimate (image px) | zona px ellipse, polar body px (what replay feeds back) |
+| `/vision/sharpness` | focus measure (refocus) | index, x_px, y_px, half_px, sharpness (what replay feeds back) |
 | `/control/decision` | control step | e, ė, d, d', P ... (on_decision payload) |
 | `/truth` | truth sample (emulated) | the hidden bench's truth |
 | `/session/end` | close | complete, t_s, summary |
@@ -67,6 +68,7 @@ PORT_PREFIX = "/ports/"
 FRAME_TOPIC, IMAGE_TOPIC, CAMERA_TRUTH_TOPIC = "/camera/frame", "/camera/image", "/truth/camera"
 STATE_TOPIC, ESTIMATE_TOPIC, IMAGE_ESTIMATE_TOPIC = "/orchestrator/state", "/vision/estimate", "/vision/image_estimate"
 DECISION_TOPIC, TRUTH_TOPIC, END_TOPIC = "/control/decision", "/truth", "/session/end"
+SHARPNESS_TOPIC = "/vision/sharpness"
 PROFILE = "oocyte-orient"
 
 _NUM = {"type": ["number", "null"]}
@@ -103,6 +105,12 @@ _SCHEMAS: dict[str, dict] = {
         "properties": {"index": {"type": "integer"}, "zona": {"type": ["object", "null"]},
                        "polar_body": {"type": ["object", "null"]}, "orientation_rad": _NUM},
     },
+    "oocyte_orient.Sharpness": {
+        "title": "a focus measure of a frame window (the refocus on the polar body; replay feeds it back)",
+        "type": "object",
+        "properties": {"index": {"type": "integer"}, "x_px": _NUM, "y_px": _NUM, "half_px": _NUM,
+                       "sharpness": _NUM},
+    },
     "oocyte_orient.Decision": {
         "title": "one control step: e, d, d', P",
         "type": "object",
@@ -119,6 +127,7 @@ _SCHEMAS: dict[str, dict] = {
 _TOPIC_SCHEMA = {
     FRAME_TOPIC: "oocyte_orient.FrameInfo", STATE_TOPIC: "oocyte_orient.State",
     ESTIMATE_TOPIC: "oocyte_orient.Estimate", IMAGE_ESTIMATE_TOPIC: "oocyte_orient.ImageEstimate",
+    SHARPNESS_TOPIC: "oocyte_orient.Sharpness",
     DECISION_TOPIC: "oocyte_orient.Decision", TRUTH_TOPIC: "oocyte_orient.Truth",
     CAMERA_TRUTH_TOPIC: "oocyte_orient.Truth", END_TOPIC: "oocyte_orient.SessionEnd",
 }

@@ -17,7 +17,8 @@ SEED = 6  # polar body in focus at the start
 
 @pytest.fixture(scope="module")
 def held():
-    with open_emulated_rig(SEED) as bench:
+    """A bench without a focus drive: the check in the working plane (the refocused one below)."""
+    with open_emulated_rig(SEED, device_options={"stage": {"focus_fitted": False}}) as bench:
         ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), 0.0)
         st.step_idle(ctx)
         theta = st.observe(ctx).orientation_rad
@@ -89,3 +90,51 @@ def test_no_frame_with_the_polar_body_is_lost(held) -> None:
     finally:
         ctx.estimator = truth_vision
     assert got == "lost" and obs is None
+
+
+# ------------------------------------------------------------ with a focus drive (refocus.py)
+
+ELEVATED = {"polar_body": {"elevation_deg": 4.0}, "camera": {"focus_offset_um": 0.0}}
+
+
+@pytest.fixture(scope="module")
+def held_focus():
+    with open_emulated_rig(SEED, ELEVATED) as bench:
+        ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), 0.0)
+        st.step_idle(ctx)
+        obs = st.observe(ctx)
+        assert obs.orientation_rad is not None and ctx.rig.stage.has_focus
+        yield ctx, obs.orientation_rad, bench
+
+
+@pytest.mark.parametrize("offset_deg,direction,event", [(0.3, +1, "reached"), (5.0, +1, None),
+                                                        (-5.0, +1, "cycle_used_up")])
+def test_with_a_focus_drive_the_check_is_read_in_focus_and_the_focus_comes_back(
+        held_focus, offset_deg: float, direction: int, event: str | None) -> None:
+    ctx, theta, bench = held_focus
+    working_um = ctx.rig.stage.focus_um()
+    dz_um = bench.truth()["polar_body_defocus_um"]
+    ctx.target_rad = st.wrap(theta + math.radians(offset_deg))
+    t0, n = ctx.clock.now(), len(ctx.refocus_offsets_um)
+    got, obs, rest = settled_verdict(ctx, direction)
+    assert got == event and obs is not None
+    assert math.degrees(rest) == pytest.approx(offset_deg * direction, abs=0.1)
+    # the sweep found the polar body's plane, and the focus is back in the working plane
+    assert len(ctx.refocus_offsets_um) == n + 1
+    assert ctx.refocus_offsets_um[-1] == pytest.approx(dz_um, abs=0.5)   # the measure peaks within ~0.4 µm
+    assert ctx.rig.stage.focus_um() == pytest.approx(working_um)
+    assert bench.truth()["polar_body_defocus_um"] == pytest.approx(dz_um, abs=0.01)   # the oocyte settles a little
+    # the sweep's cost: some 20 frames and focus moves of 1 µm, about a second of bench time
+    assert ctx.clock.now() - t0 < 2.0
+
+
+def test_refocus_can_be_turned_off(held_focus) -> None:
+    ctx, theta, bench = held_focus
+    ctx.target_rad = theta
+    ctx.refocus = False
+    try:
+        n = len(ctx.refocus_offsets_um)
+        got, _, _ = settled_verdict(ctx, +1)
+    finally:
+        ctx.refocus = True
+    assert got == "reached" and len(ctx.refocus_offsets_um) == n

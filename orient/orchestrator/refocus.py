@@ -40,9 +40,12 @@ def can_refocus(ctx: "RunContext") -> bool:
 
 
 def _sharpness_at(ctx: "RunContext", z_um: float, at_px: tuple[float, float]) -> float:
+    """Focus at `z_um`, one frame, its sharpness around the polar body: through the estimator
+    when it measures (a recording logs it, a replay feeds it back), else window_sharpness."""
     ctx.rig.stage.move_focus_to(z_um)
     frame = ctx.rig.camera.grab()
-    return window_sharpness(frame.image, at_px[0], at_px[1], ctx.refocus_window_um / ctx.um_per_px)
+    measure = getattr(ctx.estimator, "sharpness", None) or window_sharpness
+    return float(measure(frame.image, at_px[0], at_px[1], ctx.refocus_window_um / ctx.um_per_px))
 
 
 def _steps(centre_um: float, span_um: float, step_um: float) -> list[float]:
@@ -50,23 +53,42 @@ def _steps(centre_um: float, span_um: float, step_um: float) -> list[float]:
     return [centre_um + k * step_um for k in range(-n, n + 1)]
 
 
+def _sweep(ctx: "RunContext", centre_um: float, span_um: float, step_um: float,
+           at_px: tuple[float, float], scores: dict[float, float]) -> tuple[float, bool]:
+    """Score the planes `centre_um` ± `span_um` in `step_um` steps (into `scores`); (the sharpest,
+    whether it lies strictly inside the swept range)."""
+    planes = _steps(centre_um, span_um, step_um)
+    for z in planes:
+        if z not in scores:
+            scores[z] = _sharpness_at(ctx, z, at_px)
+    best = max(planes, key=scores.get)
+    return best, best not in (planes[0], planes[-1])
+
+
 def focus_on(ctx: "RunContext", polar_body_um: tuple[float, float]) -> float:
-    """Sweep the focus about the working plane; leave it at the plane where the polar body
-    is sharpest (the working plane when the best lies at the sweep's edge: something else).
-    Returns the working plane's focus position (µm), to go back to."""
+    """Bring the polar body into focus; returns the working plane's focus position (µm), to go back to.
+
+    A run's first time: a coarse sweep about the working plane (±`refocus_span_um` in
+    `refocus_coarse_um` steps), then `refocus_fine_um` steps about the sharpest plane; the best
+    at the coarse sweep's edge is something else, and the focus stays in the working plane.
+    Later: turning about the optical axis keeps the polar body's elevation, so only a fine
+    sweep (±2 fine steps) about the plane found last, the full one again if the best is at its edge.
+    """
     stage = ctx.rig.stage
     working_um = stage.focus_um()
     at_px = ctx.calibration.to_image(*polar_body_um)
-    coarse = _steps(working_um, ctx.refocus_span_um, ctx.refocus_coarse_um)
-    scores = {z: _sharpness_at(ctx, z, at_px) for z in coarse}
-    best = max(scores, key=scores.get)
-    if best in (coarse[0], coarse[-1]):
-        best = working_um
-    else:
-        fine = [z for z in _steps(best, ctx.refocus_coarse_um - ctx.refocus_fine_um, ctx.refocus_fine_um)
-                if z not in scores]
-        scores.update({z: _sharpness_at(ctx, z, at_px) for z in fine})
-        best = max((z for z in scores if abs(z - best) < ctx.refocus_coarse_um), key=scores.get)
+    scores: dict[float, float] = {}
+    best, inside = None, False
+    if ctx.refocus_offsets_um:
+        best, inside = _sweep(ctx, working_um + ctx.refocus_offsets_um[-1], 2 * ctx.refocus_fine_um,
+                              ctx.refocus_fine_um, at_px, scores)
+    if not inside:
+        best, inside = _sweep(ctx, working_um, ctx.refocus_span_um, ctx.refocus_coarse_um, at_px, scores)
+        if inside:
+            best, _ = _sweep(ctx, best, ctx.refocus_coarse_um - ctx.refocus_fine_um, ctx.refocus_fine_um,
+                             at_px, scores)
+        else:
+            best = working_um
     stage.move_focus_to(best)
     ctx.refocus_offsets_um.append(round(best - working_um, 3))
     forget_frames(ctx)

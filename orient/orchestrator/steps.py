@@ -36,7 +36,10 @@ from .turn_check import rejected
 
 
 class Estimator(Protocol):
-    """What the orchestrator needs of vision (orient.vision.pipeline.VisionPipeline offers it)."""
+    """What the orchestrator needs of vision (orient.vision.pipeline.VisionPipeline offers it).
+
+    Optional: `reset()` (detect afresh on the next frame) and `sharpness(image, x_px, y_px,
+    half_px)` (the refocus's focus measure; orient/vision/sharpness.py when absent)."""
 
     def estimate(self, frame: Any, um_per_px: float) -> Any: ...
 
@@ -136,7 +139,7 @@ class RunContext:
     final_settle_frames: int = 3       # ...on the median of this many frames
     settle_checks: int = 0
     refocus: bool = True               # the final check with the polar body in focus, on a rig with a focus drive (refocus.py)
-    refocus_span_um: float = 5.0       # ... sweeping the focus this far each way of the working plane
+    refocus_span_um: float = 8.0       # ... sweeping the focus this far each way of the working plane
     refocus_coarse_um: float = 1.0     # ... in steps of this
     refocus_fine_um: float = 0.25      # ... then in these around the sharpest
     refocus_window_um: float = 9.0     # half-size of the window around the polar body that is scored

@@ -19,7 +19,7 @@ from types import SimpleNamespace
 from typing import Any
 
 from orient.parameters import Parameters
-from rig.recorder import IMAGE_ESTIMATE_TOPIC
+from rig.recorder import IMAGE_ESTIMATE_TOPIC, SHARPNESS_TOPIC
 from rig.replay import RecordingEnded, ReplaySession, metadata_json, read_recording
 
 
@@ -30,6 +30,22 @@ class RecordedEstimator:
         self.session = session
         self.items = [m.json() for m in session.recording.messages if m.topic == IMAGE_ESTIMATE_TOPIC]
         self.index = 0
+        self.sharpness_items = [m.json() for m in session.recording.messages if m.topic == SHARPNESS_TOPIC]
+        self.sharpness_index = 0
+
+    def sharpness(self, image: Any, x_px: float, y_px: float, half_px: float) -> float:
+        """The recorded focus measures, in order (the refocus's sweep: orient/orchestrator/refocus.py)."""
+        s = self.session
+        if self.sharpness_index >= len(self.sharpness_items):
+            if s.recording.truncated:
+                s.ended = (f"the recording ends at t = {s.clock.now():.6f} s ({s.recording.problem}); "
+                           "replayed up to there")
+                raise RecordingEnded(s.ended, port="vision")
+            raise s.diverge_other("vision", f"the controller asked for focus measure {self.sharpness_index}; "
+                                            f"the recording has {len(self.sharpness_items)}")
+        item = self.sharpness_items[self.sharpness_index]
+        self.sharpness_index += 1
+        return float(item["sharpness"])
 
     def estimate(self, frame: Any, um_per_px: float) -> Any:
         s = self.session

@@ -18,7 +18,7 @@ from typing import Any, Iterable
 
 from orient import __version__
 from orient.parameters import DEFAULT, Parameters
-from rig.recorder import IMAGE_ESTIMATE_TOPIC, FrameEncoding, Recorder
+from rig.recorder import IMAGE_ESTIMATE_TOPIC, SHARPNESS_TOPIC, FrameEncoding, Recorder
 
 WALL_KEYS = ("wall_time_s", "realtime_factor")
 ZONA_KEYS = ("cx_px", "cy_px", "a_px", "b_px", "angle_deg")
@@ -46,6 +46,7 @@ class RecordingEstimator:
         self.inner = inner
         self.recorder = recorder
         self.count = 0
+        self.sharpness_count = 0
 
     def estimate(self, frame: Any, um_per_px: float) -> Any:
         est = self.inner.estimate(frame, um_per_px)
@@ -56,6 +57,18 @@ class RecordingEstimator:
     def reset(self) -> None:
         if hasattr(self.inner, "reset"):
             self.inner.reset()
+
+    def sharpness(self, image: Any, x_px: float, y_px: float, half_px: float) -> float:
+        """The focus measure the refocus asks for (orient/orchestrator/refocus.py), logged for replay."""
+        from orient.vision.sharpness import window_sharpness
+
+        measure = getattr(self.inner, "sharpness", None) or window_sharpness
+        value = float(measure(image, x_px, y_px, half_px))
+        self.recorder.log(SHARPNESS_TOPIC, self.recorder.now(),
+                          {"index": self.sharpness_count, "x_px": float(x_px), "y_px": float(y_px),
+                           "half_px": float(half_px), "sharpness": value})
+        self.sharpness_count += 1
+        return value
 
 
 def run_parameters(params: Parameters | None) -> Parameters:
