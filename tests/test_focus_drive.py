@@ -69,3 +69,24 @@ def test_static_inputs_carry_a_focus_position_and_others_read_as_none() -> None:
         def suction_pa(self): return 30.0
 
     assert World(ELEVATED, 3, SimClock(), NoFocus()).focal_plane_z_um() == pytest.approx(0.0)
+
+
+def test_a_faint_polar_body_above_the_focal_plane_now_ends_within_1_degree() -> None:
+    """Experiment seed 1, oocyte 4 trial 7 (LQR): the polar body 4.1° below the equator, ~3.5 µm
+    out of the working plane. Without a focus drive the run ended "reached" 1.22° off (true);
+    with one each settled check refocuses on it (offsets ~ −4 µm) and the run ends under 1°."""
+    from orient.experiment.design import draw_design
+    from orient.orchestrator import run_emulated
+
+    try:
+        from orient.vision.pipeline import VisionPipeline
+
+        VisionPipeline()
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"the polar body CNN cannot be loaded ({type(exc).__name__}: {exc})")
+    design = draw_design(1)
+    trial = next(t for t in design.trials if (t.oocyte, t.trial) == (4, 7))
+    s = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad)
+    assert s["reached"] and s["fault"] is None
+    assert s["refocus_offsets_um"] and all(-5.0 < z < -2.5 for z in s["refocus_offsets_um"])
+    assert s["truth"]["final_error_deg"] < 1.0 and s["truth"]["max_deformation_um"] < 4.0

@@ -139,7 +139,7 @@ class RunContext:
     final_settle_frames: int = 3       # ...on the median of this many frames
     settle_checks: int = 0
     refocus: bool = True               # the final check with the polar body in focus, on a rig with a focus drive (refocus.py)
-    refocus_span_um: float = 8.0       # ... sweeping the focus this far each way of the working plane
+    refocus_span_um: float = 5.0       # ... sweeping the focus this far each way (8 µm: debris far off the plane won, trial 3 5)
     refocus_coarse_um: float = 1.0     # ... in steps of this
     refocus_fine_um: float = 0.25      # ... then in these around the sharpest
     refocus_window_um: float = 9.0     # half-size of the window around the polar body that is scored
