@@ -14,6 +14,13 @@ polar body (orient/vision/sharpness.py), takes its measurement at the sharpest p
 and returns the focus to the working plane (where the tip and the contact planning work
 on the zona's outline) before anything else moves. A rig without a focus drive does the
 final check in the working plane, as before.
+
+Measured (seed 1, each trial in its own process): of those 11 LQR runs, 6 now end under
+1° (3 5, 4 7, 4 9, 10 1, 12 9, 14 1); 4 2, 4 3, 4 5, 9 6 and 11 5 stay at 1.1–1.9°: in
+focus, vision's centre on those bodies sits 2–5 px from the truth's (11 5: 2–2.7 px even at
+the start, out of contact), which refocusing cannot remove; 9 6's body (6°, ~5.5 µm) lies at
+the sweep's edge. 12 currently-good LQR runs stayed good (≤ 0.72°). A check costs ~1 s of
+bench time (~20 frames); later ones sweep only ±0.5 µm about the plane found last.
 """
 
 from __future__ import annotations
