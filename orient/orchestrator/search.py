@@ -598,10 +598,15 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             idle[direction] = ruled[direction] = 0
         elif (learnt_depth is not None and learnt_way == direction and at_ceiling >= ctx.search_probe_steps
               and ruled.get(direction, 0) < ctx.search_rule_outs
+              and visible_change_um(first, shape, direction, 0.5 * k_done * plan.step_rad)
+              >= 2 * ctx.search_evidence_um
               and tracker.rule_out_short(shape, probes, min(learnt_depth + ctx.search_contact_margin_um,
                                                             ceiling - ctx.search_rule_out_gap_um))):
             # short of the zona where it turned before: the larger radii are not the truth, the next cycle
-            # goes deeper (capped below the ceiling, else nothing is ruled out when it first turned near it)
+            # goes deeper (capped below the ceiling, else nothing is ruled out when it first turned near it).
+            # Only where the section would have shown the turn: the oocyte turned 19° (9 5, axis near the plane)
+            # and 35° (3 4, e 0.03) unseen, the rule-out kept the wrong sign of the axis, and the next cycle's tip
+            # went 2.8 and 1.3 µm deeper than its depth (true 5.71 and 4.16 µm)
             ruled[direction] = ruled.get(direction, 0) + 1
             continue
         elif aborted or r_hi - r_lo > ctx.search_ambiguity_um:
