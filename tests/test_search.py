@@ -17,7 +17,7 @@ import pytest
 from firmware_emulator.bench.oocyte import rot_axis, section
 from orient.model.geometry import Ellipse
 from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, clear_waypoints_xz, frame_needed,
-                                       search_entries, surface_bounds, xz_direction)
+                                       past_focus, search_entries, surface_bounds, xz_direction)
 from orient.orchestrator.steps import RunContext
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -258,6 +258,15 @@ def test_search_frames_are_skipped_only_while_the_cnn_sees_no_hint() -> None:
     assert all(frame_needed(k, centring=True, last_p=0.0, **kw) for k in range(31))
     assert all(frame_needed(k, centring=False, last_p=0.2, **kw) for k in range(31))
     assert all(frame_needed(k, centring=False, last_p=0.0, steps=30, every=1, hint_p=0.05) for k in range(31))
+
+
+def test_a_find_is_past_focus_only_when_p_fell_and_the_polar_body_moved() -> None:
+    """p is noisy at the edge of focus (0.4-0.9 at one pose): a fall alone, the oocyte still, is not past focus."""
+    kw = dict(best_p=0.8, best_pb_um=(10.0, 40.0), drop=0.2, moved_um=1.0)
+    assert not past_focus(0.5, pb_um=(10.1, 40.0), **kw)          # fell, but the polar body did not move
+    assert past_focus(0.5, pb_um=(11.5, 40.0), **kw)              # fell and moved: it turned past focus
+    assert not past_focus(0.7, pb_um=(13.0, 40.0), **kw)          # moved, p within the drop
+    assert not past_focus(0.5, pb_um=None, **kw)                  # not seen: the caller's own rule
 
 
 class EdgeVision:

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 from orient.model.geometry import Ellipse
 from orient.orchestrator.api import run_emulated
 from orient.orchestrator.steps import Observation, RunContext
-from orient.orchestrator.turn_check import axis_turn_rad, false_polar_body
+from orient.orchestrator.turn_check import axis_turn_rad, false_across_cycles, false_polar_body
 from rig.emulated import TruthVision
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,6 +75,27 @@ def test_a_reading_that_does_not_follow_the_zona_is_false_only_past_the_threshol
     assert not false_polar_body(ctx, obs(30.0, 170.0, e=0.05), obs(40.0, 170.0, e=0.05), +1)  # nearly round
     ctx.turn_check = False
     assert not false_polar_body(ctx, start, obs(40.0, 170.0), +1)
+
+
+def test_the_check_across_cycles_adds_the_zona_turn_up_while_the_reading_stays() -> None:
+    ctx = RunContext(None, None, None, 0.0)
+    assert false_across_cycles(ctx, obs(30.0, 25.0, e=0.03)) is None       # anchored here
+    assert false_across_cycles(ctx, obs(40.0, 26.0, e=0.03)) is None       # 10°: not yet enough to tell
+    turn = false_across_cycles(ctx, obs(55.0, 24.0, e=0.03))               # 25° on a reading that stayed
+    assert turn is not None and math.degrees(turn) == pytest_approx(25.0)
+
+
+def test_the_check_across_cycles_passes_a_reading_that_follows_and_starts_again_from_it() -> None:
+    ctx = RunContext(None, None, None, 0.0)
+    false_across_cycles(ctx, obs(30.0, 100.0))
+    assert false_across_cycles(ctx, obs(55.0, 124.0)) is None              # it followed: a polar body
+    assert false_across_cycles(ctx, obs(60.0, 129.0)) is None              # anchored again there: 5°
+    assert false_across_cycles(ctx, obs(70.0, 129.0 + 40.0)) is None       # turned 40° on 10°: another object
+    assert false_across_cycles(ctx, obs(30.0, 25.0, e=0.01)) is None       # round: the check cannot tell
+    assert ctx.turn_check_anchor is None
+    ctx.turn_check = False
+    false_across_cycles(ctx, obs(30.0, 25.0))
+    assert false_across_cycles(ctx, obs(60.0, 25.0)) is None
 
 
 def test_a_static_false_polar_body_on_an_elliptical_oocyte_is_not_taken_for_slip() -> None:

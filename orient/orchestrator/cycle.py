@@ -48,7 +48,7 @@ from orient.parameters import Parameters
 from orient.planning.path import CyclePlan, PlanningError, choose_start, next_cycle, setpoint, tip_position_um
 
 from .settle import settled_verdict
-from .turn_check import axis_turn_rad, false_polar_body, reject
+from .turn_check import axis_turn_rad, false_across_cycles, false_polar_body, reject
 
 # A cycle's steps are bounded by this many times its planned steps (plus stuck_steps).
 STEP_BUDGET_FACTOR = 3
@@ -274,6 +274,10 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
             return _lost(ctx)
         if false_polar_body(ctx, first, o, direction):   # the zona turned, the reading did not (turn_check.py)
             reject(ctx, o, axis_turn_rad(first.ellipse, o.ellipse, direction))
+            return _lost(ctx)
+        zona_turn = false_across_cycles(ctx, o)          # ... or did not over this cycle and the ones before
+        if zona_turn is not None:
+            reject(ctx, o, zona_turn)
             return _lost(ctx)
         increment = rotated_since(prev.orientation_rad, o.orientation_rad, direction)
         if increment > lead + JUMP_MARGIN_RAD or increment < -JUMP_MARGIN_RAD:

@@ -42,7 +42,8 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    `search_frame_every` unless the CNN's p shows a hint: `frame_needed`); a find is centred: the
    search keeps turning while the CNN's p rises (up to `search_centre_steps`, `search_centre_extra_steps`
    past `search_centre_p`), so that the polar body is handed over in focus, not at the edge of
-   detection; then it retracts in the X–Z plane and comes back to z = 0. A frame that showed it and,
+   detection (a fall of p is past focus only once the polar body has moved, `past_focus`; a frame that
+   misses it is grabbed again, `search_centre_regrab`: p is noisy there); then it retracts in the X–Z plane and comes back to z = 0. A frame that showed it and,
    out of contact, no longer does, goes on from there: every move to a setpoint keeps clear of the
    zona (`clear_waypoints_xz`).
 5. Ways and budgets (`search_entries`): one way, kept to, brings the polar body into focus within
@@ -359,6 +360,18 @@ def _changed_um(a: Ellipse, b: Ellipse) -> float:
                abs(a.centre_y_um - b.centre_y_um))
 
 
+def past_focus(p: float, best_p: float, pb_um: tuple[float, float] | None, best_pb_um: tuple[float, float] | None,
+               drop: float, moved_um: float) -> bool:
+    """Whether a find being centred has turned past focus: the CNN's p fell `drop` below its best, and the polar body
+    moved at least `moved_um` since that best frame (the oocyte turned). p alone is noisy at the edge of focus
+    (0.4-0.9 frame to frame at one pose): 9 5 was handed over at 8.3° of elevation (6.8 µm of defocus) on a drop
+    from 0.79 to 0.50 while the tip was still coming into contact, and its in-plane cycles then lost it again and
+    again (vision 1-8° off near the target)."""
+    if p >= best_p - drop or pb_um is None or best_pb_um is None:
+        return False
+    return math.dist(pb_um, best_pb_um) >= moved_um
+
+
 def frame_needed(k: int, steps: int, centring: bool, last_p: float, every: int, hint_p: float) -> bool:
     """Whether step `k` of a search cycle (of `steps`) needs a frame. Each frame costs a render and vision
     (most of the search's wall time, ~0.15 s a frame against ~0.02 s for the step's moves); while the
@@ -385,12 +398,13 @@ def search_entries(ctx: "RunContext") -> list[list]:
 def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises.
     `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
-    from .steps import OrchestratorError, command_tip, current_tip_um, observe
+    from .steps import OrchestratorError, command_tip, current_tip_um, observe, observe_polar_body
 
     obs = ctx.observation
     if obs is None or obs.ellipse is None:
         raise OrchestratorError("out-of-plane search without a zona")
     el = obs.ellipse
+    ctx.turn_check_anchor = None           # the turn check across cycles starts again after the search (turn_check.py)
     first_search = ctx.search_shape is None
     if first_search:   # from the first search's first frame: later ones start with the axis turned
         ctx.search_shape = ZonaShape.from_first_section(el, ctx.search_tilt_max_rad)
@@ -407,6 +421,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     idle: dict[int, int] = {}              # cycles in a row, per way, not seen turning where the radius is ambiguous
     ruled: dict[int, int] = {}             # cycles in a row, per way, that ruled zona radii out
     best_p: float | None = None            # centring a find: the CNN's best p since (it goes on over cycles)
+    best_pb_um: tuple[float, float] | None = None   # ... and where the polar body was on that frame
     centre_left = 0
     learnt_depth: float | None = None      # the depth at which the oocyte first turned: later cycles start there
     learnt_way = 0                         # the way it turned then (up costs the net weight, down gains it)
@@ -544,7 +559,9 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                 ctx.sample_truth()
                 k_done = k
                 continue
-            o = observe(ctx)
+            # centring a find: a frame that misses it is grabbed again (`observe_polar_body`), the tip still; at the
+            # edge of focus single frames miss it, and one miss ended the centring (9 5: handed over at 9.8°)
+            o = observe_polar_body(ctx) if best_p is not None and ctx.search_centre_regrab else observe(ctx)
             ctx.sample_truth()
             last_p = o.polar_body_p if o.polar_body_p is not None else 0.0
             if o.ellipse is None:
@@ -556,12 +573,15 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                 # it is handed over well in focus, not at the edge of detection (0 9: found at 7 µm, lost, 4 times)
                 p = o.polar_body_p if o.polar_body_p is not None else 0.0
                 if best_p is None:
-                    best_p, centre_left = p, ctx.search_centre_steps
+                    best_p, best_pb_um, centre_left = p, o.polar_body_um, ctx.search_centre_steps
                     centred = centre_left <= 0
                 else:
                     centre_left -= 1
-                    centred = not seen or p < best_p - ctx.search_centre_drop or centre_left <= 0
-                    best_p = max(best_p, p)
+                    centred = (not seen or centre_left <= 0
+                               or past_focus(p, best_p, o.polar_body_um, best_pb_um, ctx.search_centre_drop,
+                                             ctx.search_centre_moved_um))
+                    if p >= best_p:
+                        best_p, best_pb_um = p, o.polar_body_um
                 if p >= ctx.search_centre_p:     # sure: the CNN is from 5-6 µm of defocus; a few steps more
                     centre_left = min(centre_left, ctx.search_centre_extra_steps)
                     centred = centred or centre_left <= 0
@@ -598,15 +618,10 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             idle[direction] = ruled[direction] = 0
         elif (learnt_depth is not None and learnt_way == direction and at_ceiling >= ctx.search_probe_steps
               and ruled.get(direction, 0) < ctx.search_rule_outs
-              and visible_change_um(first, shape, direction, 0.5 * k_done * plan.step_rad)
-              >= 2 * ctx.search_evidence_um
               and tracker.rule_out_short(shape, probes, min(learnt_depth + ctx.search_contact_margin_um,
                                                             ceiling - ctx.search_rule_out_gap_um))):
             # short of the zona where it turned before: the larger radii are not the truth, the next cycle
-            # goes deeper (capped below the ceiling, else nothing is ruled out when it first turned near it).
-            # Only where the section would have shown the turn: the oocyte turned 19° (9 5, axis near the plane)
-            # and 35° (3 4, e 0.03) unseen, the rule-out kept the wrong sign of the axis, and the next cycle's tip
-            # went 2.8 and 1.3 µm deeper than its depth (true 5.71 and 4.16 µm)
+            # goes deeper (capped below the ceiling, else nothing is ruled out when it first turned near it)
             ruled[direction] = ruled.get(direction, 0) + 1
             continue
         elif aborted or r_hi - r_lo > ctx.search_ambiguity_um:

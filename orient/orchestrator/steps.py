@@ -93,7 +93,9 @@ class RunContext:
     search_centre_steps: int = 20     # after a find, up to this many steps more while the CNN's p still rises
     search_centre_p: float = 0.95     # ... until it is this sure, then `search_centre_extra_steps` more ...
     search_centre_extra_steps: int = 3
-    search_centre_drop: float = 0.2   # ... or its p falls this far below the best (past focus; p is noisy)
+    search_centre_drop: float = 0.2   # ... or its p falls this far below the best (past focus; p is noisy) ...
+    search_centre_regrab: bool = True  # ... a frame that misses it grabbed again (observe_polar_body)
+    search_centre_moved_um: float = 1.0  # ... with the polar body moved this far since that best (it turned)
     search_lost_turn_rad: float = math.radians(30.0)  # a lost polar body: first this far the way that found it
     search_frame_every: int = 2       # a frame every this many search steps ...
     search_hint_p: float = 0.05       # ... unless the CNN's p shows a hint of the polar body
@@ -153,6 +155,10 @@ class RunContext:
     turn_check_min_rad: float = math.radians(8.0)   # the zona's axis turned this much in the cycle ...
     turn_check_share: float = 0.5      # ... and the reading's turn is off it by more than this share of it
     turn_check_reject_um: float = 5.0  # later readings this close to a rejected one are not the polar body
+    turn_check_cycles_min_ellipticity: float = 0.02  # the check across cycles (false_across_cycles): from this e ...
+    turn_check_cycles_min_rad: float = math.radians(20.0)  # ... once the zona's axis turned this much
+    turn_check_jump_rad: float = math.radians(20.0)  # a reading that turned this much more than the zona: another
+    turn_check_anchor: tuple[float, float] | None = None  # (zona axis, reading) where the check across cycles starts
     rejected_polar_body_um: tuple[float, float] | None = None
     false_polar_bodies: int = 0
     turn_check_note: str | None = None

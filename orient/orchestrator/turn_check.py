@@ -22,6 +22,8 @@ crossed focus; and `rejected`, used by `steps.observe`: a reading within
 `ctx.turn_check_reject_um` of it is taken as not found), and the cycle ends
 "lost", so detect sends the run to the out-of-plane search (search.py), which turns the
 oocyte until the real one comes into focus. `ctx.turn_check` False turns it off.
+The same check adds up over the in-plane cycles between two searches (`false_across_cycles`), for a weak false
+reading that ends each cycle "lost" before the zona has turned 8° in it (5 1).
 """
 
 from __future__ import annotations
@@ -58,6 +60,35 @@ def false_polar_body(ctx: "RunContext", first: "Observation", now: "Observation"
         return False
     pb = math.remainder(now.orientation_rad - first.orientation_rad, 2 * math.pi) * direction
     return abs(pb - zona) > ctx.turn_check_share * abs(zona)
+
+
+def false_across_cycles(ctx: "RunContext", now: "Observation") -> float | None:
+    """The turn check over the in-plane cycles since the last out-of-plane search: the zona's axis turn since the
+    reading was anchored (`ctx.turn_check_anchor`: the zona's axis angle, the reading's orientation), when the reading
+    did not follow it; else None. A weak false reading that drops out every few steps ends each cycle "lost" before
+    the zona has turned 8° in it (5 1: the reading held at 22-28° over 3 cycles while the oocyte turned 35°): here
+    the turns add up. Its section is rounder than the in-cycle check's bound (e 0.015-0.07 on 5 1: the long axis
+    out of the plane), but its axis turned with the truth within a degree or two (34.3° against 35.1°, 15.3° against
+    15.2°): so from `turn_check_cycles_min_ellipticity`, once the zona turned `turn_check_cycles_min_rad`. The anchor moves to the reading once it has followed the zona (a real polar body) or jumped
+    off it (another object); a search clears it (its out-of-plane turn moves the section's axis as well)."""
+    if not ctx.turn_check or now.ellipse is None or now.orientation_rad is None:
+        return None
+    if ellipticity(now.ellipse) < ctx.turn_check_cycles_min_ellipticity:
+        ctx.turn_check_anchor = None
+        return None
+    anchor = ctx.turn_check_anchor
+    ctx.turn_check_anchor = (now.ellipse.theta_rad, now.orientation_rad)
+    if anchor is None:
+        return None
+    zona = math.remainder(now.ellipse.theta_rad - anchor[0], math.pi)
+    pb = math.remainder(now.orientation_rad - anchor[1], 2 * math.pi)
+    off = abs(pb - zona)
+    if abs(pb) > abs(zona) + ctx.turn_check_jump_rad:   # moved far more than the zona turned: another object,
+        return None                                    # the check starts again from it
+    if abs(zona) < ctx.turn_check_cycles_min_rad:
+        ctx.turn_check_anchor = anchor           # not turned enough yet to tell: keep adding up
+        return None
+    return abs(zona) if off > ctx.turn_check_share * abs(zona) else None
 
 
 def reject(ctx: "RunContext", obs: "Observation", zona_turn_rad: float) -> None:
