@@ -42,8 +42,8 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    `search_frame_every` unless the CNN's p shows a hint: `frame_needed`); a find is centred: the
    search keeps turning while the CNN's p rises (up to `search_centre_steps`, `search_centre_extra_steps`
    past `search_centre_p`), so that the polar body is handed over in focus, not at the edge of
-   detection (a fall of p is past focus only once the polar body has moved, `past_focus`; a frame that
-   misses it is grabbed again, `search_centre_regrab`: p is noisy there); then it retracts in the X–Z plane and comes back to z = 0. A frame that showed it and,
+   detection (a fall of p is past focus only once the polar body has moved, `past_focus`: p is noisy
+   there); then it retracts in the X–Z plane and comes back to z = 0. A frame that showed it and,
    out of contact, no longer does, goes on from there: every move to a setpoint keeps clear of the
    zona (`clear_waypoints_xz`).
 5. Ways and budgets (`search_entries`): one way, kept to, brings the polar body into focus within
@@ -398,7 +398,7 @@ def search_entries(ctx: "RunContext") -> list[list]:
 def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises.
     `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
-    from .steps import OrchestratorError, command_tip, current_tip_um, observe, observe_polar_body
+    from .steps import OrchestratorError, command_tip, current_tip_um, observe
 
     obs = ctx.observation
     if obs is None or obs.ellipse is None:
@@ -559,9 +559,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                 ctx.sample_truth()
                 k_done = k
                 continue
-            # centring a find: a frame that misses it is grabbed again (`observe_polar_body`), the tip still; at the
-            # edge of focus single frames miss it, and one miss ended the centring (9 5: handed over at 9.8°)
-            o = observe_polar_body(ctx) if best_p is not None and ctx.search_centre_regrab else observe(ctx)
+            o = observe(ctx)
             ctx.sample_truth()
             last_p = o.polar_body_p if o.polar_body_p is not None else 0.0
             if o.ellipse is None:
