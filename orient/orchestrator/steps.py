@@ -31,6 +31,7 @@ from orient.planning.path import CyclePlan, PlanningError
 from .cycle import plan_cycle, run_cycle
 from .observer import jsonable, notify
 from .search import search_out_of_plane
+from .focus_search import order_search_directions
 from .settle import focused_rest
 from .turn_check import rejected
 
@@ -105,6 +106,8 @@ class RunContext:
     search_found_way: int = 0         # the way the last search found the polar body (0: none yet)
     search_time_s: float = 0.0
     search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
+    focus_search: bool = True         # before the first search, a focus sweep puts the short way first (focus_search.py)
+    focus_search_result: dict | None = None   # ... what it found
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
     truth_probe: Callable[[], dict] | None = None
     # what the run found and did
@@ -424,6 +427,7 @@ def step_out_of_plane_search(ctx: RunContext) -> str:
                                 f"{ctx.search_total_max_s:.0f} s")
     started = ctx.clock.now()
     try:
+        order_search_directions(ctx)
         return search_out_of_plane(ctx, max_s=min(ctx.search_max_s, left_s))
     finally:
         ctx.search_time_s += ctx.clock.now() - started

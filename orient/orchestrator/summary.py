@@ -17,7 +17,8 @@ polar_body_dropouts (frames that missed the polar body and were
 grabbed again, `steps.observe_polar_body`), false_polar_bodies {count, note} (readings rejected because
 they did not turn with the zona's axis, turn_check.py), refocus_offsets_um (where each settled
 final check found the polar body sharpest, µm from the working plane; empty without a focus drive,
-refocus.py).
+refocus.py), focus_search (what the focus sweep before the first out-of-plane search found: its
+z_pb/x_pb and the way it put first; None when none ran, focus_search.py).
 """
 
 from __future__ import annotations
@@ -80,6 +81,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "polar_body_dropouts": ctx.dropouts,
         "false_polar_bodies": {"count": ctx.false_polar_bodies, "note": ctx.turn_check_note},
         "refocus_offsets_um": list(ctx.refocus_offsets_um),
+        "focus_search": ctx.focus_search_result,
         "gains": gains(ctx),
         "fault_cleanup": ctx.fault_cleanup,
         "observer_errors": ctx.observer_errors,

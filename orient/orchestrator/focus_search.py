@@ -1,0 +1,132 @@
+"""Before an out-of-plane search: sweep the focus to see which way the polar body is, and turn the short way first.
+
+Why: the search (search.py) turns the oocyte about the in-plane y axis until the polar body comes
+into focus. In the working plane it cannot see whether the body is above or below, so it tried
+direction −1 first; half the time that is the long way round (seed 1, trial 3 2: elevation −13°,
+~150° and 28 s turned, where the short way is ~27°). In the default experiment LQR runs that
+started with the body out of focus took a median 28.7 s, those in focus 7.8 s.
+
+With a focus drive the controller can look: the focus steps through the oocyte
+(working plane ± `SPAN_UM` in `STEP_UM` steps), each plane detected afresh (the estimator's
+tracker forgets the last plane), and the plane where the CNN finds the polar body most surely,
+with a neighbouring plane finding it too within `AGREE_UM` in-plane (a lone find is debris or
+noise), gives its height z_pb above the working plane and its in-plane offset x_pb from the
+zona's centre. A turn with sense σ about y changes every point's X–Z elevation χ = atan2(z, x)
+by σ (search.py: −1 grips the 3 o'clock side below the equator and moves down, χ decreasing),
+and the body is in focus where χ ∈ {0, π}: turning −1 takes (χ mod π), +1 takes π − (χ mod π).
+So −1 is the short way when x_pb·z_pb > 0, else +1; the order changes only when the other way is
+`MARGIN_RAD` shorter (seed 1, trials 10 1 and 10 2: bodies near the top, x_pb −7 and −0.3 µm, +1
+first, the search stalled both ways or the run ended 92° off). The focus goes back to the working plane
+(where the tip and the search work) before anything moves. Nothing found, or no focus drive:
+the order is kept.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from .refocus import forget_frames
+
+if TYPE_CHECKING:
+    from .steps import RunContext
+
+SPAN_UM = 48.0      # the sweep this far each way (the zona's radius is ~40–50 µm; a body at 67° sat 44.7 µm up)
+STEP_UM = 4.0       # in steps of this (the CNN finds a body within ~±6 µm of its plane)
+AGREE_UM = 6.0      # a neighbouring plane's find this close in-plane: the same object
+MARGIN_RAD = math.radians(30.0)   # the other way first only when it is this much shorter
+
+
+def can_sweep(ctx: "RunContext") -> bool:
+    """The run may sweep: asked for, a camera, and the stage controller has a focus drive."""
+    return (bool(getattr(ctx, "focus_search", False)) and ctx.rig.camera is not None
+            and bool(getattr(ctx.rig.stage, "has_focus", False)))
+
+
+def sweep_planes(working_um: float) -> list[float]:
+    """The planes to look at, bottom to top (one pass of the drive), the working plane left out (seen)."""
+    n = int(round(SPAN_UM / STEP_UM))
+    return [working_um + k * STEP_UM for k in range(-n, n + 1) if k != 0]
+
+
+def _look(ctx: "RunContext", planes: list[float]) -> dict[float, tuple[float, tuple[float, float]]]:
+    """Each plane's fresh detection: {plane: (p, polar body in bench µm)} where the CNN found one."""
+    from .steps import observe
+
+    finds: dict[float, tuple[float, tuple[float, float]]] = {}
+    for z in planes:
+        ctx.rig.stage.move_focus_to(z)
+        forget_frames(ctx)
+        o = observe(ctx)
+        if o.polar_body_um is not None and o.polar_body_p is not None:
+            finds[z] = (float(o.polar_body_p), o.polar_body_um)
+    return finds
+
+
+def best_find(finds: dict[float, tuple[float, tuple[float, float]]], step_um: float = STEP_UM,
+              agree_um: float = AGREE_UM) -> tuple[float, tuple[float, float], float] | None:
+    """(plane, polar body in bench µm, p) of the surest find that a neighbouring plane confirms; None if none."""
+    def confirmed(z: float) -> bool:
+        x, y = finds[z][1]
+        for nz in (z - step_um, z + step_um):
+            for fz, (_, (fx, fy)) in finds.items():
+                if abs(fz - nz) < 1e-6 and math.hypot(fx - x, fy - y) <= agree_um:
+                    return True
+        return False
+
+    ok = [z for z in finds if confirmed(z)]
+    if not ok:
+        return None
+    z = max(ok, key=lambda q: finds[q][0])
+    return z, finds[z][1], finds[z][0]
+
+
+def turn_to_plane_rad(x_pb_um: float, z_pb_um: float) -> dict[int, float]:
+    """The turn about y each way (search.py's sense: −1 turns χ down) that brings a point at (x, z)
+    about the centre to z = 0 (χ → 0 or π)."""
+    chi = math.atan2(z_pb_um, x_pb_um) % math.pi
+    return {-1: chi, +1: math.pi - chi}
+
+
+def short_way_first(x_pb_um: float, z_pb_um: float) -> int:
+    """The way about y that brings a point at (x, z) about the centre to z = 0 through the smaller turn."""
+    turn = turn_to_plane_rad(x_pb_um, z_pb_um)
+    return -1 if turn[-1] <= turn[+1] else +1
+
+
+def first_way(x_pb_um: float, z_pb_um: float, default: int) -> int:
+    """The short way, unless it saves less than `MARGIN_RAD` over `default` (a body near the vertical:
+    little to gain, and the sign of x_pb uncertain): then `default`."""
+    turn, short = turn_to_plane_rad(x_pb_um, z_pb_um), short_way_first(x_pb_um, z_pb_um)
+    return short if turn[default] - turn[short] >= MARGIN_RAD else default
+
+
+def order_search_directions(ctx: "RunContext") -> None:
+    """Sweep the focus (on a rig with a focus drive) and put the short way first in `ctx.search_directions`.
+
+    Only before a run's first search (no find yet: a lost body's later searches start the way that
+    found it, search.search_entries). Records what it found in `ctx.focus_search_result`."""
+    obs = ctx.observation
+    if ctx.search_found_way != 0 or not can_sweep(ctx) or obs is None or obs.ellipse is None:
+        return
+    stage = ctx.rig.stage
+    working_um = stage.focus_um()
+    last_error, t0 = ctx.last_error_rad, ctx.clock.now()
+    try:
+        finds = _look(ctx, sweep_planes(working_um))
+    finally:
+        stage.move_focus_to(working_um)
+        forget_frames(ctx)
+        ctx.observation, ctx.last_error_rad = obs, last_error    # the working plane's view, as before
+    best, took_s = best_find(finds), round(ctx.clock.now() - t0, 3)
+    if best is None:
+        ctx.focus_search_result = {"found": False, "finds": len(finds), "time_s": took_s}
+        return
+    z, (px, _), p = best
+    x_pb, z_pb = px - obs.ellipse.centre_x_um, z - working_um
+    turn = turn_to_plane_rad(x_pb, z_pb)
+    first = first_way(x_pb, z_pb, ctx.search_directions[0])
+    ctx.search_directions = (first,) + tuple(d for d in ctx.search_directions if d != first)
+    ctx.focus_search_result = {"found": True, "z_pb_um": round(z_pb, 3), "x_pb_um": round(x_pb, 3),
+                               "p": round(p, 3), "first_way": first,
+                               "turn_deg": {w: round(math.degrees(a), 1) for w, a in turn.items()}, "time_s": took_s}
