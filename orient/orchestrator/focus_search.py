@@ -19,6 +19,15 @@ So −1 is the short way when x_pb·z_pb > 0, else +1; the order changes only wh
 first, the search stalled both ways or the run ended 92° off). The focus goes back to the working plane
 (where the tip and the search work) before anything moves. Nothing found, or no focus drive:
 the order is kept.
+
+Measured (seed 1, LQR, each trial in its own process, 20 trials with |elevation| ≥ 10°): the sweep
+found the body in 19 (not 14 9: at the top, 40 µm up), each time on the side and at the height the
+truth has (z within 4.6 µm, x within 1 µm); it costs 2.2 s of bench time (24 planes). Where it put +1
+first (0 1, 0 5, 0 9, 1 3, 3 2, 12 5, 12 9) the runs took a median 17.1 s (37.3 s before), all
+within the bar. Where the order stayed, the runs change only by the sweep's delay and frames, which
+in a few runs changes the outcome (7 0: 3.0° off, as a plain 2.2 s wait makes it 1.2° off; 10 2: the
+search stalled both ways after a loss, "zona radius ambiguous"). Median of the 20: 38.5 → 27.0 s.
+In-focus starts run no sweep (0 2, 0 6, 2 1, 3 5 unchanged).
 """
 
 from __future__ import annotations
