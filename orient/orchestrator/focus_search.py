@@ -48,8 +48,8 @@ MARGIN_RAD = math.radians(30.0)   # the other way first only when it is this muc
 
 def can_sweep(ctx: "RunContext") -> bool:
     """The run may sweep: asked for, a camera, and the stage controller has a focus drive."""
-    return (bool(getattr(ctx, "focus_search", False)) and ctx.rig.camera is not None
-            and bool(getattr(ctx.rig.stage, "has_focus", False)))
+    return (bool(getattr(ctx, "focus_search", False)) and getattr(ctx.rig, "camera", None) is not None
+            and bool(getattr(getattr(ctx.rig, "stage", None), "has_focus", False)))
 
 
 def sweep_planes(working_um: float) -> list[float]:
@@ -116,7 +116,7 @@ def order_search_directions(ctx: "RunContext") -> None:
     Only before a run's first search (no find yet: a lost body's later searches start the way that
     found it, search.search_entries). Records what it found in `ctx.focus_search_result`."""
     obs = ctx.observation
-    if ctx.search_found_way != 0 or not can_sweep(ctx) or obs is None or obs.ellipse is None:
+    if obs is None or obs.ellipse is None or ctx.search_found_way != 0 or not can_sweep(ctx):
         return
     stage = ctx.rig.stage
     working_um = stage.focus_um()
