@@ -44,6 +44,7 @@ SPAN_UM = 48.0      # the sweep this far each way (the zona's radius is ~40–50
 STEP_UM = 4.0       # in steps of this (the CNN finds a body within ~±6 µm of its plane)
 AGREE_UM = 6.0      # a neighbouring plane's find this close in-plane: the same object
 MARGIN_RAD = math.radians(30.0)   # the other way first only when it is this much shorter
+NO_ZONA_PLANES = 2  # this many planes in a row without the zona: the sweep stops (the focus is not where it reads)
 
 
 def can_sweep(ctx: "RunContext") -> bool:
@@ -58,15 +59,21 @@ def sweep_planes(working_um: float) -> list[float]:
     return [working_um + k * STEP_UM for k in range(-n, n + 1) if k != 0]
 
 
-def _look(ctx: "RunContext", planes: list[float]) -> dict[float, tuple[float, tuple[float, float]]]:
-    """Each plane's fresh detection: {plane: (p, polar body in bench µm)} where the CNN found one."""
+def _look(ctx: "RunContext", planes: list[float]) -> dict[float, tuple[float, tuple[float, float]]] | None:
+    """Each plane's fresh detection: {plane: (p, polar body in bench µm)} where the CNN found one; None when
+    `NO_ZONA_PLANES` planes in a row show no zona (a drifting focus: the fault injection's focus_drift
+    took the plane 100+ µm off, each frame rendered for seconds, and the sweep went on)."""
     from .steps import observe
 
     finds: dict[float, tuple[float, tuple[float, float]]] = {}
+    no_zona = 0
     for z in planes:
         ctx.rig.stage.move_focus_to(z)
         forget_frames(ctx)
         o = observe(ctx)
+        no_zona = no_zona + 1 if o.ellipse is None else 0
+        if no_zona >= NO_ZONA_PLANES:
+            return None
         if o.polar_body_um is not None and o.polar_body_p is not None:
             finds[z] = (float(o.polar_body_p), o.polar_body_um)
     return finds
@@ -127,9 +134,10 @@ def order_search_directions(ctx: "RunContext") -> None:
         stage.move_focus_to(working_um)
         forget_frames(ctx)
         ctx.observation, ctx.last_error_rad = obs, last_error    # the working plane's view, as before
-    best, took_s = best_find(finds), round(ctx.clock.now() - t0, 3)
+    best, took_s = (None if finds is None else best_find(finds)), round(ctx.clock.now() - t0, 3)
     if best is None:
-        ctx.focus_search_result = {"found": False, "finds": len(finds), "time_s": took_s}
+        ctx.focus_search_result = {"found": False, "finds": None if finds is None else len(finds),
+                                   "time_s": took_s}
         return
     z, (px, _), p = best
     x_pb, z_pb = px - obs.ellipse.centre_x_um, z - working_um
