@@ -69,3 +69,35 @@ def test_eval_detector_json(tiny_model, capsys) -> None:
     ap = out["apart"]
     assert ap["n"] == kinds.get("gray", 0) + kinds.get("defocused", 0)
     assert set(ap) >= {"as_negatives", "as_positives", "alone"} and isinstance(out["errors"], list)
+
+
+def test_train_detector_mines_lookalikes_and_keeps_stage2(tiny_model, tmp_path, capsys) -> None:
+    """--mine-frames goes on training --cnn-from's CNN on mined look-alike negatives; --keep-stage2 keeps its verifier."""
+    import torch
+
+    from orient.vision.detector import load_model
+
+    out = tmp_path / "mined.pt"
+    assert main(["train-detector", "--images", "6", "--seed", "5", "--epochs", "1", "--threads", "1",
+                 "--cnn-from", tiny_model, "--mine-frames", "3", "--mine-epochs", "1", "--keep-stage2",
+                 "--out", str(out), "--json"]) == 0
+    meta = json.loads(capsys.readouterr().out)
+    lm = meta["lookalike_mining"]
+    assert lm["frame_seeds"] == [51_000, 51_002] and lm["patches"] % 8 == 0 and lm["patch_frames"] == 6
+    assert "--mine-frames 3" in meta["command"] and "--keep-stage2" in meta["command"]
+    old, new = load_model(tiny_model)[0], load_model(out)[0]
+    assert new.stage2 is not None and meta["stage2"]["kept_from"] == tiny_model
+    for a, b in zip(old.stage2.net.state_dict().values(), new.stage2.net.state_dict().values()):
+        assert torch.equal(a, b)                       # the second stage as it was
+    assert any(not torch.equal(a, b) for a, b in zip(old.state_dict().values(), new.state_dict().values()))
+
+
+def test_train_detector_mining_refuses_bad_arguments(tiny_model, tmp_path) -> None:
+    from orient.cli import EXIT_BAD_INPUT
+    from orient.vision.train import mining_seeds
+
+    with pytest.raises(ValueError):
+        mining_seeds(0, 4001)                          # would reach the second stage's frames
+    for extra in (["--keep-stage2"], ["--mine-frames", "2", "--no-balancing"], ["--mine-frames", "4001"]):
+        assert main(["train-detector", "--images", "4", "--epochs", "1", "--out", str(tmp_path / "x.pt"),
+                     *extra]) == EXIT_BAD_INPUT

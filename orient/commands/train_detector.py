@@ -8,6 +8,11 @@ candidates the whole pipeline finds in --stage2-images further frames (seeds
 seed*10000+5000 on), and writes the weights with their provenance to --out.
 --cnn-from FILE takes the first stage from FILE instead of training it (the same seeds and
 defaults give the same first stage either way) and trains only the second stage.
+--mine-frames N then goes on training the first stage (FILE's, or the one just trained):
+its false local maxima (p >= 0.1, not within ~10 rig px of a visible polar body) on N
+look-alike frames (seeds seed*10000+1000 on, 6 look-alikes each) become extra negatives
+(8 rotations each), added to the --images frames' patches, for --mine-epochs epochs at
+--mine-lr. --keep-stage2 keeps FILE's second stage as it is.
 """
 
 from __future__ import annotations
@@ -34,6 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stage2-epochs", type=int, default=20, help="second stage epochs (default 20)")
     parser.add_argument("--no-stage2", action="store_true", help="first stage only (always so with --no-balancing)")
     parser.add_argument("--cnn-from", default=None, help="take the first stage from this weights file, train stage 2")
+    parser.add_argument("--mine-frames", type=int, default=0,
+                        help="go on training the CNN with look-alike negatives mined on this many frames (default 0)")
+    parser.add_argument("--mine-epochs", type=int, default=2, help="epochs of that further training (default 2)")
+    parser.add_argument("--mine-lr", type=float, default=5e-4, help="its Adam learning rate (default 5e-4)")
+    parser.add_argument("--keep-stage2", action="store_true", help="with --cnn-from: keep that file's second stage")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     parser.add_argument("--json", action="store_true", help="print the training summary as JSON on stdout")
 
@@ -48,6 +58,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.images < 2 or args.epochs < 1:
         raise InputError("--images must be >= 2 and --epochs >= 1")
+    if args.mine_frames < 0 or args.mine_epochs < 1 or (args.mine_frames and args.no_balancing):
+        raise InputError("--mine-frames must be >= 0, --mine-epochs >= 1, and mining needs balancing")
+    if args.keep_stage2 and not args.cnn_from:
+        raise InputError("--keep-stage2 needs --cnn-from")
     try:
         seeds = training_seeds(args.seed, args.images)
     except ValueError as exc:
@@ -63,10 +77,17 @@ def run(args: argparse.Namespace) -> int:
             print(f"\r  frames {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
     frames: list = []
-    stage2 = not (args.no_balancing or args.no_stage2)
+    stage2 = not (args.no_balancing or args.no_stage2 or args.keep_stage2)
+    kept_stage2 = None
     if args.cnn_from:
-        cnn, cnn_meta = _load_cnn(args.cnn_from)
+        cnn, cnn_meta, file_stage2 = _load_cnn(args.cnn_from)
+        kept_stage2 = file_stage2 if args.keep_stage2 else None
+        if args.keep_stage2 and kept_stage2 is None:
+            raise InputError(f"{args.cnn_from} has no second stage to keep")
         meta = {**cnn_meta, "cnn_from": args.cnn_from}
+        if not args.keep_stage2:
+            meta.pop("stage2", None)
+        data = None
     else:
         data = build_patch_set(seeds, balanced=not args.no_balancing, seed=args.seed, progress=frames_progress,
                                keep_frames=frames if not args.no_balancing else None)
@@ -86,12 +107,18 @@ def run(args: argparse.Namespace) -> int:
             "data_seconds": round(t_data, 1), "train_seconds": round(res.seconds, 1),
             "mining": "none (ablation)" if args.no_balancing else "3 rounds of mined hard negatives",
         }
-        del data
-    verifier = None
+    if args.mine_frames:
+        if data is None:
+            data = build_patch_set(seeds, seed=args.seed, progress=frames_progress)
+        cnn, meta["lookalike_mining"] = _mine_and_go_on(cnn, data, args, frames_progress)
+    del data
+    verifier = kept_stage2
+    if kept_stage2 is not None:
+        meta["stage2"] = {**(meta.get("stage2") or {}), "kept_from": args.cnn_from}
     if stage2:
         verifier, info = _train_stage2(cnn, args, frames_progress)
         meta["stage2"] = info
-    else:
+    elif kept_stage2 is None:
         meta["stage2"] = None
     wall = time.perf_counter() - t0
     meta.update({
@@ -99,7 +126,10 @@ def run(args: argparse.Namespace) -> int:
                    + (" --no-balancing" if args.no_balancing else "") + (" --no-stage2" if args.no_stage2 else "")
                    + (f" --stage2-images {args.stage2_images}" if args.stage2_images is not None else "")
                    + (f" --stage2-epochs {args.stage2_epochs}" if args.stage2_epochs != 20 else "")
-                   + (f" --cnn-from {args.cnn_from}" if args.cnn_from else "") + f" --out {args.out}",
+                   + (f" --cnn-from {args.cnn_from}" if args.cnn_from else "")
+                   + (f" --mine-frames {args.mine_frames} --mine-epochs {args.mine_epochs} --mine-lr {args.mine_lr:g}"
+                      if args.mine_frames else "") + (" --keep-stage2" if args.keep_stage2 else "")
+                   + f" --out {args.out}",
         "wall_seconds": round(wall, 1), "threads": args.threads, "torch": str(torch.__version__),
     })
     try:
@@ -113,16 +143,41 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _load_cnn(path: str):
+    """FILE's CNN (its second stage detached), its provenance, and that second stage's net (or None)."""
     from orient.vision.detector import load_model
 
     try:
         model, meta = load_model(path)
     except Exception as exc:
         raise InputError(f"cannot load {path}: {exc}") from None
+    stage2 = model.stage2.net if model.stage2 is not None else None
     model.stage2 = None
     meta = {("cnn_wall_seconds" if k == "wall_seconds" else k): v for k, v in meta.items()
-            if k not in ("stage2", "command", "cnn_from")}
-    return model, meta
+            if k not in ("command", "cnn_from")}
+    return model, meta, stage2
+
+
+def _mine_and_go_on(cnn, data, args: argparse.Namespace, frames_progress) -> tuple:
+    """Mine look-alike negatives with the current CNN, add them to the patches, and go on training it."""
+    from orient.vision.train import fine_tune, mine_lookalikes, mining_seeds
+
+    try:
+        seeds = mining_seeds(args.seed, args.mine_frames)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    print(f"  look-alike mining on {args.mine_frames} frames (seeds {seeds.start}..{seeds.stop - 1})", file=sys.stderr)
+    t0 = time.perf_counter()
+    mined = mine_lookalikes(cnn, seeds, progress=frames_progress)
+    mined.frame += int(data.frame.max()) + 1
+    t_mine = time.perf_counter() - t0
+    print(f"  mined {len(mined.labels)} negative patches in {t_mine:.0f} s", file=sys.stderr)
+    res = fine_tune(cnn, data.extend(mined), epochs=args.mine_epochs, seed=args.seed, lr=args.mine_lr,
+                    progress=lambda e, a, l: print(f"  mined epoch {e}/{args.mine_epochs}: validation patch accuracy "
+                                                   f"{a:.4f}, loss {l:.4f}", file=sys.stderr))
+    return res.model, {"frames": args.mine_frames, "patch_frames": args.images, "frame_seeds": [seeds.start, seeds.stop - 1],
+                       "patches": len(mined.labels), "epochs": args.mine_epochs, "lr": args.mine_lr,
+                       "val_patch_accuracy": res.val_accuracy, "val_loss": res.val_loss,
+                       "mine_seconds": round(t_mine, 1), "train_seconds": round(res.seconds, 1)}
 
 
 def _train_stage2(cnn, args: argparse.Namespace, frames_progress) -> tuple:

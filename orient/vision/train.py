@@ -86,12 +86,13 @@ def train_model(data: PatchSet, epochs: int = 6, seed: int = 0, batch: int = 256
 
 
 def mine_hard_negatives(model: PolarBodyNet, frames: list[tuple[np.ndarray, FrameTruth]], per_frame: int = 6,
-                        min_p: float = 0.1) -> PatchSet:
+                        min_p: float = 0.1, spare_visible: bool = False) -> PatchSet:
     """Hard negatives: the strongest false maxima of the model's map inside each frame's zona.
 
     For every frame the map is computed over the (true) zona's box, as at inference; its
     local maxima above min_p that are not within NEG_MIN_DIST_PX of an in-focus polar body
-    become negative patches, in their 8 rotations/reflections.
+    (with spare_visible, of any visible one, however defocused) become negative patches, in
+    their 8 rotations/reflections.
     """
     import cv2
 
@@ -110,7 +111,7 @@ def mine_hard_negatives(model: PolarBodyNet, frames: list[tuple[np.ndarray, Fram
             continue
         order = np.argsort(-p[py, px])
         px, py = px[order] + x0, py[order] + y0
-        if ft.positive:
+        if ft.positive or (spare_visible and ft.polar_body is not None):
             far = (px - ft.polar_body[0]) ** 2 + (py - ft.polar_body[1]) ** 2 > NEG_MIN_DIST_PX ** 2
             px, py = px[far], py[far]
         px, py = px[:per_frame], py[:per_frame]
@@ -125,6 +126,54 @@ def mine_hard_negatives(model: PolarBodyNet, frames: list[tuple[np.ndarray, Fram
     patches = np.concatenate(P)
     return PatchSet(patches, np.zeros(len(patches), np.float32), np.concatenate(M), np.concatenate(S),
                     np.concatenate(F))
+
+
+MINE_FRAME_OFFSET = 1000       # look-alike mining frames: seeds seed*10000 + 1000 on (after the CNN's, before stage 2's)
+LOOKALIKES_IN_MINING = 6      # look-alikes drawn on every mining frame
+
+
+def mining_seeds(seed: int, n_images: int) -> range:
+    """Frame seeds of the look-alike mining, in the run's block between the CNN's and the second stage's frames."""
+    start = seed * 10_000 + MINE_FRAME_OFFSET
+    if seed < 0 or n_images < 0 or MINE_FRAME_OFFSET + n_images > VERIFIER_FRAME_OFFSET:
+        raise ValueError(f"mining seeds must stay in [{MINE_FRAME_OFFSET}, {VERIFIER_FRAME_OFFSET}) of the block: "
+                         f"{n_images} frames")
+    return range(start, start + n_images)
+
+
+def mining_render(seed: int) -> tuple[np.ndarray, dict]:
+    """A mining frame: the emulator's own draw with LOOKALIKES_IN_MINING look-alike debris on every seed."""
+    from orient.vision.dataset import render
+
+    return render(seed, debris={"lookalikes": LOOKALIKES_IN_MINING})
+
+
+def mine_lookalikes(model: PolarBodyNet, seeds: range, per_frame: int = 8, min_p: float = 0.1,
+                    progress: Callable[[int, int], None] | None = None) -> PatchSet:
+    """Negatives mined on look-alike frames: the model's local maxima (p >= min_p) inside the zona
+    that are not within NEG_MIN_DIST_PX (about 10 rig px) of a visible polar body, 8 rotations each.
+
+    Only the maxima's patches are kept (not the frames), so thousands of frames fit in memory.
+    """
+    from orient.vision.dataset import truth_to_work
+    from orient.vision.geometry import to_work
+
+    out: PatchSet | None = None
+    for i, s in enumerate(seeds):
+        frame, truth = mining_render(s)
+        ft = truth_to_work(truth)
+        got = mine_hard_negatives(model, [(to_work(frame, ft.scale), ft)], per_frame, min_p, spare_visible=True)
+        got.frame[:] = i
+        out = got if out is None else out.extend(got)
+        if progress:
+            progress(i + 1, len(seeds))
+    return out if out is not None else mine_hard_negatives(model, [], per_frame, min_p)
+
+
+def fine_tune(model: PolarBodyNet, data: PatchSet, epochs: int, seed: int, lr: float = 5e-4,
+              progress: Callable[[int, float, float], None] | None = None) -> TrainResult:
+    """Go on training a trained CNN on (data + mined negatives) with a fresh Adam at a lower rate (cosine decay)."""
+    return train_model(data, epochs=epochs, seed=seed, lr=lr, model=model, progress=progress)
 
 
 @torch.inference_mode()
