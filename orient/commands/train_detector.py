@@ -11,8 +11,8 @@ defaults give the same first stage either way) and trains only the second stage.
 --mine-frames N then goes on training the first stage (FILE's, or the one just trained):
 its false local maxima (p >= 0.1, not within ~10 rig px of a visible polar body) on N
 look-alike frames (seeds seed*10000+1000 on, 6 look-alikes each) become extra negatives
-(8 rotations each), added to the --images frames' patches, for --mine-epochs epochs at
---mine-lr. --keep-stage2 keeps FILE's second stage as it is.
+(8 rotations each, counted --mine-repeat times), added to the --images frames' patches,
+for --mine-epochs epochs at --mine-lr. --keep-stage2 keeps FILE's second stage as it is.
 """
 
 from __future__ import annotations
@@ -43,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="go on training the CNN with look-alike negatives mined on this many frames (default 0)")
     parser.add_argument("--mine-epochs", type=int, default=2, help="epochs of that further training (default 2)")
     parser.add_argument("--mine-lr", type=float, default=5e-4, help="its Adam learning rate (default 5e-4)")
+    parser.add_argument("--mine-repeat", type=int, default=1,
+                        help="count each mined patch this many times in that training (default 1)")
     parser.add_argument("--keep-stage2", action="store_true", help="with --cnn-from: keep that file's second stage")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     parser.add_argument("--json", action="store_true", help="print the training summary as JSON on stdout")
@@ -58,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.images < 2 or args.epochs < 1:
         raise InputError("--images must be >= 2 and --epochs >= 1")
-    if args.mine_frames < 0 or args.mine_epochs < 1 or (args.mine_frames and args.no_balancing):
-        raise InputError("--mine-frames must be >= 0, --mine-epochs >= 1, and mining needs balancing")
+    if min(args.mine_epochs, args.mine_repeat) < 1 or args.mine_frames < 0 or (args.mine_frames and args.no_balancing):
+        raise InputError("--mine-frames must be >= 0, --mine-epochs and --mine-repeat >= 1; mining needs balancing")
     if args.keep_stage2 and not args.cnn_from:
         raise InputError("--keep-stage2 needs --cnn-from")
     try:
@@ -127,8 +129,7 @@ def run(args: argparse.Namespace) -> int:
                    + (f" --stage2-images {args.stage2_images}" if args.stage2_images is not None else "")
                    + (f" --stage2-epochs {args.stage2_epochs}" if args.stage2_epochs != 20 else "")
                    + (f" --cnn-from {args.cnn_from}" if args.cnn_from else "")
-                   + (f" --mine-frames {args.mine_frames} --mine-epochs {args.mine_epochs} --mine-lr {args.mine_lr:g}"
-                      if args.mine_frames else "") + (" --keep-stage2" if args.keep_stage2 else "")
+                   + (_mining_flags(args) if args.mine_frames else "") + (" --keep-stage2" if args.keep_stage2 else "")
                    + f" --out {args.out}",
         "wall_seconds": round(wall, 1), "threads": args.threads, "torch": str(torch.__version__),
     })
@@ -140,6 +141,11 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(meta))
     return 0
+
+
+def _mining_flags(args: argparse.Namespace) -> str:
+    return (f" --mine-frames {args.mine_frames} --mine-epochs {args.mine_epochs} --mine-lr {args.mine_lr:g}"
+            + (f" --mine-repeat {args.mine_repeat}" if args.mine_repeat != 1 else ""))
 
 
 def _load_cnn(path: str):
@@ -171,11 +177,14 @@ def _mine_and_go_on(cnn, data, args: argparse.Namespace, frames_progress) -> tup
     mined.frame += int(data.frame.max()) + 1
     t_mine = time.perf_counter() - t0
     print(f"  mined {len(mined.labels)} negative patches in {t_mine:.0f} s", file=sys.stderr)
-    res = fine_tune(cnn, data.extend(mined), epochs=args.mine_epochs, seed=args.seed, lr=args.mine_lr,
+    for _ in range(args.mine_repeat):
+        data = data.extend(mined)
+    res = fine_tune(cnn, data, epochs=args.mine_epochs, seed=args.seed, lr=args.mine_lr,
                     progress=lambda e, a, l: print(f"  mined epoch {e}/{args.mine_epochs}: validation patch accuracy "
                                                    f"{a:.4f}, loss {l:.4f}", file=sys.stderr))
-    return res.model, {"frames": args.mine_frames, "patch_frames": args.images, "frame_seeds": [seeds.start, seeds.stop - 1],
-                       "patches": len(mined.labels), "epochs": args.mine_epochs, "lr": args.mine_lr,
+    return res.model, {"frames": args.mine_frames, "patch_frames": args.images,
+                       "frame_seeds": [seeds.start, seeds.stop - 1], "patches": len(mined.labels),
+                       "repeat": args.mine_repeat, "epochs": args.mine_epochs, "lr": args.mine_lr,
                        "val_patch_accuracy": res.val_accuracy, "val_loss": res.val_loss,
                        "mine_seconds": round(t_mine, 1), "train_seconds": round(res.seconds, 1)}
 
