@@ -42,8 +42,8 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    `search_frame_every` unless the CNN's p shows a hint: `frame_needed`); a find is centred: the
    search keeps turning while the CNN's p rises (up to `search_centre_steps`, `search_centre_extra_steps`
    past `search_centre_p`), so that the polar body is handed over in focus, not at the edge of
-   detection (a fall of p is past focus only once the polar body has moved, `past_focus`: p is noisy
-   there); then it retracts in the X–Z plane and comes back to z = 0. A frame that showed it and,
+   detection (a fall of p is past focus, `past_focus`; it can also ask that the polar body has moved,
+   `search_centre_moved_um`, off by default: see steps.py); then it retracts in the X–Z plane and comes back to z = 0. A frame that showed it and,
    out of contact, no longer does, goes on from there: every move to a setpoint keeps clear of the
    zona (`clear_waypoints_xz`).
 5. Ways and budgets (`search_entries`): one way, kept to, brings the polar body into focus within

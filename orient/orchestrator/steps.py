@@ -99,7 +99,10 @@ class RunContext:
     search_centre_p: float = 0.95     # ... until it is this sure, then `search_centre_extra_steps` more ...
     search_centre_extra_steps: int = 3
     search_centre_drop: float = 0.2   # ... or its p falls this far below the best (past focus; p is noisy) ...
-    search_centre_moved_um: float = 1.0  # ... with the polar body moved this far since that best (it turned)
+    # ... with the polar body moved this far since that best (it turned). 0: off, a fall of p alone is past
+    # focus. At 1.0 µm (search2), seed 1 trial 3 2 turned through focus unnoticed after the focus sweep's
+    # short way (+1) and went round again: its search took 42 s instead of 13 s (test_focus_search).
+    search_centre_moved_um: float = 0.0
     search_lost_turn_rad: float = math.radians(30.0)  # a lost polar body: first this far the way that found it
     search_frame_every: int = 2       # a frame every this many search steps ...
     search_hint_p: float = 0.05       # ... unless the CNN's p shows a hint of the polar body
