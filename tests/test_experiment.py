@@ -149,3 +149,23 @@ def test_baselines_run_on_the_first_oocytes_and_every_controller_gets_the_same_s
     for (i, j, c), t in by.items():
         assert t["seed"] == by[(i, j, "lqr")]["seed"] and t["scenario"] == by[(i, j, "lqr")]["scenario"]
     assert len(tasks_of(d, ["lqr", "pid"], baseline_oocytes=0)) == 300
+
+
+def test_the_lqr_vs_pid_verdict_compares_the_trials_both_finished() -> None:
+    """A long LQR run whose PID pair faulted must not decide the verdict: it is given on the paired trials
+    (default experiment at 2f4b6d4: 38.9 µm over 48 LQR runs vs 32.6 over 47 read "NOT lower", while the
+    47 pairs were 28.6 vs 32.6 µm)."""
+    from orient.commands.experiment import comparison_note
+
+    def rec(controller: str, trial: int, total_um: float | None, fault: str | None = None) -> dict:
+        return {"controller": controller, "oocyte": 0, "trial": trial, "reached": fault is None, "fault": fault,
+                "truth": {"final_error_deg": 0.1, "max_deformation_um": 3.0},
+                "total_deformation_to_zero_error_um": total_um, "time_to_zero_error_s": 1.0, "cycles": 1}
+
+    records = [rec("lqr", 0, 10.0), rec("pid", 0, 12.0), rec("lqr", 1, 11.0), rec("pid", 1, 13.5),
+               rec("lqr", 2, 10.5), rec("pid", 2, 12.0), rec("lqr", 3, 400.0), rec("pid", 3, None, fault="search")]
+    result = analyse(records, ["lqr", "pid"])
+    assert result["controllers"]["lqr"]["total_deformation_um"]["mean"] > result["controllers"]["pid"]["total_deformation_um"]["mean"]
+    note = comparison_note(result)
+    assert "is lower than PID's 12.50 µm (n = 3) on the 3 trials both reached zero error on" in note
+    assert "LQR 107.88 µm (n = 4)" in note

@@ -94,19 +94,26 @@ def comparison_note(result: dict) -> str:
             why.append(f"{name}: {e['total_deformation_um']['n']} of {e['runs']} runs reached zero error "
                        f"({e['faults']} faulted)")
         return "LQR vs PID: no comparison, " + "; ".join(why) + "."
-    lower = lq["mean"] < pi["mean"]
     p = result.get("lqr_vs_pid_p")
     pp = result.get("lqr_vs_pid_paired_p")
-    ptext = f"Welch p = {p:.2g}" if p is not None else "Welch p not computable (n < 2)"
-    if pp is not None:
-        ptext += f", paired p = {pp:.2g}"
+    welch = f"Welch p = {p:.2g}" if p is not None else "Welch p not computable (n < 2)"
     pr = result.get("lqr_vs_pid_paired") or {}
-    if pr.get("n"):
-        ptext += (f"; LQR lower on {pr['lqr_lower']} of {pr['n']} paired trials, PID on {pr['pid_lower']}, "
-                  f"{pr['ties']} tied")
-    verdict = "lower" if lower else "NOT lower"
+    if pr.get("n") and pr.get("lqr") and pr.get("pid"):
+        # the verdict on the trials both reached zero error on: the means over all runs can differ
+        # by a long run that only one controller has (its pair faulted)
+        ptext = (f"paired p = {_p2(pp)}; LQR lower on {pr['lqr_lower']} of {pr['n']}, PID on {pr['pid_lower']}, "
+                 f"{pr['ties']} tied; over every run that reached zero error LQR {lq['mean']:.2f} µm "
+                 f"(n = {lq['n']}), PID {pi['mean']:.2f} µm (n = {pi['n']}), {welch}")
+        lq, pi, trials = pr["lqr"], pr["pid"], f"the {pr['n']} trials both reached zero error on"
+    else:
+        ptext, trials = welch, f"the same {test.get('trials', '?')} trials"
+    verdict = "lower" if lq["mean"] < pi["mean"] else "NOT lower"
     return (f"LQR total deformation {lq['mean']:.2f} µm (n = {lq['n']}) is {verdict} than PID's "
-            f"{pi['mean']:.2f} µm (n = {pi['n']}) on the same {test.get('trials', '?')} trials ({ptext}).")
+            f"{pi['mean']:.2f} µm (n = {pi['n']}) on {trials} ({ptext}).")
+
+
+def _p2(p: float | None) -> str:
+    return "not computable" if p is None else f"{p:.2g}"
 
 
 def run(args: argparse.Namespace) -> int:

@@ -123,7 +123,8 @@ def analyse(records: Sequence[dict[str, Any]], controllers: Sequence[str]) -> di
                  if per["lqr"][k] is not None and per["pid"][k] is not None]
         paired = paired_t_test(pairs)
         paired.update(lqr_lower=sum(a < b for a, b in pairs), pid_lower=sum(b < a for a, b in pairs),
-                      ties=sum(a == b for a, b in pairs))
+                      ties=sum(a == b for a, b in pairs),
+                      lqr=describe(a for a, _ in pairs), pid=describe(b for _, b in pairs))
         result.update(lqr_vs_pid_p=welch["p"], lqr_vs_pid=welch, lqr_vs_pid_paired_p=paired["p"],
                       lqr_vs_pid_paired=paired)
     return result
