@@ -142,15 +142,7 @@ class _Motion:
         return sum(p[0] for p in self.phases)
 
     def distance_at(self, t: float) -> float:
-        tau = min(max(t - self.t0, 0.0), self.duration)
-        s = 0.0
-        for d, v0, a in self.phases:
-            dt = min(tau, d)
-            s += v0 * dt + 0.5 * a * dt * dt
-            tau -= dt
-            if tau <= 0:
-                break
-        return s
+        return _travelled(self.phases, min(max(t - self.t0, 0.0), self.duration))
 
     def speed_at(self, t: float) -> float:
         if self.stalled:
@@ -176,6 +168,18 @@ class _Queued:
     kind: str  # abs | rel | home
     x: float | None  # user units (abs: target; rel: offset); None = axis unchanged
     y: float | None
+
+
+def _travelled(phases: tuple[tuple[float, float, float], ...], tau: float) -> float:
+    """Distance covered `tau` seconds into a move of (duration, start speed, accel) phases."""
+    s = 0.0
+    for d, v0, a in phases:
+        dt = min(tau, d)
+        s += v0 * dt + 0.5 * a * dt * dt
+        tau -= dt
+        if tau <= 0:
+            break
+    return s
 
 
 def _trapezoid(distance: float, speed: float, accel: float) -> tuple[tuple[float, float, float], ...]:
@@ -204,14 +208,7 @@ class _FocusMove:
         return sum(p[0] for p in self.phases)
 
     def position_at(self, t: float) -> float:
-        tau = min(max(t - self.t0, 0.0), self.duration)
-        s = 0.0
-        for d, v0, a in self.phases:
-            dt = min(tau, d)
-            s += v0 * dt + 0.5 * a * dt * dt
-            tau -= dt
-            if tau <= 0:
-                break
+        s = _travelled(self.phases, min(max(t - self.t0, 0.0), self.duration))
         return self.start + math.copysign(s, self.end - self.start)
 
 

@@ -519,12 +519,8 @@ def parse_key_values(body: Iterable[str]) -> tuple[tuple[str, str], ...]:
 
 def parse_stage_info(lines: Sequence[bytes | str]) -> StageInfo | ErrorReply:
     """The `STAGE` block (with its END line)."""
-    body = parse_block(lines)
-    if isinstance(body, ErrorReply):
-        return body
-    if not body or not body[0].upper().startswith("STAGE"):
-        raise PriorParseError("a STAGE block starting 'STAGE = '", "\r".join(map(str, body)), 0)
-    return StageInfo(parse_key_values(body))
+    pairs = _named_block(lines, "STAGE")
+    return pairs if isinstance(pairs, ErrorReply) else StageInfo(pairs)
 
 
 def parse_focus_info(lines: Sequence[bytes | str]) -> FocusInfo | ErrorReply:
@@ -533,12 +529,18 @@ def parse_focus_info(lines: Sequence[bytes | str]) -> FocusInfo | ErrorReply:
     [INFERRED] the block's first line: protocols.md §1.2 lists `FOCUS` among the END-closed
     blocks and the `?` block has a `FOCUS = NONE` line; the lines after it are not documented.
     """
+    pairs = _named_block(lines, "FOCUS")
+    return pairs if isinstance(pairs, ErrorReply) else FocusInfo(pairs)
+
+
+def _named_block(lines: Sequence[bytes | str], name: str) -> tuple[tuple[str, str], ...] | ErrorReply:
+    """An END-closed block whose first line is `<name> = …`, as key/value pairs (or its error reply)."""
     body = parse_block(lines)
     if isinstance(body, ErrorReply):
         return body
-    if not body or not body[0].upper().startswith("FOCUS"):
-        raise PriorParseError("a FOCUS block starting 'FOCUS = '", "\r".join(map(str, body)), 0)
-    return FocusInfo(parse_key_values(body))
+    if not body or not body[0].upper().startswith(name):
+        raise PriorParseError(f"a {name} block starting '{name} = '", "\r".join(map(str, body)), 0)
+    return parse_key_values(body)
 
 
 def info_focus_name(body: Iterable[str]) -> str | None:

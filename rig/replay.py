@@ -377,10 +377,18 @@ class ReplaySession:
         if self.peek() is not None:
             return False
         if self.recording.truncated:
-            self.ended = (f"the recording ends at t = {self.clock.now():.6f} s "
-                          f"({self.recording.problem}); replayed up to there")
-            raise RecordingEnded(self.ended, port=port)
+            raise self.ended_here(port)
         return True
+
+    def ended_here(self, port: str) -> RecordingEnded:
+        """The replay ends here: the recording was cut short (its problem noted), replayed up to now."""
+        self.ended = (f"the recording ends at t = {self.clock.now():.6f} s "
+                      f"({self.recording.problem}); replayed up to there")
+        return RecordingEnded(self.ended, port=port)
+
+    def out_of_records(self, port: str, message: str) -> DeviceError:
+        """The controller asked for more than the recording holds: its end if it was cut short, else a divergence."""
+        return self.ended_here(port) if self.recording.truncated else self.diverge_other(port, message)
 
     def diverge(self, port: str, expected: PortRecord | None, actual: bytes | None, action: str) -> ReplayDivergence:
         if self.divergence is None:
@@ -581,12 +589,8 @@ class ReplayCamera:
         s = self.session
         s.check()
         if self.index >= len(self.infos):
-            if s.recording.truncated:
-                s.ended = (f"the recording ends at t = {s.clock.now():.6f} s ({s.recording.problem}); "
-                           "replayed up to there")
-                raise RecordingEnded(s.ended, port="camera")
-            raise s.diverge_other("camera", f"the controller grabbed frame {self.index}; "
-                                            f"the recording has {len(self.infos)} frame(s)")
+            raise s.out_of_records("camera", f"the controller grabbed frame {self.index}; "
+                                             f"the recording has {len(self.infos)} frame(s)")
         info = self.infos[self.index]
         self.index += 1
         t_s = float(info["t_s"])

@@ -198,9 +198,7 @@ class PriorStage:
         """How long a move of `distance_um` may take before it counts as lost."""
         v = self.full_speed_um_s * self.speed_percent / 100.0
         a = self.full_acceleration_um_s2 * self.acceleration_percent / 100.0
-        d = abs(distance_um)
-        expected = 2 * math.sqrt(d / a) if d <= v * v / a else d / v + v / a
-        return self.move_timeout_margin_s + self.move_timeout_factor * expected
+        return self._timeout_s(distance_um, v, a)
 
     def wait_idle(self, timeout_s: float | None = None) -> None:
         """Poll `$` through the clock until X and Y are idle; DeviceTimeout past the deadline."""
@@ -255,7 +253,11 @@ class PriorStage:
 
     def focus_move_timeout_s(self, distance_um: float) -> float:
         """How long a focus move of `distance_um` may take before it counts as lost."""
-        v, a, d = self.focus_full_speed_um_s, self.focus_full_acceleration_um_s2, abs(distance_um)
+        return self._timeout_s(distance_um, self.focus_full_speed_um_s, self.focus_full_acceleration_um_s2)
+
+    def _timeout_s(self, distance_um: float, speed_um_s: float, accel_um_s2: float) -> float:
+        """The margin plus the factor times a rest-to-rest trapezoidal move's duration."""
+        v, a, d = speed_um_s, accel_um_s2, abs(distance_um)
         expected = 2 * math.sqrt(d / a) if d <= v * v / a else d / v + v / a
         return self.move_timeout_margin_s + self.move_timeout_factor * expected
 
@@ -283,17 +285,7 @@ class PriorStage:
             self._resync()
             t.write(P.encode_focus_by(dz_units))
             deadline = self.clock.now() + timeout
-            try:
-                while True:
-                    line = t.read_until(P.TERMINATOR, timeout_s=max(deadline - self.clock.now(), 0.0))
-                    if line == b"R\r" and self._owed_r > 0:  # an earlier XY move's, late
-                        self._owed_r -= 1
-                        continue
-                    break
-            except DeviceTimeout:
-                self._emergency_stop()
-                raise
-            reply = self._parse(line, P.parse_move_done)
+            reply = self._move_reply(deadline)
         if isinstance(reply, P.ErrorReply):
             raise self._device_error(reply)
         while self._query(P.encode_command("$"), P.parse_status).focus_busy:
@@ -366,24 +358,30 @@ class PriorStage:
             if not wait:
                 self._owed_r += 1
                 return
-            try:
-                # Moves sent earlier with wait=False end first: their R's come before ours.
-                while True:
-                    remaining = max(self._move_deadline_s - self.clock.now(), 0.0)
-                    line = t.read_until(P.TERMINATOR, timeout_s=remaining)
-                    if line == b"R\r" and self._owed_r > 0:
-                        self._owed_r -= 1
-                        continue
-                    break
-            except DeviceTimeout:
-                self._emergency_stop()
-                raise
-            reply = self._parse(line, P.parse_move_done)
+            reply = self._move_reply(self._move_deadline_s)
         if isinstance(reply, P.ErrorReply):
             raise self._device_error(reply)
         if self.confirm_idle_after_move:
             self.wait_idle()
         self._known_um = target
+
+    def _move_reply(self, deadline_s: float) -> object:
+        """Our move's `R` (or error reply), read by `deadline_s` (the caller holds the lock).
+
+        Moves sent earlier with wait=False end first: their R's come before ours and are
+        skipped. A move that stays silent stops the stage before the timeout is raised."""
+        t = self.transport
+        try:
+            while True:
+                line = t.read_until(P.TERMINATOR, timeout_s=max(deadline_s - self.clock.now(), 0.0))
+                if line == b"R\r" and self._owed_r > 0:
+                    self._owed_r -= 1
+                    continue
+                break
+        except DeviceTimeout:
+            self._emergency_stop()
+            raise
+        return self._parse(line, P.parse_move_done)
 
     def _emergency_stop(self) -> None:
         """A move went silent: stop the stage (best effort) before reporting it."""

@@ -20,7 +20,7 @@ from typing import Any
 
 from orient.parameters import Parameters
 from rig.recorder import IMAGE_ESTIMATE_TOPIC, SHARPNESS_TOPIC
-from rig.replay import RecordingEnded, ReplaySession, metadata_json, read_recording
+from rig.replay import ReplaySession, metadata_json, read_recording
 
 
 class RecordedEstimator:
@@ -37,12 +37,8 @@ class RecordedEstimator:
         """The recorded focus measures, in order (the refocus's sweep: orient/orchestrator/refocus.py)."""
         s = self.session
         if self.sharpness_index >= len(self.sharpness_items):
-            if s.recording.truncated:
-                s.ended = (f"the recording ends at t = {s.clock.now():.6f} s ({s.recording.problem}); "
-                           "replayed up to there")
-                raise RecordingEnded(s.ended, port="vision")
-            raise s.diverge_other("vision", f"the controller asked for focus measure {self.sharpness_index}; "
-                                            f"the recording has {len(self.sharpness_items)}")
+            raise s.out_of_records("vision", f"the controller asked for focus measure {self.sharpness_index}; "
+                                             f"the recording has {len(self.sharpness_items)}")
         item = self.sharpness_items[self.sharpness_index]
         self.sharpness_index += 1
         return float(item["sharpness"])
@@ -50,12 +46,8 @@ class RecordedEstimator:
     def estimate(self, frame: Any, um_per_px: float) -> Any:
         s = self.session
         if self.index >= len(self.items):
-            if s.recording.truncated:
-                s.ended = (f"the recording ends at t = {s.clock.now():.6f} s ({s.recording.problem}); "
-                           "replayed up to there")
-                raise RecordingEnded(s.ended, port="vision")
-            raise s.diverge_other("vision", f"the controller asked for estimate {self.index}; "
-                                            f"the recording has {len(self.items)}")
+            raise s.out_of_records("vision", f"the controller asked for estimate {self.index}; "
+                                             f"the recording has {len(self.items)}")
         item = self.items[self.index]
         self.index += 1
         z, pb = item.get("zona"), item.get("polar_body")
