@@ -2,12 +2,15 @@
 
     .venv/bin/python benchmarks/stage2_offline.py collect --train 5000 1500 /tmp/tr5000.pkl
     .venv/bin/python benchmarks/stage2_offline.py collect --eval 50 /tmp/e50.pkl      # selection block, 300 Table-I frames
+    .venv/bin/python benchmarks/stage2_offline.py collect --eval 50 --model FILE /tmp/e50_m.pkl   # another first stage
     .venv/bin/python benchmarks/stage2_offline.py score --train /tmp/tr5000.pkl --eval /tmp/e50.pkl [--epochs 20] [--seed 0]
     .venv/bin/python benchmarks/stage2_offline.py score --model orient/models/polar_body_cnn.pt --eval /tmp/e50.pkl
 
 `collect` runs the whole pipeline (first stage only, as train.collect_candidates does) on
 each frame and keeps its candidates (crop, p_cnn, label as collect_candidates gives it,
-distance to the polar body in rig px) with the frame's kind and normalisation. Training
+distance to the polar body in rig px) with the frame's kind and normalisation, its scale,
+the polar body's truth and the pipeline's zona and cytoplasm (working px; benchmarks/lookalike_study.py
+uses them). --model FILE: another weights file's first stage. Training
 frames are dataset.stage2_render's (seeds as train.verifier_seeds gives them); evaluation
 frames are dataset.render's from dataset.evaluation_seeds(seed) on until 300 Table-I frames.
 `score` trains a verifier exactly as train.train_verifier (or takes a model's own second
@@ -28,8 +31,8 @@ import time
 import numpy as np
 
 
-def collect(seeds_or_block: tuple[str, int, int], out: str) -> None:
-    """Cache every frame's first-stage candidates (see the module docstring)."""
+def collect(seeds_or_block: tuple[str, int, int], out: str, model: str | None = None) -> None:
+    """Cache every frame's first-stage candidates (see the module docstring); `model`: whose CNN (default shipped)."""
     import torch
 
     from orient.vision.dataset import CLEARLY_DEFOCUSED_UM, evaluation_seeds, render, stage2_render, truth_to_work
@@ -42,7 +45,7 @@ def collect(seeds_or_block: tuple[str, int, int], out: str) -> None:
 
     torch.set_num_threads(1)
     mode, a, b = seeds_or_block
-    pipe = VisionPipeline(threads=None)
+    pipe = VisionPipeline(model=model, threads=None)
     pipe.fast.stage2 = None
     renderer = stage2_render if mode == "train" else render
     s = a if mode == "train" else evaluation_seeds(a, 1).start
@@ -51,11 +54,14 @@ def collect(seeds_or_block: tuple[str, int, int], out: str) -> None:
         frame, truth = renderer(s)
         um, kind = float(truth["um_per_px"]), frame_kind(truth)
         pipe.reset()
-        pipe.estimate(frame, um)
+        est = pipe.estimate(frame, um)
         ft = truth_to_work(truth)
         work = to_work(frame, ft.scale)
         tol = TOL_PX_RIG * RIG_UM_PER_PX / um * ft.scale
-        rec = {"seed": s, "kind": kind, "stats": pipe.fast.last_stats, "cands": []}
+        rec = {"seed": s, "kind": kind, "stats": pipe.fast.last_stats, "cands": [], "um": um, "scale": ft.scale,
+               "defocus": truth.get("polar_body_defocus_um"), "pb_rig": truth.get("polar_body_px"), "pbw": ft.polar_body,
+               "zona": None if est.zona is None else est.zona.scaled(ft.scale),      # working px
+               "cyto": None if est.cytoplasm is None else est.cytoplasm.scaled(ft.scale)}
         kept: list[tuple[float, float]] = []
         for d in pipe.fast.last_candidates:
             if not math.isfinite(d.x_px):
@@ -92,28 +98,39 @@ def candidate_set(frames: list[dict]):
                         np.array([c["label"] for c, _, _ in rows], np.float32), np.array([i for *_, i in rows], np.int32))
 
 
-def table_one(frames: list[dict], net, threshold: float = 0.33) -> tuple[dict, list[tuple[int, str, float]]]:
-    """Table I of cached evaluation frames with verifier `net` (p = min(p_cnn, sqrt(q)), best candidate), and its errors."""
+def best_candidates(frames: list[dict], net):
+    """(record, best candidate or None, its p) for each cached Table-I frame, with verifier `net`
+    (p = min(p_cnn, sqrt(q)), the rule of CoarseToFineDetector.rescore; `net` None: the CNN alone)."""
     import torch
 
     from orient.vision.evaluate import TABLE_KINDS
-    from orient.vision.metrics import TOL_PX_RIG, FrameOutcome, table
     from orient.vision.verifier import inputs
 
-    outs, errs = [], []
     for r in frames:
         if r["kind"] not in TABLE_KINDS:
             continue
         best_p, best = 0.0, None
         if r["cands"]:
-            st = np.tile(np.array(r["stats"], np.float32), (len(r["cands"]), 1))
-            x, s = inputs(np.stack([c["crop"] for c in r["cands"]]), st, np.array([c["p"] for c in r["cands"]]))
-            with torch.inference_mode():
-                q = torch.sigmoid(net(x, s)).numpy()
+            if net is None:
+                q = np.ones(len(r["cands"]), np.float32)
+            else:
+                st = np.tile(np.array(r["stats"], np.float32), (len(r["cands"]), 1))
+                x, s = inputs(np.stack([c["crop"] for c in r["cands"]]), st, np.array([c["p"] for c in r["cands"]]))
+                with torch.inference_mode():
+                    q = torch.sigmoid(net(x, s)).numpy()
             for c, qi in zip(r["cands"], q):
                 p = min(c["p"], math.sqrt(float(qi)))
                 if p > best_p:
                     best_p, best = p, c
+        yield r, best, best_p
+
+
+def table_one(frames: list[dict], net, threshold: float = 0.33) -> tuple[dict, list[tuple[int, str, float]]]:
+    """Table I of cached evaluation frames with verifier `net` (p = min(p_cnn, sqrt(q)), best candidate), and its errors."""
+    from orient.vision.metrics import TOL_PX_RIG, FrameOutcome, table
+
+    outs, errs = [], []
+    for r, best, best_p in best_candidates(frames, net):
         pos = r["kind"] == "in_focus"
         near = best is not None and best["rig_dist"] is not None and best["rig_dist"] <= TOL_PX_RIG
         outs.append(FrameOutcome(pos, best_p, near and pos))
@@ -130,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     g = c.add_mutually_exclusive_group(required=True)
     g.add_argument("--train", nargs=2, type=int, metavar=("FIRST_SEED", "N"))
     g.add_argument("--eval", type=int, metavar="EVAL_SEED")
+    c.add_argument("--model", default=None, help="the first stage (CNN) of this weights file (default: shipped)")
     c.add_argument("out")
     sc = sub.add_parser("score")
     sc.add_argument("--train", nargs="*", default=[], help="cached training frames (train a verifier on them)")
@@ -139,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     sc.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     if args.cmd == "collect":
-        collect(("train", *args.train) if args.train else ("eval", args.eval, 0), args.out)
+        collect(("train", *args.train) if args.train else ("eval", args.eval, 0), args.out, args.model)
         return 0
     import torch
 
