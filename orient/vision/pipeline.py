@@ -30,6 +30,7 @@ import torch
 from orient.vision import cytoplasm as cyto
 from orient.vision import detector as det
 from orient.vision import polar_body_refine as pbr
+from orient.vision import polar_body_rim as rim
 from orient.vision import zona as zn
 from orient.vision import zona_refine as zr
 from orient.vision.geometry import WORK_UM_PER_PX, Ellipse, to_work, work_scale
@@ -121,7 +122,8 @@ class VisionPipeline:
 
     def __init__(self, model: det.PolarBodyNet | str | Path | None = None, threshold: float = det.THRESHOLD,
                  exclude_cytoplasm: bool = True, track: bool = True, threads: int | None = 1,
-                 coarse_to_fine: bool = True, refine_zona: bool = True, refine_polar_body: bool = True) -> None:
+                 coarse_to_fine: bool = True, refine_zona: bool = True, refine_polar_body: bool = True,
+                 refine_polar_body_rim: bool = True) -> None:
         if threads:
             torch.set_num_threads(threads)
         if model is None or isinstance(model, (str, Path)):
@@ -134,6 +136,8 @@ class VisionPipeline:
         self.track = track
         self.refine_zona = refine_zona
         self.refine_polar_body = refine_polar_body
+        self.refine_polar_body_rim = refine_polar_body_rim
+        self._frame: tuple[np.ndarray, float, float] | None = None   # (frame u8, um_per_px, scale) being analysed
         self.excluded_px: list[tuple[float, float, float]] = []   # (x, y, radius): not the polar body (`exclude`)
         self._excluded_work: list[tuple[float, float, float]] = []
         self.reset()
@@ -228,6 +232,7 @@ class VisionPipeline:
         scale = work_scale(um_per_px)
         frame_u8 = _as_u8(frame)
         work = to_work(frame_u8, scale)
+        self._frame = (frame_u8, um_per_px, scale)
         self._excluded_work = [((x + 0.5) * scale - 0.5, (y + 0.5) * scale - 0.5, r * scale)
                                for x, y, r in self.excluded_px]
         t0 = time.perf_counter()
@@ -277,6 +282,7 @@ class VisionPipeline:
         scale = work_scale(um_per_px)
         image = _as_u8(image)
         work = to_work(image, scale)
+        self._frame = (image, um_per_px, scale)
         fits, std = self._zonae(work, thorough=True)
         out = []
         for zf in fits:
@@ -320,8 +326,14 @@ class VisionPipeline:
         return lk[0] + b * (m[0] - lk[0]), lk[1] + b * (m[1] - lk[1])
 
     def _refine_pb(self, work: np.ndarray, pb: tuple[float, float], stats: tuple[float, float]) -> tuple[float, float]:
-        """The polar body's centre refined from the CNN's peak (polar_body_refine), in the frame's zona normalisation."""
-        return pbr.refine_centre(self.mapper.model, work, pb[0], pb[1], stats)
+        """The polar body's centre refined from the CNN's peak (polar_body_refine), in the frame's zona normalisation,
+        then to its outline's centre on the full-resolution frame when that outline is clear (polar_body_rim)."""
+        x, y = pbr.refine_centre(self.mapper.model, work, pb[0], pb[1], stats)
+        if not self.refine_polar_body_rim or self._frame is None:
+            return x, y
+        frame, um_per_px, scale = self._frame
+        fx, fy = rim.refine_centre(frame, (x + 0.5) / scale - 0.5, (y + 0.5) / scale - 0.5, um_per_px)
+        return (fx + 0.5) * scale - 0.5, (fy + 0.5) * scale - 0.5
 
     def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None,
                   zona_px: Ellipse | None) -> None:
