@@ -121,9 +121,9 @@ def closed_path(polar: np.ndarray, max_jump: int) -> np.ndarray:
     back = np.zeros((3 * k, n), np.int64)
     idx = np.arange(n)
     pad = np.full(n + 2 * max_jump, -np.inf, np.float32)
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * max_jump + 1)   # a view: follows pad
     for i in range(1, 3 * k):
         pad[max_jump:max_jump + n] = score
-        win = np.lib.stride_tricks.sliding_window_view(pad, 2 * max_jump + 1)
         arg = win.argmax(1)
         score = win[idx, arg] + rows[i]
         back[i] = idx + arg - max_jump

@@ -1,0 +1,97 @@
+"""polar_body_rim on rendered frames: a large elongated body's outline centre beats the CNN's; a defocused one is left alone."""
+
+from __future__ import annotations
+
+import math
+import statistics
+
+import numpy as np
+import pytest
+
+from orient.vision import polar_body_rim as rim
+from orient.vision.detector import DEFAULT_MODEL
+from orient.vision.pipeline import VisionPipeline
+
+pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="shipped model not built yet")
+
+
+@pytest.fixture(scope="module")
+def oocyte4() -> dict:
+    """The default experiment's oocyte 4 (seed 1): a 6.95 um polar body of aspect 1.35, 5 of the 9 LQR misses."""
+    from orient.experiment.design import draw_design
+
+    return draw_design(1).oocytes[4].trials[0].scenario
+
+
+def _tangential_px(x: float, y: float, truth: dict) -> float:
+    """Vision - truth across the zona's radius through the true polar body (what turns into orientation error)."""
+    pb, z = truth["polar_body_px"], truth["zona"]
+    ux, uy = pb[0] - z["cx_px"], pb[1] - z["cy_px"]
+    n = math.hypot(ux, uy)
+    return ((y - pb[1]) * ux - (x - pb[0]) * uy) / n
+
+
+def test_in_focus_elongated_body_centre_is_closer_than_the_cnn(oocyte4: dict) -> None:
+    from rig.emulated import render_frame
+
+    cnn, full = VisionPipeline(refine_polar_body_rim=False), VisionPipeline()
+    err_cnn, err_rim, accepted = [], [], 0
+    for az in (30, 60, 90, 120, 150, -30, -60, -120):
+        frame, truth = render_frame(5100 + az, scenario=oocyte4,
+                                    polar_body={"elevation_deg": 0.0, "azimuth_deg": float(az)})
+        assert truth["polar_body_in_focus"]
+        cnn.reset()
+        full.reset()
+        a, b = cnn.estimate(frame, 0.36).polar_body, full.estimate(frame, 0.36).polar_body
+        assert a is not None and b is not None
+        err_cnn.append(abs(_tangential_px(a.x_px, a.y_px, truth)))
+        err_rim.append(abs(_tangential_px(b.x_px, b.y_px, truth)))
+        if (a.x_px, a.y_px) != (b.x_px, b.y_px):
+            accepted += 1
+            assert err_rim[-1] < 1.0                    # an accepted outline is within a pixel (0.36 um)
+    # measured: CNN 1.4-6.1 px (median 3.7); outlines accepted on 5 of 8, those 0.02-0.24 px
+    assert accepted >= 4
+    assert statistics.median(err_rim) < 0.5 * statistics.median(err_cnn)
+
+
+def test_defocused_body_is_left_to_the_cnn(oocyte4: dict) -> None:
+    """A body ~10 um out of focus has no clear rim: the refinement returns its input unchanged."""
+    from rig.emulated import render_frame
+
+    for el in (12.0, -12.0):
+        frame, truth = render_frame(5200 + int(el), scenario=oocyte4,
+                                    polar_body={"elevation_deg": el, "azimuth_deg": 60.0})
+        assert not truth["polar_body_in_focus"]
+        x, y = truth["polar_body_px"]
+        assert rim.refine_centre(frame, x + 1.5, y - 1.0, 0.36) == (x + 1.5, y - 1.0)
+
+
+def test_fit_on_a_drawn_ring_finds_its_centre_and_axes() -> None:
+    """A dark elliptical line (semi-axes 9 x 7 um, turned 30 deg) on a noisy grey field."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    img = np.full((300, 300), 150.0, np.float32)
+    cx, cy = 151.3, 148.6
+    cv2.ellipse(img, ((cx, cy), (2 * 9 / 0.36, 2 * 7 / 0.36), 30.0), 105.0, 2)
+    img = np.clip(cv2.GaussianBlur(img, (0, 0), 0.8) + rng.normal(0, 3, img.shape), 0, 255).astype(np.uint8)
+    fit = rim.fit_rim(img, cx + 4.0, cy - 3.0, 0.36)
+    assert fit is not None and fit.accept(cx + 4.0, cy - 3.0, 0.36)
+    assert math.hypot(fit.cx_px - cx, fit.cy_px - cy) < 0.5
+    assert abs(fit.a_um - 9.0) < 0.5 and abs(fit.b_um - 7.0) < 0.5
+
+
+def test_near_the_border_there_is_no_fit() -> None:
+    img = np.full((100, 100), 128, np.uint8)
+    assert rim.fit_rim(img, 10.0, 50.0, 0.36) is None
+    assert rim.refine_centre(img, 10.0, 50.0, 0.36) == (10.0, 50.0)
+
+
+def test_closed_path_follows_a_ridge_and_closes() -> None:
+    k, n = 64, 40
+    ridge = (20 + 6 * np.sin(np.arange(k) * 2 * math.pi / k)).round().astype(int)
+    polar = np.zeros((k, n), np.float32)
+    polar[np.arange(k), ridge] = 1.0
+    path = rim.closed_path(polar, 2)
+    assert (path == ridge).all()
+    assert abs(int(path[0]) - int(path[-1])) <= 2
