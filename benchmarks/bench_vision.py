@@ -7,7 +7,8 @@ cores, rays, robust ellipse, then the sub-pixel contour on the frame; "zona, tra
 contour refined from the previous frame's, no search), cytoplasm (segmentation + exclusion ellipse), detection
 (the CNN coarse-to-fine over the zona's box), tracking (LK between two frames of a moving
 polar body, with the CNN check and the refined centre it is pulled to), polar_body_refine
-(the rotation-averaged map's centroid around a detection's peak), and the whole pipeline in detection mode (every frame
+(the rotation-averaged map's centroid around a detection's peak, then the outline's centre when the
+outline is clear: polar_body_rim), and the whole pipeline in detection mode (every frame
 from scratch) and in tracking mode (frame-to-frame). Prints median and the 10-90 %
 spread of each; the target is < 33 ms per frame (30 frames/s).
 """

@@ -18,8 +18,8 @@ How (caller's pixels, sizes in micrometres through um_per_px):
    dropped and the ellipse refitted.
 The fit is kept only when it is clearly a body's outline (accept): a strong path (its mean
 response over the polar map's spread, MIN_SCORE), close to an ellipse (median residual below
-MAX_RESIDUAL_PX full-res px), with most points on it, of a polar body's size, and near the CNN's
-centre. Otherwise, e.g. a defocused body whose rim has blurred away, the CNN's centre stands.
+MAX_RESIDUAL_PX full-res px), with most points on it, of a polar body's size and too large for the CNN's patch
+(MIN_SEMI_MAJOR_UM), and near the CNN's centre. Otherwise, e.g. a defocused body whose rim has blurred away, the CNN's centre stands.
 """
 
 from __future__ import annotations
@@ -44,6 +44,11 @@ MIN_SCORE = 1.2
 MAX_RESIDUAL_UM = 0.55 * 0.36
 MIN_INLIERS = 0.75
 SEMI_AXES_UM = (3.5, 11.5)
+# Only a body too large for the CNN's patch (18 um, half 9 um) is refined: with the outline's
+# semi-major axis >= 8 um the CNN's centre was 1.4 px (median |tangential|) off and the
+# outline's 0.3-0.4 px; on smaller bodies the two are alike (0.2-0.5 px) and the CNN's,
+# smoother from frame to frame, stands.
+MIN_SEMI_MAJOR_UM = 8.0
 MAX_ASPECT = 1.7
 MAX_SHIFT_UM = 6.0 * 0.36
 
@@ -64,7 +69,7 @@ class RimFit:
         """A clear outline of a polar body near the CNN's centre (x, y)."""
         shift_um = math.hypot(self.cx_px - x_px, self.cy_px - y_px) * um_per_px
         return (self.score > MIN_SCORE and self.residual_um < MAX_RESIDUAL_UM and self.inliers >= MIN_INLIERS
-                and SEMI_AXES_UM[0] <= self.b_um <= self.a_um <= SEMI_AXES_UM[1]
+                and SEMI_AXES_UM[0] <= self.b_um <= self.a_um <= SEMI_AXES_UM[1] and self.a_um >= MIN_SEMI_MAJOR_UM
                 and self.a_um <= MAX_ASPECT * self.b_um and shift_um < MAX_SHIFT_UM)
 
 
