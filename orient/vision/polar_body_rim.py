@@ -18,7 +18,7 @@ How (caller's pixels, sizes in micrometres through um_per_px):
    dropped and the ellipse refitted.
 The fit is kept only when it is clearly a body's outline (accept): a strong path (its mean
 response over the polar map's spread, MIN_SCORE), close to an ellipse (median residual below
-MAX_RESIDUAL_PX full-res px), with most points on it, of a polar body's size and too large for the CNN's patch
+MAX_RESIDUAL_UM), with most points on it, of a polar body's size and too large for the CNN's patch
 (MIN_SEMI_MAJOR_UM), and near the CNN's centre. Otherwise, e.g. a defocused body whose rim has blurred away, the CNN's centre stands.
 """
 
@@ -41,7 +41,7 @@ OUTLIER_PX_AT_036 = 1.0      # at least this far (in 0.36-um px) from the ellips
 # acceptance (measured on benchmarks/bench_pb_centre.py frames: above these the outline's
 # centre beats the CNN's; below, mostly defocused or cluttered bodies, it does not)
 MIN_SCORE = 1.2
-MAX_RESIDUAL_UM = 0.55 * 0.36
+MAX_RESIDUAL_UM = 0.3           # lobed bodies (emulator lobes 0.15) fit an ellipse to 0.13-0.33 um
 MIN_INLIERS = 0.75
 SEMI_AXES_UM = (3.5, 11.5)
 # Only a body too large for the CNN's patch (18 um, half 9 um) is refined: with the outline's
