@@ -13,8 +13,10 @@ does not drift); a lost track falls back to detection.
 
 Geometry the controller uses is refined on the frame itself: the zona's contour to sub-pixel
 on its dark outer line (zona_refine; between frames from the previous contour, without the
-coarse search), the polar body's centre from a rotation-averaged CNN map (polar_body_refine).
-benchmarks/bench_vision_accuracy.py measures both against the emulator's truth.
+coarse search), the polar body's centre from a rotation-averaged CNN map (polar_body_refine) and,
+for a sharp body too large for the CNN's patch, from its traced outline on the full-resolution
+frame (polar_body_rim). benchmarks/bench_vision_accuracy.py and bench_pb_centre.py measure them
+against the emulator's truth.
 """
 
 from __future__ import annotations
