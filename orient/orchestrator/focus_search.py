@@ -36,6 +36,7 @@ import math
 from typing import TYPE_CHECKING
 
 from .refocus import forget_frames
+from .zona3d import fit_ellipsoid
 
 if TYPE_CHECKING:
     from .steps import RunContext
@@ -59,10 +60,12 @@ def sweep_planes(working_um: float) -> list[float]:
     return [working_um + k * STEP_UM for k in range(-n, n + 1) if k != 0]
 
 
-def _look(ctx: "RunContext", planes: list[float]) -> dict[float, tuple[float, tuple[float, float]]] | None:
+def _look(ctx: "RunContext", planes: list[float],
+          sections: list | None = None) -> dict[float, tuple[float, tuple[float, float]]] | None:
     """Each plane's fresh detection: {plane: (p, polar body in bench µm)} where the CNN found one; None when
     `NO_ZONA_PLANES` planes in a row show no zona (a drifting focus: the fault injection's focus_drift
-    took the plane 100+ µm off, each frame rendered for seconds, and the sweep went on)."""
+    took the plane 100+ µm off, each frame rendered for seconds, and the sweep went on). Each plane's zona
+    (its section there) is appended to `sections` as (plane, bench ellipse)."""
     from .steps import observe
 
     finds: dict[float, tuple[float, tuple[float, float]]] = {}
@@ -74,6 +77,8 @@ def _look(ctx: "RunContext", planes: list[float]) -> dict[float, tuple[float, tu
         no_zona = no_zona + 1 if o.ellipse is None else 0
         if no_zona >= NO_ZONA_PLANES:
             return None
+        if o.ellipse is not None and sections is not None:
+            sections.append((z, o.ellipse))
         if o.polar_body_um is not None and o.polar_body_p is not None:
             finds[z] = (float(o.polar_body_p), o.polar_body_um)
     return finds
@@ -128,16 +133,22 @@ def order_search_directions(ctx: "RunContext") -> None:
     stage = ctx.rig.stage
     working_um = stage.focus_um()
     last_error, t0 = ctx.last_error_rad, ctx.clock.now()
+    sections = [(working_um, obs.ellipse)]
     try:
-        finds = _look(ctx, sweep_planes(working_um))
+        finds = _look(ctx, sweep_planes(working_um), sections)
     finally:
         stage.move_focus_to(working_um)
         forget_frames(ctx)
         ctx.observation, ctx.last_error_rad = obs, last_error    # the working plane's view, as before
+    ctx.search_zona3d = fit_ellipsoid([(z - working_um, el) for z, el in sections]) if finds is not None else None
     best, took_s = (None if finds is None else best_find(finds)), round(ctx.clock.now() - t0, 3)
+    fit = ctx.search_zona3d
+    shape = None if fit is None else {"u": [round(v, 4) for v in fit.u], "a_um": round(fit.a_um, 2),
+                                      "b_um": round(fit.b_um, 2), "rms_um": round(fit.rms_um, 3),
+                                      "planes": fit.planes}
     if best is None:
         ctx.focus_search_result = {"found": False, "finds": None if finds is None else len(finds),
-                                   "time_s": took_s}
+                                   "time_s": took_s, "zona3d": shape}
         return
     z, (px, _), p = best
     x_pb, z_pb = px - obs.ellipse.centre_x_um, z - working_um
@@ -146,4 +157,5 @@ def order_search_directions(ctx: "RunContext") -> None:
     ctx.search_directions = (first,) + tuple(d for d in ctx.search_directions if d != first)
     ctx.focus_search_result = {"found": True, "z_pb_um": round(z_pb, 3), "x_pb_um": round(x_pb, 3),
                                "p": round(p, 3), "first_way": first,
-                               "turn_deg": {w: round(math.degrees(a), 1) for w, a in turn.items()}, "time_s": took_s}
+                               "turn_deg": {w: round(math.degrees(a), 1) for w, a in turn.items()}, "time_s": took_s,
+                               "zona3d": shape}

@@ -16,7 +16,12 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    `ctx.search_shape` for later searches, which start with the axis turned); only the sign
    of u_z is not seen. The radius of the zona along the tip's X–Z direction follows for both signs;
    the tip goes `depth` inside the LARGER one (`surface_bounds`), so the true indentation
-   never exceeds the depth (≤ `search_ceiling_um`), whatever the sign.
+   never exceeds the depth (≤ `search_ceiling_um`), whatever the sign. Where the focus sweep before
+   the first search (focus_search.py) fitted a spheroid to the zona's sections at its planes
+   (zona3d.py: their centres shift with height with the sign of u_x·u_z), the first search starts
+   with a within `search_sweep_a_tol_um` and the axis's X–Z angle ψ within `search_sweep_psi_tol_rad`
+   of that fit (`use_sweep_shape`): the sign is known from the start where |ψ| exceeds the tolerance
+   (5 3: the first cycle touches the zona, not the fourth).
 2. The sign is learnt as soon as the oocyte turns: turning with sense σ changes
    cos²φ = u_x² + u_y² by −2σ·u_x·u_z·Δβ, so a' growing means sign(u_x u_z) = −σ
    (`AxisTracker`). Once known, the two bounds close and the depth is the true one.
@@ -39,11 +44,15 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    Where the two radii differ, a cycle starts past the planned start where they agree best
    (`least_ambiguous_start`), so that the tip grips whichever is true.
 4. After each step a frame is grabbed (once the oocyte follows the tip, one step in
-   `search_frame_every` unless the CNN's p shows a hint: `frame_needed`); a find is centred: the
+   `search_frame_every` unless the CNN's p shows a hint: `frame_needed`), after `search_settle_s` for the
+   oocyte to catch up with the tip (it lags a moving tip); steps without a frame wait
+   `search_step_settle_s` (0: the settle was ~12 s of a 28 s run, 5 3); a find is centred: the
    search keeps turning while the CNN's p rises (up to `search_centre_steps`, `search_centre_extra_steps`
    past `search_centre_p`), so that the polar body is handed over in focus, not at the edge of
    detection (a fall of p is past focus, `past_focus`; it can also ask that the polar body has moved,
-   `search_centre_moved_um`, off by default: see steps.py); then it retracts in the X–Z plane and comes back to z = 0. A frame that showed it and,
+   `search_centre_moved_um`, off by default: see steps.py); then it retracts in the X–Z plane and comes back to z = 0.
+   A cycle that did not find it ends radially out at r_out (`back_off`) and the next one starts round the arc
+   at r_out from there (`round_to`), not through the focal plane (~1 s a cycle). A frame that showed it and,
    out of contact, no longer does, goes on from there: every move to a setpoint keeps clear of the
    zona (`clear_waypoints_xz`).
 5. Ways and budgets (`search_entries`): one way, kept to, brings the polar body into focus within
@@ -105,6 +114,13 @@ class ZonaShape:
     def update(self, el: Ellipse) -> None:
         self.a_lo_um = max(self.a_lo_um, el.semi_major_um)
         self.a_hi_um = max(self.a_hi_um, self.a_lo_um)
+
+    def narrow(self, a_um: float, tol_um: float) -> None:
+        """a measured (the focus sweep's fit, zona3d.py) within `tol_um`: the bounds closed round it, never
+        emptied (a measure outside them is off: they are kept)."""
+        lo, hi = max(self.a_lo_um, a_um - tol_um), min(self.a_hi_um, a_um + tol_um)
+        if lo <= hi:
+            self.a_lo_um, self.a_hi_um = lo, hi
 
 
 def cos2_elevation(el: Ellipse, a_um: float, b_um: float) -> float:
@@ -263,6 +279,15 @@ class TurnTracker:
         mid = lambda v: 0.5 * float(v.min() + v.max())   # noqa: E731
         self.turned_rad += max(0.0, direction * (mid(self.psi[alive]) - mid(before)))
 
+    def restrict(self, psi_rad: float, tol_rad: float) -> bool:
+        """ψ measured (the focus sweep's fit, zona3d.py) within `tol_rad`: the set cut to it (the sign of u_z
+        with it, where |ψ| > `tol_rad`). Returns whether it did (not when it would leave nothing)."""
+        kept = self.alive & (self._np.abs(self.psi - psi_rad) <= tol_rad + 1e-9)
+        if not kept.any():
+            return False
+        self.alive = kept
+        return True
+
     def rule_out_short(self, shape: ZonaShape, probes: list[tuple[float, float]], turns_um: float) -> bool:
         """The tip at (χ, r_tip) for each probe did not turn the oocyte, though `turns_um` of indentation did
         before: the axis angles that put the zona `turns_um` or more outside the tip there are not the truth.
@@ -395,6 +420,17 @@ def search_entries(ctx: "RunContext") -> list[list]:
     return ways
 
 
+def use_sweep_shape(ctx: "RunContext", shape: ZonaShape, tracker: TurnTracker) -> bool:
+    """Narrow a and the long axis's X–Z angle ψ to what the focus sweep's sections measured (zona3d.py), so
+    that the tip's bound is the true radius, not the larger of the two signs of u_z (5 3: three cycles short of
+    the zona). Only before the oocyte has turned (the first search) and for a fit `Zona3D.usable`."""
+    fit = ctx.search_zona3d
+    if not ctx.search_sweep_shape or fit is None or not fit.usable(ctx.search_sweep_max_rms_um):
+        return False
+    shape.narrow(fit.a_um, ctx.search_sweep_a_tol_um)
+    return tracker.restrict(fit.psi_rad, ctx.search_sweep_psi_tol_rad)
+
+
 def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises.
     `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
@@ -413,6 +449,8 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     signs = AxisTracker(el, ctx.search_evidence_um, ctx.search_tilt_max_rad)
     tracker = TurnTracker(el, shape, ctx.search_section_tol_um,
                           ctx.search_tilt_max_rad if first_search else math.pi / 2)
+    if first_search:
+        use_sweep_shape(ctx, shape, tracker)
     ceiling = min(ctx.search_ceiling_um, ctx.params.limits.ceiling_um)
     clearance = ctx.params.planning.clearance_um
     t_start = ctx.clock.now()
@@ -432,19 +470,41 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     def r_out() -> float:
         return shape.a_hi_um + clearance
 
-    def leave() -> None:
-        """Out of contact in the X–Z plane, then back to the focal plane outside the zona."""
+    def back_off() -> tuple[float, float, float]:
+        """Out of contact radially in the X–Z plane, to r_out (the end of a cycle: the next one starts from here)."""
         cx, cy = ctx.observation.ellipse.centre_um if ctx.observation and ctx.observation.ellipse else el.centre_um
         tip = current_tip_um(ctx)
         dx, dz = tip[0] - cx, tip[2]
         r = math.hypot(dx, dz) or 1.0
         out = (cx + dx / r * max(r, r_out()), cy, dz / r * max(r, r_out()))
         command_tip(ctx, out)
-        command_tip(ctx, (max(out[0], cx + r_out()), cy, out[2]))
-        command_tip(ctx, (max(out[0], cx + r_out()), cy, 0.0))
+        return out
+
+    def leave() -> None:
+        """Out of contact in the X–Z plane, then back to the focal plane outside the zona."""
+        cx = (ctx.observation.ellipse.centre_um if ctx.observation and ctx.observation.ellipse else el.centre_um)[0]
+        out = back_off()
+        command_tip(ctx, (max(out[0], cx + r_out()), out[1], out[2]))
+        command_tip(ctx, (max(out[0], cx + r_out()), out[1], 0.0))
+
+    def round_to(centre: tuple[float, float], chi_rad: float) -> bool:
+        """From a cycle's end (out of the focal plane, at r_out in the X–Z plane) round the arc at r_out to χ,
+        not back through the focal plane and down again (~1 s a cycle). False when the tip is not there."""
+        cx, cy = centre
+        tip = current_tip_um(ctx)
+        dx, dz = tip[0] - cx, tip[2]
+        if abs(dz) < 1e-6 or abs(tip[1] - cy) > ctx.search_round_y_um or math.hypot(dx, dz) < r_out() - 0.5:
+            return False
+        end = (r_out() * math.cos(chi_rad), r_out() * math.sin(chi_rad))
+        for wx, wz in clear_waypoints_xz((dx, dz), end, r_out()):
+            if math.hypot(wx - dx, wz - dz) > 0.05:
+                command_tip(ctx, (cx + wx, cy, wz))
+        return True
 
     def approach(centre: tuple[float, float], chi_rad: float) -> None:
-        """From outside at χ = 0 round an arc at r_out to χ, clear of the zona."""
+        """From outside at χ = 0 round an arc at r_out to χ, clear of the zona (from a cycle's end: `round_to`)."""
+        if ctx.search_round_between_cycles and round_to(centre, chi_rad):
+            return
         cx, cy = centre
         tip = current_tip_um(ctx)
         if abs(tip[1] - cy) > 1e-6 and abs(tip[2]) < 1e-6:    # in the focal plane elsewhere: round to 3 o'clock
@@ -551,11 +611,13 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             for wx, wz in clear_waypoints_xz((tip_now[0] - cx, tip_now[2]), target_xz, r_out())[:-1]:
                 command_tip(ctx, (cx + wx, cy, wz))
             command_tip(ctx, (cx + r_tip * math.cos(chi), cy, r_tip * math.sin(chi)), depth)
-            if ctx.search_settle_s > 0:     # let the oocyte keep up with the tip (it lags a moving tip)
-                ctx.clock.sleep(ctx.search_settle_s)
+            framed = frame_needed(k, steps, best_p is not None, last_p, ctx.search_frame_every, ctx.search_hint_p)
+            settle_s = ctx.search_settle_s if framed else ctx.search_step_settle_s
+            if settle_s > 0:     # let the oocyte keep up with the tip (it lags a moving tip) before a frame
+                ctx.clock.sleep(settle_s)
             ctx.commanded_um.append(depth)
             ctx.steps += 1
-            if not frame_needed(k, steps, best_p is not None, last_p, ctx.search_frame_every, ctx.search_hint_p):
+            if not framed:
                 ctx.sample_truth()
                 k_done = k
                 continue
@@ -610,7 +672,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                         >= 2 * ctx.search_evidence_um):
                     aborted = True     # short of the zona: the truth is the smaller radius on this side
                     break
-        leave()
+        back_off()                         # the next cycle goes round from here (`approach`)
         entries[i][3] += max(0.0, tracker.turned_rad - turned_before)
         if turning:
             idle[direction] = ruled[direction] = 0
@@ -636,6 +698,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             if give_up_way(i, direction, why):
                 continue
         entries[i][2] += max(k_done, 1) * plan.step_rad     # as planned: seen turning, or cannot be seen to
+    leave()
     done = ", ".join(f"{math.degrees(t):.0f}° {'down' if d < 0 else 'up'}"
                      + (f" (measured {math.degrees(m):.0f}°)" if m > 0 else "") for d, _, t, m in entries)
     raise OrchestratorError(f"polar body not found by the out-of-plane search ({done}; {cycles} cycle(s), "

@@ -86,7 +86,11 @@ class RunContext:
     search_ambiguity_um: float = 1.0  # the two possible zona radii this far apart: "ambiguous"
     search_max_s: float = 150.0       # the search's time budget (simulated s)
     search_min_cycle_steps: int = 20  # a search cycle at least this many steps (its start only reaches contact)
-    search_settle_s: float = 0.1      # pause after each search step: the oocyte lags a moving tip
+    # pause after a search step that grabs a frame (the oocyte lags a moving tip) and after one without: 0.1 s
+    # after every step was ~12 s of 5 3's 27.8 s; 0.07 / 0 (out-of-focus sample of 24, with the sweep's shape and
+    # the rounds between cycles): median 16.9 s, 24 at the bar, against 19.4 s (22) at 0.1 / 0
+    search_settle_s: float = 0.07
+    search_step_settle_s: float = 0.0
     search_section_tol_um: float = 0.25  # a' explains an axis angle within this (zona fit noise)
     search_contact_margin_um: float = 0.75  # this much deeper than where it turned (same way) turns it again
     search_turn_slack: float = 1.25   # the oocyte turns at most this many tip steps per step (it lags the tip)
@@ -110,6 +114,13 @@ class RunContext:
     search_found_way: int = 0         # the way the last search found the polar body (0: none yet)
     search_time_s: float = 0.0
     search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
+    search_round_between_cycles: bool = True  # a search cycle's end to the next start round the arc at r_out,
+    search_round_y_um: float = 2.0    # ... when the tip is this close to the X–Z plane through the centre
+    search_zona3d: Any = None         # the spheroid fitted to the focus sweep's sections (zona3d.Zona3D), or None
+    search_sweep_shape: bool = True   # the first search narrows a and the axis's X–Z angle ψ to that fit ...
+    search_sweep_psi_tol_rad: float = math.radians(6.0)  # ... ψ within this (fit vs truth: ≤ 3.8°, 8 trials) ...
+    search_sweep_a_tol_um: float = 1.0    # ... a within this (≤ 0.25 µm) ...
+    search_sweep_max_rms_um: float = 1.0  # ... when its outline points sit this close to it (rms 0.2–0.7 µm)
     focus_search: bool = True         # before the first search, a focus sweep puts the short way first (focus_search.py)
     focus_search_result: dict | None = None   # ... what it found
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
