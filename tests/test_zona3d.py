@@ -93,9 +93,10 @@ def test_the_sweep_measures_the_zona_along_the_tip() -> None:
         assert ctx.focus_search_result["zona3d"]["planes"] == fit.planes
 
 
-def test_the_run_touches_the_zona_in_the_first_search_cycle() -> None:
-    """The whole run of that trial: with the sweep's shape the first search cycle turns the oocyte (it took
-    four cycles and 27.8 s of bench time at 2f4b6d4), within the bar."""
+def test_the_run_with_the_sweeps_shape_is_done_in_time() -> None:
+    """The whole run of that trial, the sweep's shape in use: 27.8 s of bench time at 2f4b6d4 (three search
+    cycles short of the zona), 16.5 s now (its first cycle, from the planned start, turns the oocyte 14°;
+    17.1 s without the shape, whose first cycle starts 11 steps later where the two radii agree), within the bar."""
     from orient.experiment.design import draw_design
     from orient.orchestrator import run_emulated
 
