@@ -21,7 +21,8 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    (zona3d.py: their centres shift with height with the sign of u_x·u_z), the first search starts
    with a within `search_sweep_a_tol_um` and the axis's X–Z angle ψ within `search_sweep_psi_tol_rad`
    of that fit (`use_sweep_shape`): the sign is known from the start where |ψ| exceeds the tolerance
-   (5 3: the first cycle touches the zona, not the fourth).
+   (5 3: its first cycle starts at the planned start and turns the oocyte 14°; without the fit 11 steps
+   later, where the two radii agree, and 5°).
 2. The sign is learnt as soon as the oocyte turns: turning with sense σ changes
    cos²φ = u_x² + u_y² by −2σ·u_x·u_z·Δβ, so a' growing means sign(u_x u_z) = −σ
    (`AxisTracker`). Once known, the two bounds close and the depth is the true one.
@@ -422,8 +423,9 @@ def search_entries(ctx: "RunContext") -> list[list]:
 
 def use_sweep_shape(ctx: "RunContext", shape: ZonaShape, tracker: TurnTracker) -> bool:
     """Narrow a and the long axis's X–Z angle ψ to what the focus sweep's sections measured (zona3d.py), so
-    that the tip's bound is the true radius, not the larger of the two signs of u_z (5 3: three cycles short of
-    the zona). Only before the oocyte has turned (the first search) and for a fit `Zona3D.usable`."""
+    that the tip's bound is the true radius, not the larger of the two signs of u_z (at 2f4b6d4 5 3's first three
+    cycles went to the ceiling short of the zona). Only before the oocyte has turned (the first search) and for a
+    fit `Zona3D.usable`. The set still widens as the tip turns where a' cannot show a turn (axis near the plane)."""
     fit = ctx.search_zona3d
     if not ctx.search_sweep_shape or fit is None or not fit.usable(ctx.search_sweep_max_rms_um):
         return False
