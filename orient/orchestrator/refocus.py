@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from orient.vision.sharpness import window_sharpness
+from orient.vision.sharpness import outline_sharpness, window_sharpness
 
 if TYPE_CHECKING:
     from .steps import RunContext
@@ -55,31 +55,75 @@ def _sharpness_at(ctx: "RunContext", z_um: float, at_px: tuple[float, float]) ->
     return float(measure(frame.image, at_px[0], at_px[1], ctx.refocus_window_um / ctx.um_per_px))
 
 
+def _outline_at(ctx: "RunContext", z_um: float, at_px: tuple[float, float]) -> float:
+    """Focus at `z_um`, one frame, how sharp the polar body's outline is there (the coarse
+    measure: vision/sharpness.py), through the estimator when it measures (recording, replay)."""
+    ctx.rig.stage.move_focus_to(z_um)
+    frame = ctx.rig.camera.grab()
+    measure = getattr(ctx.estimator, "outline_sharpness", None) or outline_sharpness
+    return float(measure(frame.image, at_px[0], at_px[1], ctx.um_per_px))
+
+
 def _steps(centre_um: float, span_um: float, step_um: float) -> list[float]:
     n = int(round(span_um / step_um))
     return [centre_um + k * step_um for k in range(-n, n + 1)]
 
 
 def _sweep(ctx: "RunContext", centre_um: float, span_um: float, step_um: float,
-           at_px: tuple[float, float], scores: dict[float, float]) -> tuple[float, bool]:
+           at_px: tuple[float, float], scores: dict[float, float], measure=_sharpness_at) -> tuple[float, bool]:
     """Score the planes `centre_um` ± `span_um` in `step_um` steps (into `scores`); (the sharpest,
     whether it lies strictly inside the swept range)."""
     planes = _steps(centre_um, span_um, step_um)
     for z in planes:
         if z not in scores:
-            scores[z] = _sharpness_at(ctx, z, at_px)
+            scores[z] = measure(ctx, z, at_px)
     best = max(planes, key=scores.get)
     return best, best not in (planes[0], planes[-1])
+
+
+def _focus_limits(ctx: "RunContext") -> tuple[float, float]:
+    """The focus drive's allowed range (`[safety] focus_range_um`), ±inf when the rig has none."""
+    r = getattr(getattr(ctx.rig, "limits", None), "focus_um", None)
+    return (float(r.min), float(r.max)) if r is not None else (float("-inf"), float("inf"))
+
+
+def _coarse_plane(ctx: "RunContext", working_um: float, at_px: tuple[float, float]) -> float | None:
+    """The plane (1 µm steps) where the polar body's outline is sharpest, or None.
+
+    ±`refocus_span_um` about the working plane; a best at an edge is followed outward, a plane
+    at a time, until one scores lower (the peak bracketed) or `refocus_reach_um` or the focus
+    limit is reached (then None: nothing peaks). On seed 1, oocyte 7 trial 0 the body lies
+    5.9 µm below the working plane, 9 7's 7.3 µm: the ±5 µm sweep's best was its edge."""
+    step = ctx.refocus_coarse_um
+    lo_um, hi_um = _focus_limits(ctx)
+    scores: dict[float, float] = {}
+    planes = [z for z in _steps(working_um, ctx.refocus_span_um, step) if lo_um <= z <= hi_um]
+    if not planes:
+        return None
+    for z in planes:
+        scores[z] = _outline_at(ctx, z, at_px)
+    best = max(planes, key=scores.get)
+    while best in (planes[0], planes[-1]):
+        side = -1 if best == planes[0] and best != planes[-1] else +1
+        nxt = best + side * step
+        if abs(nxt - working_um) > ctx.refocus_reach_um + 1e-9 or not lo_um <= nxt <= hi_um:
+            return None
+        scores[nxt] = _outline_at(ctx, nxt, at_px)
+        planes = [nxt] + planes if side < 0 else planes + [nxt]
+        if scores[nxt] <= scores[best]:
+            return best
+        best = nxt
+    return best
 
 
 def focus_on(ctx: "RunContext", polar_body_um: tuple[float, float]) -> float:
     """Bring the polar body into focus; returns the working plane's focus position (µm), to go back to.
 
-    A run's first time: a coarse sweep about the working plane (±`refocus_span_um` in
-    `refocus_coarse_um` steps), then `refocus_fine_um` steps about the sharpest plane; the best
-    at the coarse sweep's edge is something else, and the focus stays in the working plane.
-    Later: turning about the optical axis keeps the polar body's elevation, so only a fine
-    sweep (±2 fine steps) about the plane found last, the full one again if the best is at its edge.
+    A run's first time: the plane where the body's outline is sharpest (`_coarse_plane`), then
+    `refocus_fine_um` steps about it scored by the window's Laplacian; when nothing peaks the
+    focus stays in the working plane. Later: turning about the optical axis keeps the polar
+    body's elevation, so only a fine sweep (±2 fine steps) about the plane found last, the
+    whole search again if the best is at its edge.
     """
     stage = ctx.rig.stage
     working_um = stage.focus_um()
@@ -90,9 +134,9 @@ def focus_on(ctx: "RunContext", polar_body_um: tuple[float, float]) -> float:
         best, inside = _sweep(ctx, working_um + ctx.refocus_offsets_um[-1], 2 * ctx.refocus_fine_um,
                               ctx.refocus_fine_um, at_px, scores)
     if not inside:
-        best, inside = _sweep(ctx, working_um, ctx.refocus_span_um, ctx.refocus_coarse_um, at_px, scores)
-        if inside:
-            best, _ = _sweep(ctx, best, ctx.refocus_coarse_um - ctx.refocus_fine_um, ctx.refocus_fine_um,
+        coarse = _coarse_plane(ctx, working_um, at_px)
+        if coarse is not None:
+            best, _ = _sweep(ctx, coarse, ctx.refocus_coarse_um - ctx.refocus_fine_um, ctx.refocus_fine_um,
                              at_px, scores)
         else:
             best = working_um

@@ -147,8 +147,9 @@ class RunContext:
     settle_checks: int = 0
     refocus: bool = True               # the final check with the polar body in focus, on a rig with a focus drive (refocus.py)
     refocus_span_um: float = 5.0       # ... sweeping the focus this far each way (8 µm: debris far off the plane won, trial 3 5)
-    refocus_coarse_um: float = 1.0     # ... in steps of this
-    refocus_fine_um: float = 0.25      # ... then in these around the sharpest
+    refocus_coarse_um: float = 1.0     # ... in steps of this (scoring the polar body's outline)
+    refocus_reach_um: float = 10.0     # ... a best at the span's edge followed outward at most this far
+    refocus_fine_um: float = 0.25      # ... then in these around the sharpest (the window's Laplacian)
     refocus_window_um: float = 9.0     # half-size of the window around the polar body that is scored
     refocus_frames: int = 5            # frames read in focus (each a fresh detection), on their median
     refocus_offsets_um: list[float] = field(default_factory=list)  # where each final check found it sharpest

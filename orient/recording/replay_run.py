@@ -43,6 +43,10 @@ class RecordedEstimator:
         self.sharpness_index += 1
         return float(item["sharpness"])
 
+    def outline_sharpness(self, image: Any, x_px: float, y_px: float, um_per_px: float) -> float:
+        """The recorded outline measures, in the same sequence as `sharpness` (both the refocus's)."""
+        return self.sharpness(image, x_px, y_px, 0.0)
+
     def estimate(self, frame: Any, um_per_px: float) -> Any:
         s = self.session
         if self.index >= len(self.items):

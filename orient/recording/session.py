@@ -70,6 +70,19 @@ class RecordingEstimator:
         self.sharpness_count += 1
         return value
 
+    def outline_sharpness(self, image: Any, x_px: float, y_px: float, um_per_px: float) -> float:
+        """The refocus's coarse measure (the polar body's outline), logged for replay on the same
+        topic as `sharpness`, in the order asked."""
+        from orient.vision.sharpness import outline_sharpness
+
+        measure = getattr(self.inner, "outline_sharpness", None) or outline_sharpness
+        value = float(measure(image, x_px, y_px, um_per_px))
+        self.recorder.log(SHARPNESS_TOPIC, self.recorder.now(),
+                          {"index": self.sharpness_count, "x_px": float(x_px), "y_px": float(y_px),
+                           "half_px": 0.0, "measure": "outline", "sharpness": value})
+        self.sharpness_count += 1
+        return value
+
 
 def run_parameters(params: Parameters | None) -> Parameters:
     """The parameters the run will use: as given, else the orchestrator's run defaults."""
