@@ -138,3 +138,34 @@ def test_refocus_can_be_turned_off(held_focus) -> None:
     finally:
         ctx.refocus = True
     assert got == "reached" and len(ctx.refocus_offsets_um) == n
+
+
+# a polar body farther off the working plane than the coarse sweep's ±refocus_span_um
+FAR = {"polar_body": {"elevation_deg": 7.5}, "camera": {"focus_offset_um": 0.0}}
+
+
+@pytest.mark.parametrize("reach_um", [10.0, 5.0])
+def test_a_body_beyond_the_span_is_followed_outward_until_its_sharpness_peaks(reach_um: float) -> None:
+    """Seed 1's oocytes 7 0 and 9 7 (bodies 5.9 and 7.3 µm below): the ±5 µm sweep's best was its
+    edge and the check stayed in the working plane. Following the edge outward finds the body's
+    plane (its outline's score peaks there); without it (reach = span) the focus stays. Vision is
+    the real pipeline: the truth stand-in shows no body that far out of focus."""
+    from orient.vision.pipeline import VisionPipeline
+
+    with open_emulated_rig(SEED, FAR) as bench:
+        ctx = RunContext(bench.rig, VisionPipeline(), make_controller("lqr"), 0.0)
+        ctx.refocus_reach_um = reach_um
+        st.step_idle(ctx)
+        theta = st.observe(ctx).orientation_rad
+        working_um = ctx.rig.stage.focus_um()
+        dz_um = bench.truth()["polar_body_defocus_um"]
+        assert abs(dz_um) > ctx.refocus_span_um + 0.5          # beyond the coarse sweep
+        assert theta is not None
+        ctx.target_rad = st.wrap(theta + math.radians(0.3))
+        _, obs, _ = settled_verdict(ctx, +1)
+        assert obs is not None
+        assert ctx.rig.stage.focus_um() == pytest.approx(working_um)
+        if reach_um > abs(dz_um):
+            assert ctx.refocus_offsets_um == [pytest.approx(dz_um, abs=0.5)]
+        else:
+            assert ctx.refocus_offsets_um == [0.0]
