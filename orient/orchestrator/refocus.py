@@ -7,20 +7,23 @@ into focus; there vision's centre on it scatters (|tangential| median 0.45 µm, 
 1.21 µm at 4–6 µm of defocus against 0.19/0.56 µm in focus). In the default experiment
 (seed 1) 11 LQR runs were "reached" with a true final error of 1.0–1.6° that way.
 
-So, on a rig with a focus drive, the final check (settle.py) first sweeps the focus
-around the working plane (±`refocus_span_um` in `refocus_coarse_um` steps, then
-`refocus_fine_um` steps around the best), scoring the sharpness of a window around the
-polar body (orient/vision/sharpness.py), takes its measurement at the sharpest plane,
-and returns the focus to the working plane (where the tip and the contact planning work
-on the zona's outline) before anything else moves. A rig without a focus drive does the
-final check in the working plane, as before.
+So, on a rig with a focus drive, the final check (settle.py) first finds the plane where
+the polar body's traced outline is sharpest (±`refocus_span_um` about the working plane in
+`refocus_coarse_um` steps; a best at an edge followed outward until it peaks, at most
+`refocus_reach_um` and within the focus limit), then refines it in `refocus_fine_um` steps
+scored by the variance of the Laplacian of a window around the polar body
+(orient/vision/sharpness.py), takes its measurement there, and returns the focus to the
+working plane (where the tip and the contact planning work on the zona's outline) before
+anything else moves. A rig without a focus drive does the final check in the working plane.
 
-Measured (seed 1, each trial in its own process): of those 11 LQR runs, 6 now end under
-1° (3 5, 4 7, 4 9, 10 1, 12 9, 14 1); 4 2, 4 3, 4 5, 9 6 and 11 5 stay at 1.1–1.9°: in
-focus, vision's centre on those bodies sits 2–5 px from the truth's (11 5: 2–2.7 px even at
-the start, out of contact), which refocusing cannot remove; 9 6's body (6°, ~5.5 µm) lies at
-the sweep's edge. 12 currently-good LQR runs stayed good (≤ 0.72°). A check costs ~1 s of
-bench time (~20 frames); later ones sweep only ±0.5 µm about the plane found last.
+Measured (seed 1, each trial in its own process): of those 11 LQR runs, 6 ended under 1°
+with the first version (a ±5 µm sweep scored by the window alone). Two runs still missed:
+7 0 (body 5.9 µm below: the sweep's best was its −5 µm edge, so no refocus; 3.04°) and 9 7
+(7.3 µm below; the window's Laplacian rose toward +6 µm, where the body is invisible, from
+other structure; 1.74°). Outline-scored and followed outward: 7 0 0.50°, 9 7 0.13°, and 15
+runs that met the bar still do. A check costs ~0.6 s of bench time (~20 frames the first
+time, ~10 later: those sweep only ±0.5 µm about the plane found last); 5 fresh frames
+rather than 3 cost ~0.06 s a check.
 """
 
 from __future__ import annotations
