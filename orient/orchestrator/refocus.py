@@ -21,7 +21,7 @@ with the first version (a ±5 µm sweep scored by the window alone). Two runs st
 7 0 (body 5.9 µm below: the sweep's best was its −5 µm edge, so no refocus; 3.04°) and 9 7
 (7.3 µm below; the window's Laplacian rose toward +6 µm, where the body is invisible, from
 other structure; 1.74°). Outline-scored and followed outward: 7 0 0.50°, 9 7 0.13°; 15
-runs that met the bar still do, and 20 more LQR trials keep their verdicts (12 3 stays at
+runs that met the bar still do, and 21 more LQR trials keep their verdicts (12 3 stays at
 1.05°: in focus the CNN's centre flips ~6 px along the body between planes, vision's part). A check costs ~0.6 s of bench time (~20 frames the first
 time, ~10 later: those sweep only ±0.5 µm about the plane found last); 5 fresh frames
 rather than 3 cost ~0.06 s a check.
