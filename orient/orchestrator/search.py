@@ -289,16 +289,34 @@ class TurnTracker:
         self.alive = kept
         return True
 
-    def rule_out_short(self, shape: ZonaShape, probes: list[tuple[float, float]], turns_um: float) -> bool:
+    def rule_out_short(self, shape: ZonaShape, probes: list[tuple[float, float]], turns_um: float,
+                       unseen: tuple[int, float, float] | None = None) -> bool:
         """The tip at (χ, r_tip) for each probe did not turn the oocyte, though `turns_um` of indentation did
         before: the axis angles that put the zona `turns_um` or more outside the tip there are not the truth.
-        Returns whether the set changed (not when it would leave nothing: then the model is off)."""
+        `unseen` (σ, slack, χ at the cycle's end): the oocyte may have turned unseen since a probe (a' is flat
+        with the axis near the focal plane): an angle of the set now is ruled out only if every angle it can
+        have turned from since that probe (0 … slack × the tip's turn since, with sense σ) put the zona that far
+        outside the tip there. Without it, 2 6 at settle 0.06 (turned 12° unseen) lost its true ψ and the tip
+        went 6.4 µm deep. Returns whether the set changed (not when it would leave nothing: the model is off)."""
         np = self._np
         out = np.zeros_like(self.alive)
         for chi, r_tip in probes:
             k = self.rho * np.cos(self.psi - chi)
             r_least = 1.0 / np.sqrt(k * k / shape.a_lo_um ** 2 + (1.0 - k * k) / shape.b_um ** 2)
-            out |= r_least - r_tip >= turns_um
+            short = r_least - r_tip >= turns_um
+            if unseen is not None:
+                direction, slack, chi_end = unseen
+                n = int(math.ceil(slack * abs(chi_end - chi) / self.STEP_RAD))
+                from_all = short.copy()
+                for j in range(1, n + 1):        # ψ now came from ψ − σ·j·step: all of them short
+                    shifted = np.roll(short, direction * j)
+                    if direction > 0:
+                        shifted[:j] = False
+                    else:
+                        shifted[-j:] = False
+                    from_all &= shifted
+                short = from_all
+            out |= short
         kept = self.alive & ~out
         if not kept.any() or kept.sum() == self.alive.sum():
             return False
@@ -681,7 +699,9 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         elif (learnt_depth is not None and learnt_way == direction and at_ceiling >= ctx.search_probe_steps
               and ruled.get(direction, 0) < ctx.search_rule_outs
               and tracker.rule_out_short(shape, probes, min(learnt_depth + ctx.search_contact_margin_um,
-                                                            ceiling - ctx.search_rule_out_gap_um))):
+                                                            ceiling - ctx.search_rule_out_gap_um),
+                                         (direction, ctx.search_turn_slack, probes[-1][0])
+                                         if ctx.search_rule_out_turned else None)):
             # short of the zona where it turned before: the larger radii are not the truth, the next cycle
             # goes deeper (capped below the ceiling, else nothing is ruled out when it first turned near it)
             ruled[direction] = ruled.get(direction, 0) + 1
