@@ -329,3 +329,20 @@ def test_the_search_turns_on_past_the_edge_of_focus() -> None:
     first, centred = runs.values()
     assert len(first) >= 1 and len(centred) > len(first)     # handed over at the first sighting / turned on
     assert centred[-1] < first[-1] - 1.0                       # deeper in focus
+
+
+@pytest.mark.parametrize("unseen, kept", [(None, False), ((+1, 1.25, math.radians(62.0)), True)])
+def test_a_stall_rules_out_no_axis_angle_the_oocyte_may_have_turned_into_unseen(unseen, kept: bool) -> None:
+    """A stalled cycle's probes rule out the axis angles that put the zona far outside the tip. The oocyte may
+    have turned unseen since a probe (a' flat, the axis near the focal plane: 2 6 at settle 0.06 turned 12°):
+    with `unseen`, an angle it can have turned into from one the probe allows is kept (the true one here)."""
+    a, b = 67.0, 53.6
+    psi0, psi_end, chi = math.radians(-5.0), math.radians(7.0), math.radians(50.0)
+    el = in_plane(spheroid(a, b, rot_axis(Y, -psi0)))
+    zona = ZonaShape(a, a, b)
+    tracker = TurnTracker(el, zona, 0.25, math.radians(30.0))
+    tracker.alive = np.abs(tracker.psi) <= math.radians(20.0) + 1e-9
+    r_tip = float(tracker.radius_um(a, b, chi)[np.argmin(np.abs(tracker.psi - psi0))]) - 1.0   # the truth 1 µm in
+    tracker.rule_out_short(zona, [(chi, r_tip)], 2.5, unseen)
+    assert bool(tracker.alive[np.argmin(np.abs(tracker.psi - psi_end))]) is kept
+    assert bool(tracker.alive[np.argmin(np.abs(tracker.psi - psi0))])
