@@ -437,6 +437,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises.
     `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
     from .steps import OrchestratorError, command_tip, current_tip_um, observe
+    from .turn_by_focus import TURNED_MIN_RAD, can_check, focus_check, from_focus_search
 
     obs = ctx.observation
     if obs is None or obs.ellipse is None:
@@ -468,6 +469,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     chi_max = math.pi / 2 - ctx.params.pipettes.tip_half_apex_angle_rad - ctx.search_grip_margin_rad
     notes: list[str] = []
     cycles = 0
+    pb_xz = from_focus_search(ctx) if first_search and can_check(ctx) else None   # turn_by_focus.py
 
     def r_out() -> float:
         return shape.a_hi_um + clearance
@@ -676,6 +678,16 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                     break
         back_off()                         # the next cycle goes round from here (`approach`)
         entries[i][3] += max(0.0, tracker.turned_rad - turned_before)
+        if pb_xz is not None:
+            pb_xz.planned_rad += direction * max(k_done, 1) * plan.step_rad
+            if not turning:   # the section shows no turn: the polar body's height may (tip backed off, out of contact)
+                cx_now = (ctx.observation.ellipse if ctx.observation and ctx.observation.ellipse else el_now).centre_um[0]
+                check = focus_check(ctx, pb_xz, cx_now, direction)
+                check.update(cycle=cycles, way=direction, t_s=round(ctx.clock.now() - t_start, 3))
+                ctx.search_focus_checks.append(check)
+                if check["found"] and check["turned_rad"] >= TURNED_MIN_RAD:
+                    turning = True
+                    entries[i][3] += check["turned_rad"]
         if turning:
             idle[direction] = ruled[direction] = 0
         elif (learnt_depth is not None and learnt_way == direction and at_ceiling >= ctx.search_probe_steps

@@ -123,6 +123,8 @@ class RunContext:
     search_sweep_max_rms_um: float = 1.0  # ... when its outline points sit this close to it (rms 0.2–0.7 µm)
     focus_search: bool = True         # before the first search, a focus sweep puts the short way first (focus_search.py)
     focus_search_result: dict | None = None   # ... what it found
+    search_turn_by_focus: bool = False   # EXPLORATORY: a cycle seen idle is judged by the polar body's height (turn_by_focus.py)
+    search_focus_checks: list[dict] = field(default_factory=list)   # ... each check's result
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
     truth_probe: Callable[[], dict] | None = None
     # what the run found and did

@@ -82,6 +82,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "false_polar_bodies": {"count": ctx.false_polar_bodies, "note": ctx.turn_check_note},
         "refocus_offsets_um": list(ctx.refocus_offsets_um),
         "focus_search": ctx.focus_search_result,
+        "search_focus_checks": list(getattr(ctx, "search_focus_checks", [])),
         "gains": gains(ctx),
         "fault_cleanup": ctx.fault_cleanup,
         "observer_errors": ctx.observer_errors,
