@@ -556,6 +556,18 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         entries[i], entries[other[0]] = entries[other[0]], entries[i]
         return True
 
+    def focus_turned(direction: int) -> bool:
+        """A focus check (turn_by_focus.py; the tip backed off, out of contact): the polar body's height changed
+        by at least `TURNED_MIN_RAD` of X–Z elevation this way since it was last measured."""
+        o_el = ctx.observation.ellipse if ctx.observation and ctx.observation.ellipse else el
+        check = focus_check(ctx, pb_xz, o_el.centre_um[0], direction)
+        check.update(cycle=cycles, way=direction, t_s=round(ctx.clock.now() - t_start, 3))
+        ctx.search_focus_checks.append(check)
+        if check["found"] and check["turned_rad"] >= TURNED_MIN_RAD:
+            entries[i][3] += check["turned_rad"]
+            return True
+        return False
+
     i = 0
     while i < len(entries):
         direction, budget, done_rad, measured_rad = entries[i]
@@ -680,14 +692,8 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         entries[i][3] += max(0.0, tracker.turned_rad - turned_before)
         if pb_xz is not None:
             pb_xz.planned_rad += direction * max(k_done, 1) * plan.step_rad
-            if not turning:   # the section shows no turn: the polar body's height may (tip backed off, out of contact)
-                cx_now = (ctx.observation.ellipse if ctx.observation and ctx.observation.ellipse else el_now).centre_um[0]
-                check = focus_check(ctx, pb_xz, cx_now, direction)
-                check.update(cycle=cycles, way=direction, t_s=round(ctx.clock.now() - t_start, 3))
-                ctx.search_focus_checks.append(check)
-                if check["found"] and check["turned_rad"] >= TURNED_MIN_RAD:
-                    turning = True
-                    entries[i][3] += check["turned_rad"]
+            if not turning and ctx.search_turn_by_focus_every and focus_turned(direction):
+                turning = True   # every cycle the section shows no turn: the polar body's height may
         if turning:
             idle[direction] = ruled[direction] = 0
         elif (learnt_depth is not None and learnt_way == direction and at_ceiling >= ctx.search_probe_steps
@@ -704,13 +710,17 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             # cycles (or a probe at the ceiling that would have shown a turn) the other way, where the same
             # ambiguity puts the zona at the larger radius (9 7, 6 0, 2 4, 10 5: 26-29 cycles alike, 100+ s)
             idle[direction] = idle.get(direction, 0) + 1
-            if not aborted and idle[direction] < ctx.search_idle_cycles:
-                continue
-            way = 'down' if direction < 0 else 'up'
-            why = (f"no contact turning {way} (zona radius ambiguous)" if aborted
-                   else f"the oocyte did not turn {way} in {idle[direction]} cycle(s) (zona radius ambiguous)")
-            if give_up_way(i, direction, why):
-                continue
+            if (pb_xz is not None and not ctx.search_turn_by_focus_every
+                    and (aborted or idle[direction] >= ctx.search_idle_cycles) and focus_turned(direction)):
+                idle[direction] = 0      # about to give this way up: the polar body's height says it turned
+            else:
+                if not aborted and idle[direction] < ctx.search_idle_cycles:
+                    continue
+                way = 'down' if direction < 0 else 'up'
+                why = (f"no contact turning {way} (zona radius ambiguous)" if aborted
+                       else f"the oocyte did not turn {way} in {idle[direction]} cycle(s) (zona radius ambiguous)")
+                if give_up_way(i, direction, why):
+                    continue
         entries[i][2] += max(k_done, 1) * plan.step_rad     # as planned: seen turning, or cannot be seen to
     leave()
     done = ", ".join(f"{math.degrees(t):.0f}° {'down' if d < 0 else 'up'}"

@@ -11,7 +11,7 @@ the zona's centre, (x_pb, z_pb), so its X–Z elevation χ = atan2(z_pb, x_pb). 
 changes χ by σ·θ. After a cycle seen idle the tip is backed off out of contact (search.py `back_off`: radially
 to r_out, outside the zona) and this module looks at a few planes around the body's last known height and the
 height the planned turn predicts (`CHECK_STEP_UM` steps, `CHECK_MARGIN_UM` beyond them, at most
-`CHECK_MAX_PLANES`); the surest find a neighbouring plane confirms gives a new (x, z), so χ and the turn since
+`CHECK_MAX_PLANES`, from the last height on); the surest find a neighbouring plane confirms gives a new (x, z), so χ and the turn since
 the last measurement in this cycle's sense. The focus goes back to the working plane before anything moves.
 """
 
@@ -64,13 +64,13 @@ def from_focus_search(ctx: "RunContext") -> PolarBodyXZ | None:
 
 def check_planes(pb: PolarBodyXZ, working_um: float, limits: tuple[float, float]) -> list[float]:
     """The planes to look at: from the lower to the higher of (last, predicted) height ± margin, bottom to top,
-    at most `CHECK_MAX_PLANES` (around the predicted height when the span is wider), within the focus limit."""
+    at most `CHECK_MAX_PLANES` (those from the last height on when the span is wider), within the focus limit."""
     z0, z1 = pb.z_um, pb.predicted_z_um()
     lo, hi = min(z0, z1) - CHECK_MARGIN_UM, max(z0, z1) + CHECK_MARGIN_UM
     n = int(math.floor((hi - lo) / CHECK_STEP_UM)) + 1
-    if n > CHECK_MAX_PLANES:
-        n = CHECK_MAX_PLANES
-        lo = z1 - (n - 1) / 2 * CHECK_STEP_UM
+    if n > CHECK_MAX_PLANES:   # from the last height toward the predicted one: the oocyte turns less than the
+        n = CHECK_MAX_PLANES   # tip (it slips; 9 8: predicted 11.6 µm, found near 34 µm, last 36 µm)
+        lo = lo if z1 >= z0 else hi - (n - 1) * CHECK_STEP_UM
     planes = [working_um + lo + k * CHECK_STEP_UM for k in range(n)]
     return [z for z in planes if limits[0] <= z <= limits[1] and abs(z - working_um) > 1e-6]
 
