@@ -31,6 +31,8 @@ CHECK_STEP_UM = 4.0        # planes this far apart (the CNN finds a body within 
 CHECK_MARGIN_UM = 4.0      # ... from this far below the lower to this far above the higher expected height
 CHECK_MAX_PLANES = 7       # at most this many planes a check
 TURNED_MIN_RAD = math.radians(2.0)   # a change of χ this large in the cycle's sense: the oocyte turned
+TURNED_SLACK_RAD = math.radians(10.0)  # ... and no more than the tip's planned turn and this (2 6: a find
+                                       # 169° round from the last, another object)
 
 
 @dataclass
@@ -95,9 +97,13 @@ def focus_check(ctx: "RunContext", pb: PolarBodyXZ, centre_x_um: float, directio
     if best is None:
         return out
     z, (px, _), _p = best
-    chi_old = pb.chi_rad
+    chi_old, planned = pb.chi_rad, abs(pb.planned_rad)
+    d = (math.atan2(z - working_um, px - centre_x_um) - chi_old + math.pi) % (2 * math.pi) - math.pi
+    if abs(d) > planned + TURNED_SLACK_RAD:    # not the body last measured: keep the last place
+        out.update(implausible=True, z_um=round(z - working_um, 2), x_um=round(px - centre_x_um, 2),
+                   turned_deg=round(math.degrees(d), 1))
+        return out
     pb.x_um, pb.z_um, pb.planned_rad = px - centre_x_um, z - working_um, 0.0
-    d = (pb.chi_rad - chi_old + math.pi) % (2 * math.pi) - math.pi
     chi = pb.chi_rad % math.pi
     left = chi if direction < 0 else math.pi - chi
     out.update(found=True, z_um=round(pb.z_um, 2), x_um=round(pb.x_um, 2),
