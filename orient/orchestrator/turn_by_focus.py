@@ -92,7 +92,8 @@ def focus_check(ctx: "RunContext", pb: PolarBodyXZ, centre_x_um: float, directio
         forget_frames(ctx)
         ctx.observation, ctx.last_error_rad = obs, last_error
     out = {"found": False, "planes": len(planes), "time_s": round(ctx.clock.now() - t0, 3),
-           "predicted_z_um": round(pb.predicted_z_um(), 2), "last_z_um": round(pb.z_um, 2)}
+           "predicted_z_um": round(pb.predicted_z_um(), 2), "last_z_um": round(pb.z_um, 2),
+           "planned_deg": round(math.degrees(pb.planned_rad), 1)}
     best = None if not finds else best_find(finds, step_um=CHECK_STEP_UM)
     if best is None:
         return out
