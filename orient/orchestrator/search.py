@@ -560,7 +560,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         """A focus check (turn_by_focus.py; the tip backed off, out of contact): the polar body's height changed
         by at least `TURNED_MIN_RAD` of X–Z elevation this way since it was last measured."""
         o_el = ctx.observation.ellipse if ctx.observation and ctx.observation.ellipse else el
-        check = focus_check(ctx, pb_xz, o_el.centre_um[0], direction)
+        check = focus_check(ctx, pb_xz, o_el.centre_um[0], direction, ctx.search_turn_by_focus_widen)
         check.update(cycle=cycles, way=direction, t_s=round(ctx.clock.now() - t_start, 3))
         ctx.search_focus_checks.append(check)
         if check["found"] and check["turned_rad"] >= TURNED_MIN_RAD:

@@ -125,6 +125,7 @@ class RunContext:
     focus_search_result: dict | None = None   # ... what it found
     search_turn_by_focus: bool = False   # EXPLORATORY: a cycle seen idle is judged by the polar body's height (turn_by_focus.py)
     search_turn_by_focus_every: bool = False   # ... after every cycle not seen turning (False: only one about to give a way up)
+    search_turn_by_focus_widen: bool = False   # ... nothing where expected: the whole ±48 µm sweep
     search_focus_checks: list[dict] = field(default_factory=list)   # ... each check's result
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
     truth_probe: Callable[[], dict] | None = None

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from .focus_search import _look, best_find
+from .focus_search import _look, best_find, sweep_planes
 from .refocus import _focus_limits, forget_frames
 
 if TYPE_CHECKING:
@@ -77,9 +77,11 @@ def check_planes(pb: PolarBodyXZ, working_um: float, limits: tuple[float, float]
     return [z for z in planes if limits[0] <= z <= limits[1] and abs(z - working_um) > 1e-6]
 
 
-def focus_check(ctx: "RunContext", pb: PolarBodyXZ, centre_x_um: float, direction: int) -> dict:
+def focus_check(ctx: "RunContext", pb: PolarBodyXZ, centre_x_um: float, direction: int,
+                widen: bool = False) -> dict:
     """Look for the polar body around its expected height (tip out of contact); the focus back to the working
-    plane. Returns {"found", "turned_rad" (in `direction`'s sense), "left_rad" (to the focal plane this way),
+    plane; `widen`: when nothing is found there, the first search's whole sweep (focus_search.sweep_planes).
+    Returns {"found", "turned_rad" (in `direction`'s sense), "left_rad" (to the focal plane this way),
     "planes", "time_s"}; updates `pb` when found."""
     stage = ctx.rig.stage
     working_um = stage.focus_um()
@@ -87,6 +89,12 @@ def focus_check(ctx: "RunContext", pb: PolarBodyXZ, centre_x_um: float, directio
     planes = check_planes(pb, working_um, _focus_limits(ctx))
     try:
         finds = _look(ctx, planes)
+        if widen and finds is not None and best_find(finds, step_um=CHECK_STEP_UM) is None:
+            # not where expected (a stale prediction: 2 6, 273° of planned tip turn): the first search's sweep
+            wide = [z for z in sweep_planes(working_um) if all(abs(z - q) > 1e-6 for q in planes)]
+            planes = planes + wide
+            more = _look(ctx, wide)
+            finds = None if more is None else {**finds, **more}
     finally:
         stage.move_focus_to(working_um)
         forget_frames(ctx)
