@@ -90,13 +90,8 @@ def update(self, el, shape, direction, max_turn_rad, tip=None):
         movers &= self.radius_um(shape.a_hi_um, shape.b_um, tip[0]) > tip[1]
     reach_nomov, reach = before.copy(), before.copy()
     for j in range(1, int(math.ceil(max_turn_rad / self.STEP_RAD)) + 1):
-        for src, dst in ((before, reach_nomov), (movers, reach)):
-            sh = np.roll(src, direction * j)
-            if direction > 0:
-                sh[:j] = False
-            else:
-                sh[-j:] = False
-            dst |= sh
+        reach_nomov |= self.shifted(before, direction, j)
+        reach |= self.shifted(movers, direction, j)
     cons = self._consistent(el, shape)
     resets = self.resets
     orig_update(self, el, shape, direction, max_turn_rad, tip)

@@ -74,18 +74,18 @@ def _steps(centre_um: float, span_um: float, step_um: float) -> list[float]:
 
 
 def _sweep(ctx: "RunContext", centre_um: float, span_um: float, step_um: float,
-           at_px: tuple[float, float], scores: dict[float, float], measure=_sharpness_at) -> tuple[float, bool]:
+           at_px: tuple[float, float], scores: dict[float, float]) -> tuple[float, bool]:
     """Score the planes `centre_um` ± `span_um` in `step_um` steps (into `scores`); (the sharpest,
     whether it lies strictly inside the swept range)."""
     planes = _steps(centre_um, span_um, step_um)
     for z in planes:
         if z not in scores:
-            scores[z] = measure(ctx, z, at_px)
+            scores[z] = _sharpness_at(ctx, z, at_px)
     best = max(planes, key=scores.get)
     return best, best not in (planes[0], planes[-1])
 
 
-def _focus_limits(ctx: "RunContext") -> tuple[float, float]:
+def focus_limits(ctx: "RunContext") -> tuple[float, float]:
     """The focus drive's allowed range (`[safety] focus_range_um`), ±inf when the rig has none."""
     r = getattr(getattr(ctx.rig, "limits", None), "focus_um", None)
     return (float(r.min), float(r.max)) if r is not None else (float("-inf"), float("inf"))
@@ -99,7 +99,7 @@ def _coarse_plane(ctx: "RunContext", working_um: float, at_px: tuple[float, floa
     limit is reached (then None: nothing peaks). On seed 1, oocyte 7 trial 0 the body lies
     5.9 µm below the working plane, 9 7's 7.3 µm: the ±5 µm sweep's best was its edge."""
     step = ctx.refocus_coarse_um
-    lo_um, hi_um = _focus_limits(ctx)
+    lo_um, hi_um = focus_limits(ctx)
     scores: dict[float, float] = {}
     planes = [z for z in _steps(working_um, ctx.refocus_span_um, step) if lo_um <= z <= hi_um]
     if not planes:

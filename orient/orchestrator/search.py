@@ -247,6 +247,16 @@ class TurnTracker:
         allowed = every & self._consistent(el, shape)
         return allowed if allowed.any() else every
 
+    def shifted(self, mask, direction: int, j: int):
+        """`mask` over the grid of ψ moved `j` steps with sense `direction` (the angles a turn of j steps
+        reaches), nothing wrapping round the grid's ends."""
+        out = self._np.roll(mask, direction * j)
+        if direction > 0:
+            out[:j] = False
+        else:
+            out[-j:] = False
+        return out
+
     def radius_um(self, a_um: float, b_um: float, chi_rad: float):
         """The zona radius along the X–Z direction χ for every angle of the grid (long axis a)."""
         np = self._np
@@ -257,19 +267,13 @@ class TurnTracker:
                tip: tuple[float, float] | None = None) -> None:
         """After a frame: the set turned by 0 … `max_turn_rad` with sense `direction`, cut to what a' allows.
         `tip` (χ, r_tip): only the angles that put the zona round the tip can have turned (no contact, no turn)."""
-        np = self._np
         before = self.psi[self.alive]
         reach = self.alive.copy()
         movers = self.alive.copy()
         if tip is not None:
             movers &= self.radius_um(shape.a_hi_um, shape.b_um, tip[0]) > tip[1]
         for j in range(1, int(math.ceil(max_turn_rad / self.STEP_RAD)) + 1):
-            shifted = np.roll(movers, direction * j)
-            if direction > 0:
-                shifted[:j] = False
-            else:
-                shifted[-j:] = False
-            reach |= shifted
+            reach |= self.shifted(movers, direction, j)
         alive = reach & self._consistent(el, shape)
         if not alive.any():
             self.resets += 1
@@ -301,20 +305,13 @@ class TurnTracker:
         np = self._np
         out = np.zeros_like(self.alive)
         for chi, r_tip in probes:
-            k = self.rho * np.cos(self.psi - chi)
-            r_least = 1.0 / np.sqrt(k * k / shape.a_lo_um ** 2 + (1.0 - k * k) / shape.b_um ** 2)
-            short = r_least - r_tip >= turns_um
+            short = self.radius_um(shape.a_lo_um, shape.b_um, chi) - r_tip >= turns_um
             if unseen is not None:
                 direction, slack, chi_end = unseen
                 n = int(math.ceil(slack * abs(chi_end - chi) / self.STEP_RAD))
                 from_all = short.copy()
                 for j in range(1, n + 1):        # ψ now came from ψ − σ·j·step: all of them short
-                    shifted = np.roll(short, direction * j)
-                    if direction > 0:
-                        shifted[:j] = False
-                    else:
-                        shifted[-j:] = False
-                    from_all &= shifted
+                    from_all &= self.shifted(short, direction, j)
                 short = from_all
             out |= short
         kept = self.alive & ~out
@@ -492,9 +489,13 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     def r_out() -> float:
         return shape.a_hi_um + clearance
 
+    def zona_centre() -> tuple[float, float]:
+        """The zona's centre in the last frame that showed it (else the search's first)."""
+        return ctx.observation.ellipse.centre_um if ctx.observation and ctx.observation.ellipse else el.centre_um
+
     def back_off() -> tuple[float, float, float]:
         """Out of contact radially in the X–Z plane, to r_out (the end of a cycle: the next one starts from here)."""
-        cx, cy = ctx.observation.ellipse.centre_um if ctx.observation and ctx.observation.ellipse else el.centre_um
+        cx, cy = zona_centre()
         tip = current_tip_um(ctx)
         dx, dz = tip[0] - cx, tip[2]
         r = math.hypot(dx, dz) or 1.0
@@ -504,7 +505,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
 
     def leave() -> None:
         """Out of contact in the X–Z plane, then back to the focal plane outside the zona."""
-        cx = (ctx.observation.ellipse.centre_um if ctx.observation and ctx.observation.ellipse else el.centre_um)[0]
+        cx = zona_centre()[0]
         out = back_off()
         command_tip(ctx, (max(out[0], cx + r_out()), out[1], out[2]))
         command_tip(ctx, (max(out[0], cx + r_out()), out[1], 0.0))
@@ -577,8 +578,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     def focus_turned(direction: int) -> bool:
         """A focus check (turn_by_focus.py; the tip backed off, out of contact): the polar body's height changed
         by at least `TURNED_MIN_RAD` of X–Z elevation this way since it was last measured."""
-        o_el = ctx.observation.ellipse if ctx.observation and ctx.observation.ellipse else el
-        check = focus_check(ctx, pb_xz, o_el.centre_um[0], direction, ctx.search_turn_by_focus_widen)
+        check = focus_check(ctx, pb_xz, zona_centre()[0], direction, ctx.search_turn_by_focus_widen)
         check.update(cycle=cycles, way=direction, t_s=round(ctx.clock.now() - t_start, 3))
         ctx.search_focus_checks.append(check)
         if check["found"] and check["turned_rad"] >= TURNED_MIN_RAD:

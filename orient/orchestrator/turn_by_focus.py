@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from .focus_search import _look, best_find, sweep_planes
-from .refocus import _focus_limits, forget_frames
+from .refocus import focus_limits, forget_frames
 
 if TYPE_CHECKING:
     from .steps import RunContext
@@ -86,7 +86,7 @@ def focus_check(ctx: "RunContext", pb: PolarBodyXZ, centre_x_um: float, directio
     stage = ctx.rig.stage
     working_um = stage.focus_um()
     obs, last_error, t0 = ctx.observation, ctx.last_error_rad, ctx.clock.now()
-    planes = check_planes(pb, working_um, _focus_limits(ctx))
+    planes = check_planes(pb, working_um, focus_limits(ctx))
     try:
         finds = _look(ctx, planes)
         if widen and finds is not None and best_find(finds, step_um=CHECK_STEP_UM) is None:

@@ -63,12 +63,7 @@ class RecordingEstimator:
         from orient.vision.sharpness import window_sharpness
 
         measure = getattr(self.inner, "sharpness", None) or window_sharpness
-        value = float(measure(image, x_px, y_px, half_px))
-        self.recorder.log(SHARPNESS_TOPIC, self.recorder.now(),
-                          {"index": self.sharpness_count, "x_px": float(x_px), "y_px": float(y_px),
-                           "half_px": float(half_px), "sharpness": value})
-        self.sharpness_count += 1
-        return value
+        return self._log_sharpness(x_px, y_px, half_px, float(measure(image, x_px, y_px, half_px)))
 
     def outline_sharpness(self, image: Any, x_px: float, y_px: float, um_per_px: float) -> float:
         """The refocus's coarse measure (the polar body's outline), logged for replay on the same
@@ -76,10 +71,16 @@ class RecordingEstimator:
         from orient.vision.sharpness import outline_sharpness
 
         measure = getattr(self.inner, "outline_sharpness", None) or outline_sharpness
-        value = float(measure(image, x_px, y_px, um_per_px))
-        self.recorder.log(SHARPNESS_TOPIC, self.recorder.now(),
-                          {"index": self.sharpness_count, "x_px": float(x_px), "y_px": float(y_px),
-                           "half_px": 0.0, "measure": "outline", "sharpness": value})
+        return self._log_sharpness(x_px, y_px, 0.0, float(measure(image, x_px, y_px, um_per_px)), "outline")
+
+    def _log_sharpness(self, x_px: float, y_px: float, half_px: float, value: float,
+                       measure: str | None = None) -> float:
+        """One focus measure on /vision/sharpness, numbered in the order asked (replay feeds them back so)."""
+        item = {"index": self.sharpness_count, "x_px": float(x_px), "y_px": float(y_px), "half_px": float(half_px)}
+        if measure is not None:
+            item["measure"] = measure
+        item["sharpness"] = value
+        self.recorder.log(SHARPNESS_TOPIC, self.recorder.now(), item)
         self.sharpness_count += 1
         return value
 
