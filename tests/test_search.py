@@ -16,8 +16,9 @@ import pytest
 
 from firmware_emulator.bench.oocyte import rot_axis, section
 from orient.model.geometry import Ellipse
-from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, clear_waypoints_xz, frame_needed,
-                                       past_focus, search_entries, surface_bounds, xz_direction)
+from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, carry_depth_um, clear_waypoints_xz,
+                                       frame_every, frame_needed, past_focus, return_radius_um, search_entries,
+                                       surface_bounds, xz_direction)
 from orient.orchestrator.steps import RunContext
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -346,3 +347,36 @@ def test_a_stall_rules_out_no_axis_angle_the_oocyte_may_have_turned_into_unseen(
     tracker.rule_out_short(zona, [(chi, r_tip)], 2.5, unseen)
     assert bool(tracker.alive[np.argmin(np.abs(tracker.psi - psi_end))]) is kept
     assert bool(tracker.alive[np.argmin(np.abs(tracker.psi - psi0))])
+
+
+def test_a_cycle_at_the_ceiling_where_the_radius_is_known_carries_its_depth_to_the_next_one() -> None:
+    """10 8: no section showed a turn, so every cycle pressed again from eq. (6)'s d (1.37 µm) and its first 7
+    steps slipped. With `search_carry_depth` the next cycle this way starts half the evidence short of the
+    ceiling, never past it; not after a cycle short of the ceiling or where the radius is ambiguous."""
+    ctx = RunContext(None, None, None, 0.0)
+    assert ctx.search_carry_depth                                        # on by default
+    way, depth = carry_depth_um(ctx, -1, 10, False, 2.9)
+    assert way == -1 and depth == pytest.approx(2.9 - ctx.search_evidence_um / 2) and depth < 2.9
+    assert carry_depth_um(ctx, -1, 0, False, 2.9) is None               # never at the ceiling
+    assert carry_depth_um(ctx, +1, 10, True, 2.9) is None               # radius ambiguous: a stall or a miss
+    ctx.search_carry_depth = False
+    assert carry_depth_um(ctx, -1, 10, False, 2.9) is None
+
+
+def test_sparser_frames_only_where_the_zona_radius_is_known() -> None:
+    ctx = RunContext(None, None, None, 0.0)
+    assert frame_every(ctx, 0.2) == frame_every(ctx, 5.0) == ctx.search_frame_every     # off by default
+    ctx.search_frame_every_known = 4
+    assert frame_every(ctx, 0.2) == 4
+    assert frame_every(ctx, ctx.search_ambiguity_um + 0.1) == ctx.search_frame_every
+
+
+def test_the_return_between_cycles_stays_outside_the_largest_zona_radius() -> None:
+    ctx = RunContext(None, None, None, 0.0)
+    assert return_radius_um(ctx, 66.0, 15.0) == pytest.approx(81.0)     # the planning clearance by default
+    ctx.search_return_clearance_um = 5.0
+    assert return_radius_um(ctx, 66.0, 15.0) == pytest.approx(71.0)
+    a, b = 66.0, 53.0
+    for tilt in range(0, 91, 15):          # no axis puts the zona out to the return arc, along any direction
+        zona = spheroid(a, b, rot_axis(Y, math.radians(tilt)))
+        assert max(true_radius_um(zona, math.radians(c)) for c in range(-90, 91, 5)) <= return_radius_um(ctx, a, 15.0) - 4.9

@@ -422,6 +422,37 @@ def frame_needed(k: int, steps: int, centring: bool, last_p: float, every: int, 
     return centring or last_p >= hint_p or k >= steps or k % max(every, 1) == 0
 
 
+def carry_depth_um(ctx: "RunContext", direction: int, at_ceiling: int, ambiguous: bool,
+                   ceiling_um: float) -> tuple[int, float] | None:
+    """Where the next cycle this way starts pressing, (way, depth), or None (eq. (6)'s d or the learnt depth).
+    A cycle that reached the ceiling where the zona's radius is known (`ambiguous` False) turned the oocyte
+    there, seen or not (10 8: its sections never showed a turn, and each cycle's first 7 steps, pressing from
+    1.37 µm to 2.9 µm, slipped without turning it: ~0.5 s and 7° of tip a cycle). The next one starts
+    `search_evidence_um` / 2 short of the ceiling, as a cycle seen turning teaches (`learnt_depth`): the
+    commanded depth never passes the ceiling either way. Off (`search_carry_depth` False): None."""
+    if not ctx.search_carry_depth or at_ceiling <= 0 or ambiguous:
+        return None
+    return direction, ceiling_um - ctx.search_evidence_um / 2
+
+
+def return_radius_um(ctx: "RunContext", a_hi_um: float, clearance_um: float) -> float:
+    """The radius (from the zona's centre, X–Z plane) a search cycle's end backs off to and the arc to the next
+    start runs at: `search_return_clearance_um` outside the largest semi-major the zona can have (no axis puts
+    the zona further out along any direction), else the planning clearance (15 µm: the tip's way out, round the
+    arc and in again was ~0.65 s of a ~2.9 s cycle, 10 8)."""
+    c = ctx.search_return_clearance_um
+    return a_hi_um + (c if c > 0 else clearance_um)
+
+
+def frame_every(ctx: "RunContext", spread_um: float) -> int:
+    """One search step in how many gets a frame (no hint of the polar body): `search_frame_every_known` where
+    the zona's radius along the tip is known (its bounds `spread_um` within `search_ambiguity_um`: no stall to
+    tell from a miss there, the frames follow the turn), else `search_frame_every` (0: that one everywhere)."""
+    if ctx.search_frame_every_known > 0 and spread_um <= ctx.search_ambiguity_um:
+        return ctx.search_frame_every_known
+    return ctx.search_frame_every
+
+
 def search_entries(ctx: "RunContext") -> list[list]:
     """The ways to turn, in order, each [way, planned budget, planned so far, measured so far].
 
@@ -481,6 +512,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     centre_left = 0
     learnt_depth: float | None = None      # the depth at which the oocyte first turned: later cycles start there
     learnt_way = 0                         # the way it turned then (up costs the net weight, down gains it)
+    carried: tuple[int, float] | None = None   # (way, depth) the next cycle starts at (`carry_depth_um`)
     chi_max = math.pi / 2 - ctx.params.pipettes.tip_half_apex_angle_rad - ctx.search_grip_margin_rad
     notes: list[str] = []
     cycles = 0
@@ -489,17 +521,23 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     def r_out() -> float:
         return shape.a_hi_um + clearance
 
+    def r_back() -> float:
+        """Where a cycle's end backs off to and the arc to the next start runs (`return_radius_um`)."""
+        return return_radius_um(ctx, shape.a_hi_um, clearance)
+
     def zona_centre() -> tuple[float, float]:
         """The zona's centre in the last frame that showed it (else the search's first)."""
         return ctx.observation.ellipse.centre_um if ctx.observation and ctx.observation.ellipse else el.centre_um
 
-    def back_off() -> tuple[float, float, float]:
-        """Out of contact radially in the X–Z plane, to r_out (the end of a cycle: the next one starts from here)."""
+    def back_off(radius_um: float | None = None) -> tuple[float, float, float]:
+        """Out of contact radially in the X–Z plane, to r_out or `radius_um` (the end of a cycle: the next one
+        starts from here)."""
         cx, cy = zona_centre()
         tip = current_tip_um(ctx)
         dx, dz = tip[0] - cx, tip[2]
         r = math.hypot(dx, dz) or 1.0
-        out = (cx + dx / r * max(r, r_out()), cy, dz / r * max(r, r_out()))
+        r_to = r_out() if radius_um is None else radius_um
+        out = (cx + dx / r * max(r, r_to), cy, dz / r * max(r, r_to))
         command_tip(ctx, out)
         return out
 
@@ -516,10 +554,10 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         cx, cy = centre
         tip = current_tip_um(ctx)
         dx, dz = tip[0] - cx, tip[2]
-        if abs(dz) < 1e-6 or abs(tip[1] - cy) > ctx.search_round_y_um or math.hypot(dx, dz) < r_out() - 0.5:
+        if abs(dz) < 1e-6 or abs(tip[1] - cy) > ctx.search_round_y_um or math.hypot(dx, dz) < r_back() - 0.5:
             return False
-        end = (r_out() * math.cos(chi_rad), r_out() * math.sin(chi_rad))
-        for wx, wz in clear_waypoints_xz((dx, dz), end, r_out()):
+        end = (r_back() * math.cos(chi_rad), r_back() * math.sin(chi_rad))
+        for wx, wz in clear_waypoints_xz((dx, dz), end, r_back()):
             if math.hypot(wx - dx, wz - dz) > 0.05:
                 command_tip(ctx, (cx + wx, cy, wz))
         return True
@@ -638,6 +676,8 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             cx, cy = el_now.centre_um
             r_lo, r_hi = tracker.bounds(el_now, shape, chi, signs.sign)
             start = ctx.search_gain * sp.contact_indentation_um if learnt_depth is None else learnt_depth
+            if carried is not None and carried[0] == direction:
+                start = max(start, carried[1])
             depth = min(start + extra, ceiling)
             r_tip = r_hi - depth
             tip_now = current_tip_um(ctx)      # clear of the zona from wherever the tip is (a lost find left it)
@@ -645,7 +685,8 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             for wx, wz in clear_waypoints_xz((tip_now[0] - cx, tip_now[2]), target_xz, r_out())[:-1]:
                 command_tip(ctx, (cx + wx, cy, wz))
             command_tip(ctx, (cx + r_tip * math.cos(chi), cy, r_tip * math.sin(chi)), depth)
-            framed = frame_needed(k, steps, best_p is not None, last_p, ctx.search_frame_every, ctx.search_hint_p)
+            framed = frame_needed(k, steps, best_p is not None, last_p,
+                                  frame_every(ctx, r_hi - r_lo), ctx.search_hint_p)
             settle_s = ctx.search_settle_s if framed else ctx.search_step_settle_s
             if settle_s > 0:     # let the oocyte keep up with the tip (it lags a moving tip) before a frame
                 ctx.clock.sleep(settle_s)
@@ -706,12 +747,14 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                         >= 2 * ctx.search_evidence_um):
                     aborted = True     # short of the zona: the truth is the smaller radius on this side
                     break
-        back_off()                         # the next cycle goes round from here (`approach`)
+        back_off(r_back())                 # the next cycle goes round from here (`approach`)
         entries[i][3] += max(0.0, tracker.turned_rad - turned_before)
         if pb_xz is not None:
             pb_xz.planned_rad += direction * max(k_done, 1) * plan.step_rad
             if not turning and ctx.search_turn_by_focus_every and focus_turned(direction):
                 turning = True   # every cycle the section shows no turn: the polar body's height may
+        carried = carry_depth_um(ctx, direction, at_ceiling, aborted or r_hi - r_lo > ctx.search_ambiguity_um,
+                                 ceiling)
         if turning:
             idle[direction] = ruled[direction] = 0
         elif (learnt_depth is not None and learnt_way == direction and at_ceiling >= ctx.search_probe_steps

@@ -99,6 +99,7 @@ class RunContext:
     search_idle_cycles: int = 2       # cycles in a row one way without the oocyte turning: turn the other way
     search_rule_outs: int = 3         # stalled cycles in a row one way that may each rule radii out (deeper next)
     search_rule_out_gap_um: float = 0.4  # a stalled cycle rules out zona radii this much short of the ceiling
+    search_carry_depth: bool = True    # a cycle at the ceiling where the radius is known: the next starts near it (search.carry_depth_um)
     search_rule_out_turned: bool = True   # a stall's rule-out allows the turn the frames may not show (safety: 2 6 at settle 0.06)
     search_centre_steps: int = 20     # after a find, up to this many steps more while the CNN's p still rises
     search_centre_p: float = 0.95     # ... until it is this sure, then `search_centre_extra_steps` more ...
@@ -110,12 +111,14 @@ class RunContext:
     search_centre_moved_um: float = 0.0
     search_lost_turn_rad: float = math.radians(30.0)  # a lost polar body: first this far the way that found it
     search_frame_every: int = 2       # a frame every this many search steps ...
+    search_frame_every_known: int = 0   # ... this many where the zona's radius is known (0: the same; search.frame_every) ...
     search_hint_p: float = 0.05       # ... unless the CNN's p shows a hint of the polar body
     search_zona_retries: int = 2      # frames without a zona during the search: out of contact, look again
     search_found_way: int = 0         # the way the last search found the polar body (0: none yet)
     search_time_s: float = 0.0
     search_shape: Any = None          # the zona's 3-D shape as the first search found it (search.ZonaShape), kept
     search_round_between_cycles: bool = True  # a search cycle's end to the next start round the arc at r_out,
+    search_return_clearance_um: float = 0.0   # ... at this much outside the largest zona radius (0: the planning clearance; search.return_radius_um)
     search_round_y_um: float = 2.0    # ... when the tip is this close to the X–Z plane through the centre
     search_zona3d: Any = None         # the spheroid fitted to the focus sweep's sections (zona3d.Zona3D), or None
     search_sweep_shape: bool = True   # the first search narrows a and the axis's X–Z angle ψ to that fit ...
