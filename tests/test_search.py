@@ -354,13 +354,12 @@ def test_a_cycle_at_the_ceiling_where_the_radius_is_known_carries_its_depth_to_t
     steps slipped. With `search_carry_depth` the next cycle this way starts half the evidence short of the
     ceiling, never past it; not after a cycle short of the ceiling or where the radius is ambiguous."""
     ctx = RunContext(None, None, None, 0.0)
-    assert ctx.search_carry_depth                                        # on by default
+    assert carry_depth_um(ctx, -1, 10, False, 2.9) is None              # off by default
+    ctx.search_carry_depth = True
     way, depth = carry_depth_um(ctx, -1, 10, False, 2.9)
     assert way == -1 and depth == pytest.approx(2.9 - ctx.search_evidence_um / 2) and depth < 2.9
     assert carry_depth_um(ctx, -1, 0, False, 2.9) is None               # never at the ceiling
     assert carry_depth_um(ctx, +1, 10, True, 2.9) is None               # radius ambiguous: a stall or a miss
-    ctx.search_carry_depth = False
-    assert carry_depth_um(ctx, -1, 10, False, 2.9) is None
 
 
 def test_sparser_frames_only_where_the_zona_radius_is_known() -> None:

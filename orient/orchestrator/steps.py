@@ -99,7 +99,7 @@ class RunContext:
     search_idle_cycles: int = 2       # cycles in a row one way without the oocyte turning: turn the other way
     search_rule_outs: int = 3         # stalled cycles in a row one way that may each rule radii out (deeper next)
     search_rule_out_gap_um: float = 0.4  # a stalled cycle rules out zona radii this much short of the ceiling
-    search_carry_depth: bool = True    # a cycle at the ceiling where the radius is known: the next starts near it (search.carry_depth_um)
+    search_carry_depth: bool = False   # a cycle at the ceiling where the radius is known: the next starts near it (search.carry_depth_um)
     search_rule_out_turned: bool = True   # a stall's rule-out allows the turn the frames may not show (safety: 2 6 at settle 0.06)
     search_centre_steps: int = 20     # after a find, up to this many steps more while the CNN's p still rises
     search_centre_p: float = 0.95     # ... until it is this sure, then `search_centre_extra_steps` more ...
