@@ -31,7 +31,7 @@ import numpy as np
 from firmware_emulator.bench.oocyte import section
 from firmware_emulator.bench.scenario import Scenario, draw_scenario
 from firmware_emulator.bench.world import StaticInputs, World
-from firmware_emulator.camera.render import Dent, EllipsePx, Renderer, Scene, defocus_contrast
+from firmware_emulator.camera.render import Dent, EllipsePx, Renderer, Scene, SolidPx, defocus_contrast
 
 
 class _NullClock:
@@ -61,6 +61,13 @@ class SceneBuilder:
             return None
         cx, cy = self.px(np.array([e.cx, e.cy]))
         return EllipsePx(cx, cy, e.a / self.s, e.b / self.s, (-e.angle_rad) % math.pi)
+
+    def _solid_px(self) -> SolidPx:
+        """The oocyte's zona as a solid in image terms (debris cannot lie inside it)."""
+        ooc = self.world.oocyte
+        cx, cy = self.px(ooc.centre_um)
+        rot = tuple(tuple(float(v) for v in row) for row in ooc.rot)
+        return SolidPx(cx, cy, float(ooc.centre_um[2]), rot, tuple(float(v) for v in ooc.semi_axes_um))  # type: ignore[arg-type]
 
     def build(self, frame_index: int) -> tuple[Scene, dict[str, Any]]:
         w = self.world
@@ -106,6 +113,7 @@ class SceneBuilder:
             stage_px=(float(stage[0]) / self.s, -float(stage[1]) / self.s),
             debris_defocus_um=-zf,
             frame_index=frame_index,
+            oocyte=self._solid_px(),
         )
         in_frame = -5 <= pbx < self.W + 5 and -5 <= pby < self.H + 5
         visible = in_frame and abs(pb_dz) <= World.VISIBLE_UM and defocus_contrast(pb_dz) > 0.3

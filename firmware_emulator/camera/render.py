@@ -8,7 +8,9 @@ each frame only recomputes the oocyte's region of interest, the injection pipett
 strip and the debris sprites, and adds noise: vectorised numpy/OpenCV only.
 
 `Scene` is the renderer's whole input, in image pixels (x right, y down); the world
-builds it from its truth (see `firmware_emulator.bench.world.World.scene`).
+builds it from its truth (see `firmware_emulator.camera.emulator.SceneBuilder`). Debris
+floats in the dish about the oocyte's middle; the scene's `oocyte` solid keeps it out of
+the oocyte's volume (`debris_depth_um`: beyond its surface, under or over it).
 """
 
 from __future__ import annotations
@@ -51,6 +53,75 @@ class Dent:
     width_px: float
 
 
+@dataclass(frozen=True)
+class SolidPx:
+    """The oocyte as a solid (its zona's outer surface, an ellipsoid), for what must stay outside it.
+
+    Centre in image pixels and its depth on the dish's z scale (µm: the z that debris depths are
+    counted on, the bench's), pose `rot` (body → bench) and semi-axes (µm) as in
+    `firmware_emulator.bench.oocyte.Oocyte`. Image y is bench −y."""
+
+    cx: float
+    cy: float
+    z_um: float
+    rot: tuple[tuple[float, float, float], ...]
+    semi_axes_um: tuple[float, float, float]
+
+    def z_span_um(self, x_px: float, y_px: float, margin_um: float, um_per_px: float) -> tuple[float, float] | None:
+        """(bottom, top) z (µm) of the solid grown by `margin_um`, on the vertical line through image (x, y); None off it."""
+        ux, uy = (x_px - self.cx) * um_per_px, -(y_px - self.cy) * um_per_px
+        reach = max(self.semi_axes_um) + margin_um
+        if ux * ux + uy * uy >= reach * reach:
+            return None
+        r = np.asarray(self.rot, dtype=float)
+        m = r @ np.diag(1.0 / (np.asarray(self.semi_axes_um) + margin_um) ** 2) @ r.T
+        qa = m[2, 2]
+        qb = 2.0 * (m[0, 2] * ux + m[1, 2] * uy)
+        qc = m[0, 0] * ux * ux + 2.0 * m[0, 1] * ux * uy + m[1, 1] * uy * uy - 1.0
+        disc = qb * qb - 4.0 * qa * qc
+        if disc <= 0.0:
+            return None
+        h = math.sqrt(disc)
+        return self.z_um + (-qb - h) / (2.0 * qa), self.z_um + (-qb + h) / (2.0 * qa)
+
+
+@dataclass(frozen=True)
+class Debris:
+    """One particle in the dish: image position at stage 0 (px), depth z (µm, bench), sprite, turn, radius."""
+
+    x_px: float
+    y_px: float
+    sprite: "Sprite"
+    z_um: float
+    angle_rad: float
+    radius_um: float  # its largest semi-axis: how close its centre may come to the oocyte
+    lookalike: bool
+
+
+DEBRIS_DEPTH_STEP_UM = 0.5  # a particle moved out of the oocyte sits at its surface rounded to this
+
+
+def debris_depth_um(d: Debris, x_px: float, y_px: float, oocyte: SolidPx | None, um_per_px: float) -> float:
+    """The particle's depth z (µm) where it can physically be: its own, unless that puts it inside the oocyte.
+
+    Debris is drawn in the dish at ±6 µm about the oocyte's middle, anywhere in the image. Where
+    that would put it inside the oocyte's volume (the zona's solid grown by the particle's radius),
+    it lies instead just beyond the oocyte's surface on that vertical line, on the nearer side
+    (under or over it), so its defocus at any focal plane is that of a particle there: a faint
+    blur at the working plane, in focus only where the focus reaches the oocyte's bottom or top.
+    The nearer side keeps the depth continuous as the dish moves a particle in from outside; the
+    surface depth is rounded outwards to `DEBRIS_DEPTH_STEP_UM` so a turning oocyte does not
+    re-blur the sprite every frame."""
+    if oocyte is None:
+        return d.z_um
+    span = oocyte.z_span_um(x_px, y_px, d.radius_um, um_per_px)
+    if span is None or not span[0] < d.z_um < span[1]:
+        return d.z_um
+    lo, hi = span
+    step = DEBRIS_DEPTH_STEP_UM
+    return math.floor(lo / step) * step if d.z_um - lo <= hi - d.z_um else math.ceil(hi / step) * step
+
+
 @dataclass
 class Scene:
     """What is in front of the camera at one instant, in image pixels."""
@@ -70,6 +141,7 @@ class Scene:
     stage_px: tuple[float, float] = (0.0, 0.0)  # dish shift in the image
     debris_defocus_um: float = 0.0  # extra defocus of the dish (focal plane moved)
     frame_index: int = 0
+    oocyte: SolidPx | None = None  # the oocyte's solid, which debris cannot be inside (None: not checked)
 
 
 def defocus_sigma_px(dz_um: float, um_per_px: float) -> float:
@@ -277,7 +349,7 @@ class Renderer:
         return Sprite(alpha, val)
 
     def _build_debris(self, rng: np.random.Generator, sc: Scenario) -> None:
-        self.debris: list[tuple[float, float, Sprite, float, float]] = []
+        self.debris: list[Debris] = []
         n, k = sc.debris.count, sc.debris.lookalikes
         for i in range(n + k):
             look = i >= n
@@ -286,7 +358,8 @@ class Renderer:
             size = int(2 * rad + 10) | 1
             c = (size - 1) / 2
             y, x = np.mgrid[0:size, 0:size].astype(F32)
-            d = np.sqrt((x - c) ** 2 + ((y - c) * rng.uniform(0.8, 1.2)) ** 2) - rad
+            squash = rng.uniform(0.8, 1.2)  # y semi-axis rad / squash
+            d = np.sqrt((x - c) ** 2 + ((y - c) * squash) ** 2) - rad
             alpha = np.clip(0.5 - d / 1.0, 0.0, 1.0)
             kind = rng.random()
             if look:
@@ -298,10 +371,21 @@ class Renderer:
                 val = 1.18 - 0.5 * _tri(d + 0.5, 1.5)
                 alpha = np.maximum(alpha, _tri(d, 1.5))
             dz = rng.uniform(-6.0, 6.0)
-            # debris sits in the dish around the oocyte: position in image px at stage 0
+            # debris floats in the dish at ±6 µm about the oocyte's middle: position in image px
+            # at stage 0; where that is inside the oocyte, `debris_depth_um` puts it beyond its surface
             x_px = rng.uniform(0.04, 0.96) * self.W
             y_px = rng.uniform(0.04, 0.96) * self.H
-            self.debris.append((x_px, y_px, Sprite(alpha, val), dz, rng.uniform(0, 2 * math.pi)))
+            self.debris.append(Debris(x_px, y_px, Sprite(alpha, val), dz, rng.uniform(0, 2 * math.pi),
+                                      rad_um / min(squash, 1.0), look))
+
+    def debris_in(self, scene: Scene) -> list[tuple[float, float, float, Debris]]:
+        """Each particle as the scene shows it: (x, y) image px (the dish moved by the stage), defocus (µm)."""
+        out = []
+        for d in self.debris:
+            x, y = d.x_px + scene.stage_px[0], d.y_px + scene.stage_px[1]
+            z = debris_depth_um(d, x, y, scene.oocyte, self.s)
+            out.append((x, y, z + scene.debris_defocus_um, d))
+        return out
 
     def _holding_layer(self, tip: tuple[float, float], defocus_um: float) -> np.ndarray:
         """Transmittance of the holding pipette (a thick glass tube from the left edge)."""
@@ -465,14 +549,13 @@ class Renderer:
         strip = self._injection(scene, T)
         if strip is not None:
             dirty.append(strip)
-        for x_px, y_px, spr, dz, ang in self.debris:
-            x, y = x_px + scene.stage_px[0], y_px + scene.stage_px[1]
+        for x, y, dzt, deb in self.debris_in(scene):
             if -40 < x < W + 40 and -40 < y < H + 40:
-                dzt = dz + scene.debris_defocus_um
+                spr = deb.sprite
                 key = (round(x * 8), round(y * 8), round(dzt, 2))
                 placed = spr.cache.get(key)
                 if placed is None:
-                    placed = spr.placed(x, y, ang, defocus_sigma_px(dzt, self.s), defocus_contrast(dzt))
+                    placed = spr.placed(x, y, deb.angle_rad, defocus_sigma_px(dzt, self.s), defocus_contrast(dzt))
                     spr.cache = {key: placed}
                 _composite(T, 0, 0, *placed)
                 x0, y0, a, _ = placed
