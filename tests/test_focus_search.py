@@ -137,3 +137,42 @@ def test_a_rig_without_a_focus_drive_keeps_the_order() -> None:
         order_search_directions(ctx)
         assert ctx.search_directions == (-1, +1) and ctx.focus_search_result is None
         assert ctx.clock.now() == t0
+
+
+def test_the_coarse_pass_covers_the_fine_grid_within_half_a_step() -> None:
+    """8 µm apart, next to the working plane first: every 4 µm plane of the sweep is within 4 µm of one."""
+    from orient.orchestrator.focus_search import STEP_UM, coarse_planes, sweep_planes
+
+    fine = sweep_planes(100.0)
+    coarse = coarse_planes(100.0, 8.0)
+    assert coarse == sorted(coarse) and set(coarse) <= set(fine) and len(coarse) == 12
+    assert 96.0 in coarse and 104.0 in coarse and 100.0 not in coarse
+    assert all(min(abs(z - c) for c in coarse) <= STEP_UM + 1e-9 for z in fine)
+    assert coarse_planes(100.0, 4.0) == fine           # no coarser than the grid: every plane
+    wide = coarse_planes(0.0, 12.0)                    # the outermost planes added when the pass falls short
+    assert wide[0] == -48.0 and wide[-1] == 48.0
+
+
+def test_the_coarse_sweep_finds_the_same_body_sooner() -> None:
+    """Oocyte 3 trial 2 (body ~11 µm below): the coarse pass with a find's neighbours finds it where the
+    every-plane sweep does, puts +1 first, fits the zona alike, and takes less bench time."""
+    from rig.emulated import open_emulated_rig
+
+    estimator = _pipeline()
+    _, trial = _trial(3, 2)
+    got = {}
+    for coarse_um in (4.0, 8.0):
+        with open_emulated_rig(trial.seed, trial.scenario) as bench:
+            ctx = RunContext(bench.rig, estimator, make_controller("lqr"), math.pi / 2,
+                             focus_sweep_coarse_um=coarse_um)
+            st.step_idle(ctx)
+            st.observe(ctx)
+            order_search_directions(ctx)
+            got[coarse_um] = ctx.focus_search_result
+            assert ctx.search_directions == (+1, -1)
+    fine, coarse = got[4.0], got[8.0]
+    assert coarse["found"] and coarse["z_pb_um"] == pytest.approx(fine["z_pb_um"], abs=4.0)
+    assert coarse["time_s"] < fine["time_s"] - 0.3
+    assert coarse["zona3d"] is not None and fine["zona3d"] is not None
+    assert coarse["zona3d"]["a_um"] == pytest.approx(fine["zona3d"]["a_um"], abs=0.5)
+    assert math.copysign(1, coarse["zona3d"]["u"][2]) == math.copysign(1, fine["zona3d"]["u"][2])

@@ -36,7 +36,7 @@ import math
 from typing import TYPE_CHECKING
 
 from .refocus import forget_frames
-from .zona3d import fit_ellipsoid
+from .zona3d import MIN_SECTION_FRACTION, fit_ellipsoid
 
 if TYPE_CHECKING:
     from .steps import RunContext
@@ -81,6 +81,84 @@ def _look(ctx: "RunContext", planes: list[float],
             sections.append((z, o.ellipse))
         if o.polar_body_um is not None and o.polar_body_p is not None:
             finds[z] = (float(o.polar_body_p), o.polar_body_um)
+    return finds
+
+
+def fine_index(working_um: float, z_um: float) -> int:
+    """A plane's index k on the sweep's grid (z = working + k·`STEP_UM`)."""
+    return int(round((z_um - working_um) / STEP_UM))
+
+
+def coarse_planes(working_um: float, coarse_um: float) -> list[float]:
+    """The coarse pass's planes, bottom to top: every m-th plane of `sweep_planes` (m = coarse / `STEP_UM`),
+    starting next to the working plane (±`STEP_UM`, ±(1 + m)·`STEP_UM`, ...), so that every plane of the
+    fine grid is within (m / 2)·`STEP_UM` of one of them; m ≤ 1: all of `sweep_planes`."""
+    m = max(1, int(round(coarse_um / STEP_UM)))
+    if m == 1:
+        return sweep_planes(working_um)
+    n = int(round(SPAN_UM / STEP_UM))
+    ks = [k for k in range(-n, n + 1) if k != 0 and (abs(k) - 1) % m == 0]
+    top = max(ks)
+    if n - top > m // 2:        # the outermost planes farther than half a coarse step from one: add them
+        ks = sorted(set(ks) | {n, -n})
+    return [working_um + k * STEP_UM for k in ks]
+
+
+def _look_coarse(ctx: "RunContext", working_um: float, coarse_um: float, fill_p: float,
+                 sections: list | None = None,
+                 stop_early: bool = False) -> dict[float, tuple[float, tuple[float, float]]] | None:
+    """The sweep in `coarse_um` steps (`coarse_planes`), each plane whose CNN finds the polar body, or
+    shows a hint of it (p ≥ `fill_p`), followed by its two fine-grid neighbours (the confirming plane
+    `best_find` needs: the CNN finds a body within ~±6 µm of its plane, so a body a coarse plane finds is
+    within `STEP_UM` of one of them). Returns as `_look` (the finds, None on `NO_ZONA_PLANES` planes in a row
+    without the zona; the sections appended).
+
+    Why: each plane costs a focus move, accelerated from rest and stopped (2·√(d/a): 0.073 s for 4 µm
+    at the drive's 3000 µm/s², 0.103 s for 8 µm), and the sweep's 24 planes were ~2.2 s of an out-of-focus
+    run; the zona's fit (zona3d.py) needs sections spanning the height, not every 4 µm.
+    `stop_early`: once a find is confirmed (`best_find`), the pass stops at the first plane above the
+    working plane whose section is too small for the fit (`zona3d.usable_sections`): the planes beyond
+    serve only to find the body."""
+    from .steps import observe
+
+    n = int(round(SPAN_UM / STEP_UM))
+    finds: dict[float, tuple[float, tuple[float, float]]] = {}
+    seen: set[int] = set()
+    no_zona = 0
+
+    def visit(k: int) -> bool:
+        """Look at plane k; False when the zona has been missing `NO_ZONA_PLANES` planes in a row."""
+        nonlocal no_zona
+        z = working_um + k * STEP_UM
+        seen.add(k)
+        ctx.rig.stage.move_focus_to(z)
+        forget_frames(ctx)
+        o = observe(ctx)
+        no_zona = no_zona + 1 if o.ellipse is None else 0
+        if no_zona >= NO_ZONA_PLANES:
+            return False
+        if o.ellipse is not None and sections is not None:
+            sections.append((z, o.ellipse))
+        if o.polar_body_um is not None and o.polar_body_p is not None:
+            finds[z] = (float(o.polar_body_p), o.polar_body_um)
+        return True
+
+    for z in coarse_planes(working_um, coarse_um):
+        k = fine_index(working_um, z)
+        if k in seen:
+            continue
+        if not visit(k):
+            return None
+        o = ctx.observation
+        p = o.polar_body_p if o is not None else None
+        if z in finds or (p is not None and p >= fill_p):
+            for nk in (k - 1, k + 1):
+                if nk != 0 and abs(nk) <= n and nk not in seen and not visit(nk):
+                    return None
+        if stop_early and k > 0 and sections and o is not None and o.ellipse is not None \
+                and o.ellipse.semi_minor_um < MIN_SECTION_FRACTION * max(el.semi_minor_um for _, el in sections) \
+                and best_find(finds) is not None:
+            break
     return finds
 
 
@@ -135,7 +213,12 @@ def order_search_directions(ctx: "RunContext") -> None:
     last_error, t0 = ctx.last_error_rad, ctx.clock.now()
     sections = [(working_um, obs.ellipse)]
     try:
-        finds = _look(ctx, sweep_planes(working_um), sections)
+        coarse_um = float(getattr(ctx, "focus_sweep_coarse_um", STEP_UM) or STEP_UM)
+        if coarse_um > STEP_UM:
+            finds = _look_coarse(ctx, working_um, coarse_um, float(getattr(ctx, "focus_sweep_fill_p", 0.05)),
+                                 sections, bool(getattr(ctx, "focus_sweep_stop_early", False)))
+        else:
+            finds = _look(ctx, sweep_planes(working_um), sections)
     finally:
         stage.move_focus_to(working_um)
         forget_frames(ctx)

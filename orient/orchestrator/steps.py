@@ -28,7 +28,7 @@ from orient.parameters import DEFAULT, Parameters
 from orient.planning import between_cycles_um, choose_start
 from orient.planning.path import CyclePlan, PlanningError
 
-from .cycle import plan_cycle, run_cycle
+from .cycle import plan_cycle, run_cycle, shortcut_path_um
 from .observer import jsonable, notify
 from .search import search_out_of_plane
 from .focus_search import order_search_directions
@@ -128,6 +128,9 @@ class RunContext:
     search_turn_by_focus_every: bool = False   # ... after every cycle not seen turning (False: only one about to give a way up)
     search_turn_by_focus_widen: bool = False   # ... nothing where expected: the whole ±48 µm sweep
     search_focus_checks: list[dict] = field(default_factory=list)   # ... each check's result
+    focus_sweep_coarse_um: float = 8.0   # the focus sweep's planes this far apart, a find's neighbours added (4: all)
+    focus_sweep_fill_p: float = 0.05     # ... and a plane's neighbours added when the CNN's p is this high there
+    focus_sweep_stop_early: bool = True  # ... found, the pass stops above where the sections are too small to fit
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
     truth_probe: Callable[[], dict] | None = None
     # what the run found and did
@@ -197,6 +200,9 @@ class RunContext:
     turn_check_note: str | None = None
     contact: dict | None = None        # first push of the first cycle: t_s, commanded/truth sample index
     zero_error: dict | None = None     # first step that kept up: t_s, cumulative deformation since contact
+    # between cycles (steps.between_cycles_path): straight moves that stay this far outside the zona replace
+    # the arc's waypoints (cycle.shortcut_path_um); None: the arc as planned
+    between_chord_clear_um: float | None = 10.0
 
     @property
     def um_per_px(self) -> float:
@@ -480,6 +486,16 @@ def _cycles_used_up(ctx: RunContext) -> str:
     return "give_up"
 
 
+def between_cycles_path(ctx: RunContext, ellipse: Ellipse, tip_um: tuple[float, ...],
+                        plan: CyclePlan) -> list[tuple[float, float]]:
+    """Retract, round and approach the next start (planning.between_cycles_um), with the arc's waypoints
+    that straight moves pass clear of the zona left out when `ctx.between_chord_clear_um` is set (cycle.py)."""
+    path = between_cycles_um(ellipse, (tip_um[0], tip_um[1]), plan)
+    if ctx.between_chord_clear_um is None:
+        return path
+    return shortcut_path_um(ellipse, (tip_um[0], tip_um[1]), path, ctx.between_chord_clear_um)
+
+
 def step_in_plane_cycle(ctx: RunContext) -> str:
     """One cycle (Appendix B) under the controller, slip-aware (orient/orchestrator/cycle.py).
 
@@ -501,7 +517,7 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
         ctx.direction = direction
         ctx.plan = _start_plan(ctx, obs.ellipse, direction)
         tip = current_tip_um(ctx)
-        for p in between_cycles_um(obs.ellipse, (tip[0], tip[1]), ctx.plan):
+        for p in between_cycles_path(ctx, obs.ellipse, tip, ctx.plan):
             command_tip(ctx, p)
         obs = observe_polar_body(ctx)
         if obs.ellipse is None or obs.orientation_rad is None:
@@ -537,7 +553,7 @@ def step_reset_cycle(ctx: RunContext) -> str:
         plan = plan_cycle(ctx, obs.ellipse, direction)
     except PlanningError as exc:
         raise OrchestratorError(f"planning: {exc}") from exc
-    for p in between_cycles_um(obs.ellipse, (tip[0], tip[1]), plan):
+    for p in between_cycles_path(ctx, obs.ellipse, tip, plan):
         command_tip(ctx, p)
     ctx.plan = plan
     ctx.direction = direction
