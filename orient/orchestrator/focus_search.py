@@ -28,6 +28,10 @@ within the bar. Where the order stayed, the runs change only by the sweep's dela
 in a few runs changes the outcome (7 0: 3.0° off, as a plain 2.2 s wait makes it 1.2° off; 10 2: the
 search stalled both ways after a loss, "zona radius ambiguous"). Median of the 20: 38.5 → 27.0 s.
 In-focus starts run no sweep (0 2, 0 6, 2 1, 3 5 unchanged).
+
+A coarser pass (`RunContext.focus_sweep_coarse_um` 8: every other plane, a find's neighbours added,
+`_look_coarse`) takes the sweep from 2.23 to a median 1.82 s; off by default: on all 79 out-of-focus
+trials of seed 1 two searches failed after it (6 0, 2 4; docs/notes/out_of_focus_time.md).
 """
 
 from __future__ import annotations

@@ -128,7 +128,10 @@ class RunContext:
     search_turn_by_focus_every: bool = False   # ... after every cycle not seen turning (False: only one about to give a way up)
     search_turn_by_focus_widen: bool = False   # ... nothing where expected: the whole ±48 µm sweep
     search_focus_checks: list[dict] = field(default_factory=list)   # ... each check's result
-    focus_sweep_coarse_um: float = 8.0   # the focus sweep's planes this far apart, a find's neighbours added (4: all)
+    # the focus sweep in coarser steps (focus_search._look_coarse): the planes this far apart, a find's 4 µm
+    # neighbours added (4: every plane, as before). Off: 8 µm took the out-of-focus median 18.2 -> 16.8 s with
+    # the chord shortcut below, but 2 of 79 searches failed after it (docs/notes/out_of_focus_time.md)
+    focus_sweep_coarse_um: float = 4.0
     focus_sweep_fill_p: float = 0.05     # ... and a plane's neighbours added when the CNN's p is this high there
     focus_sweep_stop_early: bool = True  # ... found, the pass stops above where the sections are too small to fit
     aspirate_pa: float | None = None   # None: keep the line as found (the pump cannot know its start suction)
@@ -201,8 +204,9 @@ class RunContext:
     contact: dict | None = None        # first push of the first cycle: t_s, commanded/truth sample index
     zero_error: dict | None = None     # first step that kept up: t_s, cumulative deformation since contact
     # between cycles (steps.between_cycles_path): straight moves that stay this far outside the zona replace
-    # the arc's waypoints (cycle.shortcut_path_um); None: the arc as planned
-    between_chord_clear_um: float | None = 10.0
+    # the arc's waypoints (cycle.shortcut_path_um); None: the arc as planned. Off: 10 µm took the in-focus
+    # median 9.1 -> 8.2 s, but 69/71 in-focus runs met the bar against 71/71 (docs/notes/out_of_focus_time.md)
+    between_chord_clear_um: float | None = None
 
     @property
     def um_per_px(self) -> float:
