@@ -7,6 +7,7 @@ only in the window α ≈ 50–75° of each cycle. high_ellipticity.toml: e = 0.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -89,3 +90,55 @@ def test_the_tip_is_pulled_out_to_d_prime_inside_the_zona_as_seen_and_left_where
     assert depth_inside_um(seen, *p)[0] == pytest.approx(3.65, abs=0.05)
     near = tip_position_um(seen, 0.9, 3.6)
     assert within_seen_zona(near, seen, 3.5, 0.15) == (near, 0.0)
+
+
+class BackGlitches:
+    """The truth, but every `EVERY`th frame while the oocyte turns shows the polar body `BACK_DEG` behind
+    the last frame's reading (about the zona's centre): a fresh detection that lands off the polar body
+    for one frame (experiment 020e9d3, trial 4 4: 12 px off, 3.7° behind, d' up to 3.47 µm, 4.03 µm true)."""
+
+    EVERY, BACK_DEG = 9, 3.0
+
+    def __init__(self, bench) -> None:
+        self.inner = TruthVision(bench)
+        self.n = 0
+        self.last: tuple[float, float] | None = None      # the last frame's (angle, turn since the one before)
+        self.glitches = 0
+
+    def estimate(self, image, um_per_px: float):
+        import math
+
+        est = self.inner.estimate(image, um_per_px)
+        if est.zona is None or est.polar_body is None:
+            self.last = None
+            return est
+        cx, cy = est.zona.cx_px, est.zona.cy_px
+        dx, dy = est.polar_body.x_px - cx, est.polar_body.y_px - cy
+        angle = math.atan2(dy, dx)
+        self.n += 1
+        if self.last is not None and abs(self.last[1]) > math.radians(0.3) and self.n % self.EVERY == 0:
+            back = angle - math.copysign(math.radians(self.BACK_DEG), self.last[1]) - (angle - self.last[0])
+            r = math.hypot(dx, dy)
+            est.polar_body.x_px, est.polar_body.y_px = cx + r * math.cos(back), cy + r * math.sin(back)
+            self.glitches += 1
+            return est              # the glitch is not remembered: the next frame is the truth again
+        turn = 0.0 if self.last is None else math.remainder(angle - self.last[0], 2 * math.pi)
+        self.last = (angle, turn)
+        return est
+
+
+def test_a_frame_that_jumps_back_is_not_taken_for_lag() -> None:
+    """A frame whose polar body sits a few degrees behind the last one while the tip pushes on is a glitch
+    of vision: held (`glitch_back_rad`), it leaves d' where it was; given to the LQR (None: as before),
+    the lag it implies drives d' up."""
+    held, seen = [], []
+    for glitch_back_rad, doubles in ((math.radians(1.5), held), (None, seen)):
+        def factory(bench):
+            doubles.append(BackGlitches(bench))
+            return doubles[-1]
+        s = run_emulated(5, controller="lqr", estimator=factory, glitch_back_rad=glitch_back_rad)
+        assert s["fault"] is None and s["reached"], s["not_reached_reason"]
+        assert doubles[0].glitches >= 2
+        doubles.append(s)
+    assert held[1]["max_deformation_um"] < seen[1]["max_deformation_um"]
+    assert held[1]["truth"]["max_deformation_um"] < 4.0

@@ -59,6 +59,13 @@ GRIP_MARGIN_RAD = math.radians(5.0)  # the grip limit this short of where the co
 # back) is vision on another object, not a turn (lost). Taken as a turn past the target it ends the cycle
 # "reached" (trial 4 6 with frames grabbed again: vision 51.9° to 147.0° in a cycle, the truth at 51.9°).
 JUMP_MARGIN_RAD = math.radians(5.0)
+# A glitch: a step's measured turn back by more than `ctx.glitch_back_rad` (but within JUMP_MARGIN_RAD) while
+# the tip pushes forward. Experiment 020e9d3, trial 4 4: the tracker lost the polar body, a fresh detection
+# landed 12 px off (vision 3.7° behind the truth for one frame), the lag it implied raised the LQR's d' to
+# 3.47 µm and the true indentation reached 4.03 µm. Such a frame is not given to the controller: d' is held
+# and the next frame's turn is measured from the last good one. The `GLITCH_FRAMES`th in a row is taken as
+# the oocyte's real turn back (a recoil), as every such frame was before.
+GLITCH_FRAMES = 2
 
 if TYPE_CHECKING:
     from .steps import Observation, RunContext
@@ -253,7 +260,8 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     ctx.sample_truth()
     if prev.orientation_rad is None or prev.ellipse is None:
         return _lost(ctx)
-    stuck = streak = 0
+    stuck = streak = glitches = 0
+    span = 1
     moved_in_cycle = False
     peak_gain = gain         # the largest d'/d (contact mechanics) commanded while the oocyte has not turned
     k = 0
@@ -298,9 +306,11 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         if k == 1:
             d_prime = ctx.params.limits.clip(d)
             measured = None
+        elif glitches:
+            measured = None          # the last frame was a glitch: d' held, nothing new for the controller
         else:
             measured = increment
-            d_prime = ctx.controller.update(step, increment, dt, d, sp.torque_coefficient_un_per_um)
+            d_prime = ctx.controller.update(step * span, increment, dt, d, sp.torque_coefficient_un_per_um)
         p = place_tip(ctx, to_bench(tip_position_um(el, gamma, d_prime), direction), prev.ellipse, d_prime)
         command_tip(ctx, p, d_prime)
         ctx.commanded_um.append(d_prime)
@@ -324,6 +334,12 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         increment = rotated_since(prev.orientation_rad, o.orientation_rad, direction)
         if increment > lead + JUMP_MARGIN_RAD or increment < -JUMP_MARGIN_RAD:
             return _lost(ctx)       # ahead of the tip, or back: vision has another object, not this turn
+        if (ctx.glitch_back_rad is not None and increment < -ctx.glitch_back_rad
+                and glitches + 1 < GLITCH_FRAMES):
+            glitches += 1
+            ctx.glitch_frames += 1
+            continue                # a glitch: prev kept, the next frame measured from it
+        span, glitches = glitches + 1, 0    # steps the next update's increment spans
         dt = max(o.t_s - prev.t_s, 1e-3)
         kept_up = increment >= ctx.keep_up_fraction * step
         streak = streak + 1 if kept_up else 0

@@ -164,6 +164,8 @@ class RunContext:
     keep_up_fraction: float = 0.5      # a step "keeps up" when it turns at least this share of Δθd
     measured_contour: bool = False     # the tip on vision's contour as fitted now (else the start one, turned)
     keep_up_steps: int = 2             # consecutive such steps: the slip is overcome (the error first 0)
+    glitch_back_rad: float | None = math.radians(1.5)  # a frame turned back this far: a glitch (cycle.py GLITCH_FRAMES)
+    glitch_frames: int = 0             # ... how many the run had
     stuck_steps: int = 30              # steps without turning before a cycle is given up as slipping
     max_slipping_cycles: int = 2       # cycles without any turn before the run gives up (not reached)
     settle_s: float = 0.0              # extra pause after each step's move (the tip re-sticks at rest)
