@@ -139,6 +139,7 @@ def test_a_frame_that_jumps_back_is_not_taken_for_lag() -> None:
         s = run_emulated(5, controller="lqr", estimator=factory, glitch_back_rad=glitch_back_rad)
         assert s["fault"] is None and s["reached"], s["not_reached_reason"]
         assert doubles[0].glitches >= 2
+        assert s["glitch_frames"] == (doubles[0].glitches if glitch_back_rad is not None else 0)
         doubles.append(s)
     assert held[1]["max_deformation_um"] < seen[1]["max_deformation_um"]
     assert held[1]["truth"]["max_deformation_um"] < 4.0

@@ -14,7 +14,8 @@ first push to the first step that kept up with Δθd: the paper's "until the err
 0"), steps_to_zero_error, gains, depth_bounded {steps, max_um} (steps whose tip was pulled out to
 d' + slack inside the zona as vision sees it: the plan's contour had the tip deeper, see cycle.within_seen_zona),
 polar_body_dropouts (frames that missed the polar body and were
-grabbed again, `steps.observe_polar_body`), false_polar_bodies {count, note} (readings rejected because
+grabbed again, `steps.observe_polar_body`), glitch_frames (in-plane frames whose polar body sat
+more than `glitch_back_rad` behind the last one: not given to the controller, cycle.py), false_polar_bodies {count, note} (readings rejected because
 they did not turn with the zona's axis, turn_check.py), refocus_offsets_um (where each settled
 final check found the polar body sharpest, µm from the working plane; empty without a focus drive,
 refocus.py), focus_search (what the focus sweep before the first out-of-plane search found: its
@@ -79,6 +80,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "indentation_gain": ctx.indentation_gain,
         "depth_bounded": {"steps": ctx.depth_bounded_steps, "max_um": ctx.depth_bounded_max_um},
         "polar_body_dropouts": ctx.dropouts,
+        "glitch_frames": ctx.glitch_frames,
         "false_polar_bodies": {"count": ctx.false_polar_bodies, "note": ctx.turn_check_note},
         "refocus_offsets_um": list(ctx.refocus_offsets_um),
         "focus_search": ctx.focus_search_result,
