@@ -43,7 +43,7 @@ from .refocus import forget_frames
 from .zona3d import MIN_SECTION_FRACTION, fit_ellipsoid
 
 if TYPE_CHECKING:
-    from .steps import RunContext
+    from .steps import Observation, RunContext
 
 SPAN_UM = 48.0      # the sweep this far each way (the zona's radius is ~40–50 µm; a body at 67° sat 44.7 µm up)
 STEP_UM = 4.0       # in steps of this (the CNN finds a body within ~±6 µm of its plane)
@@ -64,27 +64,33 @@ def sweep_planes(working_um: float) -> list[float]:
     return [working_um + k * STEP_UM for k in range(-n, n + 1) if k != 0]
 
 
-def _look(ctx: "RunContext", planes: list[float],
-          sections: list | None = None) -> dict[float, tuple[float, tuple[float, float]]] | None:
-    """Each plane's fresh detection: {plane: (p, polar body in bench µm)} where the CNN found one; None when
-    `NO_ZONA_PLANES` planes in a row show no zona (a drifting focus: the fault injection's focus_drift
-    took the plane 100+ µm off, each frame rendered for seconds, and the sweep went on). Each plane's zona
-    (its section there) is appended to `sections` as (plane, bench ellipse)."""
+def _look_at(ctx: "RunContext", z_um: float, finds: dict[float, tuple[float, tuple[float, float]]],
+             sections: list | None) -> "Observation":
+    """Plane z's fresh detection: its zona (its section there) appended to `sections` as (plane, bench
+    ellipse), a polar body the CNN found to `finds` as {plane: (p, bench µm)}; the observation."""
     from .steps import observe
 
+    ctx.rig.stage.move_focus_to(z_um)
+    forget_frames(ctx)
+    o = observe(ctx)
+    if o.ellipse is not None and sections is not None:
+        sections.append((z_um, o.ellipse))
+    if o.polar_body_um is not None and o.polar_body_p is not None:
+        finds[z_um] = (float(o.polar_body_p), o.polar_body_um)
+    return o
+
+
+def _look(ctx: "RunContext", planes: list[float],
+          sections: list | None = None) -> dict[float, tuple[float, tuple[float, float]]] | None:
+    """Each plane's fresh detection (`_look_at`): {plane: (p, polar body in bench µm)} where the CNN found
+    one; None when `NO_ZONA_PLANES` planes in a row show no zona (a drifting focus: the fault injection's
+    focus_drift took the plane 100+ µm off, each frame rendered for seconds, and the sweep went on)."""
     finds: dict[float, tuple[float, tuple[float, float]]] = {}
     no_zona = 0
     for z in planes:
-        ctx.rig.stage.move_focus_to(z)
-        forget_frames(ctx)
-        o = observe(ctx)
-        no_zona = no_zona + 1 if o.ellipse is None else 0
+        no_zona = no_zona + 1 if _look_at(ctx, z, finds, sections).ellipse is None else 0
         if no_zona >= NO_ZONA_PLANES:
             return None
-        if o.ellipse is not None and sections is not None:
-            sections.append((z, o.ellipse))
-        if o.polar_body_um is not None and o.polar_body_p is not None:
-            finds[z] = (float(o.polar_body_p), o.polar_body_um)
     return finds
 
 
@@ -123,29 +129,17 @@ def _look_coarse(ctx: "RunContext", working_um: float, coarse_um: float, fill_p:
     `stop_early`: once a find is confirmed (`best_find`), the pass stops at the first plane above the
     working plane whose section is too small for the fit (`zona3d.usable_sections`): the planes beyond
     serve only to find the body."""
-    from .steps import observe
-
     n = int(round(SPAN_UM / STEP_UM))
     finds: dict[float, tuple[float, tuple[float, float]]] = {}
     seen: set[int] = set()
     no_zona = 0
 
     def visit(k: int) -> bool:
-        """Look at plane k; False when the zona has been missing `NO_ZONA_PLANES` planes in a row."""
+        """Look at plane k (`_look_at`); False when the zona has been missing `NO_ZONA_PLANES` planes in a row."""
         nonlocal no_zona
-        z = working_um + k * STEP_UM
         seen.add(k)
-        ctx.rig.stage.move_focus_to(z)
-        forget_frames(ctx)
-        o = observe(ctx)
-        no_zona = no_zona + 1 if o.ellipse is None else 0
-        if no_zona >= NO_ZONA_PLANES:
-            return False
-        if o.ellipse is not None and sections is not None:
-            sections.append((z, o.ellipse))
-        if o.polar_body_um is not None and o.polar_body_p is not None:
-            finds[z] = (float(o.polar_body_p), o.polar_body_um)
-        return True
+        no_zona = no_zona + 1 if _look_at(ctx, working_um + k * STEP_UM, finds, sections).ellipse is None else 0
+        return no_zona < NO_ZONA_PLANES
 
     for z in coarse_planes(working_um, coarse_um):
         k = fine_index(working_um, z)
