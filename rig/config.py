@@ -118,7 +118,10 @@ class RigConfig:
         default_factory=lambda: ManipulatorConfig(origin_um=[-150.0, 0.0, 0.0], approach_angle_deg=-30.0)
     )
     injection: ManipulatorConfig = field(
-        default_factory=lambda: ManipulatorConfig(origin_um=[150.0, 0.0, 0.0], approach_angle_deg=30.0)
+        # SP 2500 (420 µm/s, under the safety ceiling; the Siskiyou client's advice: not above 4000): the
+        # moves out of contact (retract, round, approach: 10-70 µm) were at SP 1000's 168 µm/s; the steps in
+        # contact (1-3 µm) never reach either speed, their time is the acceleration's
+        default_factory=lambda: ManipulatorConfig(origin_um=[150.0, 0.0, 0.0], approach_angle_deg=30.0, speed=2500)
     )
     pump: PumpConfig = field(default_factory=PumpConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)

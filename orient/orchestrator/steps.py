@@ -76,7 +76,10 @@ class RunContext:
     max_search_cycles: int = 30
     search_directions: tuple[int, ...] = (-1, +1)   # X–Z plane: −1 near side down first, then up
     search_turns_rad: tuple[float, ...] = (math.radians(360.0), math.radians(360.0))  # planned, each way
-    search_gain: float = 1.0          # the search's first depth: eq. (6)'s d (out of plane) times this
+    # the search's first depth: eq. (6)'s d (out of plane) times this, never past the ceiling. At 1.0 each cycle of
+    # 10 8 pressed from 1.38 µm to 2.49 µm (1.2-2.3 true) without turning the oocyte (~0.6 s a cycle); it turned
+    # from 2.7 µm true. 2.0: out-of-focus starts 17.8 -> 16.9 s median (70 trials of seed 1, none lost the bar)
+    search_gain: float = 2.0
     search_ceiling_um: float = 2.9    # depth inside the largest possible zona radius, at most (CNN zona fit: true ran 0.9 over)
     search_tilt_max_rad: float = math.radians(10.0)  # the long axis starts within this of the focal plane
     search_evidence_um: float = 0.6   # the in-plane section moved this much: the oocyte turns
