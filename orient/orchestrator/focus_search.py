@@ -40,7 +40,7 @@ import math
 from typing import TYPE_CHECKING
 
 from .refocus import forget_frames
-from .zona3d import MIN_SECTION_FRACTION, fit_ellipsoid
+from .zona3d import MIN_SECTION_FRACTION, Zona3D, fit_ellipsoid
 
 if TYPE_CHECKING:
     from .steps import Observation, RunContext
@@ -198,20 +198,20 @@ def first_way(x_pb_um: float, z_pb_um: float, default: int) -> int:
     return short if turn[default] - turn[short] >= MARGIN_RAD else default
 
 
-def order_search_directions(ctx: "RunContext") -> None:
-    """Sweep the focus (on a rig with a focus drive) and put the short way first in `ctx.search_directions`.
+def sweep(ctx: "RunContext", coarse: bool = True) -> tuple[dict, "Zona3D | None", tuple[float, float, float] | None]:
+    """Look at the planes about the working plane and come back to it, the working plane's view kept.
 
-    Only before a run's first search (no find yet: a lost body's later searches start the way that
-    found it, search.search_entries). Records what it found in `ctx.focus_search_result`."""
+    Returns what it found as `ctx.focus_search_result` keeps it (without the way), the spheroid fitted to
+    the zona's sections at the planes (zona3d.py; None when the zona went out of view), and the polar body's
+    (x about the zona's centre, z above the working plane, the CNN's p), or None. `coarse`: the coarse pass
+    where `focus_sweep_coarse_um` asks for it (else every plane)."""
     obs = ctx.observation
-    if obs is None or obs.ellipse is None or ctx.search_found_way != 0 or not can_sweep(ctx):
-        return
     stage = ctx.rig.stage
     working_um = stage.focus_um()
     last_error, t0 = ctx.last_error_rad, ctx.clock.now()
     sections = [(working_um, obs.ellipse)]
     try:
-        coarse_um = float(getattr(ctx, "focus_sweep_coarse_um", STEP_UM) or STEP_UM)
+        coarse_um = float(getattr(ctx, "focus_sweep_coarse_um", STEP_UM) or STEP_UM) if coarse else STEP_UM
         if coarse_um > STEP_UM:
             finds = _look_coarse(ctx, working_um, coarse_um, float(getattr(ctx, "focus_sweep_fill_p", 0.05)),
                                  sections, bool(getattr(ctx, "focus_sweep_stop_early", False)))
@@ -221,22 +221,34 @@ def order_search_directions(ctx: "RunContext") -> None:
         stage.move_focus_to(working_um)
         forget_frames(ctx)
         ctx.observation, ctx.last_error_rad = obs, last_error    # the working plane's view, as before
-    ctx.search_zona3d = fit_ellipsoid([(z - working_um, el) for z, el in sections]) if finds is not None else None
+    fit = fit_ellipsoid([(z - working_um, el) for z, el in sections]) if finds is not None else None
     best, took_s = (None if finds is None else best_find(finds)), round(ctx.clock.now() - t0, 3)
-    fit = ctx.search_zona3d
     shape = None if fit is None else {"u": [round(v, 4) for v in fit.u], "a_um": round(fit.a_um, 2),
                                       "b_um": round(fit.b_um, 2), "rms_um": round(fit.rms_um, 3),
                                       "planes": fit.planes}
     if best is None:
-        ctx.focus_search_result = {"found": False, "finds": None if finds is None else len(finds),
-                                   "time_s": took_s, "zona3d": shape}
-        return
+        return ({"found": False, "finds": None if finds is None else len(finds), "time_s": took_s, "zona3d": shape},
+                fit, None)
     z, (px, _), p = best
     x_pb, z_pb = px - obs.ellipse.centre_x_um, z - working_um
-    turn = turn_to_plane_rad(x_pb, z_pb)
-    first = first_way(x_pb, z_pb, ctx.search_directions[0])
-    ctx.search_directions = (first,) + tuple(d for d in ctx.search_directions if d != first)
-    ctx.focus_search_result = {"found": True, "z_pb_um": round(z_pb, 3), "x_pb_um": round(x_pb, 3),
-                               "p": round(p, 3), "first_way": first,
-                               "turn_deg": {w: round(math.degrees(a), 1) for w, a in turn.items()}, "time_s": took_s,
-                               "zona3d": shape}
+    return ({"found": True, "z_pb_um": round(z_pb, 3), "x_pb_um": round(x_pb, 3), "p": round(p, 3),
+             "turn_deg": {w: round(math.degrees(a), 1) for w, a in turn_to_plane_rad(x_pb, z_pb).items()},
+             "time_s": took_s, "zona3d": shape}, fit, (x_pb, z_pb, p))
+
+
+def order_search_directions(ctx: "RunContext") -> None:
+    """Sweep the focus (on a rig with a focus drive) and put the short way first in `ctx.search_directions`.
+
+    Only before a run's first search (no find yet: a lost body's later searches start the way that
+    found it, search.search_entries). Records what it found in `ctx.focus_search_result`."""
+    obs = ctx.observation
+    if obs is None or obs.ellipse is None or ctx.search_found_way != 0 or not can_sweep(ctx):
+        return
+    result, ctx.search_zona3d, pb = sweep(ctx)
+    if pb is not None:
+        first = first_way(pb[0], pb[1], ctx.search_directions[0])
+        ctx.search_directions = (first,) + tuple(d for d in ctx.search_directions if d != first)
+        result = {"found": True, "z_pb_um": result["z_pb_um"], "x_pb_um": result["x_pb_um"], "p": result["p"],
+                  "first_way": first, "turn_deg": result["turn_deg"], "time_s": result["time_s"],
+                  "zona3d": result["zona3d"]}
+    ctx.focus_search_result = result

@@ -63,7 +63,9 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    `search_lost_turn_rad` the way that found it, then the other way, then that way again. Cycles not
    seen turning where the radius is ambiguous are not counted, but `search_idle_cycles` of them in a
    row turn the search the other way, and when both ways stall it ends (it burnt 26-29 identical
-   cycles, 100+ s, before); each cycle ends before the grip goes (χ ≤ 90° − λ − `search_grip_margin_rad`);
+   cycles, 100+ s, before), unless the focus, swept again there (`search_resweeps`, once a run), fits the
+   zona's spheroid at this pose and finds the body's height: then the ways start again, the short one first
+   (`sweep_again`; 9 8 of seed 1 faulted so in every experiment); each cycle ends before the grip goes (χ ≤ 90° − λ − `search_grip_margin_rad`);
    `max_search_cycles` and `search_max_s` (less what earlier searches of the run used of
    `search_total_max_s`) bound it; a search that never finds it faults with the reason. A frame
    without a zona (an odd section, the pipette over it) takes the tip out of contact and looks again
@@ -483,6 +485,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises.
     `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
     from .steps import OrchestratorError, command_tip, current_tip_um, observe
+    from .focus_search import can_sweep, short_way_first, sweep
     from .turn_by_focus import TURNED_MIN_RAD, can_check, focus_check, from_focus_search
 
     obs = ctx.observation
@@ -624,6 +627,40 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             return True
         return False
 
+    resweeps = ctx.search_resweep_results
+
+    def sweep_again(allowed: bool) -> "tuple[TurnTracker, AxisTracker, list[list]] | None":
+        """Both ways stalled where the zona's radius along the tip is ambiguous (the sign of the long axis's
+        elevation not told apart): out of contact, the focus swept again (focus_search.sweep, every plane). A
+        spheroid fitted there gives the axis's X–Z angle ψ at this pose, so the tip's bound is the true radius;
+        the polar body's height, the short way. The new (tracker, signs, ways), or None (not allowed, no focus
+        drive, no usable fit: the search ends as before). Seed 1, 2 4 and 2 6: both ways given up as ambiguous
+        after 86-95° turned one way, when the frames or the sweep changed a little."""
+        if not allowed or not can_sweep(ctx):
+            return None
+        leave()
+        o = observe(ctx)
+        if o.ellipse is None:
+            return None
+        result, fit, pb = sweep(ctx, coarse=False)
+        result = {**result, "cycle": cycles, "t_s": round(ctx.clock.now() - t_start, 3)}
+        resweeps.append(result)
+        if fit is None or not fit.usable(ctx.search_sweep_max_rms_um):
+            return None
+        shape.update(o.ellipse)
+        shape.narrow(fit.a_um, ctx.search_sweep_a_tol_um)
+        fresh = TurnTracker(o.ellipse, shape, ctx.search_section_tol_um, math.pi / 2)
+        if not fresh.restrict(fit.psi_rad, ctx.search_sweep_psi_tol_rad):
+            return None
+        ways = list(ctx.search_directions)
+        if pb is not None:
+            first = short_way_first(pb[0], pb[1])
+            ways = [first] + [d for d in ways if d != first]
+        result["ways"] = ways
+        notes.append(f"the focus swept again at cycle {cycles}")
+        return (fresh, AxisTracker(o.ellipse, ctx.search_evidence_um, ctx.search_tilt_max_rad),
+                [[d, b, 0.0, 0.0] for d, b in zip(ways, ctx.search_turns_rad)])
+
     i = 0
     while i < len(entries):
         direction, budget, done_rad, measured_rad = entries[i]
@@ -633,7 +670,16 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         if cycles >= ctx.max_search_cycles or ctx.clock.now() - t_start > budget_s:
             break
         if all(idle.get(d, 0) >= ctx.search_idle_cycles for d in {w[0] for w in entries}):
-            break                    # neither way turns the oocyte: more cycles will not either
+            # neither way turns the oocyte where the radius is ambiguous: more cycles will not either, unless the
+            # focus, swept again at this pose, tells the zona's axis (so the radius along the tip) and the way
+            again = sweep_again(len(resweeps) < ctx.search_resweeps)
+            if again is None:
+                break
+            tracker, signs, entries = again
+            idle.clear()
+            ruled.clear()
+            carried, i = None, 0
+            continue
         o = observe(ctx)
         if o.ellipse is None:
             o = look_again()

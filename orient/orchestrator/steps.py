@@ -134,6 +134,8 @@ class RunContext:
     search_turn_by_focus_every: bool = False   # ... after every cycle not seen turning (False: only one about to give a way up)
     search_turn_by_focus_widen: bool = False   # ... nothing where expected: the whole ±48 µm sweep
     search_focus_checks: list[dict] = field(default_factory=list)   # ... each check's result
+    search_resweeps: int = 1          # both ways stalled, radius ambiguous: sweep the focus again this often (search.py)
+    search_resweep_results: list[dict] = field(default_factory=list)   # ... what each found
     # the focus sweep in coarser steps (focus_search._look_coarse): the planes this far apart, a find's 4 µm
     # neighbours added (4: every plane, as before). Off: 8 µm took the out-of-focus median 18.2 -> 16.8 s with
     # the chord shortcut below, but 2 of 79 searches failed after it (docs/notes/out_of_focus_time.md)

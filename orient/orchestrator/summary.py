@@ -85,6 +85,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "refocus_offsets_um": list(ctx.refocus_offsets_um),
         "focus_search": ctx.focus_search_result,
         "search_focus_checks": list(getattr(ctx, "search_focus_checks", [])),
+        "search_resweeps": list(getattr(ctx, "search_resweep_results", [])),
         "gains": gains(ctx),
         "fault_cleanup": ctx.fault_cleanup,
         "observer_errors": ctx.observer_errors,
