@@ -322,10 +322,23 @@ class TurnTracker:
         self.alive = kept
         return True
 
-    def bounds(self, el: Ellipse, shape: ZonaShape, chi_rad: float, sign: int | None) -> tuple[float, float]:
+    def bounds(self, el: Ellipse, shape: ZonaShape, chi_rad: float, sign: int | None,
+               turned_rad: float = 0.0, direction: int = 0) -> tuple[float, float]:
         """(least, largest) distance from the centre to the zona along the X–Z direction χ: over the set and a,
-        within `surface_bounds` for the sign `AxisTracker` holds (each bounds the truth; together tighter)."""
+        within `surface_bounds` for the sign `AxisTracker` holds (each bounds the truth; together tighter).
+        `turned_rad` (sense `direction`): the oocyte may have turned this much since the frame the set is
+        from (steps without a frame): the set turned by 0 … that, and `surface_bounds` (from that frame's a')
+        left out. Without it, frames every 4 steps let 4 4 of seed 1 go 4.10 µm deep at a commanded 2.8 µm."""
         np = self._np
+        if turned_rad > 0 and direction in (-1, 1):
+            mask = self.alive.copy()
+            for j in range(1, int(math.ceil(turned_rad / self.STEP_RAD - 1e-9)) + 1):
+                mask |= self.shifted(self.alive, direction, j)
+            k = self.rho * np.cos(self.psi[mask] - chi_rad)
+            radii = [1.0 / np.sqrt(k * k / a ** 2 + (1.0 - k * k) / shape.b_um ** 2)
+                     for a in (shape.a_lo_um, shape.a_hi_um)]
+            return (float(min(r.min() for r in radii)),
+                    float(max(r.max() for r in radii)) + self.U_Y_MARGIN_UM)
         k = self.rho * np.cos(self.psi[self.alive] - chi_rad)
         radii = [1.0 / np.sqrt(k * k / a ** 2 + (1.0 - k * k) / shape.b_um ** 2)
                  for a in (shape.a_lo_um, shape.a_hi_um)]
@@ -720,7 +733,9 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             if abs(chi) > chi_max:          # the cone's flank turns onto the zona: the grip goes
                 break
             cx, cy = el_now.centre_um
-            r_lo, r_hi = tracker.bounds(el_now, shape, chi, signs.sign)
+            unseen = max(k - k_frame - 1, 0)         # steps moved since the last frame (their turn not seen)
+            r_lo, r_hi = tracker.bounds(el_now, shape, chi, signs.sign,
+                                        ctx.search_turn_slack * plan.step_rad * unseen, direction)
             start = ctx.search_gain * sp.contact_indentation_um if learnt_depth is None else learnt_depth
             if carried is not None and carried[0] == direction:
                 start = max(start, carried[1])
