@@ -124,6 +124,34 @@ def test_turn_tracker_follows_the_axis_through_a_half_turn(direction: int, tilt_
     assert tighter > 100
 
 
+@pytest.mark.parametrize("direction", [-1, +1])
+@pytest.mark.parametrize("azimuth_deg", [0.0, 40.0])
+def test_the_bound_between_frames_allows_the_turn_not_yet_seen(direction: int, azimuth_deg: float) -> None:
+    """Frames every 4 steps: between them the oocyte turns unseen (up to the tip's 1° a step). The bound from the
+    last frame's set alone can put the tip deeper than planned (4 4 of seed 1: 4.10 µm true at a commanded
+    2.8 µm); with `turned_rad` it holds the true radius at every step."""
+    a, b = 66.0, 54.0
+    rot = rot_axis(np.array([0.0, 0.0, 1.0]), math.radians(azimuth_deg)) @ rot_axis(Y, math.radians(5.0))
+    el = in_plane(spheroid(a, b, rot))
+    zona = ZonaShape.from_first_section(el, TILT_MAX)
+    tracker = TurnTracker(el, zona, 0.25, TILT_MAX)
+    stale = 0
+    for step in range(1, 121):
+        rot = rot_axis(Y, -direction * math.radians(1.0)) @ rot     # the oocyte follows the tip, 1° a step
+        shape_m = spheroid(a, b, rot)
+        unseen = (step - 1) % 4                                      # steps since the last frame
+        for chi_deg in (-60, -40, 40, 60):
+            r = true_radius_um(shape_m, math.radians(chi_deg))
+            lo, hi = tracker.bounds(el, zona, math.radians(chi_deg), None, math.radians(1.25) * unseen, direction)
+            assert r <= hi + 0.15, (step, chi_deg, r, hi)            # safety, to the set's 0.5° grid
+            stale += r > tracker.bounds(el, zona, math.radians(chi_deg), None)[1] + 0.3
+        if step % 4 == 0:                                            # a frame
+            el = in_plane(shape_m)
+            zona.update(el)
+            tracker.update(el, zona, direction, math.radians(1.25) * 4)
+    assert stale > 0           # without it the bound would have been short somewhere
+
+
 class SearchTruth:
     """Observer: the largest true indentation while the run is in the out-of-plane search, its time, and the
     polar body's true defocus on the search's last sample (where it hands over)."""

@@ -733,7 +733,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
             if abs(chi) > chi_max:          # the cone's flank turns onto the zona: the grip goes
                 break
             cx, cy = el_now.centre_um
-            unseen = max(k - k_frame - 1, 0)         # steps moved since the last frame (their turn not seen)
+            unseen = max(k - k_frame - 1, 0) if ctx.search_bound_unseen_turn else 0   # steps since the last frame
             r_lo, r_hi = tracker.bounds(el_now, shape, chi, signs.sign,
                                         ctx.search_turn_slack * plan.step_rad * unseen, direction)
             start = ctx.search_gain * sp.contact_indentation_um if learnt_depth is None else learnt_depth

@@ -115,6 +115,10 @@ class RunContext:
     search_lost_turn_rad: float = math.radians(30.0)  # a lost polar body: first this far the way that found it
     search_frame_every: int = 2       # a frame every this many search steps ...
     search_frame_every_known: int = 0   # ... this many where the zona's radius is known (0: the same; search.frame_every) ...
+    # the tip's bound between frames allows the turn they have not seen (TurnTracker.bounds turned_rad). Off: on, with
+    # frames every 4 where known, 4 4 of seed 1 stays at 2.91 µm true (4.10 without); with the default frames 10 1
+    # faulted in the search (57 out-of-focus trials, the rest at the bar). Turn it on with search_frame_every_known.
+    search_bound_unseen_turn: bool = False
     search_hint_p: float = 0.05       # ... unless the CNN's p shows a hint of the polar body
     search_zona_retries: int = 2      # frames without a zona during the search: out of contact, look again
     search_found_way: int = 0         # the way the last search found the polar body (0: none yet)
