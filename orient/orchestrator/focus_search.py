@@ -198,23 +198,25 @@ def first_way(x_pb_um: float, z_pb_um: float, default: int) -> int:
     return short if turn[default] - turn[short] >= MARGIN_RAD else default
 
 
-def sweep(ctx: "RunContext", coarse: bool = True) -> tuple[dict, "Zona3D | None", tuple[float, float, float] | None]:
+def sweep(ctx: "RunContext", coarse: bool = True,
+          default_way: int | None = None) -> tuple[dict, "Zona3D | None", tuple[float, float, float] | None]:
     """Look at the planes about the working plane and come back to it, the working plane's view kept.
 
-    Returns what it found as `ctx.focus_search_result` keeps it (without the way), the spheroid fitted to
-    the zona's sections at the planes (zona3d.py; None when the zona went out of view), and the polar body's
-    (x about the zona's centre, z above the working plane, the CNN's p), or None. `coarse`: the coarse pass
-    where `focus_sweep_coarse_um` asks for it (else every plane)."""
+    Returns what it found as `ctx.focus_search_result` keeps it (with `first_way`, the way to turn first
+    against `default_way`, when that is given), the spheroid fitted to the zona's sections at the planes
+    (zona3d.py; None when the zona went out of view), and the polar body's (x about the zona's centre,
+    z above the working plane, the CNN's p), or None. `coarse`: the coarse pass where
+    `focus_sweep_coarse_um` asks for it (else every plane)."""
     obs = ctx.observation
     stage = ctx.rig.stage
     working_um = stage.focus_um()
     last_error, t0 = ctx.last_error_rad, ctx.clock.now()
     sections = [(working_um, obs.ellipse)]
     try:
-        coarse_um = float(getattr(ctx, "focus_sweep_coarse_um", STEP_UM) or STEP_UM) if coarse else STEP_UM
+        coarse_um = float(ctx.focus_sweep_coarse_um or STEP_UM) if coarse else STEP_UM
         if coarse_um > STEP_UM:
-            finds = _look_coarse(ctx, working_um, coarse_um, float(getattr(ctx, "focus_sweep_fill_p", 0.05)),
-                                 sections, bool(getattr(ctx, "focus_sweep_stop_early", False)))
+            finds = _look_coarse(ctx, working_um, coarse_um, float(ctx.focus_sweep_fill_p), sections,
+                                 bool(ctx.focus_sweep_stop_early))
         else:
             finds = _look(ctx, sweep_planes(working_um), sections)
     finally:
@@ -231,7 +233,8 @@ def sweep(ctx: "RunContext", coarse: bool = True) -> tuple[dict, "Zona3D | None"
                 fit, None)
     z, (px, _), p = best
     x_pb, z_pb = px - obs.ellipse.centre_x_um, z - working_um
-    return ({"found": True, "z_pb_um": round(z_pb, 3), "x_pb_um": round(x_pb, 3), "p": round(p, 3),
+    way = {} if default_way is None else {"first_way": first_way(x_pb, z_pb, default_way)}
+    return ({"found": True, "z_pb_um": round(z_pb, 3), "x_pb_um": round(x_pb, 3), "p": round(p, 3), **way,
              "turn_deg": {w: round(math.degrees(a), 1) for w, a in turn_to_plane_rad(x_pb, z_pb).items()},
              "time_s": took_s, "zona3d": shape}, fit, (x_pb, z_pb, p))
 
@@ -244,11 +247,7 @@ def order_search_directions(ctx: "RunContext") -> None:
     obs = ctx.observation
     if obs is None or obs.ellipse is None or ctx.search_found_way != 0 or not can_sweep(ctx):
         return
-    result, ctx.search_zona3d, pb = sweep(ctx)
-    if pb is not None:
-        first = first_way(pb[0], pb[1], ctx.search_directions[0])
+    ctx.focus_search_result, ctx.search_zona3d, _ = sweep(ctx, default_way=ctx.search_directions[0])
+    first = ctx.focus_search_result.get("first_way")
+    if first is not None:
         ctx.search_directions = (first,) + tuple(d for d in ctx.search_directions if d != first)
-        result = {"found": True, "z_pb_um": result["z_pb_um"], "x_pb_um": result["x_pb_um"], "p": result["p"],
-                  "first_way": first, "turn_deg": result["turn_deg"], "time_s": result["time_s"],
-                  "zona3d": result["zona3d"]}
-    ctx.focus_search_result = result

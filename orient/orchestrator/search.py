@@ -259,6 +259,14 @@ class TurnTracker:
             out[-j:] = False
         return out
 
+    def reached(self, stay, movers, direction: int, n_steps: int):
+        """`stay`, and `movers` turned by 1 … `n_steps` grid steps with sense `direction`: the angles a turn of
+        0 … that reaches."""
+        out = stay.copy()
+        for j in range(1, n_steps + 1):
+            out |= self.shifted(movers, direction, j)
+        return out
+
     def radius_um(self, a_um: float, b_um: float, chi_rad: float):
         """The zona radius along the X–Z direction χ for every angle of the grid (long axis a)."""
         np = self._np
@@ -270,12 +278,10 @@ class TurnTracker:
         """After a frame: the set turned by 0 … `max_turn_rad` with sense `direction`, cut to what a' allows.
         `tip` (χ, r_tip): only the angles that put the zona round the tip can have turned (no contact, no turn)."""
         before = self.psi[self.alive]
-        reach = self.alive.copy()
         movers = self.alive.copy()
         if tip is not None:
             movers &= self.radius_um(shape.a_hi_um, shape.b_um, tip[0]) > tip[1]
-        for j in range(1, int(math.ceil(max_turn_rad / self.STEP_RAD)) + 1):
-            reach |= self.shifted(movers, direction, j)
+        reach = self.reached(self.alive, movers, direction, int(math.ceil(max_turn_rad / self.STEP_RAD)))
         alive = reach & self._consistent(el, shape)
         if not alive.any():
             self.resets += 1
@@ -329,21 +335,14 @@ class TurnTracker:
         `turned_rad` (sense `direction`): the oocyte may have turned this much since the frame the set is
         from (steps without a frame): the set turned by 0 … that, and `surface_bounds` (from that frame's a')
         left out. Without it, frames every 4 steps let 4 4 of seed 1 go 4.10 µm deep at a commanded 2.8 µm."""
-        np = self._np
-        if turned_rad > 0 and direction in (-1, 1):
-            mask = self.alive.copy()
-            for j in range(1, int(math.ceil(turned_rad / self.STEP_RAD - 1e-9)) + 1):
-                mask |= self.shifted(self.alive, direction, j)
-            k = self.rho * np.cos(self.psi[mask] - chi_rad)
-            radii = [1.0 / np.sqrt(k * k / a ** 2 + (1.0 - k * k) / shape.b_um ** 2)
-                     for a in (shape.a_lo_um, shape.a_hi_um)]
-            return (float(min(r.min() for r in radii)),
-                    float(max(r.max() for r in radii)) + self.U_Y_MARGIN_UM)
-        k = self.rho * np.cos(self.psi[self.alive] - chi_rad)
-        radii = [1.0 / np.sqrt(k * k / a ** 2 + (1.0 - k * k) / shape.b_um ** 2)
-                 for a in (shape.a_lo_um, shape.a_hi_um)]
+        unseen = turned_rad > 0 and direction in (-1, 1)
+        mask = (self.reached(self.alive, self.alive, direction, int(math.ceil(turned_rad / self.STEP_RAD - 1e-9)))
+                if unseen else self.alive)
+        radii = [self.radius_um(a, shape.b_um, chi_rad)[mask] for a in (shape.a_lo_um, shape.a_hi_um)]
         lo = float(min(r.min() for r in radii))
         hi = float(max(r.max() for r in radii)) + self.U_Y_MARGIN_UM
+        if unseen:
+            return lo, hi
         lo_s, hi_s = surface_bounds(el, shape, chi_rad, sign)
         if max(lo, lo_s) > min(hi, hi_s):      # they disagree: the frames are not as modelled, the wider one
             return min(lo, lo_s), max(hi, hi_s)
@@ -647,8 +646,8 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         elevation not told apart): out of contact, the focus swept again (focus_search.sweep, every plane). A
         spheroid fitted there gives the axis's X–Z angle ψ at this pose, so the tip's bound is the true radius;
         the polar body's height, the short way. The new (tracker, signs, ways), or None (not allowed, no focus
-        drive, no usable fit: the search ends as before). Seed 1, 2 4 and 2 6: both ways given up as ambiguous
-        after 86-95° turned one way, when the frames or the sweep changed a little."""
+        drive, no usable fit: the search ends as before). Seed 1, 9 8: both ways given up so in every experiment
+        since session 4; 2 6 and 2 4 too, when the frames or the sweep changed a little (out_of_focus_time.md)."""
         if not allowed or not can_sweep(ctx):
             return None
         leave()
