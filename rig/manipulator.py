@@ -216,6 +216,17 @@ class SiskiyouManipulator:
             if not statuses[axis].moving:
                 self._rest_counts[axis] = self._query(node, "pos")
 
+    def set_acceleration(self, accel_ac: int) -> None:
+        """The profile acceleration AC and deceleration DC of every axis, for the moves that follow.
+
+        Why: a move of 1–3 µm never reaches SP, so its time is the acceleration's (2√(d/a))."""
+        if not 0 < int(accel_ac) == accel_ac:
+            raise ValueError(f"{self.name}: acceleration AC must be a positive integer, got {accel_ac!r}")
+        all_nodes = tuple(self.nodes.values())
+        self._command(all_nodes, "ac", int(accel_ac), retry=True)
+        self._command(all_nodes, "dc", int(accel_ac), retry=True)
+        self.accel_ac = int(accel_ac)
+
     def position(self) -> dict[str, float]:
         """Every axis's position in µm."""
         return {axis: self._query(node, "pos") / self.counts_per_um for axis, node in self.nodes.items()}

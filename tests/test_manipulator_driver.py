@@ -226,3 +226,24 @@ def test_an_axis_resting_at_its_target_is_left_out_until_it_may_have_moved(bench
     sent.clear()
     m2.move_to(x=10.0, y=0.0)
     assert b"3 la 0\r\n" in sent
+
+
+def test_set_acceleration_shortens_a_short_move_on_every_node(bench) -> None:
+    """A 2 µm step hardly reaches SP: its time is mostly the acceleration's, ~2√(d/a), so AC ×4 about halves it."""
+    clock, fw, server, m = bench()
+    m.initialise()
+    t0 = clock.now()
+    m.move_to(x=2.0)
+    slow_s = clock.now() - t0
+    m.set_acceleration(100)
+    assert m.accel_ac == 100
+    assert {fw.nodes[n].ac for n in m.nodes.values()} == {100}
+    assert {fw.nodes[n].dc for n in m.nodes.values()} == {100}
+    t0 = clock.now()
+    m.move_to(x=4.0)
+    fast_s = clock.now() - t0
+    assert fast_s == pytest.approx(slow_s / 2, rel=0.25)
+    assert m.expected_move_s(2.0) == pytest.approx(fast_s, rel=0.25)   # the driver's timeouts follow
+    with pytest.raises(ValueError, match="acceleration AC must be a positive integer"):
+        m.set_acceleration(0)
+    assert m.accel_ac == 100 and server.errors == []

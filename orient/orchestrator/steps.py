@@ -94,6 +94,10 @@ class RunContext:
     # the rounds between cycles): median 16.9 s, 24 at the bar, against 19.4 s (22) at 0.1 / 0
     search_settle_s: float = 0.07
     search_step_settle_s: float = 0.0
+    # the injection manipulator's AC during the search only (None: the rig's, AC 25; its 1-3 µm steps never reach SP,
+    # so their time is the acceleration's). 50 with search_settle_s 0.05, seed 1's 79 out-of-focus trials: median
+    # 16.0 → 14.3 s, but 1 4 faulted in a later search (both ways stalled); 50 alone: 15.2 s, 10 1 faulted, 7 2 1.002°
+    search_acceleration_ac: int | None = None
     search_section_tol_um: float = 0.25  # a' explains an axis angle within this (zona fit noise)
     search_contact_margin_um: float = 0.75  # this much deeper than where it turned (same way) turns it again
     search_turn_slack: float = 1.25   # the oocyte turns at most this many tip steps per step (it lags the tip)
@@ -475,11 +479,18 @@ def step_out_of_plane_search(ctx: RunContext) -> str:
         raise OrchestratorError(f"polar body lost again: the run's out-of-plane searches used their "
                                 f"{ctx.search_total_max_s:.0f} s")
     started = ctx.clock.now()
+    injection, search_ac = ctx.rig.injection, ctx.search_acceleration_ac
+    rig_ac = injection.accel_ac if search_ac is not None else None
     try:
+        if search_ac is not None:
+            injection.set_acceleration(search_ac)
         order_search_directions(ctx)
-        return search_out_of_plane(ctx, max_s=min(ctx.search_max_s, left_s))
+        event = search_out_of_plane(ctx, max_s=min(ctx.search_max_s, left_s))
     finally:
         ctx.search_time_s += ctx.clock.now() - started
+    if rig_ac is not None:          # the in-plane steps at the rig's (they lag a faster tip)
+        injection.set_acceleration(rig_ac)
+    return event
 
 
 def _start_plan(ctx: RunContext, ellipse: Ellipse, direction: int) -> CyclePlan:

@@ -1,0 +1,52 @@
+"""`search_acceleration_ac`: the injection manipulator accelerates faster during the out-of-plane search only.
+
+A search step is 1–3 µm, which never reaches the profile speed: its time is the acceleration's. The
+in-plane cycles keep the rig's AC (a faster tip there lags the oocyte more and moved the final
+readings, docs/notes/out_of_focus_time.md). Experiment seed 1, oocyte 9 trial 6 (polar body 17° up).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from orient.orchestrator import run_emulated
+
+
+def _cnn() -> None:
+    try:
+        from orient.vision.pipeline import VisionPipeline
+
+        VisionPipeline()
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"the polar body CNN cannot be loaded ({type(exc).__name__}: {exc})")
+
+
+def test_the_search_runs_at_its_own_acceleration_and_the_cycles_at_the_rigs() -> None:
+    _cnn()
+    from orient.experiment.design import draw_design
+
+    design = draw_design(1)
+    trial = next(t for t in design.trials if (t.oocyte, t.trial) == (9, 6))
+    seen: list[tuple[int, str]] = []
+    state = ["?"]
+
+    class States:
+        def on_state(self, t_s: float, name: str, reason: str | None) -> None:
+            state[0] = name
+
+    def hook(bench) -> None:
+        injection = bench.rig.injection
+        set_acceleration = injection.set_acceleration
+
+        def recorded(ac: int) -> None:
+            seen.append((ac, state[0]))
+            set_acceleration(ac)
+        injection.set_acceleration = recorded
+
+    fast = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad,
+                        search_acceleration_ac=50, bench_hook=hook, observers=[States()])
+    assert seen == [(50, "out_of_plane_search"), (25, "out_of_plane_search")]   # set, then back before the cycles
+    assert fast["reached"] and fast["fault"] is None
+    assert fast["truth"]["final_error_deg"] < 1.0 and fast["truth"]["max_deformation_um"] < 4.0
+    plain = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad)
+    assert fast["sim_time_s"] < plain["sim_time_s"] - 1.0     # measured 13.4 s against 16.0 s
