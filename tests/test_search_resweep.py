@@ -34,7 +34,7 @@ def test_a_stalled_search_sweeps_again_and_finds_the_body() -> None:
     _cnn()
     design, trial = _trial(9, 8)
     s = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad)
-    assert len(s["search_resweeps"]) == 1
+    assert 1 <= len(s["search_resweeps"]) <= 2   # two since session 8's faster search (AC 50, settle 0.05): 48 s
     again = s["search_resweeps"][0]
     assert again["found"] and again["zona3d"] is not None and again["ways"][0] == -1
     assert again["z_pb_um"] > 20.0             # still well above the focal plane: the stalled cycles turned it little

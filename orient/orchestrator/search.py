@@ -33,7 +33,11 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    is the tighter of the two. A cycle at the ceiling that did not turn the oocyte, though a
    shallower indentation did before (+ `search_contact_margin_um`), rules out the angles that
    put the zona that far round the tip (`TurnTracker.rule_out_short`): the search misses no
-   longer stall there with the tip short of the zona (seed 27: 25 idle cycles).
+   longer stall there with the tip short of the zona (seed 27: 25 idle cycles). Where a cycle's
+   start is still ambiguous, the surface is looked at with the focus at the tip's height
+   (surface_focus.py, `search_surface_by_focus`): the angles whose least radius there lies beyond
+   the section seen + `search_surface_tol_um` are not the truth (`TurnTracker.within_surface`; 1 4
+   of seed 1, a later search whose way down stalled short of the zona, 42 s and a fault → 32 s).
 3. Contact evidence: the in-plane section (a', its centre) changes once the oocyte turns.
    The depth starts at eq. (6)'s d for an out-of-plane turn (net weight included) times
    `search_gain` (later cycles: where the oocyte first turned) and deepens by
@@ -63,7 +67,7 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    `search_lost_turn_rad` the way that found it, then the other way, then that way again. Cycles not
    seen turning where the radius is ambiguous are not counted, but `search_idle_cycles` of them in a
    row turn the search the other way, and when both ways stall it ends (it burnt 26-29 identical
-   cycles, 100+ s, before), unless the focus, swept again there (`search_resweeps`, once a run), fits the
+   cycles, 100+ s, before), unless the focus, swept again there (`search_resweeps` times a run), fits the
    zona's spheroid at this pose and finds the body's height: then the ways start again, the short one first
    (`sweep_again`; 9 8 of seed 1 faulted so in every experiment); each cycle ends before the grip goes (χ ≤ 90° − λ − `search_grip_margin_rad`);
    `max_search_cycles` and `search_max_s` (less what earlier searches of the run used of
@@ -301,6 +305,20 @@ class TurnTracker:
         self.alive = kept
         return True
 
+    def within_surface(self, shape: ZonaShape, chi_rad: float, r_um: float, tol_um: float) -> bool:
+        """The zona's surface seen at (χ, r) (surface_focus.py): the angles whose least radius along χ (over the
+        shape's a) lies beyond r + `tol_um` are not the truth. One-sided: the section seen off the equator is
+        wider than the true one, never narrower (+0.2 to +1.5 µm on seed 1's 1 4), so it can only say how far
+        out the zona is not; that is the bound the tip goes inside. Returns whether the set changed (not when
+        it would leave nothing: the section is not as modelled)."""
+        np = self._np
+        r1, r2 = (self.radius_um(a, shape.b_um, chi_rad) for a in (shape.a_lo_um, shape.a_hi_um))
+        kept = self.alive & (np.minimum(r1, r2) <= r_um + tol_um)
+        if not kept.any() or kept.sum() == self.alive.sum():
+            return False
+        self.alive = kept
+        return True
+
     def rule_out_short(self, shape: ZonaShape, probes: list[tuple[float, float]], turns_um: float,
                        unseen: tuple[int, float, float] | None = None) -> bool:
         """The tip at (χ, r_tip) for each probe did not turn the oocyte, though `turns_um` of indentation did
@@ -498,6 +516,7 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
     `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
     from .steps import OrchestratorError, command_tip, current_tip_um, observe
     from .focus_search import can_sweep, short_way_first, sweep
+    from .surface_focus import surface_point
     from .turn_by_focus import TURNED_MIN_RAD, can_check, focus_check, from_focus_search
 
     obs = ctx.observation
@@ -716,6 +735,17 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
                                        ctx.search_ambiguity_um, ctx.search_min_cycle_steps)
         chi0 += direction * offset * plan.step_rad
         approach(el_now.centre_um, chi0)
+        if ctx.search_surface_by_focus:
+            lo0, hi0 = tracker.bounds(el_now, shape, chi0, signs.sign)
+            if hi0 - lo0 > ctx.search_ambiguity_um:
+                seen_at = surface_point(ctx, el_now.centre_um, chi0, 0.5 * (lo0 + hi0))
+                cut = seen_at is not None and tracker.within_surface(shape, *seen_at, ctx.search_surface_tol_um)
+                lo1, hi1 = tracker.bounds(el_now, shape, chi0, signs.sign)
+                ctx.search_surface_checks.append({
+                    "cycle": cycles, "way": direction, "chi_deg": round(math.degrees(chi0), 2),
+                    "bounds_um": [round(lo0, 2), round(hi0, 2)], "cut": cut,
+                    "seen": None if seen_at is None else [round(math.degrees(seen_at[0]), 2), round(seen_at[1], 2)],
+                    "bounds_after_um": [round(lo1, 2), round(hi1, 2)]})
         steps = min(plan.max_steps - offset, max(ctx.search_min_cycle_steps, int(math.ceil((budget - done_rad) / plan.step_rad))))
         extra, turning, k_done, at_ceiling = 0.0, False, 0, 0
         probes: list[tuple[float, float]] = []      # (χ, r_tip) at the ceiling without the oocyte turning

@@ -91,14 +91,20 @@ class RunContext:
     search_min_cycle_steps: int = 20  # a search cycle at least this many steps (its start only reaches contact)
     # pause after a search step that grabs a frame (the oocyte lags a moving tip) and after one without: 0.1 s
     # after every step was ~12 s of 5 3's 27.8 s; 0.07 / 0 (out-of-focus sample of 24, with the sweep's shape and
-    # the rounds between cycles): median 16.9 s, 24 at the bar, against 19.4 s (22) at 0.1 / 0
-    search_settle_s: float = 0.07
+    # the rounds between cycles): median 16.9 s, 24 at the bar, against 19.4 s (22) at 0.1 / 0. 0.05 with the three
+    # below (session 8, seed 1's 79 out-of-focus trials): see search_acceleration_ac
+    search_settle_s: float = 0.05
     search_step_settle_s: float = 0.0
     # the injection manipulator's AC during the search only (None: the rig's, AC 25; its 1-3 µm steps never reach SP,
-    # so their time is the acceleration's). 50 with search_settle_s 0.05, seed 1's 79 out-of-focus trials: median
-    # 16.0 → 14.3 s, but 1 4 faulted in a later search (both ways stalled); 50 alone: 15.2 s, 10 1 faulted, 7 2 1.002°
-    search_acceleration_ac: int | None = None
+    # so their time is the acceleration's). Seed 1's 79 out-of-focus trials, median (at the bar): 16.0 s (79) by
+    # 572f13a; AC 50 alone 15.2 s (77: 10 1 search fault, 7 2 1.002°); with settle 0.05 14.3 s (78: 1 4, a later
+    # search stalled both ways); and the surface by focus 14.6 s (78: 9 8); and 2 second sweeps, 79
+    # (docs/notes/out_of_focus_time.md, session 8)
+    search_acceleration_ac: int | None = 50
     search_section_tol_um: float = 0.25  # a' explains an axis angle within this (zona fit noise)
+    search_surface_by_focus: bool = True   # a cycle's start ambiguous: see the surface at the tip's height (surface_focus.py)
+    search_surface_tol_um: float = 1.0     # ... the axis angles whose least radius there is beyond what is seen + this: out
+    search_surface_checks: list = field(default_factory=list)   # ... what each look saw
     search_contact_margin_um: float = 0.75  # this much deeper than where it turned (same way) turns it again
     search_turn_slack: float = 1.25   # the oocyte turns at most this many tip steps per step (it lags the tip)
     search_total_max_s: float = 200.0  # all the run's out-of-plane searches together (simulated s)
@@ -142,7 +148,7 @@ class RunContext:
     search_turn_by_focus_every: bool = False   # ... after every cycle not seen turning (False: only one about to give a way up)
     search_turn_by_focus_widen: bool = False   # ... nothing where expected: the whole ±48 µm sweep
     search_focus_checks: list[dict] = field(default_factory=list)   # ... each check's result
-    search_resweeps: int = 1          # both ways stalled, radius ambiguous: sweep the focus again this often (search.py)
+    search_resweeps: int = 2          # both ways stalled, radius ambiguous: sweep the focus again this often a run (search.py)
     search_resweep_results: list[dict] = field(default_factory=list)   # ... what each found
     # the focus sweep in coarser steps (focus_search._look_coarse): the planes this far apart, a find's 4 µm
     # neighbours added (4: every plane, as before). Off: 8 µm took the out-of-focus median 18.2 -> 16.8 s with

@@ -19,7 +19,9 @@ more than `glitch_back_rad` behind the last one: not given to the controller, cy
 they did not turn with the zona's axis, turn_check.py), refocus_offsets_um (where each settled
 final check found the polar body sharpest, µm from the working plane; empty without a focus drive,
 refocus.py), focus_search (what the focus sweep before the first out-of-plane search found: its
-z_pb/x_pb and the way it put first; None when none ran, focus_search.py).
+z_pb/x_pb and the way it put first; None when none ran, focus_search.py), search_surface_checks (each
+search cycle's look at the zona's surface at the tip's height: where, the bounds before and after,
+surface_focus.py).
 """
 
 from __future__ import annotations
@@ -86,6 +88,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "focus_search": ctx.focus_search_result,
         "search_focus_checks": list(getattr(ctx, "search_focus_checks", [])),
         "search_resweeps": list(getattr(ctx, "search_resweep_results", [])),
+        "search_surface_checks": list(getattr(ctx, "search_surface_checks", [])),
         "gains": gains(ctx),
         "fault_cleanup": ctx.fault_cleanup,
         "observer_errors": ctx.observer_errors,
