@@ -24,8 +24,13 @@ def scripted(events: dict[str, list[str]]):
 
 
 def fake_ctx() -> RunContext:
-    rig = SimpleNamespace(injection=SimpleNamespace(stop=lambda: None, withdraw=lambda d: None),
-                          pump=SimpleNamespace(stop=lambda: None))
+    injection = SimpleNamespace(stop=lambda: None, withdraw=lambda d: None, accel_ac=25, accelerations=[])
+
+    def set_acceleration(ac: int) -> None:
+        injection.accel_ac = ac
+        injection.accelerations.append(ac)
+    injection.set_acceleration = set_acceleration
+    rig = SimpleNamespace(injection=injection, pump=SimpleNamespace(stop=lambda: None))
     ctx = RunContext(rig, estimator=None, controller=None, target_rad=0.0)
     ctx.tip_um = (100.0, 0.0, 0.0)
     return ctx
@@ -184,6 +189,7 @@ def test_the_run_s_out_of_plane_searches_share_one_time_budget(monkeypatch) -> N
     with pytest.raises(st.OrchestratorError, match="searches used their 200 s"):
         st.step_out_of_plane_search(ctx)
     assert budgets == [ctx.search_max_s, pytest.approx(110.0), pytest.approx(20.0)]
+    assert ctx.rig.injection.accelerations == [50, 25] * 3     # each search at its AC, the rig's back after it
 
 
 class FlickeringVision(TruthVision):
