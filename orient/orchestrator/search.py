@@ -307,10 +307,11 @@ class TurnTracker:
 
     def within_surface(self, shape: ZonaShape, chi_rad: float, r_um: float, tol_um: float) -> bool:
         """The zona's surface seen at (χ, r) (surface_focus.py): the angles whose least radius along χ (over the
-        shape's a) lies beyond r + `tol_um` are not the truth. One-sided: the section seen off the equator is
-        wider than the true one, never narrower (+0.2 to +1.5 µm on seed 1's 1 4), so it can only say how far
-        out the zona is not; that is the bound the tip goes inside. Returns whether the set changed (not when
-        it would leave nothing: the section is not as modelled)."""
+        shape's a) lies beyond r + `tol_um` are not the truth. One-sided: where the surface is steep the section
+        seen is wide of the true one (+0.2 to +1.5 µm on seed 1's 1 4 and 9 8, once −0.66 µm on 10 1), so it can
+        only say how far out the zona is not, that bound being the one the tip goes inside; `tol_um` covers the
+        narrow case. Returns whether the set changed (not when it would leave nothing: the section is not as
+        modelled)."""
         np = self._np
         r1, r2 = (self.radius_um(a, shape.b_um, chi_rad) for a in (shape.a_lo_um, shape.a_hi_um))
         kept = self.alive & (np.minimum(r1, r2) <= r_um + tol_um)
