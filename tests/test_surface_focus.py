@@ -31,7 +31,7 @@ def test_x_on_line_is_where_the_ellipse_crosses_it() -> None:
 @pytest.mark.parametrize("chi_deg", [-50.0, 40.0])
 def test_a_surface_seen_a_little_wide_cuts_the_far_radii_and_keeps_the_true_one(tilt_deg: float, chi_deg: float) -> None:
     """The long axis near the vertical (1 4 of seed 1): the set allows every angle a' does, and the bound along
-    the tip is wide. A section seen up to 1 µm narrower or wider than the truth keeps the true radius inside."""
+    the tip is wide. A section seen 0.7 µm narrower to 0.8 µm wider than the truth keeps the true radius inside."""
     a, b = 64.6, 54.3
     rot = rot_axis(np.array([0.0, 0.0, 1.0]), math.radians(20.0)) @ rot_axis(Y, math.radians(-tilt_deg))
     shape_m = spheroid(a, b, rot)
