@@ -202,8 +202,7 @@ class SiskiyouManipulator:
         self.clock.sleep(0.033)
         self._command(all_nodes, "en", retry=True)
         self._command(all_nodes, "sp", self.speed_sp, retry=True)
-        self._command(all_nodes, "ac", self.accel_ac, retry=True)
-        self._command(all_nodes, "dc", self.accel_ac, retry=True)
+        self._send_acceleration(self.accel_ac)
         statuses = {}
         for axis in self.nodes:
             status = statuses[axis] = self.status(axis)
@@ -222,10 +221,14 @@ class SiskiyouManipulator:
         Why: a move of 1–3 µm never reaches SP, so its time is the acceleration's (2√(d/a))."""
         if not 0 < int(accel_ac) == accel_ac:
             raise ValueError(f"{self.name}: acceleration AC must be a positive integer, got {accel_ac!r}")
-        all_nodes = tuple(self.nodes.values())
-        self._command(all_nodes, "ac", int(accel_ac), retry=True)
-        self._command(all_nodes, "dc", int(accel_ac), retry=True)
+        self._send_acceleration(int(accel_ac))
         self.accel_ac = int(accel_ac)
+
+    def _send_acceleration(self, accel_ac: int) -> None:
+        """AC, then DC the same, to every node (initialise and set_acceleration)."""
+        all_nodes = tuple(self.nodes.values())
+        self._command(all_nodes, "ac", accel_ac, retry=True)
+        self._command(all_nodes, "dc", accel_ac, retry=True)
 
     def position(self) -> dict[str, float]:
         """Every axis's position in µm."""

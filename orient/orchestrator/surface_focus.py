@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 from orient.model.geometry import Ellipse
 
-from .refocus import back_to_working_plane, can_refocus, focus_limits, forget_frames
+from .refocus import back_to_working_plane, can_refocus, focus_limits
 
 if TYPE_CHECKING:
     from .steps import RunContext
@@ -48,7 +48,7 @@ def surface_point(ctx: "RunContext", centre_um: tuple[float, float], chi_rad: fl
                   r_guess_um: float) -> tuple[float, float] | None:
     """(χ, r) of the zona's surface in the X–Z plane y = centre y, seen at the height r_guess·sin χ above the
     working plane (the zona's centre); None without a focus drive, outside the focus range, or no section."""
-    from .steps import observe
+    from .focus_search import _look_at
 
     if not can_refocus(ctx):
         return None
@@ -59,9 +59,7 @@ def surface_point(ctx: "RunContext", centre_um: tuple[float, float], chi_rad: fl
     if not lo <= working_um + z_um <= hi:
         return None
     try:
-        stage.move_focus_to(working_um + z_um)
-        forget_frames(ctx)
-        seen = observe(ctx)
+        seen = _look_at(ctx, working_um + z_um, {}, None)
     finally:
         back_to_working_plane(ctx, working_um)
     if seen.ellipse is None:
