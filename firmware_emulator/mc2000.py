@@ -14,7 +14,10 @@ is one SP unit gained per sample period. So `SP 1000` is 33 333 counts/s (168 µ
 Switches [INFERRED where the manual is silent, see §2.2 and §2.5]: `echo` (the
 controller repeats each request line before anything else), `leading_terminator`
 (each reply is preceded by CRLF), `banner` (`MVP2001 READY` at power-up and after
-`RN`; off by default, its framing is unknown). Unknown or malformed commands are
+`RN`; off by default, its framing is unknown), `range_limits_counts` (the software
+travel limits `LL -` / `LL` each node holds at power-up and after `RN`, as the bench's
+engineer programmed them; the encoder's full range by default), `baud` (the DIP
+switches' rate, which the pty checks only when its server is told to). Unknown or malformed commands are
 ignored silently, as the protocol documents no error syntax. The loaded target (`LA`;
 `LR` adds to it) changes only by `LA`, `LR`, `HO` and `RN`: a move stopped short
 (abort, limit, fault) leaves it, so `M` resumes towards it.
@@ -193,6 +196,8 @@ class MC2000Firmware(LineFirmware):
         hard_limits_counts: tuple[float, float] | None = None,
         trip_after_s: float = 0.05,
         analog_input_bit: bool = True,
+        baud: int = 38400,
+        range_limits_counts: tuple[int, int] | None = None,
     ) -> None:
         super().__init__(clock)
         if not nodes or any(not 1 <= n <= mvp2001.MAX_NODE for n in nodes):
@@ -208,6 +213,12 @@ class MC2000Firmware(LineFirmware):
         self.hard_limits_counts = hard_limits_counts
         self.trip_after_s = float(trip_after_s)
         self.analog_input_bit = analog_input_bit
+        self.baud = int(baud)  # DIP switches 3/4 (manual p.16); the wire checks it only if told to
+        # the software travel limits (LL -, LL) each node holds at power-up and after RN:
+        # what the bench's engineer programmed (None: the encoder's full range)
+        if range_limits_counts is not None and not range_limits_counts[0] < range_limits_counts[1]:
+            raise ValueError(f"MC2000Firmware: range_limits_counts must be (low, high), got {range_limits_counts}")
+        self.range_limits_counts = range_limits_counts
         initial = initial_counts or {}
         unknown = sorted(set(initial) - set(nodes))
         if unknown:
@@ -215,9 +226,15 @@ class MC2000Firmware(LineFirmware):
         self.nodes: dict[int, _Node] = {}
         for n in nodes:
             c = float(initial.get(n, 0))
-            self.nodes[n] = _Node(number=n, phys=c, zero=0.0, target=int(round(c)))
+            self.nodes[n] = self._limited(_Node(number=n, phys=c, zero=0.0, target=int(round(c))))
         self._cr_pending = False
         self._resting_um: dict[int, float] | None = None
+
+    def _limited(self, nd: _Node) -> _Node:
+        """A node at power-up: with the programmed travel limits, if any."""
+        if self.range_limits_counts is not None:
+            nd.ll_neg, nd.ll_pos = (int(v) for v in self.range_limits_counts)
+        return nd
 
     # -- the simulated bench reads these ----------------------------------------
 
@@ -493,7 +510,7 @@ class MC2000Firmware(LineFirmware):
 
     def _reset(self, nd: _Node) -> None:
         phys = self._phys(nd)
-        fresh = _Node(number=nd.number, phys=phys, zero=phys, target=0)
+        fresh = self._limited(_Node(number=nd.number, phys=phys, zero=phys, target=0))
         self.nodes[nd.number] = fresh
         if self.banner:
             self._send_line(mvp2001.BANNER)

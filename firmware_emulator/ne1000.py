@@ -72,6 +72,7 @@ class NE1000Firmware(Firmware):
         stall_after_s: float = 0.5,
         power_up_alarm: bool = True,
         packet_timeout_s: float = 0.5,
+        baud: int = 19200,
     ) -> None:
         super().__init__(clock)
         if not 0 <= address <= ne.MAX_ADDRESS:
@@ -80,6 +81,7 @@ class NE1000Firmware(Firmware):
         if not 0.1 <= diameter_mm <= 80.0:
             raise ValueError(f"NE1000Firmware: diameter_mm must be 0.1..80, got {diameter_mm}")
         self.address = address
+        self.baud = int(baud)  # the pump's own setting; the wire checks it only if told to
         self.version = version
         # The holding line the plunger drives: given, or built from pa_per_ul / leak_tau_s
         # (so that a scenario file's plain options can set it).

@@ -26,6 +26,17 @@ from .clock import Scheduler
 log = logging.getLogger(__name__)
 
 
+_TERMIOS_BAUDS = {getattr(termios, f"B{rate}"): rate for rate in
+                  (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400) if hasattr(termios, f"B{rate}")}
+
+
+def garble_at_wrong_speed(data: bytes) -> bytes:
+    """What a UART reads of bytes sent at another speed [INFERRED]: framing errors and bytes
+    with the high bit set, never a printable character or a terminator, so nothing garbled
+    can ever read as a command (or a reply) on the other side."""
+    return bytes(0x80 | ((b * 37 + 11) & 0x7F) for b in data)
+
+
 class PtyPort:
     """A raw-mode pty pair; the emulator keeps the master (and a slave fd, so that
     clients may close and reopen the port without the master seeing a hang-up)."""
@@ -50,6 +61,17 @@ class PtyPort:
             self.link = str(link)
         self.closed = False
         self.overrun_bytes = 0
+
+    def client_baud(self) -> int | None:
+        """The speed the client set on its side of the pty (termios), in baud; None if not a
+        standard rate. A pty moves bytes at any speed; this is what the client asked for."""
+        if self.closed:
+            return None
+        try:
+            ospeed = termios.tcgetattr(self._slave_fd)[5]
+        except termios.error:
+            return None
+        return _TERMIOS_BAUDS.get(ospeed)
 
     @property
     def client_path(self) -> str:
@@ -240,10 +262,14 @@ class DeviceServer:
     pending" is not proof of "nothing in flight"; a byte count is.
     """
 
-    def __init__(self, name: str, firmware: Firmware, link_dir: str | os.PathLike[str] | None = None) -> None:
+    def __init__(self, name: str, firmware: Firmware, link_dir: str | os.PathLike[str] | None = None,
+                 *, check_baud: bool = False) -> None:
         self.name = name
         self.firmware = firmware
         self.port = PtyPort(name, link_dir)
+        # [INFERRED] switch: when the client's termios speed differs from the device's own
+        # (`firmware.baud`), both directions are garbled, as on a real line at the wrong baud.
+        self.check_baud = check_baud
         self.bytes_received = 0
         self.bytes_sent = 0
         self.firmware.attach(self._write)
@@ -331,6 +357,8 @@ class DeviceServer:
             data = self.port.read()
             if not data:
                 return
+            if self.speed_mismatch():
+                data = garble_at_wrong_speed(data)
             try:
                 self.firmware.receive(data)
             except Exception as exc:  # the emulator keeps serving whatever it is sent
@@ -353,10 +381,20 @@ class DeviceServer:
             self._thread.join(timeout=1.0)
         self.port.close()
 
+    def speed_mismatch(self) -> bool:
+        """True when the baud check is on and the client's speed is not the device's."""
+        if not self.check_baud:
+            return False
+        device_baud = getattr(self.firmware, "baud", None)
+        client_baud = self.port.client_baud()
+        return device_baud is not None and client_baud is not None and client_baud != device_baud
+
     def _write(self, data: bytes) -> None:
         with self.firmware.lock:
             if self.port.closed:
                 return
+            if self.speed_mismatch():
+                data = garble_at_wrong_speed(data)
             self.bytes_sent += self.port.write(data)
 
     def _serve(self) -> None:

@@ -9,7 +9,7 @@ default on a real bench).
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, get_type_hints
 
@@ -65,6 +65,9 @@ class ManipulatorConfig:
     # where the manipulator's zero sits in the bench frame, and its approach angle
     origin_um: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     approach_angle_deg: float = 30.0
+    # the software travel limits (LL -, LL) programmed in each node of this controller, µm from
+    # the node's zero: the controller's own; `orient check` reads them to tell the two apart
+    travel_um: Range = field(default_factory=lambda: Range(-20000.0, 20000.0))
     # workspace box in the bench frame (never into the holding pipette or the dish)
     workspace_x_um: Range = field(default_factory=lambda: Range(-2000.0, 2000.0))
     workspace_y_um: Range = field(default_factory=lambda: Range(-2000.0, 2000.0))
@@ -115,7 +118,8 @@ class RigConfig:
     name: str = "emulated bench"
     stage: StageConfig = field(default_factory=StageConfig)
     holding: ManipulatorConfig = field(
-        default_factory=lambda: ManipulatorConfig(origin_um=[-150.0, 0.0, 0.0], approach_angle_deg=-30.0)
+        default_factory=lambda: ManipulatorConfig(origin_um=[-150.0, 0.0, 0.0], approach_angle_deg=-30.0,
+                                                  travel_um=Range(-10000.0, 10000.0))
     )
     injection: ManipulatorConfig = field(
         # SP 2500 (420 µm/s, under the safety ceiling; the Siskiyou client's advice: not above 4000): the
@@ -133,7 +137,9 @@ class RigConfig:
         return all(p == EMULATED for p in ports) and self.camera.backend == EMULATED
 
 
-def _build(cls: type, values: Any, where: str, source: str) -> Any:
+def _build(cls: type, values: Any, where: str, source: str, base: Any = None) -> Any:
+    """`cls` from a TOML table; a missing key keeps `base`'s value (the enclosing default's, so that
+    `[holding]` with only a port keeps the holding's own defaults, not a generic manipulator's)."""
     if not isinstance(values, dict):
         raise ConfigError(f"{source}: [{where}] must be a table, got {type(values).__name__}")
     hints = get_type_hints(cls)
@@ -142,7 +148,7 @@ def _build(cls: type, values: Any, where: str, source: str) -> Any:
     if unknown:
         table = where or "top level"
         raise ConfigError(f"{source}: unknown key(s) in [{table}]: {', '.join(unknown)}")
-    defaults = cls()
+    defaults = base if base is not None else cls()
     kwargs: dict[str, Any] = {}
     for name, value in values.items():
         key = f"{where}.{name}" if where else name
@@ -152,11 +158,11 @@ def _build(cls: type, values: Any, where: str, source: str) -> Any:
             if target is Range or isinstance(default, Range):
                 kwargs[name] = _range(value, key, source)
             else:
-                kwargs[name] = _build(type(default), value, key, source)
+                kwargs[name] = _build(type(default), value, key, source, base=default)
         else:
             kwargs[name] = _scalar(value, default, key, source)
     try:
-        return cls(**kwargs)
+        return replace(defaults, **kwargs)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{source}: [{where}] {exc}") from exc
 

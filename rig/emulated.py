@@ -101,6 +101,18 @@ def build_firmware(name: str, clock, options: dict | None = None):
     raise ValueError(f"no emulated device named {name!r}; known: {', '.join(DEVICE_NAMES)}")
 
 
+def bench_device_options(config) -> dict[str, dict]:
+    """The emulated devices' own settings that a rig file describes (a `rig.config.RigConfig`):
+    each MC-2000's travel limits and the pump's syringe diameter, as the bench's engineer set them."""
+    options: dict[str, dict] = {"pump": {"diameter_mm": config.pump.syringe_diameter_mm}}
+    for name in ("holding", "injection"):
+        section = getattr(config, name)
+        travel = section.travel_um
+        options[name] = {"range_limits_counts": (round(travel.min * section.counts_per_um),
+                                                 round(travel.max * section.counts_per_um))}
+    return options
+
+
 def serve_devices(
     clock,
     *,
@@ -108,8 +120,12 @@ def serve_devices(
     faults: dict[str, dict] | None = None,
     options: dict[str, dict] | None = None,
     seed: int = 0,
+    check_baud: bool = False,
 ) -> dict[str, DeviceServer]:
-    """Start every emulated device behind its own pty; fault plans and options per device name."""
+    """Start every emulated device behind its own pty; fault plans and options per device name.
+
+    `check_baud`: a client whose port speed is not the device's own gets garbled bytes both
+    ways (as on a real line), instead of the pty's any-speed-goes."""
     from firmware_emulator.pty_port import FaultPlan
 
     faults = faults or {}
@@ -124,7 +140,7 @@ def serve_devices(
             plan = dict(faults.get(name, {}))
             plan.setdefault("seed", seed * 16 + index)
             firmware.faults = FaultPlan.from_dict(plan)
-            servers[name] = DeviceServer(name, firmware, link_dir=link_dir)
+            servers[name] = DeviceServer(name, firmware, link_dir=link_dir, check_baud=check_baud)
     except Exception:
         for server in servers.values():
             server.close()
@@ -253,8 +269,10 @@ def open_emulated_rig(
     config.injection.workspace_z_um = Range(-120.0, 120.0)
     line = HoldingLine(clock, pa_per_ul=config.pump.suction.pa_per_ul, leak_tau_s=config.pump.suction.leak_tau_s,
                        initial_suction_pa=drawn.holding.suction_pa)
-    options = {name: dict(value) for name, value in (device_options or {}).items()}
-    options.setdefault("pump", {}).update({"line": line, "diameter_mm": config.pump.syringe_diameter_mm})
+    options = bench_device_options(config)
+    for name, value in (device_options or {}).items():
+        options.setdefault(name, {}).update(value)
+    options["pump"]["line"] = line
     servers = serve_devices(clock, faults=faults, seed=seed, link_dir=link_dir, options=options)
     try:
         nodes = {"t": config.injection.node_t, "x": config.injection.node_x,

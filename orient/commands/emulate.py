@@ -25,30 +25,51 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--faults", metavar="FILE",
                         help="TOML with a table per device of fault settings (latency_s, drop_prob, corrupt_prob, "
                              "error_replies, stall_moves, disconnect_at_s)")
+    parser.add_argument("--options", metavar="FILE",
+                        help="TOML with a table per device of emulator options over the bench's own, e.g. "
+                             "[stage] focus_fitted = false (a ProScan without a focus drive), "
+                             "[holding] echo = false, [pump] diameter_mm = 14.43")
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault draws (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON line mapping device names to ports")
     parser.add_argument("--serve-s", type=float, default=None, help=argparse.SUPPRESS)  # bounded serving, for tests
 
 
-def _faults(path: str | None) -> dict:
+def _faults(path: str | None, what: str = "fault file") -> dict:
     if path is None:
         return {}
     try:
         return tomllib.loads(Path(path).read_text())
     except OSError as exc:
-        raise InputError(f"{path}: cannot read fault file: {exc.strerror or exc}") from exc
+        raise InputError(f"{path}: cannot read {what}: {exc.strerror or exc}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def _device_options(path: str | None) -> dict[str, dict]:
+    """The emulated bench's own device settings (those of the default rig file), with the file's over them."""
+    from rig.config import RigConfig
+    from rig.emulated import bench_device_options
+
+    options = bench_device_options(RigConfig())
+    for name, table in _faults(path, "options file").items():
+        if not isinstance(table, dict):
+            raise InputError(f"{path}: [{name}] must be a table of emulator options")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+        options.setdefault(name, {}).update(values)
+    return options
 
 
 def run(args: argparse.Namespace) -> int:
     from rig.emulated import real_time_scheduler, serve_devices
 
     faults = _faults(args.faults)
+    options = _device_options(args.options)
     scheduler = real_time_scheduler()
     try:
-        servers = serve_devices(scheduler, link_dir=args.link_dir, faults=faults, seed=args.seed)
-    except ValueError as exc:
+        # check_baud: a client at another speed than a device's own reads garbage, as on the bench
+        servers = serve_devices(scheduler, link_dir=args.link_dir, faults=faults, options=options,
+                                seed=args.seed, check_baud=True)
+    except (ValueError, TypeError) as exc:
         scheduler.close()
         raise InputError(str(exc)) from exc
     ports = {name: server.path for name, server in servers.items()}
