@@ -239,3 +239,40 @@ def _assert_only_queries(received: dict[str, bytearray]) -> None:
             continue  # answered '?'
         assert request.command not in setters and (request.command != "DIA" or not request.data), line
     assert b"VERSION" in received["stage"] and b"VER\r" in received["pump"] and b" st\r\n" in received["holding"]
+
+
+def test_leading_terminator_and_a_silent_node(tmp_path) -> None:
+    """An MC-2000 whose replies come without the leading CRLF, and a node the file names that is not there."""
+    from rig.config import RigConfig, rig_config_from_dict
+    from rig.emulated import bench_device_options, real_time_scheduler, serve_devices
+    from rig.wiring_check import check_rig, exit_status
+
+    options = bench_device_options(RigConfig())
+    options["holding"]["leading_terminator"] = False
+    scheduler = real_time_scheduler()
+    servers = serve_devices(scheduler, link_dir=str(tmp_path), options=options, check_baud=True)
+    try:
+        config = rig_config_from_dict({name: {"port": server.path} for name, server in servers.items()})
+        config.injection.node_z = 5
+        findings = {f.device: f for f in check_rig(config)}
+    finally:
+        for server in servers.values():
+            server.close()
+        scheduler.close()
+    assert exit_status(list(findings.values())) == 1
+    assert findings["holding"].problems == [
+        "leading terminator: the replies are not preceded by CRLF, the file says leading_terminator = true: "
+        "set [holding] leading_terminator = false"]
+    assert findings["injection"].problems[0].startswith("node_z = 5 does not answer (nodes answering: 1, 2, 3)")
+    assert findings["stage"].status == findings["pump"].status == "ok"
+
+
+def test_a_rig_file_without_ports_or_not_toml_is_bad_input(tmp_path, capsys) -> None:
+    emulated = tmp_path / "emulated.toml"
+    emulated.write_text('name = "x"\n[stage]\nport = "emulated"\n')
+    assert main(["check", "--rig", str(emulated)]) == 2
+    assert "[stage] port is 'emulated'" in capsys.readouterr().err
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[stage\n")
+    assert main(["check", "--rig", str(broken)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
