@@ -137,15 +137,19 @@ def _lines(data: bytes) -> list[bytes]:
     return [line for line in data.split(b"\r") if line]
 
 
-def probe_proscan(t: SerialTransport, timeout_s: float) -> ProScanIdentity | None:
-    """`VERSION` (three digits), then the `?` block (stage, focus) and the `STAGE` block (travel)."""
+def probe_proscan(t: SerialTransport, timeout_s: float, follow_s: float | None = None) -> ProScanIdentity | None:
+    """`VERSION` (three digits), then the `?` block (stage, focus) and the `STAGE` block (travel).
+
+    `timeout_s` waits for the first reply; `follow_s` (default the same) for the rest, once
+    the device has answered as a ProScan."""
+    follow_s = timeout_s if follow_s is None else follow_s
     reply = _collect(t, P.encode_command("VERSION"), lambda d: bool(_PROSCAN_VERSION.search(d)), timeout_s)
     match = _PROSCAN_VERSION.search(reply)
     if match is None:
         return None
     version = match.group(1).decode()
     block_done = lambda d: d.endswith(b"END\r")  # noqa: E731
-    info = _collect(t, P.encode_command("?"), block_done, timeout_s)
+    info = _collect(t, P.encode_command("?"), block_done, follow_s)
     try:
         body = P.parse_info(_lines(info))
     except P.PriorParseError:
@@ -153,7 +157,7 @@ def probe_proscan(t: SerialTransport, timeout_s: float) -> ProScanIdentity | Non
     if isinstance(body, P.ErrorReply):
         return None
     pairs = dict(P.parse_key_values(body))
-    stage_block = _collect(t, P.encode_command("STAGE"), block_done, timeout_s)
+    stage_block = _collect(t, P.encode_command("STAGE"), block_done, follow_s)
     size_x = size_y = None
     try:
         stage = P.parse_stage_info(_lines(stage_block))
@@ -177,27 +181,35 @@ def _mvp_query(t: SerialTransport, node: int, command: str, argument: str | None
     return request, _collect(t, request, lambda d: bool(_MVP_REPLY.search(d)), timeout_s)
 
 
-def probe_mc2000(t: SerialTransport, nodes: Iterable[int], timeout_s: float) -> MC2000Identity | None:
-    """`n st` to each node (who answers, and the framing around the reply), then `n ll` and `n ll -`."""
+def probe_mc2000(t: SerialTransport, nodes: Iterable[int], timeout_s: float,
+                 follow_s: float | None = None) -> MC2000Identity | None:
+    """`n st` to each node (who answers, and the framing around the reply), then `n ll` and `n ll -`.
+
+    `timeout_s` waits for the first node; `follow_s` (default the same) for the others and
+    the limits, once a node has answered."""
+    follow_s = timeout_s if follow_s is None else follow_s
     answering: list[int] = []
     framing: tuple[bool, bool] | None = None
     for node in nodes:
-        request, reply = _mvp_query(t, node, "st", None, timeout_s)
+        request, reply = _mvp_query(t, node, "st", None, timeout_s if framing is None else follow_s)
         match = _MVP_REPLY.search(reply)
         if match is None or int(match.group(1), 16) != node:
             continue
         answering.append(node)
         if framing is None:
-            echo = reply.startswith(request)
-            before = reply[len(request) if echo else 0:match.start()]
-            framing = (echo, before == mvp.CRLF)
+            # what came before the reply: the echo of the request (or not), then CRLF (or not);
+            # a stray byte ahead of them (a late echo of the line-settling CR) changes neither
+            before = reply[:match.start()]
+            at = before.find(request)
+            echo = at >= 0
+            framing = (echo, before[at + len(request) if echo else 0:].endswith(mvp.CRLF))
     if framing is None:
         return None
     travel: dict[int, tuple[int, int]] = {}
     for node in answering:
         values = []
         for argument in ("-", None):
-            _, reply = _mvp_query(t, node, "ll", argument, timeout_s)
+            _, reply = _mvp_query(t, node, "ll", argument, follow_s)
             match = _MVP_REPLY.search(reply)
             if match is not None:
                 values.append(mvp.parse_reply(match.group(0), digits=8).value)  # type: ignore[union-attr]
@@ -222,8 +234,10 @@ def _pump_query(t: SerialTransport, command: str, timeout_s: float) -> ne.Reply 
     return None
 
 
-def probe_ne1000(t: SerialTransport, timeout_s: float) -> PumpIdentity | None:
-    """`VER` (the model and firmware), then `DIA` (the syringe diameter it is set to)."""
+def probe_ne1000(t: SerialTransport, timeout_s: float, follow_s: float | None = None) -> PumpIdentity | None:
+    """`VER` (the model and firmware), then `DIA` (the syringe diameter it is set to); `follow_s`
+    (default `timeout_s`) waits for `DIA`, once the device has answered as a pump."""
+    follow_s = timeout_s if follow_s is None else follow_s
     reply = _pump_query(t, "VER", timeout_s)
     if reply is None or reply.error is not None:
         return None
@@ -231,7 +245,7 @@ def probe_ne1000(t: SerialTransport, timeout_s: float) -> PumpIdentity | None:
         ne.parse_version(reply.data)
     except ne.NewEraCodecError:
         return None
-    dia = _pump_query(t, "DIA", timeout_s)
+    dia = _pump_query(t, "DIA", follow_s)
     diameter = None
     if dia is not None and dia.error is None:
         try:
@@ -252,19 +266,23 @@ def identify_port(
     nodes: Iterable[int] = (1, 2, 3, 4),
     clock: Clock | None = None,
     timeout_s: float = 0.3,
+    expected_timeout_s: float = 1.0,
     settle_s: float = 0.05,
 ) -> Identity | None:
     """What answers on `url`, or None if nothing does at any rate.
 
-    The expected kind and rate (the rig file's) are tried first, so a rig that is right is
-    checked in one pass. Raises `PortLost` if the port cannot be opened at all.
+    The expected kind and rate (the rig file's) are tried first, waiting `expected_timeout_s`
+    for the first reply, so a rig that is right is checked in one pass even on a slow line;
+    the other kinds and rates wait `timeout_s`; once a device has answered, its other
+    queries wait `expected_timeout_s`. Raises `PortLost` if the port cannot be opened at all.
     """
     clock = clock or WallClock()
     nodes = tuple(nodes)
-    probes: dict[str, Callable[[SerialTransport], Identity | None]] = {
-        PROSCAN: lambda t: probe_proscan(t, timeout_s),
-        NE1000: lambda t: probe_ne1000(t, timeout_s),
-        MC2000: lambda t: probe_mc2000(t, nodes, timeout_s),
+    follow = expected_timeout_s
+    probes: dict[str, Callable[[SerialTransport, float], Identity | None]] = {
+        PROSCAN: lambda t, first: probe_proscan(t, first, follow),
+        NE1000: lambda t, first: probe_ne1000(t, first, follow),
+        MC2000: lambda t, first: probe_mc2000(t, nodes, first, follow),
     }
     order = sorted(probes, key=lambda kind: kind != expect)
     rates = sorted(BAUD_RATES, key=lambda rate: rate != baudrate)
@@ -274,7 +292,8 @@ def identify_port(
         with SerialTransport(url, name=url, baudrate=rate, clock=clock, timeout_s=timeout_s) as t:
             _settle_line(t, settle_s)
             for kind in order:
-                found = probes[kind](t)
+                expected = kind == expect and rate == baudrate
+                found = probes[kind](t, expected_timeout_s if expected else timeout_s)
                 if found is not None:
                     return found
     return None

@@ -86,3 +86,22 @@ def test_programmed_travel_limits_hold_at_power_up_and_after_a_reset() -> None:
     assert [line.strip() for line in sent] == [b"0001 FFFFFC18", b"0001 000007D0", b"0001 FFFFFC18"]
     with pytest.raises(ValueError, match="range_limits_counts"):
         MC2000Firmware(SimClock(), range_limits_counts=(5, -5))
+
+
+def test_the_two_mixed_framings_are_told_apart(tmp_path) -> None:
+    """Echo without the leading CRLF, and the leading CRLF without echo: the bytes before the reply
+    are CRLF in both, and only the echo says which."""
+    options = bench_device_options(RigConfig())
+    options["holding"].update(echo=True, leading_terminator=False)
+    options["injection"].update(echo=False, leading_terminator=True)
+    scheduler = real_time_scheduler()
+    servers = serve_devices(scheduler, link_dir=str(tmp_path), options=options, check_baud=True)
+    try:
+        holding = identify_port(servers["holding"].path, expect=MC2000, baudrate=38400)
+        injection = identify_port(servers["injection"].path, expect=MC2000, baudrate=38400)
+    finally:
+        for server in servers.values():
+            server.close()
+        scheduler.close()
+    assert (holding.echo, holding.leading_terminator) == (True, False)
+    assert (injection.echo, injection.leading_terminator) == (False, True)
