@@ -54,6 +54,31 @@ def test_gains_equal_control_lqr_and_the_paper_per_degree() -> None:
     assert gains.kd_um2_s_per_deg == pytest.approx(PAPER_KD_UM2_S_PER_DEG, rel=0.02)
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.floats(1e-2, 1e3), st.floats(1e-2, 1e2), st.floats(1e-3, 1.0), st.floats(1e-3, 10.0))
+def test_gains_are_control_lqrs_to_the_bit(w1: float, w2: float, tau: float, g: float) -> None:
+    """lqr_gains computes control.lqr's scipy method without importing python-control: the same K, P and poles,
+    bit for bit (a run's commands, and so the reference recordings, depend on them)."""
+    plant = LumpedPlant(tau, g)
+    gains = lqr_gains(plant, w1, w2)
+    K, P, E = control.lqr(plant.A, plant.B, w1 * np.eye(2), np.array([[w2]]), method="scipy")
+    assert (gains.kp_um2_per_rad, gains.kd_um2_s_per_rad) == (float(K[0, 0]), float(K[0, 1]))
+    assert np.array_equal(gains.riccati, P)
+    assert gains.closed_loop_poles == tuple(complex(p) for p in E)
+
+
+def test_a_controller_is_made_without_importing_python_control() -> None:
+    """python-control takes 1.5–3 s to import (scipy.signal, matplotlib): no process pays it to make a controller."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from orient.control import make_controller; import orient.cli; orient.cli.build_parser(); "
+            "[make_controller(k) for k in ('lqr', 'pid', 'none')]; "
+            "print(sorted(m for m in ('control', 'matplotlib', 'scipy.signal') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
 def test_k_moves_with_the_weights() -> None:
     plant = LumpedPlant.from_parameters(DEFAULT.plant)
     base = lqr_gains(plant, 20.0, 1.0)

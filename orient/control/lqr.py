@@ -1,6 +1,6 @@
 """Optimal (LQR) indentation controller, paper eqs. (9)–(16).
 
-Gains: K = (kp, kd) = control.lqr(A, B, Q = w1·I₂, R = w2) on the lumped plant of
+Gains: K = (kp, kd) = control.lqr(A, B, Q = w1·I₂, R = w2) (computed as python-control does) on the lumped plant of
 eq. (12) (orient/model/plant.py), i.e. K = w2⁻¹ Bᵀ P with P solving eq. (16)
 P A + Aᵀ P − P B w2⁻¹ Bᵀ P + w1 I₂ = 0. S is folded into the input, so kp is in
 µm²/rad and kd in µm²·s/rad.
@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
 from orient.control.base import IndentationController
@@ -56,13 +55,30 @@ class LqrGains:
 
 
 def lqr_gains(plant: LumpedPlant, w1: float, w2: float) -> LqrGains:
-    """Solve eq. (16) for K with Q = w1·I₂ and R = w2 (Appendix B, lines 1–2)."""
+    """Solve eq. (16) for K with Q = w1·I₂ and R = w2 (Appendix B, lines 1–2).
+
+    `control.lqr(A, B, Q, R)` as python-control computes it with SciPy (its method without
+    slycot): P from `scipy.linalg.solve_continuous_are`, K = R⁻¹ Bᵀ P, E = eig(A − B K), the
+    same calls in the same order, so the same bits (tests/test_controllers.py pins it against
+    `control.lqr`). Importing python-control cost 1.5–3 s in every run (it imports
+    scipy.signal and matplotlib); SciPy's solver alone, ~0.3 s."""
     LqrWeights(w1, w2)  # validates
-    K, P, E = control.lqr(plant.A, plant.B, w1 * np.eye(2), np.array([[w2]]))
+    K, P, E = _lqr(plant.A, plant.B, w1 * np.eye(2), np.array([[w2]]))
     K = np.asarray(K, dtype=float).ravel()
     return LqrGains(kp_um2_per_rad=float(K[0]), kd_um2_s_per_rad=float(K[1]), w1=w1, w2=w2,
                     riccati=np.asarray(P, dtype=float),
                     closed_loop_poles=tuple(complex(p) for p in np.asarray(E).ravel()))
+
+
+def _lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K, P, E) of `control.lqr(A, B, Q, R, method="scipy")`."""
+    from scipy.linalg import solve_continuous_are
+
+    A, B, Q, R = (np.array(M, ndmin=2, dtype=float) for M in (A, B, Q, R))
+    P = solve_continuous_are(A, B, Q, R)
+    K = np.linalg.solve(R, B.T @ P)
+    E, _ = np.linalg.eig(A - B @ K)
+    return K, P, E
 
 
 def default_gains(params: Parameters = DEFAULT) -> LqrGains:

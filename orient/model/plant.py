@@ -14,10 +14,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from orient.parameters import PlantParameters
+
+if TYPE_CHECKING:
+    import control
 
 
 @dataclass(frozen=True)
@@ -42,6 +46,9 @@ class LumpedPlant:
     def B(self) -> np.ndarray:
         return np.array([[0.0], [self.rate_gain_rad_s_per_um2 / self.lag_time_constant_s]])
 
-    def state_space(self) -> control.StateSpace:
-        """The plant as a python-control system (outputs: both states)."""
+    def state_space(self) -> "control.StateSpace":
+        """The plant as a python-control system (outputs: both states); python-control is imported here only,
+        as it takes seconds to import and a run never needs it."""
+        import control
+
         return control.ss(self.A, self.B, np.eye(2), np.zeros((2, 1)))
