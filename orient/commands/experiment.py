@@ -12,6 +12,10 @@ per oocyte, cycles and success rate, with the paper's figures beside them, and t
 t-test of total deformation LQR against PID (Welch; paired too). `--json` prints the
 same as one document; `--out DIR` receives the plots (Fig. 9(a), Fig. 8(f)), every
 run's record (runs.jsonl as each run ends, runs.json sorted at the end) and experiment.json.
+`--resume` goes on with a stopped experiment in the same --out (same --seed and design): the
+runs already in runs.jsonl are kept, only the others run. `--engine ray` runs the same runs as
+Ray tasks (a local Ray of --workers CPUs, or the cluster at --address); the records are the
+same whichever engine ran them.
 
 A fault (device, refused command, vision) is a failed run: it lowers the success rate
 and is listed, never hidden. Exit status: 0 every run ran without a fault; 1 some runs
@@ -46,9 +50,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="folder for plots and run records (default: experiment-SEED in the working directory)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON document")
+    add_engine_arguments(parser)
     parser.add_argument("--analyse", metavar="RUNS", default=None,
                         help="run nothing: the table, JSON and plots of an earlier experiment's runs.jsonl "
                              "(also of one that was stopped part way)")
+
+
+def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
+    """--engine, --address and --resume: the same for `orient experiment` and `orient sweep`."""
+    parser.add_argument("--engine", choices=("local", "ray"), default="local",
+                        help="local: a process pool on this machine (default); ray: Ray tasks, on a local Ray of "
+                             "--workers CPUs started for the call, or on the cluster at --address (needs "
+                             "pip install 'oocyte-orient[cluster]')")
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help="with --engine ray: the cluster to run on (auto, HOST:6379, ray://HOST:10001)")
+    parser.add_argument("--resume", action="store_true",
+                        help="go on with a stopped run in --out: the runs already in its runs.jsonl are kept and "
+                             "not run again (a last line cut by the kill is dropped); the same design is needed")
 
 
 def _controllers(text: str) -> list[str]:
@@ -117,7 +135,7 @@ def _p2(p: float | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from orient.experiment import draw_design, run_experiment
+    from orient.experiment import draw_design
     from orient.experiment.harness import tasks_of
 
     controllers = _controllers(args.controllers)
@@ -125,39 +143,57 @@ def run(args: argparse.Namespace) -> int:
         return _report(args, *_load_runs(args.analyse, controllers))
     if args.oocytes < 1 or args.trials < 1:
         raise InputError(f"--oocytes {args.oocytes} --trials {args.trials}: both must be at least 1")
+    workers = workers_of(args)
+    if args.baseline_oocytes < 0:
+        raise InputError(f"--baseline-oocytes {args.baseline_oocytes}: must be 0 (all) or more")
+    seed, out = seed_and_out(args, "experiment")
+    design = draw_design(seed, args.oocytes, args.trials)
+    baseline = min(args.baseline_oocytes or args.oocytes, args.oocytes)
+    tasks = tasks_of(design, controllers, baseline)
+    others = [c for c in controllers if c != "lqr"]
+    scope = (f"; {', '.join(others)} on the first {baseline}" if others and baseline < args.oocytes else "")
+    print(f"{args.oocytes} oocytes × {args.trials} trials, controllers {', '.join(controllers)}{scope}: "
+          f"{len(tasks)} runs on {workers} worker(s), engine {args.engine}", file=sys.stderr)
+    started = time.perf_counter()
+    records = run_logged(args, tasks, out, controllers, workers)
+    wall_s = time.perf_counter() - started
+    return _report(args, records, controllers, seed=seed, out=out, planned=len(tasks), wall_s=wall_s,
+                   workers=workers, baseline=baseline, design=design.to_dict())
+
+
+def workers_of(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise InputError(f"--workers {workers}: must be at least 1")
+    return workers
+
+
+def seed_and_out(args: argparse.Namespace, stem: str) -> tuple[int, Path]:
+    """The design's seed (drawn and printed when not given) and the output folder (default STEM-SEED)."""
+    if args.resume and args.seed is None:
+        raise InputError("--resume: give the --seed of the run it goes on with (printed when that run started)")
     seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
-    out = Path(args.out) if args.out else Path(f"experiment-{seed}")
     print(f"seed {seed}", file=sys.stderr)
-    if args.baseline_oocytes < 0:
-        raise InputError(f"--baseline-oocytes {args.baseline_oocytes}: must be 0 (all) or more")
-    design = draw_design(seed, args.oocytes, args.trials)
-    baseline = min(args.baseline_oocytes or args.oocytes, args.oocytes)
-    total = len(tasks_of(design, controllers, baseline))
-    others = [c for c in controllers if c != "lqr"]
-    scope = (f"; {', '.join(others)} on the first {baseline}" if others and baseline < args.oocytes else "")
-    print(f"{args.oocytes} oocytes × {args.trials} trials, controllers {', '.join(controllers)}{scope}: {total} runs "
-          f"on {workers} worker(s)", file=sys.stderr)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        stream = open(out / "runs.jsonl", "w", encoding="utf-8")  # each run as it ends (a killed experiment keeps them)
-    except OSError as exc:
-        raise InputError(f"--out {out}: {exc}") from exc
+    return seed, Path(args.out) if args.out else Path(f"{stem}-{seed}")
 
-    def on_record(record: dict) -> None:
-        stream.write(json.dumps(record, default=str) + "\n")
-        stream.flush()
 
-    started = time.perf_counter()
+def run_logged(args: argparse.Namespace, tasks: list[dict], out: Path, controllers: list[str],
+               workers: int) -> list[dict]:
+    """Run the tasks not yet in OUT/runs.jsonl (all of them unless --resume), each record streamed there as it
+    ends; every record of the design, sorted (trial-major, controllers in their order)."""
+    from orient.experiment.runlog import RunLog, pending
+    from orient.experiment.runner import run_tasks, sort_records
+
+    log = RunLog.open(out / "runs.jsonl", resume=args.resume)
     try:
-        records = run_experiment(design, controllers, workers=workers, baseline_oocytes=baseline, on_record=on_record)
+        todo = pending(tasks, log)
+        if args.resume:
+            print(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} runs already in {log.path}, "
+                  f"{len(todo)} to run", file=sys.stderr)
+        new = run_tasks(todo, workers=workers, on_record=log.append, engine=args.engine, address=args.address)
     finally:
-        stream.close()
-    wall_s = time.perf_counter() - started
-    return _report(args, records, controllers, seed=seed, out=out, planned=total, wall_s=wall_s, workers=workers,
-                   baseline=baseline, design=design.to_dict())
+        log.close()
+    return sort_records([*log.done, *new], controllers)
 
 
 def _load_runs(path: str, controllers: list[str]) -> tuple[list[dict], list[str]]:

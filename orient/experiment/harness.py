@@ -1,21 +1,19 @@
-"""Run every controller on every trial of a design, in parallel worker processes.
+"""The tasks of a design (every controller on every trial) and the worker's side of one run.
 
-Each run is one `orient.orchestrator.run_emulated` on the trial's scenario dict and run
-seed, in a worker started with `spawn` (no state inherited from the parent; torch and
-OpenCV limited to one thread per worker, so N workers use N cores). A run that raises is
-recorded as a faulted run with the exception as its reason: it counts as a failure,
-never disappears. Progress (runs done of total, time left) goes to stderr through rich,
-only when stderr is a terminal.
+Each run is one `orient.orchestrator.run_emulated` on the task's scenario dict and run seed
+(`run_arguments` is the one place a task meets the orchestrator's API), in a worker process
+of the engine chosen (orient/experiment/engines.py: a local process pool, or Ray). A worker
+keeps torch, the CNN and OpenCV loaded between its runs (one thread each, so N workers use N
+cores); every run gets a fresh vision pipeline. A run that raises is recorded as a faulted
+run with the exception as its reason: it counts as a failure, never disappears.
 """
 
 from __future__ import annotations
 
-import multiprocessing
+import functools
 import os
-import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 from .design import Design
 
@@ -24,6 +22,8 @@ KEEP = ("reached", "fault", "final_error_deg", "max_deformation_um", "total_defo
         "total_deformation_to_zero_error_um", "time_to_zero_error_s", "cycles", "steps", "sim_time_s",
         "wall_time_s", "seed", "controller", "truth", "outcome", "not_reached_reason", "slipping",
         "steps_to_zero_error")
+# a sweep's labels of a run, copied from its task into its record (an experiment's tasks have none)
+LABELS = ("point", "values")
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -34,10 +34,8 @@ def _watch_parent(parent_pid: int) -> None:
             os._exit(1)
 
 
-def _init_worker() -> None:
-    import threading
-
-    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="parent-watch").start()
+def init_threads() -> None:
+    """One thread for torch and OpenCV in this worker, so N workers use N cores (idempotent)."""
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["MKL_NUM_THREADS"] = "1"
     try:
@@ -54,21 +52,89 @@ def _init_worker() -> None:
         pass
 
 
+def init_pool_worker() -> None:
+    """A local pool worker: gone with its parent, one thread each."""
+    import threading
+
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="parent-watch").start()
+    init_threads()
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_model() -> Any:
+    """The shipped polar body CNN, loaded once per worker process (every run gets a fresh pipeline on it)."""
+    from orient.vision.detector import load_model
+
+    return load_model(None)[0]
+
+
+def _estimator() -> Any:
+    """A fresh vision pipeline on the worker's model; None (the run's own load, and its fault) if it cannot load."""
+    try:
+        from orient.vision.pipeline import VisionPipeline
+
+        return VisionPipeline(_shipped_model())
+    except Exception:  # noqa: BLE001 - the run itself loads again and records why it cannot
+        return None
+
+
+def run_arguments(task: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of `run_emulated` for a task: the one place tasks meet the orchestrator's API.
+
+    A task may carry `faults` ({device: fault plan}) and `params` ({section: {field: value}} over
+    the run's default parameters: controller settings, limits); an experiment's tasks carry neither."""
+    kwargs: dict[str, Any] = {"scenario": task["scenario"], "controller": task["controller"],
+                              "target_rad": task["target_rad"], "estimator": _estimator()}
+    if task.get("faults"):
+        kwargs["faults"] = task["faults"]
+    if task.get("params"):
+        kwargs["params"] = run_parameters_with(task["params"])
+    return kwargs
+
+
+def run_parameters_with(overrides: dict[str, dict[str, float]]) -> Any:
+    """The orchestrator's run parameters with some fields replaced; a ValueError names a wrong one."""
+    from dataclasses import fields, replace
+
+    from orient.orchestrator.tuning import RUN_PARAMETERS
+
+    changed = {}
+    for section, values in overrides.items():
+        base = getattr(RUN_PARAMETERS, section, None)
+        if base is None or section not in {f.name for f in fields(RUN_PARAMETERS)}:
+            raise ValueError(f"params.{section}: no such parameter section")
+        known = {f.name for f in fields(base)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"params.{section}.{unknown[0]}: no such parameter; known: {', '.join(sorted(known))}")
+        changed[section] = replace(base, **{k: float(v) for k, v in values.items()})
+    return replace(RUN_PARAMETERS, **changed)
+
+
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
     """One run of one controller on one trial (worker side); a slim record of its summary."""
     started = time.perf_counter()
     record: dict[str, Any] = {k: task[k] for k in ("oocyte", "trial", "controller", "seed")}
+    record.update({k: task[k] for k in LABELS if k in task})
     try:
         from orient.orchestrator import run_emulated
 
-        summary = run_emulated(task["seed"], scenario=task["scenario"], controller=task["controller"],
-                               target_rad=task["target_rad"])
+        summary = run_emulated(task["seed"], **run_arguments(task))
         record.update({k: summary.get(k) for k in KEEP if k in summary})
     except Exception as exc:  # noqa: BLE001 - a run that raises is a failed run, said so
         record.update(reached=False, fault=f"harness: {type(exc).__name__}: {exc}", truth=None,
                       wall_time_s=time.perf_counter() - started)
     record["controller"] = task["controller"]
     record["worker_wall_s"] = time.perf_counter() - started
+    return record
+
+
+def died(task: dict[str, Any], exc: BaseException) -> dict[str, Any]:
+    """The record of a run whose worker died under it: a failed run, never a missing one."""
+    record = {k: task[k] for k in ("oocyte", "trial", "controller", "seed")}
+    record.update({k: task[k] for k in LABELS if k in task})
+    record.update(reached=False, fault=f"harness: worker died: {type(exc).__name__}: {exc}", truth=None,
+                  wall_time_s=None)
     return record
 
 
@@ -84,63 +150,3 @@ def tasks_of(design: Design, controllers: Sequence[str], baseline_oocytes: int |
     return [{"oocyte": t.oocyte, "trial": t.trial, "seed": t.seed, "scenario": t.scenario,
              "controller": c, "target_rad": design.target_rad}
             for t in design.trials for c in controllers if runs(c, t.oocyte)]
-
-
-def run_experiment(design: Design, controllers: Sequence[str], *, workers: int = 2,
-                   baseline_oocytes: int | None = None, progress: bool | None = None,
-                   on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """All runs of the design, sorted by (oocyte, trial, controller order); `workers` processes.
-
-    `progress=None` shows a rich progress bar on stderr when it is a terminal.
-    """
-    tasks = tasks_of(design, controllers, baseline_oocytes)
-    show = sys.stderr.isatty() if progress is None else progress
-    order = {c: i for i, c in enumerate(controllers)}
-    records: list[dict[str, Any]] = []
-    bar = _Progress(len(tasks)) if show else None
-    try:
-        with ProcessPoolExecutor(max_workers=max(1, int(workers)), mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_init_worker) as pool:
-            futures = {pool.submit(run_one, task): task for task in tasks}
-            for future in as_completed(futures):
-                task = futures[future]
-                try:
-                    record = future.result()
-                except Exception as exc:  # noqa: BLE001 - a worker that died is a failed run
-                    record = {k: task[k] for k in ("oocyte", "trial", "controller", "seed")}
-                    record.update(reached=False, fault=f"harness: worker died: {type(exc).__name__}: {exc}",
-                                  truth=None, wall_time_s=None)
-                records.append(record)
-                if on_record is not None:
-                    on_record(record)
-                if bar is not None:
-                    bar.advance(record)
-    finally:
-        if bar is not None:
-            bar.close()
-    records.sort(key=lambda r: (r["oocyte"], r["trial"], order.get(r["controller"], len(order))))
-    return records
-
-
-class _Progress:
-    """Runs done of total and the time left, on stderr (rich)."""
-
-    def __init__(self, total: int) -> None:
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
-            TimeRemainingColumn
-
-        self.faults = 0
-        self.progress = Progress(TextColumn("runs"), BarColumn(), MofNCompleteColumn(), TextColumn("elapsed"),
-                                 TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
-                                 TextColumn("{task.fields[note]}"), console=Console(stderr=True))
-        self.progress.start()
-        self.task = self.progress.add_task("runs", total=total, note="")
-
-    def advance(self, record: dict[str, Any]) -> None:
-        self.faults += record.get("fault") is not None
-        note = f"faults {self.faults}" if self.faults else ""
-        self.progress.update(self.task, advance=1, note=note)
-
-    def close(self) -> None:
-        self.progress.stop()
