@@ -29,6 +29,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("replay", "re-drive a recording, report identical or the first divergence"),
     "report": ("report", "the paper's Fig. 8 panels for one recorded session"),
     "experiment": ("experiment", "the paper's protocol over many oocytes and controllers"),
+    "sweep": ("sweep", "the protocol over a grid or random draws of the design's parameters"),
     "bench": ("bench", "the performance figures beside their references"),
 }
 
