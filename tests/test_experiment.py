@@ -98,7 +98,7 @@ def test_a_small_experiment_runs_counts_faults_and_writes_json_and_plots(tmp_pat
     out = tmp_path / "exp"
     p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--oocytes", "3", "--trials", "2",
                         "--seed", "10", "--workers", "2", "--json", "--out", str(out)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=240)
+                       cwd=ROOT, capture_output=True, text=True, timeout=900)  # a hang guard: 18 runs took > 240 s at load 11
     assert p.returncode in (0, 1, 3), p.stderr
     doc = json.loads(p.stdout)
     assert doc["seed"] == 10 and "seed 10" in p.stderr
