@@ -13,8 +13,12 @@ driver turns on `OK 1` and expects `ok` after every set command.
 
 Error policy: before each request, stale bytes are discarded (resynchronisation).
 Queries (`pos`, `st`) and idempotent settings (`la`, `sp`, `ac`, `ab`, `en`) are retried
-once after a garbled or missing reply; `m` (start motion) is never resent: if its echo
-does not come back the driver raises and leaves it to the caller to look (`status`).
+after a garbled or missing reply as `retry` (a `RetryPolicy`) says (back-off on the clock,
+each retry counted in `transport.retries` and logged to `rig.retry`); `m` (start motion)
+is never resent blindly: if its echo does not come back the driver asks every axis's
+status and position and sends `m` once more only when all are idle short of their
+targets. A fault bit in a status word is read twice before it counts (one garbled word
+never ends a run), and the `pos` a relative move starts from is read until two agree.
 A node that trips (following error, drive disabled) or stops at a limit during
 `wait_idle` raises DeviceReportedError with the status word; a move that does not end
 in time is aborted (`ab`) and raises DeviceTimeout.
@@ -40,7 +44,7 @@ from protocols.mvp2001 import Status
 
 from .clock import Clock
 from .errors import DeviceError, DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
-from .transport import SerialTransport
+from .transport import NO_RETRY, RetryPolicy, SerialTransport, note_retry
 
 if TYPE_CHECKING:
     from .config import ManipulatorConfig
@@ -111,8 +115,11 @@ class SiskiyouManipulator:
         limits: "SafetyLimits | None" = None,
         device: str | None = None,
         check_target: Callable[[dict[str, float]], None] | None = None,
+        retry: RetryPolicy | None = None,
     ) -> None:
         self.transport = transport
+        self.retry = retry or RetryPolicy()
+        self.arrival_counts = 10  # an axis this close to its target (~0.05 µm) has arrived
         self.clock = clock if clock is not None else transport.clock
         if counts_per_um <= 0:
             raise ValueError(f"{transport.name}: counts_per_um must be > 0, got {counts_per_um}")
@@ -205,7 +212,10 @@ class SiskiyouManipulator:
         self._send_acceleration(self.accel_ac)
         statuses = {}
         for axis in self.nodes:
-            status = statuses[axis] = self.status(axis)
+            status, _ = self._confirmed_faults(axis, self.status(axis))
+            if not status.enabled:
+                status = self.status(axis)
+            statuses[axis] = status
             if not status.enabled or status.faults():
                 raise DeviceReportedError(
                     f"axis {axis} did not come up: {', '.join(status.faults())} (status 0x{int(status.status):04X})",
@@ -265,7 +275,7 @@ class SiskiyouManipulator:
         self._expected_end_s = None
         for axis, c in moving.items():
             self._command((self.nodes[axis],), "la", c, retry=True)
-        self._command(tuple(self.nodes[a] for a in moving), "m", retry=False)
+        self._start_motion(moving)
         if all(c0 is not None for c0 in start.values()):  # else: poll from the start
             duration = max(self.expected_move_s((c - start[a]) / self.counts_per_um)  # type: ignore[operator]
                            for a, c in moving.items())
@@ -278,7 +288,7 @@ class SiskiyouManipulator:
                 timeout_s: float | None = None, **deltas: float) -> None:
         """Move the named axes by relative distances (µm) from where they are now."""
         steps = dict(axes_um or {}, **deltas)
-        here = {axis: self._query(self._node(axis), "pos") / self.counts_per_um for axis in steps}
+        here = {axis: self._steady_position_counts(self._node(axis)) / self.counts_per_um for axis in steps}
         self.move_to({axis: here[axis] + d for axis, d in steps.items()}, wait=wait, timeout_s=timeout_s)
 
     def withdraw(self, distance_um: float, *, wait: bool = True, timeout_s: float | None = None) -> None:
@@ -286,6 +296,47 @@ class SiskiyouManipulator:
         if distance_um < 0:
             raise ValueError(f"{self.name}: withdraw distance must be >= 0 µm, got {distance_um}")
         self.move_by({self.approach_axis: self.withdraw_sign * distance_um}, wait=wait, timeout_s=timeout_s)
+
+    def _start_motion(self, moving: dict[str, int]) -> None:
+        """`m` to the moving axes (their targets loaded with `la`). Never resent blindly: when its
+        echo is lost or garbled the driver asks each axis's status and position. Any axis moving
+        (or faulted, which `wait_idle` reports) or every axis at its target: it started. Every axis
+        idle short of its target: it did not, and `m` (towards the loaded absolute targets) is
+        sent once more."""
+        nodes = tuple(self.nodes[a] for a in moving)
+        try:
+            self._command(nodes, "m", retry=False)
+            return
+        except ProtocolError as exc:
+            note_retry(self.transport, self.retry, 1, b"m", f"{exc}; asking the axes whether they move")
+        arrived = 0
+        for axis, target in moving.items():
+            st = self.status(axis)
+            if st.moving or st.faults():
+                log.warning("%s: the echo of m was lost; axis %s is moving", self.name, axis)
+                return
+            arrived += abs(self._query(self.nodes[axis], "pos") - target) <= self.arrival_counts
+        if arrived == len(moving):
+            log.warning("%s: the echo of m was lost; every axis is at its target", self.name)
+            return
+        log.warning("%s: m did not start the axes (idle short of their targets); sending it once more", self.name)
+        self._command(nodes, "m", retry=False)
+
+    def _steady_position_counts(self, node: int) -> int:
+        """`pos` read twice (three times, median, when they differ): one garbled digit never
+        becomes the start of a relative move."""
+        first, second = self._query(node, "pos"), self._query(node, "pos")
+        if first == second:
+            return first
+        return sorted((first, second, self._query(node, "pos")))[1]
+
+    def _confirmed_faults(self, axis: str, st: AxisStatus) -> tuple[AxisStatus, list[str]]:
+        """A fault bit is latched on the node: read the status again, so that one garbled
+        status word does not end a run."""
+        if not st.faults():
+            return st, []
+        again = self.status(axis)
+        return again, again.faults()
 
     def stop(self, axes: Iterable[str] | None = None) -> None:
         """Abort motion (`ab`: the nodes ramp down); does not wait."""
@@ -315,8 +366,7 @@ class SiskiyouManipulator:
         while True:
             still = []
             for axis in names:
-                st = self.status(axis)
-                bad = st.faults()
+                st, bad = self._confirmed_faults(axis, self.status(axis))
                 if bad:
                     self._forget()
                     raise DeviceReportedError(
@@ -391,11 +441,11 @@ class SiskiyouManipulator:
         if command == "sp" and argument is not None and argument > self.max_speed_sp:
             raise SafetyLimitError(f"speed SP {argument} above the ceiling {self.max_speed_sp}", port=self.name)
         acks = self.acknowledgements if acknowledged is None else acknowledged
-        attempts = 2 if retry else 1
+        policy = self.retry if retry else NO_RETRY
         with self.transport.lock:
-            for attempt in range(attempts):
+            for attempt in range(1, policy.attempts + 1):
                 try:
-                    self._request(nodes, command, argument)
+                    request = self._request(nodes, command, argument)
                     if acks:
                         for _ in (self.nodes.values() if mvp.BROADCAST in nodes else nodes):
                             reply = mvp.parse_reply(self._read_line())
@@ -404,8 +454,9 @@ class SiskiyouManipulator:
                                                     last_exchange=self.transport.last_exchange)
                     return
                 except (ProtocolError, DeviceTimeout, mvp.MVPCodecError) as exc:
-                    if attempt + 1 < attempts:
-                        log.warning("%s: %s %s failed (%s); retrying once", self.name, nodes, command, exc)
+                    if attempt < policy.attempts:
+                        note_retry(self.transport, policy, attempt,
+                                   mvp.encode_request(nodes, command, argument, terminator=self.terminator), exc)
                         continue
                     if not retry:
                         raise ProtocolError(f"{command!r} to node(s) {nodes} not confirmed ({exc}); not resent",
@@ -417,8 +468,9 @@ class SiskiyouManipulator:
     def _query(self, node: int, command: str) -> int:
         """A query's value (signed), retried once after a garbled or missing reply."""
         digits = mvp.value_digits(command)
+        policy = self.retry
         with self.transport.lock:
-            for attempt in range(2):
+            for attempt in range(1, policy.attempts + 1):
                 try:
                     self._request((node,), command, None)
                     reply = mvp.parse_reply(self._read_line(), digits)
@@ -427,8 +479,9 @@ class SiskiyouManipulator:
                                             port=self.name, last_exchange=self.transport.last_exchange)
                     return reply.value
                 except (ProtocolError, DeviceTimeout, mvp.MVPCodecError) as exc:
-                    if attempt == 0:
-                        log.warning("%s: %d %s failed (%s); retrying once", self.name, node, command, exc)
+                    if attempt < policy.attempts:
+                        note_retry(self.transport, policy, attempt,
+                                   mvp.encode_request((node,), command, None, terminator=self.terminator), exc)
                         continue
                     if isinstance(exc, DeviceError):
                         raise

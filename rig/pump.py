@@ -11,9 +11,11 @@ Error policy: before each request, stale bytes are discarded and anything before
 reply's STX is dropped (resynchronisation). The device's errors become
 DeviceReportedError with its own code (`?OOR`, `?NA`, `?`, `?COM`, `?IGN`); alarms
 (`A?R`, `A?S`, `A?T`, ...) become PumpAlarm. A garbled or missing reply is retried
-once for queries and idempotent settings, and a `?COM` (the pump saw a bad packet and
-did nothing) is resent once for any command; `RUN`, `PUR` and `STP` are never resent
-after a missing reply.
+for queries and idempotent settings as `retry` (a `RetryPolicy`) says (back-off on the
+clock, counted in `transport.retries`, logged to `rig.retry`), and a `?COM` (the pump saw
+a bad packet and did nothing) is resent once for any command; `RUN` and `STP` are never
+resent blindly after a missing reply: the driver asks the status first and resends only
+when the command plainly did not act.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from protocols.newera import Alarm, PumpStatus, ReplyError
 
 from .clock import Clock
 from .errors import DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
-from .transport import SerialTransport
+from .transport import NO_RETRY, RetryPolicy, SerialTransport, note_retry
 
 if TYPE_CHECKING:
     from .config import PumpConfig
@@ -129,12 +131,14 @@ class NewEraPump:
         limits: "SafetyLimits | None" = None,
         device: str | None = None,
         poll_s: float = 0.05,
+        retry: RetryPolicy | None = None,
     ) -> None:
         if address is not None and not 0 <= address <= ne.MAX_ADDRESS:
             raise ValueError(f"{transport.name}: address must be 0..{ne.MAX_ADDRESS}, got {address}")
         if diameter_mm is not None and not 0.1 <= diameter_mm <= 80.0:
             raise ValueError(f"{transport.name}: syringe diameter must be 0.1..80 mm, got {diameter_mm}")
         self.transport = transport
+        self.retry = retry or RetryPolicy()
         self.clock = clock if clock is not None else transport.clock
         self.address = address
         self.diameter_mm = diameter_mm
@@ -186,10 +190,29 @@ class NewEraPump:
 
     def stop(self) -> None:
         """Stop the plunger (a pause `P` is stopped once more, so the next run starts afresh)."""
-        reply = self._exchange("STP", retry=False)
+        reply = self._motion_command("STP", pumping=False)
         if reply.status == PumpStatus.PAUSED:
-            reply = self._exchange("STP", retry=False)
+            reply = self._motion_command("STP", pumping=False)
         self._close_flow(self.clock.now())
+
+    def _motion_command(self, command: str, *, pumping: bool) -> ne.Reply:
+        """`RUN` or `STP`, never resent blindly: after a lost or garbled reply the driver asks
+        the status. Pumping as wanted (or, for STP, stopped or paused): done. Otherwise the
+        command did not act and is sent once more."""
+        for sent in range(2):
+            try:
+                return self._exchange(command, retry=False)
+            except (ProtocolError, DeviceTimeout) as exc:
+                note_retry(self.transport, self.retry, 1, command.encode(), f"{exc}; asking the pump's status")
+                reply = self._exchange("", retry=True)
+                assert reply.status is not None
+                if reply.status.pumping == pumping:
+                    return reply
+                if sent == 1:
+                    raise
+                log.warning("%s: %s did not act (status %s); sending it once more", self.name, command,
+                            reply.status.value)
+        raise AssertionError("unreachable")  # pragma: no cover
 
     def status(self) -> PumpState:
         reply = self._exchange("", retry=True)
@@ -241,7 +264,7 @@ class NewEraPump:
         self._exchange("RAT", rate_text + rate_units, retry=True)
         self._exchange("VOL", volume_units, retry=True)
         self._exchange("VOL", volume_text, retry=True)
-        reply = self._exchange("RUN", retry=False)
+        reply = self._motion_command("RUN", pumping=True)
         now = self.clock.now()
         q = float(rate_text) * ne.RATE_UNITS_UL_MIN[rate_units] / 60.0
         q = q if direction == "WDR" else -q
@@ -304,7 +327,7 @@ class NewEraPump:
         """One request and its reply; errors and alarms raised as typed exceptions."""
         request = ne.encode_request(command, data, self.address)
         resent_com = False
-        attempts = 2 if retry else 1
+        policy = self.retry if retry else NO_RETRY
         attempt = 0
         with self.transport.lock:
             while True:
@@ -316,8 +339,8 @@ class NewEraPump:
                     reply = self._read_reply()
                 except (ProtocolError, DeviceTimeout) as exc:
                     attempt += 1
-                    if attempt < attempts:
-                        log.warning("%s: %r failed (%s); retrying once", self.name, request, exc)
+                    if attempt < policy.attempts:
+                        note_retry(self.transport, policy, attempt, request, exc)
                         continue
                     raise
                 if reply.alarm is not None:

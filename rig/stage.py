@@ -9,10 +9,14 @@ Rules the driver keeps:
   raised at the next call, anything else is garbage and dropped (resynchronisation);
 - `E,n` → `DeviceReportedError` (code and the manual's name); a reply that does not
   parse → `ProtocolError` naming the port and the last exchange;
-- idempotent queries (and setters, and stops) are retried once after a timeout or an
-  unparsable reply; movement commands never are;
-- a move that does not answer within its timeout (computed from distance, speed and
-  acceleration) is stopped with `K`, then reported as `DeviceTimeout`.
+- idempotent queries (and setters, and stops) are retried after a timeout or an
+  unparsable reply, as `retry` (a `RetryPolicy`) says: back-off on the clock, each retry
+  counted in `transport.retries` and logged to `rig.retry`;
+- a move is never blindly resent: when its `R` is lost or garbled the driver asks `$` and
+  the position (`PS` / `PZ`): at the target, the move is done; idle at its start, it never
+  ran and is sent once more (as an absolute `G` for XY); still moving past its timeout
+  (computed from distance, speed and acceleration) or idle elsewhere, the stage is
+  stopped with `K` and the error raised.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from typing import TYPE_CHECKING, Callable, Sequence, TypeVar
 from protocols import prior as P
 
 from .errors import DeviceError, DeviceReportedError, DeviceTimeout, ProtocolError, SafetyLimitError
-from .transport import SerialTransport
+from .transport import NO_RETRY, RetryPolicy, SerialTransport, note_retry
 
 if TYPE_CHECKING:
     from .config import StageConfig
@@ -80,6 +84,7 @@ class PriorStage:
         confirm_idle_after_move: bool = True,
         focus_full_speed_um_s: float = 300.0,
         focus_full_acceleration_um_s2: float = 3000.0,
+        retry: RetryPolicy | None = None,
     ) -> None:
         if resolution_um is not None and not resolution_um > 0:
             raise ValueError(f"{transport.name}: resolution_um must be > 0, got {resolution_um}")
@@ -89,6 +94,7 @@ class PriorStage:
             raise ValueError(f"{transport.name}: full speed, acceleration and poll_s must be > 0")
         self.transport = transport
         self.clock = transport.clock
+        self.retry = retry or RetryPolicy()
         self.device = device
         self.limits = limits
         self.travel_um = tuple(tuple(float(v) for v in r) for r in travel_um) if travel_um else None
@@ -243,7 +249,7 @@ class PriorStage:
         target = self._focus_units(z_um)
         if target != here:
             self._known_focus = None
-            self._focus_move(target - here)
+            self._focus_move(here, target)
         self._known_focus = target
 
     def move_focus_by(self, dz_um: float) -> None:
@@ -277,21 +283,63 @@ class PriorStage:
         if self.limits is not None and hasattr(self.limits, "check_focus"):
             self.limits.check_focus(self.device, z_um)
 
-    def _focus_move(self, dz_units: int) -> None:
-        """Send `U,n`/`D,n`, wait for its `R`, then for `$` to show Z idle."""
+    def _focus_move(self, here: int, target: int) -> None:
+        """Send `U,n`/`D,n` from `here` to `target` (user units), wait for its `R`, then for `$`
+        to show Z idle. A lost or garbled `R` is settled by asking `$` and `PZ` (never resent
+        blindly: `U`/`D` are relative)."""
         t = self.transport
-        timeout = self.focus_move_timeout_s(abs(dz_units) * self.focus_resolution_um)
-        with t.lock:
-            self._resync()
-            t.write(P.encode_focus_by(dz_units))
-            deadline = self.clock.now() + timeout
-            reply = self._move_reply(deadline)
+        request = P.encode_focus_by(target - here)
+        timeout = self.focus_move_timeout_s(abs(target - here) * self.focus_resolution_um)
+        for sent in range(2):
+            with t.lock:
+                self._resync()
+                t.write(request)
+                deadline = self.clock.now() + timeout
+                try:
+                    reply = self._move_reply(deadline)
+                except (DeviceTimeout, ProtocolError) as exc:
+                    where = self._settle_lost_move(request, exc, lambda: (self._query_pz(),), (target,), (here,),
+                                                   busy=lambda st: st.focus_busy, may_resend=sent == 0)
+                    if where == "resend":
+                        continue
+                    reply = None
+            break
         if isinstance(reply, P.ErrorReply):
             raise self._device_error(reply)
         while self._query(P.encode_command("$"), P.parse_status).focus_busy:
             if self.clock.now() >= deadline:
                 raise DeviceTimeout("focus still moving after its R", port=t.name, last_exchange=t.last_exchange)
             self.clock.sleep(self.poll_s)
+
+    def _query_pz(self) -> int:
+        return self._query(P.encode_command("PZ"), P.parse_int)
+
+    def _settle_lost_move(self, request: bytes, exc: DeviceError, where: Callable[[], tuple[int, ...]],
+                          target: tuple[int, ...] | None, start: tuple[int, ...] | None, *,
+                          busy: Callable[[P.MotionStatus], bool], may_resend: bool) -> str:
+        """A move's `R` was lost or garbled: ask the controller whether it still moves and where
+        it is, and decide. Returns "done" (it is at the target: the `R` was lost), "resend"
+        (idle at its start: the move never ran, and may be sent once more); otherwise stops
+        the stage and raises (still moving past its deadline, or idle somewhere else)."""
+        t = self.transport
+        note_retry(t, self.retry, 1, request, f"{exc}; asking where the stage is", drain=False)
+        try:
+            status = self._query(P.encode_command("$"), P.parse_status)
+            if busy(status):
+                raise exc
+            here = where()
+        except DeviceError:
+            self._emergency_stop()
+            raise exc from None
+        if target is not None and all(abs(h - g) <= 1 for h, g in zip(here, target)):
+            log.warning("%s: the reply to %r was lost; the stage is at its target %s", t.name, request, here)
+            return "done"
+        if may_resend and start is not None and all(abs(h - s0) <= 1 for h, s0 in zip(here, start)):
+            log.warning("%s: %r did not run (idle at its start %s); sending it once more", t.name, request, here)
+            return "resend"
+        self._emergency_stop()
+        raise ProtocolError(f"the reply to {request!r} was lost ({exc}) and the stage rests at {here}, "
+                            f"not at its target {target}", port=t.name, last_exchange=t.last_exchange) from exc
 
     # ------------------------------------------------------------------ queries and settings
 
@@ -350,37 +398,54 @@ class PriorStage:
     def _move(self, request: bytes, distance_um: float, target: tuple[float, float] | None, wait: bool) -> None:
         timeout = self.move_timeout_s(distance_um)
         t = self.transport
-        with t.lock:
-            self._resync()
-            t.write(request)
-            self._move_deadline_s = max(self._move_deadline_s, self.clock.now()) + timeout
-            self._known_um = None
-            if not wait:
-                self._owed_r += 1
-                return
-            reply = self._move_reply(self._move_deadline_s)
+        start = self._known_um
+        for sent in range(2):
+            with t.lock:
+                self._resync()
+                t.write(request)
+                self._move_deadline_s = max(self._move_deadline_s, self.clock.now()) + timeout
+                self._known_um = None
+                if not wait:
+                    self._owed_r += 1
+                    return
+                try:
+                    reply = self._move_reply(self._move_deadline_s)
+                except (DeviceTimeout, ProtocolError) as exc:
+                    if target is None:
+                        self._emergency_stop()
+                        raise
+                    goal = (self._units(target[0]), self._units(target[1]))
+                    begin = None if start is None else (self._units(start[0]), self._units(start[1]))
+                    decided = self._settle_lost_move(request, exc, self._query_ps, goal, begin,
+                                                     busy=lambda st: st.stage_busy, may_resend=sent == 0)
+                    if decided == "resend":
+                        request = P.encode_move_to(*goal)  # absolute, from a known rest: safe to send again
+                        continue
+                    reply = None
+            break
         if isinstance(reply, P.ErrorReply):
             raise self._device_error(reply)
         if self.confirm_idle_after_move:
             self.wait_idle()
         self._known_um = target
 
+    def _query_ps(self) -> tuple[int, int]:
+        pos = self._query(P.encode_command("PS"), lambda line: P.parse_position(line, axes=2))
+        return (pos.x, pos.y)
+
     def _move_reply(self, deadline_s: float) -> object:
         """Our move's `R` (or error reply), read by `deadline_s` (the caller holds the lock).
 
         Moves sent earlier with wait=False end first: their R's come before ours and are
-        skipped. A move that stays silent stops the stage before the timeout is raised."""
+        skipped. A silent or garbled reply raises (DeviceTimeout / ProtocolError) for the
+        caller to settle by asking the controller."""
         t = self.transport
-        try:
-            while True:
-                line = t.read_until(P.TERMINATOR, timeout_s=max(deadline_s - self.clock.now(), 0.0))
-                if line == b"R\r" and self._owed_r > 0:
-                    self._owed_r -= 1
-                    continue
-                break
-        except DeviceTimeout:
-            self._emergency_stop()
-            raise
+        while True:
+            line = t.read_until(P.TERMINATOR, timeout_s=max(deadline_s - self.clock.now(), 0.0))
+            if line == b"R\r" and self._owed_r > 0:
+                self._owed_r -= 1
+                continue
+            break
         return self._parse(line, P.parse_move_done)
 
     def _emergency_stop(self) -> None:
@@ -402,9 +467,9 @@ class PriorStage:
 
     def _exchange(self, request: bytes, parse: Callable[[bytes], T | P.ErrorReply], *, retry: bool,
                   skip_r: bool = True) -> T:
-        attempts = 2 if retry else 1
+        policy = self.retry if retry else NO_RETRY
         t = self.transport
-        for attempt in range(attempts):
+        for attempt in range(1, policy.attempts + 1):
             with t.lock:
                 self._resync()
                 t.write(request)
@@ -418,8 +483,8 @@ class PriorStage:
                         line = t.read_until(P.TERMINATOR)
                     reply = self._parse(line, parse)
                 except (DeviceTimeout, ProtocolError) as exc:
-                    if attempt + 1 < attempts:
-                        log.info("%s: retrying %r after %s", t.name, request, exc)
+                    if attempt < policy.attempts:
+                        note_retry(t, policy, attempt, request, exc, drain=False)
                         continue
                     raise
             if isinstance(reply, P.ErrorReply):
@@ -429,7 +494,8 @@ class PriorStage:
 
     def _block(self, request: bytes, parse: Callable[[list[bytes]], T | P.ErrorReply]) -> T:
         t = self.transport
-        for attempt in range(2):
+        policy = self.retry
+        for attempt in range(1, policy.attempts + 1):
             with t.lock:
                 self._resync()
                 t.write(request)
@@ -447,8 +513,8 @@ class PriorStage:
                                                 port=t.name, last_exchange=t.last_exchange)
                     reply = self._parse(lines, parse)
                 except (DeviceTimeout, ProtocolError) as exc:
-                    if attempt == 0:
-                        log.info("%s: retrying %r after %s", t.name, request, exc)
+                    if attempt < policy.attempts:
+                        note_retry(t, policy, attempt, request, exc, drain=False)
                         continue
                     raise
             if isinstance(reply, P.ErrorReply):

@@ -11,8 +11,10 @@ recorder. `last_exchange` keeps the last request and reply for error messages.
 
 from __future__ import annotations
 
+import logging
 import threading
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import serial
 
@@ -26,6 +28,55 @@ except ImportError:  # pragma: no cover - Windows
 
 Tap = Callable[[str, str, bytes, float], None]
 """tap(port_name, direction 'tx' | 'rx' | 'discard', data, clock time)"""
+
+retry_log = logging.getLogger("rig.retry")
+"""Every retry is one WARNING record here, with `port`, `request`, `attempt`, `reason` and `t_s`
+as record attributes (`extra`): a recorder or a log handler sees each one."""
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    """How an idempotent request is retried after a timeout or a garbled reply.
+
+    `attempts` in all (the first included); before attempt k+1 the driver waits
+    `backoff_s * factor**(k-1)` (at most `max_backoff_s`) on the rig's clock, then drains
+    whatever arrived meanwhile, so a late or broken reply is not taken for the next one.
+    """
+
+    attempts: int = 4
+    backoff_s: float = 0.01
+    factor: float = 2.0
+    max_backoff_s: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.attempts < 1 or not (self.backoff_s >= 0 and self.factor >= 1 and self.max_backoff_s >= 0):
+            raise ValueError(f"RetryPolicy needs attempts >= 1, backoff_s >= 0, factor >= 1: {self}")
+
+    def delay_s(self, failed_attempts: int) -> float:
+        """The pause after `failed_attempts` (>= 1) failures."""
+        return min(self.max_backoff_s, self.backoff_s * self.factor ** max(0, failed_attempts - 1))
+
+
+NO_RETRY = RetryPolicy(attempts=1)
+
+
+def note_retry(transport: Any, policy: RetryPolicy, failed_attempts: int, request: bytes,
+               reason: BaseException | str, *, drain: bool = True) -> None:
+    """Count and log one retry of `request`, back off on the transport's clock, drain the line.
+
+    `transport.retries` counts the retries on that port (a `SerialTransport` or anything that
+    stands in for one); the record goes to the `rig.retry` logger. `drain=False` leaves the
+    draining to the driver (the stage accounts for owed `R`s in what it drains)."""
+    transport.retries = getattr(transport, "retries", 0) + 1
+    t_s = transport.clock.now()
+    retry_log.warning("%s: retry %d of %r after %s", transport.name, failed_attempts, request, reason,
+                      extra={"port": transport.name, "request": bytes(request), "attempt": failed_attempts,
+                             "reason": str(reason), "t_s": t_s})
+    pause = policy.delay_s(failed_attempts)
+    if pause > 0:
+        transport.clock.sleep(pause)
+    if drain:
+        transport.discard_input()
 
 
 class SerialTransport:
@@ -62,6 +113,7 @@ class SerialTransport:
         self.emulated_wait: Callable[[float], None] | None = None
         self.bytes_written = 0
         self.bytes_pulled = 0
+        self.retries = 0  # requests resent on this port (see `note_retry`)
         self._buffer = bytearray()
         self._last_request = b""
         self._last_reply = b""

@@ -131,30 +131,46 @@ def test_resynchronises_after_garbage(bench) -> None:
     assert m.position()["x"] == pytest.approx(7.0, abs=0.01)
 
 
-def test_queries_are_retried_once_motion_never(bench) -> None:
+def _pattern_seed(pattern: str, p: float = 0.5) -> int:
+    """A FaultPlan seed whose first replies are dropped ('x') or pass ('.') as `pattern` says."""
     import random
 
+    return next(s for s in range(200000)
+                if (lambda r: all((r.random() < p) == (c == "x") for c in pattern))(random.Random(s)))
+
+
+def test_queries_are_retried_motion_is_checked_not_resent(bench) -> None:
     clock, fw, server, m = bench()
     m.initialise()
-    # A seeded drop plan whose first reply (the `la` echo) passes and second (the `m` echo) is lost.
-    seed = next(s for s in range(1000) if (lambda r: r.random() >= 0.5 > r.random())(random.Random(s)))
-    server.set_faults(FaultPlan(drop_prob=0.5, seed=seed))
-    before = m.transport.bytes_written
-    with pytest.raises(ProtocolError, match="not resent"):
-        m.move_to(x=40.0, wait=False)
-    assert m.transport.bytes_written - before == len(b"2 la 7939\r\n") + len(b"2 m\r\n")
+    # The `la` echo passes, the `m` echo is lost, everything after passes.
+    server.set_faults(FaultPlan(drop_prob=0.5, seed=_pattern_seed(".x" + "." * 12)))
+    m.move_to(x=40.0)
     server.set_faults(FaultPlan())
-    clock.sleep(1.0)
     assert m.position()["x"] == pytest.approx(40.0, abs=0.01)  # the single `m` did arrive
+    assert m.transport.retries == 1
     server.set_faults(FaultPlan(drop_prob=1.0))
     before = m.transport.bytes_written
     with pytest.raises(DeviceTimeout):
         m.status("x")
-    assert m.transport.bytes_written - before == 2 * len(b"2 st\r\n")  # a query: retried once
+    assert m.transport.bytes_written - before == m.retry.attempts * len(b"2 st\r\n")  # retried, bounded
     before = m.transport.bytes_written
     with pytest.raises(DeviceTimeout):
         m.move_to(x=41.0)
-    assert m.transport.bytes_written - before == 2 * len(b"2 la 8137\r\n")  # `la` retried, no `m`
+    assert m.transport.bytes_written - before == m.retry.attempts * len(b"2 la 8137\r\n")  # `la` retried, no `m`
+
+
+def test_a_lost_m_that_did_not_start_is_sent_once_more(bench) -> None:
+    clock, fw, server, m = bench()
+    m.initialise()
+    before = m.transport.bytes_written
+    # the `m` never reaches the node (as if lost on the way): drop what the client writes
+    real_receive = fw.receive
+    fw.receive = lambda data: None if data.strip().endswith(b" m") and not fw.__dict__.setdefault("_ate", 0) \
+        and fw.__dict__.update(_ate=1) is None else real_receive(data)
+    m.move_to(x=30.0)
+    assert m.position()["x"] == pytest.approx(30.0, abs=0.01)
+    assert fw.__dict__.get("_ate") == 1 and m.transport.retries == 1
+    assert m.transport.bytes_written > before
 
 
 def test_from_config_with_safety_limits(bench) -> None:
@@ -185,7 +201,7 @@ def test_a_refusing_target_check_stops_the_move_before_the_wire(bench) -> None:
     before = m.transport.bytes_written
     with pytest.raises(SafetyLimitError, match="refused"):
         m.withdraw(50.0)
-    assert m.transport.bytes_written - before == len(b"1 pos\r\n")  # the position query only
+    assert m.transport.bytes_written - before == 2 * len(b"1 pos\r\n")  # the position, read until two agree, only
 
 
 def _requests(m: SiskiyouManipulator) -> list[bytes]:

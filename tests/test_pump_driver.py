@@ -139,23 +139,23 @@ def test_safety_limits_refuse_before_the_wire(bench) -> None:
     pump.wait_idle()
 
 
-def test_queries_retried_once_run_never(bench) -> None:
+def test_queries_retried_run_checked_not_resent(bench) -> None:
     clock, fw, line, server, pump = bench()
     pump.initialise()
     server.set_faults(FaultPlan(drop_prob=1.0))
     before = pump.transport.bytes_written
     with pytest.raises(DeviceTimeout):
         pump.status()
-    assert pump.transport.bytes_written - before == 2 * len(b"\r")
-    # STP, DIR, RAT, VOL, VOL answered; the RUN reply lost
+    assert pump.transport.bytes_written - before == pump.retry.attempts * len(b"\r")
+    # STP, DIR, RAT, VOL, VOL answered; the RUN reply lost; the rest answered
     seed = next(s for s in range(20000)
-                if (lambda r: all(r.random() >= 0.5 for _ in range(5)) and r.random() < 0.5)(random.Random(s)))
+                if (lambda r: all(r.random() >= 0.5 for _ in range(5)) and r.random() < 0.5
+                    and all(r.random() >= 0.5 for _ in range(4)))(random.Random(s)))
     server.set_faults(FaultPlan(drop_prob=0.5, seed=seed))
     before = pump.transport.bytes_written
-    with pytest.raises(DeviceTimeout):
-        pump.withdraw(2.0, rate_ul_min=60.0)
+    pump.withdraw(2.0, rate_ul_min=60.0)
     sent = pump.transport.bytes_written - before
-    assert sent == len(b"STP\rDIRWDR\rRAT60UM\rVOLUL\rVOL2\rRUN\r")
+    assert sent == len(b"STP\rDIRWDR\rRAT60UM\rVOLUL\rVOL2\rRUN\r\r")  # RUN once, then a status poll
     server.set_faults(FaultPlan())
     assert pump.status().pumping  # the one RUN did arrive
 

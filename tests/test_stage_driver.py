@@ -192,18 +192,48 @@ def test_unparsable_reply_is_a_protocol_error_naming_port_and_exchange(rig) -> N
     with pytest.raises((ProtocolError, DeviceTimeout)) as info:
         rig.stage.position()
     assert "stage" in str(info.value) and "PS" in str(info.value)
-    assert rig.commands.count(b"PS") == 2  # an idempotent query: retried once
+    assert rig.commands.count(b"PS") == rig.stage.retry.attempts  # an idempotent query: retried, bounded
     rig.fw.faults = FaultPlan()
     assert rig.stage.position() == (0.0, 0.0)
 
 
-def test_a_lost_reply_to_a_query_is_retried_once(rig) -> None:
+def test_a_lost_reply_to_a_query_is_retried_and_counted(rig) -> None:
     rig.stage.initialise()
     seed = next(s for s in range(1000)
                 if (rng := random.Random(s)).random() < 0.5 and rng.random() >= 0.5)
     rig.fw.faults = FaultPlan(drop_prob=0.5, seed=seed)
     assert rig.stage.position() == (0.0, 0.0)
     assert rig.commands.count(b"PS") == 2
+    assert rig.transport.retries == 1
+
+
+def _pattern_seed(pattern: str, p: float = 0.5) -> int:
+    """A FaultPlan seed whose first replies are dropped ('x') or pass ('.') as `pattern` says."""
+    return next(s for s in range(200000)
+                if (lambda r: all((r.random() < p) == (c == "x") for c in pattern))(random.Random(s)))
+
+
+def test_a_lost_R_is_settled_by_asking_where_the_stage_is(make_rig) -> None:
+    r = make_rig()
+    r.stage.initialise()
+    r.stage.position()
+    r.fw.faults = FaultPlan(drop_prob=0.5, seed=_pattern_seed("x" + "." * 12))
+    r.stage.move_to(500.0, 0.0)
+    r.fw.faults = FaultPlan()
+    assert r.commands.count(b"G,500,0") == 1            # never resent: it had arrived
+    assert r.stage.position() == (500.0, 0.0)
+    assert r.transport.retries == 1
+
+
+def test_a_garbled_R_is_settled_the_same_way(make_rig) -> None:
+    r = make_rig()
+    r.stage.initialise()
+    r.stage.focus_um()
+    r.fw.faults = FaultPlan(corrupt_prob=0.5, seed=_pattern_seed("x" + "." * 12))
+    r.stage.move_focus_to(10.0)
+    r.fw.faults = FaultPlan()
+    assert r.commands.count(b"U,100") == 1
+    assert r.stage.focus_um() == pytest.approx(10.0)
 
 
 def test_a_silent_move_is_never_retried_and_is_stopped(make_rig) -> None:
@@ -213,7 +243,7 @@ def test_a_silent_move_is_never_retried_and_is_stopped(make_rig) -> None:
     t0 = r.clock.now()
     with pytest.raises(DeviceTimeout) as info:
         r.stage.move_to(1000.0, 0.0)
-    assert r.clock.now() - t0 == pytest.approx(r.stage.move_timeout_s(1000.0), abs=0.01)
+    assert r.clock.now() - t0 == pytest.approx(r.stage.move_timeout_s(1000.0), abs=0.05)  # + one $ poll
     assert "stage" in str(info.value)
     assert r.commands.count(b"G,1000,0") == 1 and r.commands[-1] == b"K"
     assert not r.fw.is_moving()

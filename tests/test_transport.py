@@ -112,3 +112,13 @@ def test_taps_see_both_directions(sim) -> None:
     t.write(b"x\r")
     t.read_until(b"\r")
     assert seen == [("dev", "tx", b"x\r"), ("dev", "rx", b"ok x\r")]
+
+
+def test_retry_policy_backs_off_bounded_and_refuses_nonsense() -> None:
+    from rig.transport import RetryPolicy
+
+    policy = RetryPolicy(attempts=5, backoff_s=0.01, factor=2.0, max_backoff_s=0.03)
+    assert [policy.delay_s(k) for k in (1, 2, 3, 4)] == [0.01, 0.02, 0.03, 0.03]
+    for bad in ({"attempts": 0}, {"backoff_s": -1.0}, {"factor": 0.5}):
+        with pytest.raises(ValueError, match="RetryPolicy"):
+            RetryPolicy(**bad)
