@@ -26,6 +26,8 @@ Faults (`self.faults`): `stall_moves`: a run starts (status `I`/`W`) but the plu
 not move, and after `stall_after_s` the motor stalls (`A?S`). `error_replies`: each of
 the next N requests is answered with `?COM` (as if corrupted in transit) and not executed.
 A line pressure whose magnitude reaches `stall_pressure_pa` also stalls the motor.
+`alarm_at_s` (with `alarm`, `alarm_repeats`): at that clock time the pump stops any run and
+raises that alarm, answering the next `alarm_repeats` requests with it (`raise_alarm`).
 """
 
 from __future__ import annotations
@@ -106,6 +108,7 @@ class NE1000Firmware(Firmware):
         self._buffer = bytearray()
         self._packet: bytearray | None = None
         self._packet_t = 0.0
+        self._alarm_repeats = 0
 
     # -- what the simulated bench reads ------------------------------------------------
 
@@ -124,6 +127,20 @@ class NE1000Firmware(Firmware):
         with self.lock:
             self._update()
             return self._counters_now()
+
+    def raise_alarm(self, kind: str, repeats: int = 1) -> None:
+        """An alarm now (a fault plan's `alarm_at_s`): the plunger stops where it is, and the
+        next `repeats` requests are answered with `A?<kind>` instead of being executed."""
+        with self.lock:
+            self._update()
+            if self._run is not None:
+                self._accumulate(self.clock.now())
+                self._run = None
+                self._remaining_ul = None
+                self.line.set_flow(0.0)
+            self.phase = PumpStatus.STOPPED
+            self.alarm = Alarm(kind)
+            self._alarm_repeats = max(0, int(repeats) - 1)
 
     def status(self) -> PumpStatus:
         with self.lock:
@@ -300,7 +317,11 @@ class NE1000Firmware(Firmware):
         if req.address not in (None, self.address, ne.BROADCAST):
             return None
         if self.alarm is not None:
-            alarm, self.alarm = self.alarm, None
+            alarm = self.alarm
+            if self._alarm_repeats > 0:
+                self._alarm_repeats -= 1  # a latched fault: it comes back
+            else:
+                self.alarm = None
             return None if req.address == ne.BROADCAST else ne.encode_reply_text(self.address, alarm=alarm)
         if self.faults.take_error():
             return ne.encode_reply_text(self.address, self.phase, error=ReplyError.COMMUNICATION)

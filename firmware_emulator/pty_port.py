@@ -117,6 +117,10 @@ class FaultPlan:
     - error_replies: the next N commands get the device's own error reply.
     - stall_moves: moves start but never finish.
     - disconnect_at_s: the port vanishes at this clock time.
+    - alarm_at_s / alarm / alarm_repeats (a pump's): at this clock time the device raises its
+      alarm `alarm` (the New Era letter: S stalled, R reset, T safe-mode timeout, E, O), stops
+      any run, and answers the next `alarm_repeats` requests with it (1: an alarm that clears
+      once acknowledged; more: one that keeps coming back, as a jammed syringe does).
     """
 
     latency_s: float = 0.0
@@ -125,6 +129,9 @@ class FaultPlan:
     error_replies: int = 0
     stall_moves: bool = False
     disconnect_at_s: float | None = None
+    alarm_at_s: float | None = None
+    alarm: str = "S"
+    alarm_repeats: int = 1
     seed: int = 0
     rng: random.Random = field(init=False, repr=False)
 
@@ -135,6 +142,10 @@ class FaultPlan:
                 raise ValueError(f"fault {name} must be within 0..1, got {value}")
         if self.latency_s < 0:
             raise ValueError(f"fault latency_s must be >= 0, got {self.latency_s}")
+        if self.alarm not in ("S", "R", "T", "E", "O"):
+            raise ValueError(f"fault alarm must be one of S, R, T, E, O, got {self.alarm!r}")
+        if self.alarm_repeats < 1:
+            raise ValueError(f"fault alarm_repeats must be >= 1, got {self.alarm_repeats}")
         self.rng = random.Random(self.seed)
 
     def take_error(self) -> bool:
@@ -252,9 +263,7 @@ class DeviceServer:
         self._stop = threading.Event()
         self.on_demand = False
         self._thread = threading.Thread(target=self._serve, name=f"emulator-{name}", daemon=True)
-        disconnect_at = firmware.faults.disconnect_at_s
-        if disconnect_at is not None:
-            firmware.clock.call_at(disconnect_at, self.disconnect)
+        self._schedule_faults(firmware.faults)
         self._thread.start()
 
     @property
@@ -264,8 +273,23 @@ class DeviceServer:
     def set_faults(self, faults: FaultPlan) -> None:
         with self.firmware.lock:
             self.firmware.faults = faults
+        self._schedule_faults(faults)
+
+    def _schedule_faults(self, faults: FaultPlan) -> None:
+        """The plan's timed faults on the firmware's clock: the disconnect, the alarm."""
         if faults.disconnect_at_s is not None:
             self.firmware.clock.call_at(faults.disconnect_at_s, self.disconnect)
+        raise_alarm = getattr(self.firmware, "raise_alarm", None)
+        if faults.alarm_at_s is not None:
+            if raise_alarm is None:
+                raise ValueError(f"{self.name}: this device has no alarms (alarm_at_s is a pump's fault)")
+            kind, repeats = faults.alarm, faults.alarm_repeats
+
+            def fire() -> None:
+                with self.firmware.lock:
+                    raise_alarm(kind, repeats)
+
+            self.firmware.clock.call_at(faults.alarm_at_s, fire)
 
     def wait_received(self, n_bytes: int, max_wall_s: float = 5.0) -> bool:
         """Block until the firmware has handled the first `n_bytes` the client wrote.

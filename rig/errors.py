@@ -37,3 +37,8 @@ class DeviceReportedError(DeviceError):
 
 class SafetyLimitError(DeviceError):
     """A command was refused before it left the driver because it breaks a safety limit."""
+
+
+class HoldingLineFault(DeviceError):
+    """The holding line's pump is lost, or raised an alarm that does not clear: the oocyte's
+    hold can no longer be trusted. `port` names the pump."""

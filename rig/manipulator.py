@@ -322,6 +322,11 @@ class SiskiyouManipulator:
         log.warning("%s: m did not start the axes (idle short of their targets); sending it once more", self.name)
         self._command(nodes, "m", retry=False)
 
+    def resting_um(self, axis: str) -> float | None:
+        """Where `axis` is known to rest (µm), or None when the driver does not know."""
+        counts = self._rest_counts.get(axis)
+        return None if counts is None else counts / self.counts_per_um
+
     def _steady_position_counts(self, node: int) -> int:
         """`pos` read twice (three times, median, when they differ): one garbled digit never
         becomes the start of a relative move."""

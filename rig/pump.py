@@ -195,6 +195,10 @@ class NewEraPump:
             reply = self._motion_command("STP", pumping=False)
         self._close_flow(self.clock.now())
 
+    def flowing(self, t_s: float) -> bool:
+        """Whether a commanded run is still under way at `t_s` (from the driver's own log)."""
+        return bool(self.history) and self.history[-1].t_end_s > t_s
+
     def _motion_command(self, command: str, *, pumping: bool) -> ne.Reply:
         """`RUN` or `STP`, never resent blindly: after a lost or garbled reply the driver asks
         the status. Pumping as wanted (or, for STP, stopped or paused): done. Otherwise the
@@ -202,6 +206,12 @@ class NewEraPump:
         for sent in range(2):
             try:
                 return self._exchange(command, retry=False)
+            except PumpAlarm as alarm:
+                if alarm.alarm != Alarm.RESET or sent == 1:
+                    raise
+                # the power-up alarm took the command's place (and is acknowledged): send it again
+                log.warning("%s: %s answered with the power-up alarm; acknowledged, sending it again",
+                            self.name, command)
             except (ProtocolError, DeviceTimeout) as exc:
                 note_retry(self.transport, self.retry, 1, command.encode(), f"{exc}; asking the pump's status")
                 reply = self._exchange("", retry=True)

@@ -16,6 +16,7 @@ from .camera import Camera, open_camera
 from .clock import Clock, WallClock
 from .config import EMULATED, ManipulatorConfig, RigConfig
 from .errors import PortLost
+from .gate import InjectionGate
 from .manipulator import SiskiyouManipulator
 from .pump import NewEraPump, SuctionCalibration
 from .safety import SafetyLimits
@@ -63,6 +64,12 @@ class Rig:
     limits: SafetyLimits
     frames: dict[str, ManipulatorFrame]
     transports: dict[str, SerialTransport] = field(default_factory=dict)
+    gate: InjectionGate | None = None
+
+    def __post_init__(self) -> None:
+        # every injection-manipulator command passes the rig's own checks (rig/gate.py)
+        if self.gate is None:
+            self.gate = InjectionGate(self).install()
 
     def initialise(self) -> dict[str, Any]:
         """Bring every device to a known state; returns what each reported."""

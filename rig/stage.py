@@ -37,6 +37,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 _MAX_BLOCK_LINES = 64
+STRING_PARSE = 4  # E,4: the controller could not parse the request, and did nothing (manual §4.2)
 
 
 @dataclass(frozen=True)
@@ -487,6 +488,10 @@ class PriorStage:
                         note_retry(t, policy, attempt, request, exc, drain=False)
                         continue
                     raise
+            if isinstance(reply, P.ErrorReply) and reply.code == STRING_PARSE and attempt < policy.attempts:
+                # the controller could not read the request (garbled on the way): it did nothing
+                note_retry(t, policy, attempt, request, f"E,{reply.code} {reply.text}", drain=False)
+                continue
             if isinstance(reply, P.ErrorReply):
                 raise self._device_error(reply)
             return reply

@@ -208,3 +208,21 @@ def test_from_config_with_safety_limits(bench) -> None:
         pump.withdraw(60.0, rate_ul_min=60.0)  # ~3.8 kPa after the leak
     with pytest.raises(SafetyLimitError, match="suction"):
         pump.infuse(5.0, rate_ul_min=60.0)  # would push the line into over-pressure
+
+
+def test_stop_clears_the_power_up_alarm_instead_of_failing_on_it(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    assert fw.alarm is not None                       # a pump just powered up, never initialised
+    pump.stop()                                       # the cleanup path: A?R acknowledged, STP sent again
+    assert fw.alarm is None and pump.status().status == PumpStatus.STOPPED
+
+
+def test_an_alarm_raised_mid_run_stops_the_plunger_and_answers_the_next_requests(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    pump.withdraw(5.0, rate_ul_min=60.0)
+    fw.raise_alarm("S", repeats=2)
+    for _ in range(2):
+        with pytest.raises(PumpAlarm, match="stalled"):
+            pump.status()
+    assert not pump.status().pumping

@@ -144,11 +144,18 @@ def test_R_at_once_firmware_still_waits_for_the_end(make_rig) -> None:
 
 def test_device_error_carries_code_and_text(rig) -> None:
     rig.stage.initialise()
-    rig.fw.faults = FaultPlan(error_replies=1)
+    rig.fw.faults = FaultPlan(error_replies=rig.stage.retry.attempts)  # E,4 (unparsed: retried) every time
     with pytest.raises(DeviceReportedError) as info:
         rig.stage.position()
     assert info.value.code == 4 and info.value.text == "STRING PARSE" and "stage" in str(info.value)
     assert rig.stage.position() == (0.0, 0.0)
+
+
+def test_a_request_the_controller_could_not_parse_is_retried(rig) -> None:
+    rig.stage.initialise()
+    rig.fw.faults = FaultPlan(error_replies=1)
+    assert rig.stage.position() == (0.0, 0.0)
+    assert rig.transport.retries == 1
 
 
 def test_queue_full_and_redefine_while_moving_are_device_errors(rig) -> None:

@@ -1,0 +1,108 @@
+"""What the rig checks before every injection-manipulator command leaves it.
+
+The gate is installed on the injection manipulator (its `check_target` hook), so every
+move, whoever sends it (a push, an approach, a retract, a move between cycles, a
+withdraw along the approach axis), passes it before a byte leaves:
+
+- the safety limits on the whole tip in the bench frame (X/Y/Z and the approach axis
+  together, through the manipulator's calibration), and the limits' speed ceiling;
+- the holding line: the pump's status is polled at most every `watch_interval_s` of
+  bench time. A lost pump, or an alarm that comes back when asked again (or any alarm
+  while the pump was meant to be pumping), raises `HoldingLineFault` naming the pump;
+  the orchestrator's fault path then retracts the tip (the gate no longer polls a pump
+  it has given up on, so the retract is not refused). An alarm that clears on the next
+  poll while the pump stood still (a power blip's `A?R`, a one-off `A?S`) is noted in
+  `recovered` and the run goes on: the line was not driven, so the hold is as it was.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from .errors import DeviceError, HoldingLineFault
+
+if TYPE_CHECKING:
+    from .rig import Rig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class InjectionGate:
+    """The rig's checks before each injection-manipulator command (see the module doc)."""
+
+    rig: "Rig"
+    watch_interval_s: float = 0.5
+    polls: int = 0
+    recovered: list[str] = field(default_factory=list)
+    tripped: HoldingLineFault | None = None
+    _last_poll_s: float = -math.inf
+
+    def install(self) -> "InjectionGate":
+        """Hook the gate in front of the injection manipulator's moves."""
+        self.rig.injection.check_target = self.before_injection_move
+        return self
+
+    def before_injection_move(self, axes_um: dict[str, float]) -> None:
+        """Refuse a move past a limit, or while the holding line is lost (raises)."""
+        rig = self.rig
+        full = self._tip_axes_um(axes_um)
+        bench_um = rig.frames["injection"].to_bench(full)
+        rig.limits.check_position("injection", bench_um)
+        rig.limits.check_speed("injection", rig.injection.speed_um_s)
+        self.watch_holding_line()
+
+    def _tip_axes_um(self, axes_um: dict[str, float]) -> dict[str, float]:
+        """Every axis where the move leaves it: the targets, and the others where they rest."""
+        m = self.rig.injection
+        full = dict(axes_um)
+        missing = [a for a in ("x", "y", "z", "t") if a in m.nodes and a not in full]
+        for axis in missing:
+            rest = m.resting_um(axis)
+            full[axis] = rest if rest is not None else m.position()[axis]
+        return full
+
+    def watch_holding_line(self) -> None:
+        """Poll the pump (at most every `watch_interval_s`); raise HoldingLineFault if it is lost."""
+        if self.tripped is not None:
+            return
+        now = self.rig.clock.now()
+        if now - self._last_poll_s < self.watch_interval_s:
+            return
+        self._last_poll_s = now
+        self.polls += 1
+        from .pump import PumpAlarm
+
+        try:
+            self.rig.pump.status()
+        except PumpAlarm as alarm:
+            self._settle_alarm(alarm)
+        except DeviceError as exc:
+            raise self._trip(f"the holding line's pump is lost ({exc})") from exc
+
+    def _settle_alarm(self, alarm: Any) -> None:
+        """An alarm (acknowledged by its own reply): recover if the pump stood still and it clears."""
+        from .pump import PumpAlarm
+
+        pump = self.rig.pump
+        if pump.flowing(self.rig.clock.now()):
+            raise self._trip(f"pump alarm {alarm.code} ({alarm.text}) while it drove the holding line") from alarm
+        try:
+            pump.status()
+        except PumpAlarm as again:
+            raise self._trip(f"pump alarm {again.code} ({again.text}) does not clear") from again
+        except DeviceError as exc:
+            raise self._trip(f"the holding line's pump is lost after alarm {alarm.code} ({exc})") from exc
+        note = f"t = {self.rig.clock.now():.3f} s: pump alarm {alarm.code} ({alarm.text}) cleared; the pump stood still"
+        log.warning("%s", note)
+        self.recovered.append(note)
+
+    def _trip(self, message: str) -> HoldingLineFault:
+        fault = HoldingLineFault(message, port=self.rig.pump.name,
+                                 last_exchange=self.rig.pump.transport.last_exchange)
+        log.error("%s", fault)
+        self.tripped = fault
+        return fault
