@@ -2,6 +2,10 @@
 
 A command that would break a limit is refused with `SafetyLimitError` (naming the
 limit, the value and the device) and logged; the caller brings the run to a safe state.
+On the injection manipulator the rig itself applies them to every command, whoever sends
+it (rig/gate.py: the whole tip in the bench frame, approach axis included, and the speed
+ceiling); a controller derives its own indentation clip from `indentation_ceiling_um`
+(the lower of the two wins).
 """
 
 from __future__ import annotations
