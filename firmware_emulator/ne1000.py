@@ -40,6 +40,7 @@ from protocols.newera import Alarm, PumpStatus, ReplyError
 
 from .clock import Scheduler
 from .holding_line import HoldingLine
+from .ne1000_settings import PumpSettings
 from .pty_port import Firmware
 
 
@@ -109,6 +110,7 @@ class NE1000Firmware(Firmware):
         self._packet: bytearray | None = None
         self._packet_t = 0.0
         self._alarm_repeats = 0
+        self.settings = PumpSettings()  # the rest of the command table (AL, TRG, IN, OUT, ...)
 
     # -- what the simulated bench reads ------------------------------------------------
 
@@ -389,8 +391,9 @@ class NE1000Firmware(Firmware):
                     self._plan()
             return ""
         if cmd == "RUN":
-            if data:
-                return ReplyError.NOT_RECOGNIZED
+            # `RUN <phase data>` starts at that phase [INFERRED: phases are not executed, phase 1 runs]
+            if data and not (data.isascii() and data.isdigit() and 1 <= int(data) <= 41):
+                return ReplyError.OUT_OF_RANGE
             if pumping:
                 return ""
             lo, hi = self.rate_limits_ul_min()
@@ -456,7 +459,8 @@ class NE1000Firmware(Firmware):
                 return ReplyError.OUT_OF_RANGE
             self.address = int(data)
             return ""
-        return ReplyError.NOT_RECOGNIZED
+        handled = self.settings.handle(cmd, data)
+        return ReplyError.NOT_RECOGNIZED if handled is None else handled
 
     def _number(self, text: str) -> float | ReplyError:
         if not text or not all(c.isdigit() or c == "." for c in text) or text.count(".") > 1 or text == ".":

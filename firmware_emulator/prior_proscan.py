@@ -50,6 +50,13 @@ class ProScanOptions:
     initial_sms: int = 100  # a real H117 answers SMS → 100 (MEBP notes)
     initial_sas: int = 100
     initial_scs: int = 100  # stored only: the profile is trapezoidal, no S-curve [INFERRED]
+    # Z S-curve (`SCZ`), stored only; a real firmware 1.03 answers 100 ([3RD-PARTY] sweepme
+    # docs/command-map.md, "Confirmed against hardware"; manual v1.16 §4.4 lists `SCZ` / `SCZ,c`).
+    initial_scz: int = 100
+    # The focus step `C` / `C,w` of the bare `U` / `D` (manual v1.16 §4.4: "U: move up by one
+    # step of C", via sweepme's command map); firmware 1.03 answers `C` → 1000 [3RD-PARTY].
+    # [INFERRED] w is in the focus's user units (RES,z), as U,n / D,n are.
+    initial_focus_step: int = 1000
     # [CERTAIN] manual: R at the end of the move. False: R at once, as NikonTiCtrl assumes.
     r_at_end_of_move: bool = True
     # [3RD-PARTY open question] a move aborted by K/I also sends its own R.
@@ -224,6 +231,8 @@ class ProScanFirmware(LineFirmware):
         self.sms = o.initial_sms
         self.sas = o.initial_sas
         self.scs = o.initial_scs
+        self.scz = o.initial_scz
+        self.focus_step = o.initial_focus_step
         self.comp = o.compatibility_mode
         self.error_text_mode = False
         self.joystick_enabled = o.joystick_fitted
@@ -265,7 +274,7 @@ class ProScanFirmware(LineFirmware):
             "SERIAL": self._cmd_serial, "ERRORSTAT": self._cmd_errorstat, "ERROR": self._cmd_error,
             "BAUD": self._cmd_baud, "COMP": self._cmd_comp, "V": self._cmd_v,
             "U": self._cmd_u, "D": self._cmd_d, "PZ": self._cmd_pz, "SMZ": self._cmd_smz,
-            "SAZ": self._cmd_saz,
+            "SAZ": self._cmd_saz, "SCZ": self._cmd_scz, "C": self._cmd_c,
         }
 
     # ------------------------------------------------------------ for the bench
@@ -635,7 +644,8 @@ class ProScanFirmware(LineFirmware):
         self._focus_enqueue("abs", self._ints(c, 1, 1)[0])
 
     def _focus_step(self, c: P.Command, up: bool) -> None:
-        n = self._ints(c, 1, 1)[0]  # [INFERRED] a bare U/D (the `C` step size) is not modelled: E,4
+        # `U,n` / `D,n`: n user units; a bare `U` / `D`: one step of the size `C` sets (manual §4.4)
+        n = self._ints(c, 1, 1)[0] if c.args else self.focus_step
         plus = up == self.options.focus_up_is_plus
         self._focus_enqueue("rel", n if plus else -n)
 
@@ -646,6 +656,22 @@ class ProScanFirmware(LineFirmware):
     def _cmd_d(self, c: P.Command) -> None:
         self._need_focus()
         self._focus_step(c, up=False)
+
+    def _cmd_c(self, c: P.Command) -> None:
+        """`C` → the focus step of a bare `U`/`D`; `C,w` sets it (answers 0), w > 0."""
+        if not c.args:
+            return self.send(P.encode_int(self.focus_step))
+        value = self._ints(c, 1, 1)[0]
+        if value <= 0:
+            raise _Refused(P.ErrorCode.ARG1_OUT_OF_RANGE)
+        self.focus_step = value
+        self._ack()
+
+    def _cmd_scz(self, c: P.Command) -> None:
+        """`SCZ` / `SCZ,c`: the focus S-curve, as `SCS` is the stage's (stored, not modelled)."""
+        value = self._percent(c, self.scz, 1000)
+        if value is not None:
+            self.scz = value
 
     def _cmd_pz(self, c: P.Command) -> None:
         """`PZ` → focus position (user units); `PZ,z` redefines it (refused while it moves)."""

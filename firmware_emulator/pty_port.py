@@ -251,10 +251,18 @@ class DeviceServer:
     pending" is not proof of "nothing in flight"; a byte count is.
     """
 
-    def __init__(self, name: str, firmware: Firmware, link_dir: str | os.PathLike[str] | None = None) -> None:
+    def __init__(self, name: str, firmware: Firmware, link_dir: str | os.PathLike[str] | None = None, *,
+                 pace_baud: int | None = None) -> None:
         self.name = name
         self.firmware = firmware
         self.port = PtyPort(name, link_dir)
+        # With `pace_baud`, replies leave at that line's pace on the wall clock (wire_pacing.py):
+        # for outside programs in wall time, never on the simulated clock.
+        self.pacer = None
+        if pace_baud is not None:
+            from .wire_pacing import WirePacer
+
+            self.pacer = WirePacer(self._write_now, pace_baud, name=name)
         self.bytes_received = 0
         self.bytes_sent = 0
         self.firmware.attach(self._write)
@@ -375,9 +383,17 @@ class DeviceServer:
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=1.0)
+        if self.pacer is not None:
+            self.pacer.close()
         self.port.close()
 
     def _write(self, data: bytes) -> None:
+        if self.pacer is not None:
+            self.pacer.put(data)
+            return
+        self._write_now(data)
+
+    def _write_now(self, data: bytes) -> None:
         with self.firmware.lock:
             if self.port.closed:
                 return

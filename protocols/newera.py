@@ -155,7 +155,7 @@ class Version:
 
 # -- numbers -------------------------------------------------------------------
 
-_NUMBER = re.compile(r"\d+(\.\d*)?|\.\d+")
+_NUMBER = re.compile(r"[0-9]+(\.[0-9]*)?|\.[0-9]+")  # ASCII digits only: "١٢" is no number
 
 
 def format_number(value: float) -> str:
@@ -208,13 +208,36 @@ def parse_number(text: str) -> float:
 # -- driver side -----------------------------------------------------------------
 
 
+COMMANDS_3 = frozenset({
+    "DIA", "PHN", "FUN", "RAT", "VOL", "DIR", "RUN", "PUR", "STP", "DIS", "CLD", "SAF", "LOC", "TRG",
+    "DIN", "ROM", "OUT", "BUZ", "VER", "ADR", "TIM"})
+"""The 3-letter commands of the NE-1000 manual's RS-232 command set (§10.4)."""
+COMMANDS_2 = frozenset({"AL", "PF", "LN", "BP", "IN"})
+"""Its 2-letter commands (§10.4): alarm mode, power-failure mode, low-noise mode, key beep, TTL input.
+Spaces are stripped before a command is read, so `AL 1` is `AL1`: a request is split at the
+longest command of the table it starts with (a 3-letter one first)."""
+
+
+def split_command(text: str) -> tuple[str, str]:
+    """`AL1` → (`AL`, `1`), `RAT1.5UM` → (`RAT`, `1.5UM`): the command of the table the text starts
+    with, 3 letters first; an unknown 3-letter word is kept as the command (the pump answers `?`).
+    NewEraCodecError when the text starts with neither."""
+    if text[:3] in COMMANDS_3:
+        return text[:3], text[3:]
+    if text[:2] in COMMANDS_2:
+        return text[:2], text[2:]
+    if re.fullmatch(r"[A-Z]{3}", text[:3]):
+        return text[:3], text[3:]
+    raise NewEraCodecError(f"not a command of the NE-1000 table: {text!r}")
+
+
 def encode_request(command: str, data: str = "", address: int | str | None = None) -> bytes:
     """`RAT1.5UM\\r`, `0DIA14.43\\r`, `\\r` (status): what a host sends."""
     if address is not None and address != BROADCAST:
         if not isinstance(address, int) or not 0 <= address <= MAX_ADDRESS:
             raise NewEraCodecError(f"address must be 0..{MAX_ADDRESS} or '*', got {address!r}")
-    if command and not re.fullmatch(r"[A-Za-z]{3}", command):
-        raise NewEraCodecError(f"command must be 3 letters, got {command!r}")
+    if command and not (re.fullmatch(r"[A-Za-z]{3}", command) or command.upper() in COMMANDS_2):
+        raise NewEraCodecError(f"command must be 3 letters or one of {sorted(COMMANDS_2)}, got {command!r}")
     if not data.isascii() or any(ord(c) < 0x20 for c in data):
         raise NewEraCodecError(f"data must be printable ASCII, got {data!r}")
     prefix = "" if address is None else str(address)
@@ -268,7 +291,7 @@ def parse_reply_text(text: str, frame: bytes | str | None = None) -> Reply:
 
 def parse_quantity(text: str, units: dict[str, float]) -> Quantity:
     """`0.210MM` or `5.000UL` as a Quantity with units from `units`."""
-    match = re.fullmatch(r"([\d.]+)([A-Z]{2})", text)
+    match = re.fullmatch(r"([0-9.]+)([A-Z]{2})", text)
     if not match or match.group(2) not in units:
         raise NewEraCodecError(f"expected a number and units {sorted(units)}, got {text!r}")
     return Quantity(parse_number(match.group(1)), match.group(2))
@@ -284,7 +307,7 @@ def parse_volume(text: str) -> Quantity:
 
 def parse_dispensed(text: str) -> Dispensed:
     """`I0.125W1.500UL` as Dispensed."""
-    match = re.fullmatch(r"I([\d.]+)W([\d.]+)(UL|ML)", text)
+    match = re.fullmatch(r"I([0-9.]+)W([0-9.]+)(UL|ML)", text)
     if not match:
         raise NewEraCodecError(f"expected 'I<vol>W<vol><UL|ML>', got {text!r}")
     return Dispensed(parse_number(match.group(1)), parse_number(match.group(2)), match.group(3))
@@ -292,7 +315,7 @@ def parse_dispensed(text: str) -> Dispensed:
 
 def parse_version(text: str) -> Version:
     """`NE1000V3.928` (also `NE500X2V1.0`) as Version."""
-    match = re.fullmatch(r"NE(\d+)(X(\d+)?)?V(\d+)\.(\d+)", text)
+    match = re.fullmatch(r"NE([0-9]+)(X([0-9]+)?)?V([0-9]+)\.([0-9]+)", text)
     if not match:
         raise NewEraCodecError(f"expected 'NE<model>[X[n]]V<major>.<minor>', got {text!r}")
     upgrade = None if match.group(2) is None else int(match.group(3) or 0)
@@ -309,12 +332,13 @@ def clean_request(raw: bytes) -> str:
 
 def parse_request(raw: bytes) -> Request:
     """A received line (CR optional) as a Request. NewEraCodecError for an address over 99 or
-    a command that is not 3 letters; an empty line is the status query (command '')."""
+    a command that is neither 3 letters nor a 2-letter one of the table; an empty line is the
+    status query (command '')."""
     text = clean_request(raw)
-    match = re.match(r"(\*|\d{1,2}(?!\d))?(.*)", text, re.S)
+    match = re.match(r"(\*|[0-9]{1,2}(?![0-9]))?(.*)", text, re.S)
     assert match is not None
     addr_text, rest = match.group(1), match.group(2)
-    if addr_text is None and rest[:1].isdigit():
+    if addr_text is None and rest[:1].isdigit() and rest[:1].isascii():
         raise NewEraCodecError(f"address out of range 0..{MAX_ADDRESS} in {raw!r}")
     address: int | str | None = None
     if addr_text == BROADCAST:
@@ -323,10 +347,11 @@ def parse_request(raw: bytes) -> Request:
         address = int(addr_text)
     if not rest:
         return Request(address=address, command="")
-    command = rest[:3]
-    if not re.fullmatch(r"[A-Z]{3}", command):
-        raise NewEraCodecError(f"not a 3-letter command: {rest!r} in {raw!r}")
-    return Request(address=address, command=command, data=rest[3:])
+    try:
+        command, data = split_command(rest)
+    except NewEraCodecError:
+        raise NewEraCodecError(f"not a command of the NE-1000 table: {rest!r} in {raw!r}") from None
+    return Request(address=address, command=command, data=data)
 
 
 def encode_reply(address: int, status: PumpStatus | None = None, data: str = "", *,

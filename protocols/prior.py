@@ -29,11 +29,11 @@ TERMINATOR = b"\r"
 DELIMITERS = ",; \t:"
 BLOCK_END = "END"
 _SPLIT = re.compile(r"[,; \t:]+")
-_INT = re.compile(r"[+-]?\d{1,18}")  # bounded: int() refuses >4300 digits
-_FLOAT = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
+_INT = re.compile(r"[+-]?[0-9]{1,18}")  # bounded: int() refuses >4300 digits
+_FLOAT = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")
 # E,8 as standard; E8 and "E 8" as other clients accept (sweepme, QInstrument); the
 # text error mode (`ERROR,1`) answers "ERROR 8" (sweepme simulator).
-_ERROR = re.compile(r"(?:E|ERROR)[,; \t:]*(\d{1,4})")
+_ERROR = re.compile(r"(?:E|ERROR)[,; \t:]*([0-9]{1,4})")
 
 # BAUD argument codes (manual §4.1 / NikonTiCtrl / MEBP).
 BAUD_CODES: dict[int, int] = {96: 9600, 19: 19200, 38: 38400, 115: 115200}
@@ -384,8 +384,8 @@ def parse_float(line: bytes | str) -> float | ErrorReply:
     value = _value(line, "a number")
     if isinstance(value, ErrorReply):
         return value
-    if not _FLOAT.fullmatch(value):
-        raise PriorParseError("a decimal number", line, 0)
+    if not _FLOAT.fullmatch(value) or not math.isfinite(float(value)):
+        raise PriorParseError("a finite decimal number", line, 0)
     return float(value)
 
 
@@ -466,7 +466,7 @@ def parse_version(line: bytes | str) -> Version | ErrorReply:
     value = _value(line, "a version")
     if isinstance(value, ErrorReply):
         return value
-    if not re.fullmatch(r"\d{3}", value):
+    if not re.fullmatch(r"[0-9]{3}", value):
         raise PriorParseError("three version digits (e.g. 103)", line, 0)
     return Version(value)
 
@@ -475,7 +475,7 @@ def parse_serial_number(line: bytes | str) -> str | ErrorReply:
     value = _value(line, "a serial number")
     if isinstance(value, ErrorReply):
         return value
-    if not re.fullmatch(r"\d+", value):
+    if not re.fullmatch(r"[0-9]+", value):
         raise PriorParseError("serial number digits", line, 0)
     return value
 
@@ -670,8 +670,8 @@ def parse_float_arg(command: Command, i: int) -> float:
     if i >= len(command.args):
         raise PriorParseError(f"argument {i + 1} of {command.name}", ",".join(command.args))
     text = command.args[i]
-    if not _FLOAT.fullmatch(text):
-        raise PriorParseError(f"a number for argument {i + 1} of {command.name}", ",".join(command.args), i)
+    if not _FLOAT.fullmatch(text) or not math.isfinite(float(text)):
+        raise PriorParseError(f"a finite number for argument {i + 1} of {command.name}", ",".join(command.args), i)
     return float(text)
 
 

@@ -108,8 +108,10 @@ def serve_devices(
     faults: dict[str, dict] | None = None,
     options: dict[str, dict] | None = None,
     seed: int = 0,
+    pace_baud: dict[str, int] | None = None,
 ) -> dict[str, DeviceServer]:
-    """Start every emulated device behind its own pty; fault plans and options per device name."""
+    """Start every emulated device behind its own pty; fault plans and options per device name;
+    `pace_baud` (wall clock only) releases each named device's replies at that baud rate."""
     from firmware_emulator.pty_port import FaultPlan
 
     faults = faults or {}
@@ -124,7 +126,8 @@ def serve_devices(
             plan = dict(faults.get(name, {}))
             plan.setdefault("seed", seed * 16 + index)
             firmware.faults = FaultPlan.from_dict(plan)
-            servers[name] = DeviceServer(name, firmware, link_dir=link_dir)
+            servers[name] = DeviceServer(name, firmware, link_dir=link_dir,
+                                         pace_baud=(pace_baud or {}).get(name))
     except Exception:
         for server in servers.values():
             server.close()

@@ -202,7 +202,10 @@ def test_focus_user_unit_direction_redefine_speed_and_limits() -> None:
     flipped.cmd("U,10")
     flipped.clock.sleep(1.0)
     assert flipped.take() == b"R\r" and flipped.cmd("PZ") == b"-10\r"
-    assert Bench().cmd("U") == b"E,4\r"
+    stepped = Bench()
+    assert stepped.cmd("C,25") == b"0\r" and stepped.cmd("U") == b""   # bare U: one C step (manual §4.4)
+    stepped.clock.sleep(1.0)
+    assert stepped.take() == b"R\r" and stepped.cmd("PZ") == b"25\r"
 
 
 def test_K_stops_the_focus_too() -> None:

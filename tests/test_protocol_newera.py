@@ -145,3 +145,25 @@ def test_safe_round_trip(payload: bytes) -> None:
 def test_number_text_is_valid_and_close(value: float) -> None:
     text = ne.format_number(value)
     assert abs(ne.parse_number(text) - value) <= max(0.0005, value * 6e-4) + 0.5 * (value >= 1000)
+
+
+def test_non_ascii_digits_are_no_numbers() -> None:
+    from protocols import newera
+
+    for parse, text in ((newera.parse_number, "١٢"), (newera.parse_rate, "١٢MM"), (newera.parse_volume, "٥UL"),
+                        (newera.parse_dispensed, "I١W٢UL"), (newera.parse_version, "NE١٠٠٠V3.928"),
+                        (newera.parse_reply_text, "٠٠S")):
+        with pytest.raises(newera.NewEraCodecError):
+            parse(text)
+
+
+def test_two_letter_commands_of_the_table_are_split_from_their_data() -> None:
+    from protocols import newera
+
+    assert newera.parse_request(b"AL 1\r") == newera.Request(address=None, command="AL", data="1")
+    assert newera.parse_request(b"0 IN 2\r") == newera.Request(address=0, command="IN", data="2")
+    assert newera.parse_request(b"TRG LE\r").command == "TRG"
+    assert newera.parse_request(b"LN\r").command == "LN"
+    assert newera.encode_request("AL", "1") == b"AL1\r"
+    with pytest.raises(newera.NewEraCodecError):
+        newera.parse_request(b"QQ\r")

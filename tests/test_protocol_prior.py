@@ -288,3 +288,13 @@ def test_focus_requests_and_replies() -> None:
         P.parse_focus_info([b"STAGE = H117\r", b"END\r"])
     assert P.info_focus_name(("DSP_1 IS 4 AXIS", "FOCUS = NONE")) == "NONE"
     assert P.info_focus_name(("DSP_1 IS 4 AXIS",)) is None
+
+
+def test_a_number_too_large_for_a_float_is_a_parse_error_not_inf() -> None:
+    from protocols import prior
+
+    for text in (b"1e999\r", b"-1e999\r", "1e400"):
+        with pytest.raises(prior.PriorParseError, match="finite"):
+            prior.parse_float(text)
+    with pytest.raises(prior.PriorParseError):
+        prior.parse_int("١٢")

@@ -24,8 +24,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--link-dir", help="also make stable symlinks DIR/stage, DIR/holding, DIR/injection, DIR/pump")
     parser.add_argument("--faults", metavar="FILE",
                         help="TOML with a table per device of fault settings (latency_s, drop_prob, corrupt_prob, "
-                             "error_replies, stall_moves, disconnect_at_s)")
+                             "error_replies, stall_moves, disconnect_at_s; the pump's alarm_at_s, alarm, "
+                             "alarm_repeats)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault draws (default 0)")
+    parser.add_argument("--no-pace", dest="pace", action="store_false",
+                        help="write replies at once instead of at each port's baud rate (stage 9600, "
+                             "manipulators 38400, pump 19200, as a real line sends them)")
     parser.add_argument("--json", action="store_true", help="print one JSON line mapping device names to ports")
     parser.add_argument("--serve-s", type=float, default=None, help=argparse.SUPPRESS)  # bounded serving, for tests
 
@@ -42,12 +46,16 @@ def _faults(path: str | None) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rig.config import RigConfig
     from rig.emulated import real_time_scheduler, serve_devices
 
     faults = _faults(args.faults)
     scheduler = real_time_scheduler()
+    config = RigConfig()
+    pace = {name: getattr(config, name).baudrate for name in ("stage", "holding", "injection", "pump")} \
+        if args.pace else None
     try:
-        servers = serve_devices(scheduler, link_dir=args.link_dir, faults=faults, seed=args.seed)
+        servers = serve_devices(scheduler, link_dir=args.link_dir, faults=faults, seed=args.seed, pace_baud=pace)
     except ValueError as exc:
         scheduler.close()
         raise InputError(str(exc)) from exc
