@@ -6,12 +6,16 @@ recordings and evaluation; the controller never reads it).
 
 Backends here: `OpenCVCamera` (any `cv2.VideoCapture` source), `ImageFileCamera`
 (serves image files, e.g. real microscope images), `BaslerCamera` (pypylon, optional
-extra `basler`; pypylon can also drive Basler's own camera emulation). The emulator
+extra `basler`; pypylon can also drive Basler's own camera emulation), `SocketCamera`
+(frames over a local socket, as `orient emulate` serves its emulated camera: the
+real-rig code path on the emulated bench). The emulator
 backend lives in `rig/emulated.py` (the one module that may import the emulator).
 """
 
 from __future__ import annotations
 
+import socket
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, Sequence, runtime_checkable
@@ -169,8 +173,56 @@ class BaslerCamera:
             self._cam.Close()
 
 
+class SocketCamera:
+    """Frames from a frame server on a Unix socket (`orient emulate` serves one at LINK_DIR/camera).
+
+    Each grab writes `G` and reads a 20-byte header (b"OFR1", height, width, t_s as
+    `struct "<4sIId"`) and the 8-bit mono image; the frame's time is the rig's clock's, as
+    for any real camera. A server that is gone or answers nonsense is a CameraError."""
+
+    HEADER = struct.Struct("<4sIId")
+
+    def __init__(self, path: str, clock: Clock | None = None, timeout_s: float = 5.0) -> None:
+        self.path = path
+        self.port = f"camera:socket:{path}"
+        self.clock = clock or WallClock()
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self._sock.settimeout(timeout_s)
+        try:
+            self._sock.connect(path)
+        except OSError as exc:
+            self._sock.close()
+            raise PortLost(f"cannot connect to the frame server at {path!r}: {exc.strerror or exc} "
+                           "(is `orient emulate --link-dir DIR` running?)", port=self.port) from exc
+
+    def _read(self, n: int) -> bytes:
+        chunks, got = [], 0
+        while got < n:
+            chunk = self._sock.recv(min(n - got, 1 << 20))
+            if not chunk:
+                raise CameraError(f"the frame server closed the connection ({got} of {n} bytes)", port=self.port)
+            chunks.append(chunk)
+            got += len(chunk)
+        return b"".join(chunks)
+
+    def grab(self) -> Frame:
+        try:
+            self._sock.sendall(b"G")
+            magic, h, w, _t_s = self.HEADER.unpack(self._read(self.HEADER.size))
+            if magic != b"OFR1" or not (0 < h <= 16384 and 0 < w <= 16384):
+                raise CameraError(f"not a frame header: {magic!r} {h}x{w}", port=self.port)
+            image = np.frombuffer(self._read(h * w), np.uint8).reshape(h, w)
+        except OSError as exc:
+            raise CameraError(f"frame server lost: {exc}", port=self.port) from exc
+        return Frame(image, self.clock.now())
+
+    def close(self) -> None:
+        self._sock.close()
+
+
 def open_camera(spec: str, clock: Clock | None = None) -> Any:
-    """A camera from a short spec: `opencv:0`, `opencv:video.avi`, `files:a.png,b.png`, `basler[:serial]`."""
+    """A camera from a short spec: `opencv:0`, `opencv:video.avi`, `files:a.png,b.png`, `basler[:serial]`,
+    `socket:PATH` (a frame server, e.g. `orient emulate`'s LINK_DIR/camera)."""
     kind, _, arg = spec.partition(":")
     if kind == "opencv":
         return OpenCVCamera(int(arg) if arg.isdigit() else (arg or 0), clock=clock)
@@ -178,5 +230,7 @@ def open_camera(spec: str, clock: Clock | None = None) -> Any:
         return ImageFileCamera([p for p in arg.split(",") if p], clock=clock)
     if kind == "basler":
         return BaslerCamera(arg or None, clock=clock)
-    raise ValueError(f"unknown camera spec {spec!r} (opencv:N, files:a.png,b.png, basler[:serial])")
+    if kind == "socket":
+        return SocketCamera(arg, clock=clock)
+    raise ValueError(f"unknown camera spec {spec!r} (opencv:N, files:a.png,b.png, basler[:serial], socket:PATH)")
 

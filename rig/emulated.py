@@ -211,6 +211,56 @@ class EmulatedBench:
         self.close()
 
 
+def _emulated_world(seed: int, scenario, clock, config=None, *, faults: dict[str, dict] | None = None,
+                    link_dir: str | None = None, device_options: dict[str, dict] | None = None,
+                    pace_baud: dict[str, int] | None = None):
+    """The devices behind their ptys and the hidden world reading them, on `clock` (simulated or
+    wall): the scenario drawn, the calibration it implies written into `config`.
+    Returns (scenario, config, world, servers, inputs)."""
+    import math
+    from pathlib import Path
+
+    from firmware_emulator.bench.oocyte import Oocyte
+    from firmware_emulator.holding_line import HoldingLine
+
+    from .config import RigConfig
+
+    if isinstance(scenario, (str, Path)):
+        scenario = load_scenario_file(scenario)
+    drawn = scenario if isinstance(scenario, Scenario) else draw_scenario(scenario, seed)
+    config = config or RigConfig()
+    start = drawn.injection.start_um or (Oocyte(drawn).a_um * 2 + 60.0, 0.0, 0.0)
+    axis = math.radians(drawn.injection.axis_deg)
+    config.injection.origin_um = [float(v) for v in start]
+    config.holding.origin_um = [0.0, 0.0, 0.0]
+    # the workspace boxes follow the calibration: around the oocyte, never behind the holder
+    from .config import Range
+
+    config.injection.workspace_x_um = Range(-20.0, start[0] + 400.0)
+    config.injection.workspace_y_um = Range(-250.0, 250.0)
+    config.injection.workspace_z_um = Range(-120.0, 120.0)
+    line = HoldingLine(clock, pa_per_ul=config.pump.suction.pa_per_ul, leak_tau_s=config.pump.suction.leak_tau_s,
+                       initial_suction_pa=drawn.holding.suction_pa)
+    options = {name: dict(value) for name, value in (device_options or {}).items()}
+    options.setdefault("pump", {}).update({"line": line, "diameter_mm": config.pump.syringe_diameter_mm})
+    servers = serve_devices(clock, faults=faults, seed=seed, link_dir=link_dir, options=options, pace_baud=pace_baud)
+    try:
+        nodes = {"t": config.injection.node_t, "x": config.injection.node_x,
+                 "y": config.injection.node_y, "z": config.injection.node_z}
+        inputs = DeviceInputs(
+            {name: server.firmware for name, server in servers.items()},
+            origins_um={"injection": tuple(config.injection.origin_um), "holding": (0.0, 0.0, 0.0)},
+            approach_dirs={"injection": (math.cos(axis), math.sin(axis), 0.0), "holding": (1.0, 0.0, 0.0)},
+            nodes=nodes,
+        )
+        world = World(drawn, seed, clock, inputs)
+    except Exception:
+        for server in servers.values():
+            server.close()
+        raise
+    return drawn, config, world, servers, inputs
+
+
 def open_emulated_rig(
     seed: int,
     scenario: dict | str | None = None,
@@ -229,47 +279,13 @@ def open_emulated_rig(
     The oocyte starts held at the scenario's suction; the injection manipulator's
     calibration origin is the scenario's tip start (what a calibration would find).
     """
-    import math
-    from pathlib import Path
-
-    from firmware_emulator.bench.oocyte import Oocyte
-    from firmware_emulator.holding_line import HoldingLine
-
-    from .config import RigConfig
     from .rig import ManipulatorFrame, Rig, build_drivers
     from .safety import SafetyLimits
 
-    if isinstance(scenario, (str, Path)):
-        scenario = load_scenario_file(scenario)
-    drawn = scenario if isinstance(scenario, Scenario) else draw_scenario(scenario, seed)
-    config = config or RigConfig()
     clock = SimClock()
-    start = drawn.injection.start_um or (Oocyte(drawn).a_um * 2 + 60.0, 0.0, 0.0)
-    axis = math.radians(drawn.injection.axis_deg)
-    config.injection.origin_um = [float(v) for v in start]
-    config.holding.origin_um = [0.0, 0.0, 0.0]
-    # the workspace boxes follow the calibration: around the oocyte, never behind the holder
-    from .config import Range
-
-    config.injection.workspace_x_um = Range(-20.0, start[0] + 400.0)
-    config.injection.workspace_y_um = Range(-250.0, 250.0)
-    config.injection.workspace_z_um = Range(-120.0, 120.0)
-    line = HoldingLine(clock, pa_per_ul=config.pump.suction.pa_per_ul, leak_tau_s=config.pump.suction.leak_tau_s,
-                       initial_suction_pa=drawn.holding.suction_pa)
-    options = {name: dict(value) for name, value in (device_options or {}).items()}
-    options.setdefault("pump", {}).update({"line": line, "diameter_mm": config.pump.syringe_diameter_mm})
-    servers = serve_devices(clock, faults=faults, seed=seed, link_dir=link_dir, options=options)
+    drawn, config, world, servers, inputs = _emulated_world(seed, scenario, clock, config, faults=faults,
+                                                            link_dir=link_dir, device_options=device_options)
     try:
-        nodes = {"t": config.injection.node_t, "x": config.injection.node_x,
-                 "y": config.injection.node_y, "z": config.injection.node_z}
-        inputs = DeviceInputs(
-            {name: server.firmware for name, server in servers.items()},
-            origins_um={"injection": tuple(config.injection.origin_um), "holding": (0.0, 0.0, 0.0)},
-            approach_dirs={"injection": (math.cos(axis), math.sin(axis), 0.0), "holding": (1.0, 0.0, 0.0)},
-            nodes=nodes,
-        )
-        world = World(drawn, seed, clock, inputs)
-
         def step() -> None:
             world.advance_to(clock.now())
             clock.call_later(world_step_s, step)
@@ -305,6 +321,67 @@ def probe_emulated_wire(seed: int) -> dict:
             report["camera"] = f"{frame.image.shape[1]}x{frame.image.shape[0]} frame at t = {frame.t_s:.3f} s"
         report["sim_time_s"] = f"{bench.clock.now():.3f}"
         return report
+
+
+EMULATE_INJECTION_START_UM = (260.0, 0.0, 0.0)
+"""Where `orient emulate` puts the injection tip (its calibration origin): docs/rig.emulated.toml's."""
+
+
+class ServedBench:
+    """The emulated bench in wall time for outside programs (`orient emulate`): the four devices
+    on ptys and, with a link directory, the camera of the same world on LINK_DIR/camera."""
+
+    def __init__(self, seed: int, *, link_dir: str | None = None, faults: dict[str, dict] | None = None,
+                 pace_baud: dict[str, int] | None = None, world_step_s: float = 0.005) -> None:
+        import threading
+
+        from firmware_emulator.clock import RealTimeScheduler
+
+        self.clock = RealTimeScheduler()
+        scenario = {"injection": {"axis_deg": 180.0, "start_um": list(EMULATE_INJECTION_START_UM)}}
+        try:
+            self.scenario, self.config, self.world, self.servers, _ = _emulated_world(
+                seed, scenario, self.clock, faults=faults, link_dir=link_dir, pace_baud=pace_baud)
+        except Exception:
+            self.clock.close()
+            raise
+        self.world_lock = threading.Lock()
+        self.frame_server = None
+        self._stop = threading.Event()
+        self._stepper = threading.Thread(target=self._step, args=(world_step_s,), name="world", daemon=True)
+        self._stepper.start()
+        if link_dir is not None:
+            from pathlib import Path
+
+            from firmware_emulator.camera.frame_server import FrameServer
+
+            camera = CameraEmulator(self.world, self.clock, fps=self.config.camera.fps)
+            self.frame_server = FrameServer(camera, self.clock, Path(link_dir) / "camera", self.world_lock)
+
+    def _step(self, step_s: float) -> None:
+        """The world follows the devices in wall time."""
+        while not self._stop.wait(step_s):
+            with self.world_lock:
+                self.world.advance_to(max(self.clock.now(), self.world.t_s))
+
+    def ports(self) -> dict[str, str]:
+        ports = {name: server.path for name, server in self.servers.items()}
+        if self.frame_server is not None:
+            ports["camera"] = self.frame_server.path
+        return ports
+
+    def truth(self) -> dict:
+        with self.world_lock:
+            return self.world.truth()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._stepper.join(timeout=1.0)
+        if self.frame_server is not None:
+            self.frame_server.close()
+        for server in self.servers.values():
+            server.close()
+        self.clock.close()
 
 
 def real_time_scheduler():

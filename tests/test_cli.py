@@ -49,7 +49,7 @@ def test_emulate_prints_the_ports_once_open_and_serves_any_serial_client(tmp_pat
     try:
         line = proc.stdout.readline()
         ports = json.loads(line)
-        assert set(ports) == {"stage", "holding", "injection", "pump"}
+        assert set(ports) == {"stage", "holding", "injection", "pump", "camera"}
         for name, path in ports.items():
             assert Path(path) == tmp_path / name and Path(path).exists()
         with serial.Serial(ports["stage"], 9600, timeout=2) as stage:

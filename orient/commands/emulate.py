@@ -1,8 +1,11 @@
-"""Serve the emulated bench devices (stage, two manipulators, pump) on pseudo-terminals.
+"""Serve the emulated bench (stage, two manipulators, pump on pseudo-terminals; with
+`--link-dir`, its camera on DIR/camera) in wall time.
 
-Any serial program can open the printed ports as it would the real ones. The devices
-run in wall time here, so that outside programs that wait in wall time work. Serves
-until interrupted (Ctrl-C).
+Any serial program can open the printed ports as it would the real ones; replies leave
+at each port's baud rate (`--no-pace`: at once). The devices and the camera show one
+emulated world, so `orient run --rig docs/rig.emulated.toml` against
+`orient emulate --link-dir /tmp/bench` is the real-rig code path end to end. Serves until
+interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
@@ -17,7 +20,8 @@ from pathlib import Path
 
 from orient.errors import InputError
 
-EXAMPLE = "orient emulate --link-dir /tmp/bench --json   # then e.g. python -m serial.tools.miniterm /tmp/bench/stage 9600"
+EXAMPLE = ("orient emulate --link-dir /tmp/bench --json   # then e.g. python -m serial.tools.miniterm /tmp/bench/stage 9600,"
+           " or orient run --rig docs/rig.emulated.toml")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="TOML with a table per device of fault settings (latency_s, drop_prob, corrupt_prob, "
                              "error_replies, stall_moves, disconnect_at_s; the pump's alarm_at_s, alarm, "
                              "alarm_repeats)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the fault draws (default 0)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the emulated oocyte and of the fault draws (default 0)")
     parser.add_argument("--no-pace", dest="pace", action="store_false",
                         help="write replies at once instead of at each port's baud rate (stage 9600, "
                              "manipulators 38400, pump 19200, as a real line sends them)")
@@ -47,19 +51,17 @@ def _faults(path: str | None) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from rig.config import RigConfig
-    from rig.emulated import real_time_scheduler, serve_devices
+    from rig.emulated import ServedBench
 
     faults = _faults(args.faults)
-    scheduler = real_time_scheduler()
     config = RigConfig()
     pace = {name: getattr(config, name).baudrate for name in ("stage", "holding", "injection", "pump")} \
         if args.pace else None
     try:
-        servers = serve_devices(scheduler, link_dir=args.link_dir, faults=faults, seed=args.seed, pace_baud=pace)
+        bench = ServedBench(args.seed, link_dir=args.link_dir, faults=faults, pace_baud=pace)
     except ValueError as exc:
-        scheduler.close()
         raise InputError(str(exc)) from exc
-    ports = {name: server.path for name, server in servers.items()}
+    ports = bench.ports()
     if args.json:
         print(json.dumps(ports), flush=True)
     else:
@@ -74,7 +76,5 @@ def run(args: argparse.Namespace) -> int:
         pass
     finally:
         signal.signal(signal.SIGTERM, previous)
-        for server in servers.values():
-            server.close()
-        scheduler.close()
+        bench.close()
     return 0
