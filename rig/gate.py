@@ -42,8 +42,15 @@ class InjectionGate:
     _last_poll_s: float = -math.inf
 
     def install(self) -> "InjectionGate":
-        """Hook the gate in front of the injection manipulator's moves."""
-        self.rig.injection.check_target = self.before_injection_move
+        """Hook the gate in front of the injection manipulator's moves (after any hook already there)."""
+        previous = self.rig.injection.check_target
+
+        def check(axes_um: dict[str, float]) -> None:
+            if previous is not None:
+                previous(axes_um)
+            self.before_injection_move(axes_um)
+
+        self.rig.injection.check_target = check
         return self
 
     def before_injection_move(self, axes_um: dict[str, float]) -> None:
