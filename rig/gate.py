@@ -22,7 +22,10 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from .errors import DeviceError, HoldingLineFault
+from .errors import DeviceReportedError, DeviceTimeout, HoldingLineFault, PortLost, ProtocolError
+
+# What a lost pump looks like on its port (a replay's divergence, also a DeviceError, is not one)
+_LOST = (PortLost, DeviceTimeout, ProtocolError, DeviceReportedError)
 
 if TYPE_CHECKING:
     from .rig import Rig
@@ -87,7 +90,7 @@ class InjectionGate:
             self.rig.pump.status()
         except PumpAlarm as alarm:
             self._settle_alarm(alarm)
-        except DeviceError as exc:
+        except _LOST as exc:
             raise self._trip(f"the holding line's pump is lost ({exc})") from exc
 
     def _settle_alarm(self, alarm: Any) -> None:
@@ -101,7 +104,7 @@ class InjectionGate:
             pump.status()
         except PumpAlarm as again:
             raise self._trip(f"pump alarm {again.code} ({again.text}) does not clear") from again
-        except DeviceError as exc:
+        except _LOST as exc:
             raise self._trip(f"the holding line's pump is lost after alarm {alarm.code} ({exc})") from exc
         note = f"t = {self.rig.clock.now():.3f} s: pump alarm {alarm.code} ({alarm.text}) cleared; the pump stood still"
         log.warning("%s", note)
