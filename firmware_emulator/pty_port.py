@@ -139,6 +139,10 @@ class FaultPlan:
     - error_replies: the next N commands get the device's own error reply.
     - stall_moves: moves start but never finish.
     - disconnect_at_s: the port vanishes at this clock time.
+    - alarm_at_s / alarm / alarm_repeats (a pump's): at this clock time the device raises its
+      alarm `alarm` (the New Era letter: S stalled, R reset, T safe-mode timeout, E, O), stops
+      any run, and answers the next `alarm_repeats` requests with it (1: an alarm that clears
+      once acknowledged; more: one that keeps coming back, as a jammed syringe does).
     """
 
     latency_s: float = 0.0
@@ -147,6 +151,9 @@ class FaultPlan:
     error_replies: int = 0
     stall_moves: bool = False
     disconnect_at_s: float | None = None
+    alarm_at_s: float | None = None
+    alarm: str = "S"
+    alarm_repeats: int = 1
     seed: int = 0
     rng: random.Random = field(init=False, repr=False)
 
@@ -157,6 +164,10 @@ class FaultPlan:
                 raise ValueError(f"fault {name} must be within 0..1, got {value}")
         if self.latency_s < 0:
             raise ValueError(f"fault latency_s must be >= 0, got {self.latency_s}")
+        if self.alarm not in ("S", "R", "T", "E", "O"):
+            raise ValueError(f"fault alarm must be one of S, R, T, E, O, got {self.alarm!r}")
+        if self.alarm_repeats < 1:
+            raise ValueError(f"fault alarm_repeats must be >= 1, got {self.alarm_repeats}")
         self.rng = random.Random(self.seed)
 
     def take_error(self) -> bool:
@@ -262,14 +273,21 @@ class DeviceServer:
     pending" is not proof of "nothing in flight"; a byte count is.
     """
 
-    def __init__(self, name: str, firmware: Firmware, link_dir: str | os.PathLike[str] | None = None,
-                 *, check_baud: bool = False) -> None:
+    def __init__(self, name: str, firmware: Firmware, link_dir: str | os.PathLike[str] | None = None, *,
+                 pace_baud: int | None = None, check_baud: bool = False) -> None:
         self.name = name
         self.firmware = firmware
         self.port = PtyPort(name, link_dir)
         # [INFERRED] switch: when the client's termios speed differs from the device's own
         # (`firmware.baud`), both directions are garbled, as on a real line at the wrong baud.
         self.check_baud = check_baud
+        # With `pace_baud`, replies leave at that line's pace on the wall clock (wire_pacing.py):
+        # for outside programs in wall time, never on the simulated clock.
+        self.pacer = None
+        if pace_baud is not None:
+            from .wire_pacing import WirePacer
+
+            self.pacer = WirePacer(self._write_now, pace_baud, name=name)
         self.bytes_received = 0
         self.bytes_sent = 0
         self.firmware.attach(self._write)
@@ -278,9 +296,7 @@ class DeviceServer:
         self._stop = threading.Event()
         self.on_demand = False
         self._thread = threading.Thread(target=self._serve, name=f"emulator-{name}", daemon=True)
-        disconnect_at = firmware.faults.disconnect_at_s
-        if disconnect_at is not None:
-            firmware.clock.call_at(disconnect_at, self.disconnect)
+        self._schedule_faults(firmware.faults)
         self._thread.start()
 
     @property
@@ -290,8 +306,23 @@ class DeviceServer:
     def set_faults(self, faults: FaultPlan) -> None:
         with self.firmware.lock:
             self.firmware.faults = faults
+        self._schedule_faults(faults)
+
+    def _schedule_faults(self, faults: FaultPlan) -> None:
+        """The plan's timed faults on the firmware's clock: the disconnect, the alarm."""
         if faults.disconnect_at_s is not None:
             self.firmware.clock.call_at(faults.disconnect_at_s, self.disconnect)
+        raise_alarm = getattr(self.firmware, "raise_alarm", None)
+        if faults.alarm_at_s is not None:
+            if raise_alarm is None:
+                raise ValueError(f"{self.name}: this device has no alarms (alarm_at_s is a pump's fault)")
+            kind, repeats = faults.alarm, faults.alarm_repeats
+
+            def fire() -> None:
+                with self.firmware.lock:
+                    raise_alarm(kind, repeats)
+
+            self.firmware.clock.call_at(faults.alarm_at_s, fire)
 
     def wait_received(self, n_bytes: int, max_wall_s: float = 5.0) -> bool:
         """Block until the firmware has handled the first `n_bytes` the client wrote.
@@ -379,6 +410,8 @@ class DeviceServer:
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=1.0)
+        if self.pacer is not None:
+            self.pacer.close()
         self.port.close()
 
     def speed_mismatch(self) -> bool:
@@ -390,6 +423,12 @@ class DeviceServer:
         return device_baud is not None and client_baud is not None and client_baud != device_baud
 
     def _write(self, data: bytes) -> None:
+        if self.pacer is not None:
+            self.pacer.put(data)
+            return
+        self._write_now(data)
+
+    def _write_now(self, data: bytes) -> None:
         with self.firmware.lock:
             if self.port.closed:
                 return

@@ -139,23 +139,23 @@ def test_safety_limits_refuse_before_the_wire(bench) -> None:
     pump.wait_idle()
 
 
-def test_queries_retried_once_run_never(bench) -> None:
+def test_queries_retried_run_checked_not_resent(bench) -> None:
     clock, fw, line, server, pump = bench()
     pump.initialise()
     server.set_faults(FaultPlan(drop_prob=1.0))
     before = pump.transport.bytes_written
     with pytest.raises(DeviceTimeout):
         pump.status()
-    assert pump.transport.bytes_written - before == 2 * len(b"\r")
-    # STP, DIR, RAT, VOL, VOL answered; the RUN reply lost
+    assert pump.transport.bytes_written - before == pump.retry.attempts * len(b"\r")
+    # STP, DIR, RAT, VOL, VOL answered; the RUN reply lost; the rest answered
     seed = next(s for s in range(20000)
-                if (lambda r: all(r.random() >= 0.5 for _ in range(5)) and r.random() < 0.5)(random.Random(s)))
+                if (lambda r: all(r.random() >= 0.5 for _ in range(5)) and r.random() < 0.5
+                    and all(r.random() >= 0.5 for _ in range(4)))(random.Random(s)))
     server.set_faults(FaultPlan(drop_prob=0.5, seed=seed))
     before = pump.transport.bytes_written
-    with pytest.raises(DeviceTimeout):
-        pump.withdraw(2.0, rate_ul_min=60.0)
+    pump.withdraw(2.0, rate_ul_min=60.0)
     sent = pump.transport.bytes_written - before
-    assert sent == len(b"STP\rDIRWDR\rRAT60UM\rVOLUL\rVOL2\rRUN\r")
+    assert sent == len(b"STP\rDIRWDR\rRAT60UM\rVOLUL\rVOL2\rRUN\r\r")  # RUN once, then a status poll
     server.set_faults(FaultPlan())
     assert pump.status().pumping  # the one RUN did arrive
 
@@ -208,3 +208,21 @@ def test_from_config_with_safety_limits(bench) -> None:
         pump.withdraw(60.0, rate_ul_min=60.0)  # ~3.8 kPa after the leak
     with pytest.raises(SafetyLimitError, match="suction"):
         pump.infuse(5.0, rate_ul_min=60.0)  # would push the line into over-pressure
+
+
+def test_stop_clears_the_power_up_alarm_instead_of_failing_on_it(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    assert fw.alarm is not None                       # a pump just powered up, never initialised
+    pump.stop()                                       # the cleanup path: A?R acknowledged, STP sent again
+    assert fw.alarm is None and pump.status().status == PumpStatus.STOPPED
+
+
+def test_an_alarm_raised_mid_run_stops_the_plunger_and_answers_the_next_requests(bench) -> None:
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    pump.withdraw(5.0, rate_ul_min=60.0)
+    fw.raise_alarm("S", repeats=2)
+    for _ in range(2):
+        with pytest.raises(PumpAlarm, match="stalled"):
+            pump.status()
+    assert not pump.status().pumping
