@@ -58,7 +58,7 @@ class RecordedEstimator:
         return SimpleNamespace(
             zona=None if z is None else SimpleNamespace(**z),
             polar_body=None if pb is None else SimpleNamespace(**pb),
-            orientation_rad=item.get("orientation_rad"))
+            orientation_rad=item.get("orientation_rad"), best_p=item.get("best_p"))
 
 
 class _Tracker:

@@ -25,7 +25,8 @@ ZONA_KEYS = ("cx_px", "cy_px", "a_px", "b_px", "angle_deg")
 
 
 def image_estimate_payload(est: Any, index: int) -> dict:
-    """A vision estimate's image-pixel content (zona ellipse, polar body, orientation) as JSON."""
+    """Everything the orchestrator reads of a vision estimate (zona ellipse, polar body, orientation, the
+    CNN's best p), in image pixels, as JSON: replay hands exactly this back."""
     zona = getattr(est, "zona", None)
     pb = getattr(est, "polar_body", None)
     out: dict[str, Any] = {
@@ -36,6 +37,8 @@ def image_estimate_payload(est: Any, index: int) -> dict:
     }
     orientation = getattr(est, "orientation_rad", None)
     out["orientation_rad"] = None if orientation is None else float(orientation)
+    best_p = getattr(est, "best_p", None)   # the search centres a find on it (orient/orchestrator/steps.observe)
+    out["best_p"] = None if best_p is None else float(best_p)
     return out
 
 
