@@ -101,6 +101,24 @@ def build_firmware(name: str, clock, options: dict | None = None):
     raise ValueError(f"no emulated device named {name!r}; known: {', '.join(DEVICE_NAMES)}")
 
 
+def check_faults(faults: dict) -> None:
+    """Refuse a fault table the emulators would refuse (ValueError naming the device and what is wrong),
+    before anything starts: `orient run --faults FILE` checks the file so."""
+    from firmware_emulator.pty_port import FaultPlan
+
+    if not isinstance(faults, dict):
+        raise ValueError("a fault table is a table per device")
+    for name, plan in faults.items():
+        if name not in DEVICE_NAMES:
+            raise ValueError(f"no emulated device named {name!r}; known: {', '.join(DEVICE_NAMES)}")
+        if not isinstance(plan, dict):
+            raise ValueError(f"[{name}]: a table of fault settings, got {plan!r}")
+        try:
+            FaultPlan.from_dict(plan)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"[{name}]: {exc}") from exc
+
+
 def serve_devices(
     clock,
     *,

@@ -19,7 +19,8 @@ Topics (JSON schemas unless said; times on the run's clock, in ns):
 | `/vision/sharpness` | focus measure (refocus) | index, x_px, y_px, half_px, sharpness (what replay feeds back) |
 | `/control/decision` | control step | e, ė, d, d', P ... (on_decision payload) |
 | `/truth` | truth sample (emulated) | the hidden bench's truth |
-| `/session/end` | close | complete, t_s, summary |
+| `/session/interrupt` | stop signal (SIGINT/SIGTERM) | signal, abort, t_s, port_messages, frames (where replay stops) |
+| `/session/end` | close | complete, interrupted, t_s, summary |
 
 `data` of a port message is the bytes as latin-1 text (one character per byte, so it
 reads as the protocol's ASCII in Foxglove and `data.encode("latin-1")` gives the bytes
@@ -68,7 +69,7 @@ PORT_PREFIX = "/ports/"
 FRAME_TOPIC, IMAGE_TOPIC, CAMERA_TRUTH_TOPIC = "/camera/frame", "/camera/image", "/truth/camera"
 STATE_TOPIC, ESTIMATE_TOPIC, IMAGE_ESTIMATE_TOPIC = "/orchestrator/state", "/vision/estimate", "/vision/image_estimate"
 DECISION_TOPIC, TRUTH_TOPIC, END_TOPIC = "/control/decision", "/truth", "/session/end"
-SHARPNESS_TOPIC = "/vision/sharpness"
+SHARPNESS_TOPIC, INTERRUPT_TOPIC = "/vision/sharpness", "/session/interrupt"
 PROFILE = "oocyte-orient"
 
 _NUM = {"type": ["number", "null"]}
@@ -118,10 +119,18 @@ _SCHEMAS: dict[str, dict] = {
                        "d_um": _NUM, "d_prime_um": _NUM, "P_um": {"type": "array"}},
     },
     "oocyte_orient.Truth": {"title": "emulated bench ground truth (evaluation only)", "type": "object"},
-    "oocyte_orient.SessionEnd": {
-        "title": "the recording was closed cleanly",
+    "oocyte_orient.Interrupt": {
+        "title": "a stop signal came: the run goes to its safe state (abort: a second one cut that short)",
         "type": "object",
-        "properties": {"complete": {"type": "boolean"}, "t_s": {"type": "number"}, "summary": {"type": "object"}},
+        "properties": {"signal": {"type": "string"}, "abort": {"type": "boolean"}, "t_s": {"type": "number"},
+                       "port_messages": {"type": "integer", "description": "port messages recorded before it"},
+                       "frames": {"type": "integer"}},
+    },
+    "oocyte_orient.SessionEnd": {
+        "title": "the recording was closed (complete: the run ran to its end; interrupted: a signal stopped it)",
+        "type": "object",
+        "properties": {"complete": {"type": "boolean"}, "interrupted": {"type": ["object", "null"]},
+                       "t_s": {"type": "number"}, "summary": {"type": ["object", "null"]}},
     },
 }
 _TOPIC_SCHEMA = {
@@ -130,6 +139,7 @@ _TOPIC_SCHEMA = {
     SHARPNESS_TOPIC: "oocyte_orient.Sharpness",
     DECISION_TOPIC: "oocyte_orient.Decision", TRUTH_TOPIC: "oocyte_orient.Truth",
     CAMERA_TRUTH_TOPIC: "oocyte_orient.Truth", END_TOPIC: "oocyte_orient.SessionEnd",
+    INTERRUPT_TOPIC: "oocyte_orient.Interrupt",
 }
 
 
@@ -240,6 +250,7 @@ class Recorder:
         self._chunk_wall = time.monotonic()
         self.clock: Any = None
         self.messages = 0
+        self.port_count = 0   # port messages handed to the recorder (the run's thread), for /session/interrupt
         self.closed = False
         self.error: BaseException | None = None
         self.encode_s = 0.0   # the run's thread's time in this recorder (benchmarks)
@@ -271,6 +282,7 @@ class Recorder:
     def tap(self, port: str, direction: str, data: bytes, t_s: float) -> None:
         """A SerialTransport tap: one message per write, per line/frame read, per discard."""
         self._put(("port", port, direction, bytes(data), float(t_s)))
+        self.port_count += 1
 
     def frame(self, frame: Frame) -> None:
         """One camera grab: its info, its truth when it has one, its image when this is a kept frame."""
@@ -320,11 +332,21 @@ class Recorder:
 
     # --- end ----------------------------------------------------------------------------
 
-    def close(self, summary: dict | None = None) -> None:
-        """Mark the session complete (with its summary) and write the MCAP summary section."""
+    def interrupt(self, signal_name: str, abort: bool = False) -> None:
+        """A stop signal came (orient/recording/signals.py): when, and after how many port messages (replay
+        stops there); `abort`: a second signal that cuts the safe stop short."""
+        self.log(INTERRUPT_TOPIC, self.now(), {"signal": signal_name, "abort": abort, "t_s": self.now(),
+                                               "port_messages": self.port_count, "frames": self._grabs})
+
+    def close(self, summary: dict | None = None, *, interrupted: dict | None = None,
+              complete: bool | None = None) -> None:
+        """The /session/end record (`complete`: by default unless `interrupted`, {signal, aborted, ...}), then
+        the MCAP summary."""
         if self.closed:
             return
-        self.log(END_TOPIC, self.now(), {"complete": True, "t_s": self.now(), "summary": summary})
+        complete = interrupted is None if complete is None else complete
+        self.log(END_TOPIC, self.now(), {"complete": complete, "interrupted": interrupted,
+                                         "t_s": self.now(), "summary": summary})
         self._queue.put(("finish",))
         self._wake.set()
         self.closed = True

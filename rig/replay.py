@@ -40,8 +40,8 @@ import numpy as np
 
 from .camera import Frame
 from .config import rig_config_from_dict
-from .errors import DeviceError, DeviceTimeout
-from .recorder import END_TOPIC, FRAME_TOPIC, IMAGE_TOPIC, PORT_PREFIX
+from .errors import DeviceError, DeviceTimeout, RunInterrupted
+from .recorder import END_TOPIC, FRAME_TOPIC, IMAGE_TOPIC, INTERRUPT_TOPIC, PORT_PREFIX
 from .rig import ManipulatorFrame, Rig, build_drivers
 from .safety import SafetyLimits
 
@@ -87,9 +87,21 @@ class Recording:
     footer: bool = False
 
     @property
-    def complete(self) -> bool:
-        """Closed cleanly: the recorder's /session/end message is there."""
+    def closed(self) -> bool:
+        """Closed by the recorder: its /session/end message is there."""
         return any(m.topic == END_TOPIC for m in self.messages)
+
+    @property
+    def complete(self) -> bool:
+        """Closed, and the run ran to its end (not stopped by a signal; older files: closed)."""
+        ends = self.json(END_TOPIC)
+        return bool(ends) and bool(ends[-1][1].get("complete", True))
+
+    @property
+    def interrupt(self) -> dict | None:
+        """The stop signal that ended the session (/session/interrupt: signal, t_s, port_messages), or None."""
+        stops = self.json(INTERRUPT_TOPIC)
+        return stops[0][1] if stops else None
 
     @property
     def topics(self) -> dict[str, int]:
@@ -348,6 +360,9 @@ class ReplaySession:
                                                float(p["t_s"]), int(p["seq"])))
         self.pos = 0
         self.divergence: dict[str, Any] | None = None
+        self.interrupt = recording.interrupt       # where a stop signal came in the session, if one did
+        self.interrupted: dict[str, Any] | None = None   # ... once the replay got there
+        self.safe_stop_divergence: dict[str, Any] | None = None
         self.ended: str | None = None
         self.state: str | None = None          # noted by the caller (orchestrator state)
         self.last_estimate: Any = None         # noted by the caller
@@ -366,11 +381,23 @@ class ReplaySession:
         return rec
 
     def check(self) -> None:
-        """Refuse to go on after a divergence or past a cut recording's end."""
+        """Refuse to go on after a divergence or past a cut recording's end; stop where the session was stopped."""
         if self.divergence is not None:
             raise ReplayDivergence("replay already diverged", port=self.divergence["port"])
+        if self.safe_stop_divergence is not None:
+            raise ReplayDivergence("the safe stop's replay already diverged", port=self.safe_stop_divergence["port"])
         if self.ended is not None:
             raise RecordingEnded(self.ended, port="recording")
+        if self.interrupt is not None and self.interrupted is None \
+                and self.pos >= int(self.interrupt.get("port_messages", 0)):
+            raise self.interrupt_here()
+
+    def interrupt_here(self) -> RunInterrupted:
+        """The session was stopped by a signal here: the same to the replayed run (its safe stop follows)."""
+        name = str(self.interrupt.get("signal", "SIGINT"))   # type: ignore[union-attr]
+        self.clock.at(float(self.interrupt.get("t_s", self.clock.now())))   # type: ignore[union-attr]
+        self.interrupted = {"signal": name, "t_s": self.clock.now(), "messages": self.compared}
+        return RunInterrupted(name)
 
     def at_end(self, port: str) -> bool:
         """Past the last port message: on a truncated recording, the replay ends here."""
@@ -386,13 +413,23 @@ class ReplaySession:
                       f"({self.recording.problem}); replayed up to there")
         return RecordingEnded(self.ended, port=port)
 
-    def out_of_records(self, port: str, message: str) -> DeviceError:
-        """The controller asked for more than the recording holds: its end if it was cut short, else a divergence."""
+    def out_of_records(self, port: str, message: str) -> BaseException:
+        """The controller asked for more than the recording holds: where a signal stopped the session, its end
+        if it was cut short, else a divergence."""
+        if self.interrupt is not None and self.interrupted is None:
+            return self.interrupt_here()
         return self.ended_here(port) if self.recording.truncated else self.diverge_other(port, message)
+
+    def _first(self, divergence: dict[str, Any]) -> None:
+        """Keep the first divergence: of the run up to a stop signal, or of the safe stop after it."""
+        if self.interrupted is not None:
+            self.safe_stop_divergence = self.safe_stop_divergence or divergence
+        elif self.divergence is None:
+            self.divergence = divergence
 
     def diverge(self, port: str, expected: PortRecord | None, actual: bytes | None, action: str) -> ReplayDivergence:
         if self.divergence is None:
-            self.divergence = {
+            self._first({
                 "t_s": self.clock.now(),
                 "port": port,
                 "action": action,
@@ -402,22 +439,22 @@ class ReplaySession:
                 "actual": {"port": port, "direction": "tx" if action == "write" else action, "data": _show(actual)},
                 "state": self.state,
                 "last_estimate": self.last_estimate,
-            }
+            })
         exp = "nothing more" if expected is None else f"{expected.direction} {expected.data!r} on {expected.port}"
         return ReplayDivergence(f"replay diverged: the controller's {action} {actual!r}, the recording has {exp}",
                                 port=port)
 
     def diverge_other(self, port: str, message: str) -> ReplayDivergence:
         if self.divergence is None:
-            self.divergence = {"t_s": self.clock.now(), "port": port, "action": "other", "seq": None,
-                               "expected": None, "actual": None, "message": message, "state": self.state,
-                               "last_estimate": self.last_estimate}
+            self._first({"t_s": self.clock.now(), "port": port, "action": "other", "seq": None,
+                         "expected": None, "actual": None, "message": message, "state": self.state,
+                         "last_estimate": self.last_estimate})
         return ReplayDivergence(message, port=port)
 
     def finish(self) -> dict[str, Any]:
         """The verdict: identical (up to the end of a cut file) or the first divergence."""
         rest = self.peek()
-        if self.divergence is None and self.ended is None and rest is not None:
+        if self.divergence is None and self.ended is None and self.interrupted is None and rest is not None:
             if self.recording.truncated:
                 pass
             else:
@@ -435,6 +472,10 @@ class ReplaySession:
             "first_divergence": self.divergence,
             "truncated": self.recording.truncated,
             "complete": self.recording.complete,
+            "closed": self.recording.closed,
+            "interrupted": self.interrupted,
+            "safe_stop_identical": None if self.interrupted is None else self.safe_stop_divergence is None,
+            "safe_stop_divergence": self.safe_stop_divergence,
             "ended": self.ended,
             "problem": self.recording.problem,
         }

@@ -12,8 +12,13 @@ replays up to where it ends, and says so. `--param SECTION.NAME=VALUE` replays w
 changed parameter (e.g. `pid.kp_um_per_rad=0.5`, `lqr.w1=40`) to see where it first
 changes what the controller does.
 
+A session stopped by SIGINT/SIGTERM replays up to where the signal came, is stopped there
+the same way, and reports "interrupted at t s" (identical up to there; its safe stop is
+compared as well, `safe_stop_identical`); one cut short (killed) reports "truncated at t s".
+
 JSON keys: identical, messages, first_divergence (null or {t_s, port, action, seq,
-expected, actual, state, last_estimate}), truncated, complete, ended, file, ...
+expected, actual, state, last_estimate}), truncated, complete, closed, interrupted (null or
+{signal, t_s, messages}), safe_stop_identical, ended, end_s, file, ...
 Exit status: 0 identical, 1 diverged, 2 unreadable or corrupt recording (named).
 """
 
@@ -81,7 +86,16 @@ def run(args: argparse.Namespace) -> int:
 
 def _tell(v: dict) -> None:
     lines = []
-    if v["identical"]:
+    stop = v.get("interrupted")
+    if v["identical"] and stop is not None:
+        safe = "replayed identical too" if v.get("safe_stop_identical") else \
+            f"differs: {json.dumps(v.get('safe_stop_divergence'))[:300]}"
+        lines.append(f"interrupted at t = {stop['t_s']:.6f} s by {stop['signal']}: identical up to there "
+                     f"({stop['messages']} port message(s), {v['file']}); its safe stop {safe}")
+    elif v["identical"] and v.get("truncated"):
+        lines.append(f"truncated at t = {v.get('end_s', 0.0):.6f} s: identical up to there "
+                     f"({v['messages']} port message(s), {v['file']})")
+    elif v["identical"]:
         lines.append(f"identical: {v['messages']} port message(s) replayed as recorded ({v['file']})")
     else:
         d = v["first_divergence"]

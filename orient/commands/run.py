@@ -5,7 +5,9 @@ search if the polar body is not in focus, in-plane cycles under the chosen contr
 until the target is reached. `--json` prints the run summary as one document on stdout;
 the seed and human text go to stderr, live progress too when stderr is a terminal.
 Exit status: 0 reached, 1 not reached, 2 bad input, 3 a fault (device, refused command,
-vision) ended the run.
+vision) ended the run, 130 / 143 SIGINT / SIGTERM stopped it (orient/recording/signals.py:
+the tip retracted, the suction held, the summary printed with `fault` naming the signal).
+`--faults FILE` injects the emulators' faults (the tables of `orient emulate --faults`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "otherwise degrees counter-clockwise from 3 o'clock ('45', '6deg'); default 12")
     parser.add_argument("--controller", choices=("lqr", "pid", "none"), default="lqr")
     parser.add_argument("--rig", metavar="FILE", help="a real bench's rig configuration (wall clock)")
+    parser.add_argument("--faults", metavar="FILE",
+                        help="fault tables as for `orient emulate --faults` (a TOML table per device: latency_s, "
+                             "drop_prob, corrupt_prob, error_replies, stall_moves, disconnect_at_s); recorded")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON document")
     from orient.recording.cli import add_record_arguments  # --record FILE / --no-record (issue 7)
 
@@ -72,12 +77,78 @@ def _progress():
     return on_state
 
 
+def load_faults(path: str) -> dict:
+    """`--faults FILE`: the fault tables of `orient emulate --faults` (a TOML table per device), checked."""
+    import tomllib
+    from pathlib import Path
+
+    from rig.emulated import check_faults
+
+    try:
+        faults = tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise InputError(f"--faults {path}: cannot read the fault file: {exc.strerror or exc}") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"--faults {path}: not valid TOML: {exc}") from exc
+    try:
+        check_faults(faults)
+    except ValueError as exc:
+        raise InputError(f"--faults {path}: {exc}") from exc
+    return faults
+
+
+def check_scenario(path: str, seed: int) -> None:
+    """`--scenario FILE` (or a packaged scenario's name) reads and draws, else bad input naming it."""
+    from rig.emulated import draw_scenario, load_scenario_file
+
+    try:
+        draw_scenario(load_scenario_file(path), seed)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"--scenario {path}: {exc}") from exc
+
+
+def emulated_inputs(args: argparse.Namespace) -> tuple[int, dict | None]:
+    """The seed (drawn and printed when not given) and the fault tables, each checked before the bench starts."""
+    if args.seed is not None and args.seed < 0:
+        raise InputError(f"--seed {args.seed}: a seed is a whole number >= 0")
+    seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
+    print(f"seed {seed}", file=sys.stderr)
+    if args.scenario is not None:
+        check_scenario(args.scenario, seed)
+    return seed, (load_faults(args.faults) if args.faults is not None else None)
+
+
 def run(args: argparse.Namespace) -> int:
     target = parse_target_rad(args.target)
     from orient.recording.cli import recording_entry_points
+    from orient.recording.signals import StopSignals
+    from rig.errors import RunInterrupted
 
     run_emulated, run_on_rig = recording_entry_points(args)  # recorded unless --no-record (issue 7)
+    if args.rig is not None and args.faults is not None:
+        raise InputError(f"--faults {args.faults}: faults are injected on the emulated bench only, not with --rig")
+    with StopSignals() as stop:   # SIGINT/SIGTERM: safe stop, session closed as interrupted (issue 24)
+        try:
+            summary = _run(args, target, run_emulated, run_on_rig, stop)
+        except RunInterrupted as exc:
+            print(f"orient run: aborted by a second {exc.signal_name} during the safe stop: the rig may not be in "
+                  "its safe state (the recording says so)", file=sys.stderr)
+            return stop.status or 130
+        stop.finished()
+    if stop.first is not None:
+        summary["interrupted"] = stop.first
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    _tell(summary)
+    if stop.status is not None:
+        return stop.status
+    if summary["fault"] is not None:
+        return 3
+    return 0 if summary["reached"] else 1
 
+
+def _run(args: argparse.Namespace, target: float, run_emulated, run_on_rig, stop) -> dict:
+    """One run on a real rig (`--rig`) or the emulated bench, with `stop` among its observers."""
     if args.rig is not None:
         from rig.config import ConfigError, load_rig_config
         from rig.rig import open_rig
@@ -88,29 +159,13 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--rig {args.rig}: {exc}") from exc
         rig = open_rig(config)
         try:
-            summary = run_on_rig(rig, controller=args.controller, target_rad=target, seed=args.seed,
-                                 on_state=_progress())
+            return run_on_rig(rig, controller=args.controller, target_rad=target, seed=args.seed,
+                              on_state=_progress(), observers=[stop])
         finally:
             rig.close()
-    else:
-        seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
-        print(f"seed {seed}", file=sys.stderr)
-        if args.scenario is not None:
-            from pathlib import Path
-
-            if not Path(args.scenario).is_file():
-                raise InputError(f"--scenario {args.scenario}: no such file")
-        try:
-            summary = run_emulated(seed, scenario=args.scenario, controller=args.controller, target_rad=target,
-                                   on_state=_progress())
-        except (OSError, ValueError, KeyError) as exc:
-            raise InputError(f"--scenario {args.scenario}: {exc}") from exc
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    _tell(summary)
-    if summary["fault"] is not None:
-        return 3
-    return 0 if summary["reached"] else 1
+    seed, faults = emulated_inputs(args)
+    return run_emulated(seed, scenario=args.scenario, controller=args.controller, target_rad=target,
+                        faults=faults, on_state=_progress(), observers=[stop])
 
 
 def _tell(s: dict) -> None:

@@ -12,9 +12,10 @@ import time
 from typing import Any, Callable, Iterable
 
 from orient.parameters import Parameters
+from rig.errors import RunInterrupted
 
 from .machine import run as run_machine
-from .steps import RunContext
+from .steps import RunContext, safe_state
 from .summary import summarise
 from .tuning import RUN_PARAMETERS
 
@@ -46,7 +47,7 @@ def run_on_rig(rig: Any, *, controller: str = "lqr", target_rad: float = math.pi
     ctx = RunContext(rig, estimator, make_controller(controller, params), target_rad, params=params,
                      truth_probe=truth_probe, observers=list(observers), controller_kind=controller, **context)
     if why is None:
-        run_machine(ctx, on_state=on_state)
+        run_interruptible(ctx, on_state)
     else:
         ctx.fault = why
         ctx.states.append("fault")
@@ -56,6 +57,20 @@ def run_on_rig(rig: Any, *, controller: str = "lqr", target_rad: float = math.pi
                         final_truth=truth_probe() if truth_probe is not None else None)
     summary["safety_refusals"] = list(getattr(getattr(rig, "limits", None), "refusals", []) or [])
     return summary
+
+
+def run_interruptible(ctx: RunContext, on_state: Callable | None) -> None:
+    """`run_machine`, with a SIGINT/SIGTERM that came between two states' work (or while `done` retracts)
+    taken to the same safe stop as one inside a state's work (issue 24); one during a safe stop propagates."""
+    try:
+        run_machine(ctx, on_state=on_state)
+    except RunInterrupted as exc:
+        if ctx.fault is not None:   # a safe stop was under way: abort
+            raise
+        ctx.fault = f"interrupted by {exc.signal_name}"
+        safe_state(ctx)
+        ctx.states.append("fault")
+        ctx.notify("on_state", "fault", ctx.fault)
 
 
 def run_emulated(seed: int, *, scenario: Any = None, controller: str = "lqr", target_rad: float = math.pi / 2,

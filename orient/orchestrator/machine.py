@@ -19,6 +19,8 @@ from typing import Callable
 
 from statemachine import State, StateChart
 
+from rig.errors import RunInterrupted
+
 from . import steps as st
 
 
@@ -93,6 +95,10 @@ def run(ctx: st.RunContext, machine: OrientationMachine | None = None,
         try:
             event = steps[state](ctx)
             machine.send(event)
+        except RunInterrupted as exc:  # SIGINT/SIGTERM (issue 24): the safe stop; a second signal in it propagates
+            ctx.fault = f"interrupted by {exc.signal_name}"
+            st.safe_state(ctx)
+            machine.send("fail")
         except Exception as exc:  # noqa: BLE001 - every failure ends in fault, with its reason
             ctx.fault = f"{state}: {describe(exc)}"
             st.safe_state(ctx)

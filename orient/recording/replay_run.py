@@ -121,6 +121,7 @@ def replay(path: str | Path, *, params: Parameters | None = None, controller: st
         "replayed": {k: summary.get(k) for k in ("reached", "fault", "cycles", "steps", "states")},
         "recorded": {k: (rec.end_summary() or {}).get(k) for k in ("reached", "fault", "cycles", "steps")},
         "controller": controller, "seed": meta.get("seed"), "sim_time_s": session.clock.now(),
+        "end_s": rec.end_s(),
     })
     if session.ended is not None or (rec.truncated and verdict["first_divergence"] is None):
         verdict["ended"] = session.ended or f"the recording ends at t = {rec.end_s():.6f} s ({rec.problem})"

@@ -20,6 +20,9 @@ from orient import __version__
 from orient.parameters import DEFAULT, Parameters
 from rig.recorder import IMAGE_ESTIMATE_TOPIC, SHARPNESS_TOPIC, FrameEncoding, Recorder
 
+from .signals import StopSignals
+from .signals import active as active_stop_signals
+
 WALL_KEYS = ("wall_time_s", "realtime_factor")
 ZONA_KEYS = ("cx_px", "cy_px", "a_px", "b_px", "angle_deg")
 
@@ -156,13 +159,14 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
             bench_hook(bench)
 
     kwargs = _estimator_kwargs(estimator, recorder)
+    stop = _listen(recorder)
     summary: dict | None = None
     try:
         summary = run_emulated(seed, scenario=scenario, controller=controller, target_rad=target_rad, faults=faults,
                                params=params, observers=[recorder, *observers], on_state=on_state,
                                bench_hook=hook, **kwargs, **context)
     finally:
-        _close(recorder, summary)
+        _close(recorder, summary, stop)
     return _noted(summary, recorder)
 
 
@@ -179,13 +183,14 @@ def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target
         seed=seed, scenario=None, controller=controller, target_rad=target_rad, params=params, faults=None,
         estimator=name, context=context, frames=frames))
     recorder.attach(rig)
+    stop = _listen(recorder)
     summary: dict | None = None
     try:
         summary = run_on_rig(rig, controller=controller, target_rad=target_rad, params=params, seed=seed,
                              observers=[recorder, *observers], on_state=on_state,
                              **_estimator_kwargs(estimator, recorder), **context)
     finally:
-        _close(recorder, summary)
+        _close(recorder, summary, stop)
     return _noted(summary, recorder)
 
 
@@ -207,10 +212,28 @@ def _estimator_kwargs(estimator: Any, recorder: Recorder) -> dict[str, Any]:
     return {"estimator": RecordingEstimator(estimator, recorder)}
 
 
-def _close(recorder: Recorder, summary: dict | None) -> None:
+def _listen(recorder: Recorder) -> StopSignals | None:
+    """The stop signals' handlers installed around this run (orient run installs them), told to note a
+    signal on the recording (where replay stops)."""
+    stop = active_stop_signals()
+    if stop is not None:
+        stop.on_interrupt(recorder.interrupt)
+    return stop
+
+
+def _close(recorder: Recorder, summary: dict | None, stop: StopSignals | None = None) -> None:
+    """The session's end: its summary, and how a stop signal ended it (a signal in here is only noted)."""
+    if stop is not None:
+        stop.finished()
+    interrupted = None
+    if stop is not None and stop.first is not None:
+        interrupted = {"signal": stop.first, "aborted": stop.aborted, "received": list(stop.received)}
+        if summary is not None:
+            summary["interrupted"] = stop.first
     if summary is not None:  # wall time in metadata only: the messages of a seed's run stay the same
         recorder.add_metadata("timing", {k: summary.get(k) for k in WALL_KEYS})
-    recorder.close(None if summary is None else {k: v for k, v in summary.items() if k not in WALL_KEYS})
+    recorder.close(None if summary is None else {k: v for k, v in summary.items() if k not in WALL_KEYS},
+                   interrupted=interrupted, complete=summary is not None and interrupted is None)
 
 
 def _noted(summary: dict, recorder: Recorder) -> dict:
