@@ -30,10 +30,15 @@ Metadata records (`session`, `rig`, ...) hold JSON text per key: seed, scenario,
 configuration, software version, controller and gains; only `session.wall_time_utc`
 names the wall time, so the same emulated run gives the same messages.
 
-Crash safety: the writer wakes every 0.2 s (`batch_s`) and closes the open chunk and
-flushes the file once the chunk spans 0.8 s (`chunk_span_s`) of the run's clock or of
-wall time, or reaches `chunk_size` bytes, so a crash loses at most the last second
-(replay reads a cut file up to its last whole chunk, and what a cut chunk still holds).
+Crash safety: the writer wakes every 0.2 s (`batch_s`) and closes the open chunk once it
+spans 0.5 s (`chunk_span_s`) of the run's clock or of wall time, or reaches `chunk_size`
+bytes. Each closed chunk goes to the file in one write() call together with a footer
+that says "no summary" (`CrashSafeFile`); the next chunk overwrites that footer. So at
+every moment, even after a SIGKILL, the file is a valid MCAP ending at a record boundary
+with a footer, which `mcap.reader.make_reader(...).iter_messages()` reads (it finds no
+summary and reads the data section linearly), up to at most a second before the kill.
+Closing writes the real summary and footer. `rig.replay.read_recording` tells such a file
+(no DataEnd before its footer) as truncated.
 
 Log times are strictly increasing per channel: a message at the same clock time as
 the one before it on its channel (many bytes move within one simulated instant) is
@@ -50,7 +55,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import queue
+import struct
 import threading
 import time
 from dataclasses import asdict, dataclass
@@ -227,18 +234,19 @@ class Recorder:
     """
 
     def __init__(self, path: str | Path, *, metadata: dict[str, dict[str, Any]] | None = None,
-                 frames: FrameEncoding | None = None, chunk_size: int = 256 * 1024, chunk_span_s: float = 0.8,
+                 frames: FrameEncoding | None = None, chunk_size: int = 256 * 1024, chunk_span_s: float = 0.5,
                  batch_s: float = 0.2, compression: CompressionType = CompressionType.ZSTD) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.frames = frames or FrameEncoding()
         self.chunk_span_s = chunk_span_s
-        self._file = open(self.path, "wb")
+        self._file = CrashSafeFile(self.path)
         # no per-message index records: they are optional in MCAP, uncompressed, and would be a
         # third of a session's file; readers (mcap, Foxglove) seek by the chunk indexes
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression,
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression,  # type: ignore[arg-type]
                               index_types=IndexType.ALL & ~IndexType.MESSAGE)
         self._writer.start(profile=PROFILE, library="oocyte-orient rig.recorder")
+        self._file.commit()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._last_ns: dict[int, int] = {}
@@ -398,13 +406,14 @@ class Recorder:
                 self._write_frame(*item[1:])
             elif kind == "meta":
                 self._writer.add_metadata(item[1], {str(k): to_json(v).decode() for k, v in item[2].items()})
+                self._file.commit()
             elif kind == "flush":
                 self._flush()
             elif kind == "sync":
                 item[1].set()
             elif kind == "finish":
                 self._writer.finish()
-                self._file.close()
+                self._file.close(final=True)
                 return False
             elif kind == "abandon":
                 self._file.close()
@@ -443,6 +452,7 @@ class Recorder:
             ns = last + 1
         self._last_ns[channel] = ns
         self._writer.add_message(channel, log_time=ns, data=data, publish_time=ns, sequence=sequence)
+        self._file.commit()   # a chunk the writer closed as it filled (else nothing is pending)
         self.messages += 1
         if self._chunk_t_s is None:
             self._chunk_t_s = t_s
@@ -452,6 +462,7 @@ class Recorder:
 
     def _flush(self) -> None:
         self._writer.flush()
+        self._file.commit()
         self._chunk_wall = time.monotonic()
 
     def _write_port(self, port: str, direction: str, data: bytes, t_s: float) -> None:
@@ -476,6 +487,58 @@ class Recorder:
             msg.timestamp.seconds = int(seconds)
             msg.timestamp.nanos = min(int(round((t_s - seconds) * 1e9)), 999_999_999)
             self._add(IMAGE_TOPIC, t_s, msg.SerializeToString(), index)
+
+
+# a Footer record (opcode 0x02, 20 bytes: summary_start 0 = "no summary", summary_offset_start 0, crc 0) + magic
+OPEN_FOOTER = b"\x02" + struct.pack("<QQQI", 20, 0, 0, 0) + b"\x89MCAP0\r\n"
+
+
+class CrashSafeFile:
+    """The MCAP writer's output stream: whole records, each batch put on disk in one write() call followed by
+    `OPEN_FOOTER`, so that the file ends in a valid footer at every moment (a kill leaves a readable file).
+
+    The writer writes whole records; `commit()` sends what it wrote since the last one (pwrite at the end of
+    the data so far, over the previous open footer); `close(final=True)` writes the real end and trims.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._pending = bytearray()
+        self._offset = 0      # bytes of data (records) on disk; the open footer follows them
+
+    def write(self, data: bytes) -> int:
+        self._pending += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self._offset + len(self._pending)
+
+    def flush(self) -> None:
+        """The writer's flush: kept for commit(), which knows the pending bytes end at a record boundary."""
+
+    def commit(self, *, footer: bool = True) -> None:
+        """What the writer wrote so far to disk in one write() call, with the open footer after it."""
+        if not self._pending:
+            return
+        data = bytes(self._pending) + (OPEN_FOOTER if footer else b"")
+        done = 0
+        while done < len(data):   # one call in practice: a short write to a regular file means a full disk
+            done += os.pwrite(self._fd, data[done:] if done else data, self._offset + done)
+        self._offset += len(self._pending)
+        self._pending.clear()
+
+    def close(self, *, final: bool = False) -> None:
+        """`final`: the writer has written its summary and footer: put them on disk, trim the open footer."""
+        if self._fd < 0:
+            return
+        try:
+            if final:
+                self.commit(footer=False)
+                os.ftruncate(self._fd, self._offset)
+        finally:
+            os.close(self._fd)
+            self._fd = -1
 
 
 def rig_metadata(rig: Any) -> dict[str, Any]:

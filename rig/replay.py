@@ -261,6 +261,7 @@ def read_recording(path: str | Path) -> Recording:
     reader = _Reader(rec)
     buf = _Buf(data)
     buf.take(len(MAGIC))
+    data_end = False
     while True:
         if not buf.left:
             rec.truncated, rec.problem = True, rec.problem or "the file ends without an MCAP footer"
@@ -292,8 +293,14 @@ def read_recording(path: str | Path) -> Recording:
             elif opcode == _OP_METADATA:
                 name = body.string()
                 rec.metadata[name] = body.string_map()
+            elif opcode == _OP_DATA_END:
+                data_end = True
             elif opcode == _OP_FOOTER:
                 rec.footer = True
+                if not data_end:   # rig.recorder's open footer: the recorder did not close the file
+                    rec.truncated = True
+                    rec.problem = ("the file ends at an open footer, without its summary: the recorder did not "
+                                   "close it (the process was killed?); read up to its last flushed chunk")
                 break
         except (_Cut, UnicodeDecodeError) as exc:
             raise RecordingError(f"{path}: corrupt record (opcode 0x{opcode:02x}) at byte {start}: {exc!r}") from exc

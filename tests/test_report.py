@@ -62,7 +62,7 @@ def test_a_truncated_recording_is_drawn_as_far_as_it_goes(session: Path, tmp_pat
     for path in figures.values():
         non_trivial(path)
     rows = dict(summary_rows(read_recording(cut)))
-    assert rows["recording"].startswith("TRUNCATED")
+    assert rows["recording"].startswith("truncated at t = ")
 
 
 def test_an_unreadable_recording_is_exit_2_naming_it(tmp_path: Path) -> None:

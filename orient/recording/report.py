@@ -199,6 +199,16 @@ PANELS = {"tip_path": panel_tip_path, "orientation": panel_orientation, "error":
           "indentation": panel_indentation, "states": panel_states}
 
 
+def recording_state(rec: Recording) -> str:
+    """complete; interrupted by a signal at t (closed); or truncated at t (killed: read up to its last chunk)."""
+    if rec.truncated:
+        return f"truncated at t = {rec.end_s():.3f} s: {rec.problem}"
+    stop = rec.interrupt
+    if stop is not None:
+        return f"interrupted by {stop.get('signal')} at t = {float(stop.get('t_s', 0.0)):.3f} s (closed)"
+    return "complete" if rec.complete else "closed without completing (the run raised)"
+
+
 def summary_rows(rec: Recording) -> list[tuple[str, str]]:
     """The report's summary table: what the session was and how it went."""
     s = session_series(rec)
@@ -211,7 +221,7 @@ def summary_rows(rec: Recording) -> list[tuple[str, str]]:
 
     return [
         ("file", str(rec.path)),
-        ("recording", "complete" if rec.complete else f"TRUNCATED: {rec.problem}"),
+        ("recording", recording_state(rec)),
         ("seed / scenario", f"{meta.get('seed')} / {meta.get('scenario') or 'drawn from the seed'}"),
         ("controller / gains", f"{meta.get('controller')} {meta.get('gains') or ''}"),
         ("estimator", f(meta.get("estimator"))),
