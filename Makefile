@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	# torch first, pinned: on this machine kind it is a CPU build on local disk;
 	# anything else would pull a CUDA build of several GB.
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,live]'
 	touch $(STAMP)
 
 run: $(STAMP)

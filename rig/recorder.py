@@ -16,6 +16,7 @@ Topics (JSON schemas unless said; times on the run's clock, in ns):
 | `/orchestrator/state` | state entered | state, reason |
 | `/vision/estimate` | estimate (bench frame) | the orchestrator's on_estimate payload |
 | `/vision/image_estimate` | estimate (image px) | zona px ellipse, polar body px (what replay feeds back) |
+| `/vision/annotations` | estimate | `foxglove.ImageAnnotations` (protobuf): the zona and polar body vision saw, over `/camera/image` |
 | `/vision/sharpness` | focus measure (refocus) | index, x_px, y_px, half_px, sharpness (what replay feeds back) |
 | `/control/decision` | control step | e, ė, d, d', P ... (on_decision payload) |
 | `/truth` | truth sample (emulated) | the hidden bench's truth |
@@ -67,8 +68,10 @@ from typing import Any
 import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from mcap.writer import CompressionType, IndexType, Writer
-from mcap_protobuf.schema import register_schema
+from mcap_protobuf.schema import build_file_descriptor_set
 
 from .camera import Frame
 
@@ -77,6 +80,7 @@ FRAME_TOPIC, IMAGE_TOPIC, CAMERA_TRUTH_TOPIC = "/camera/frame", "/camera/image",
 STATE_TOPIC, ESTIMATE_TOPIC, IMAGE_ESTIMATE_TOPIC = "/orchestrator/state", "/vision/estimate", "/vision/image_estimate"
 DECISION_TOPIC, TRUTH_TOPIC, END_TOPIC = "/control/decision", "/truth", "/session/end"
 SHARPNESS_TOPIC, INTERRUPT_TOPIC = "/vision/sharpness", "/session/interrupt"
+ANNOTATION_TOPIC = "/vision/annotations"
 PROFILE = "oocyte-orient"
 
 _NUM = {"type": ["number", "null"]}
@@ -148,6 +152,9 @@ _TOPIC_SCHEMA = {
     CAMERA_TRUTH_TOPIC: "oocyte_orient.Truth", END_TOPIC: "oocyte_orient.SessionEnd",
     INTERRUPT_TOPIC: "oocyte_orient.Interrupt",
 }
+_PROTO_TOPICS = {IMAGE_TOPIC: CompressedImage, ANNOTATION_TOPIC: ImageAnnotations}
+ZONA_RGBA, POLAR_BODY_RGBA = (0.1, 0.9, 0.2, 1.0), (1.0, 0.3, 0.1, 1.0)
+POLAR_BODY_DIAMETER_PX = 24.0   # at the camera's full size (the mark's size; vision gives a centre)
 
 
 @dataclass(frozen=True)
@@ -253,7 +260,13 @@ class Recorder:
         self._seq: dict[str, int] = {}
         self._frame_index = 0
         self._grabs = 0
-        self._image_schema = register_schema(self._writer, CompressedImage)
+        self._proto: dict[str, tuple[int, bytes]] = {}   # protobuf schema name → (id, FileDescriptorSet)
+        # live views (orient/live.py): sink.publish(topic, (encoding, schema name, schema encoding, schema
+        # data), log time ns, data) for each message as it is written, the file's bytes exactly
+        self.sinks: list[Any] = []
+        self.sink_errors: list[str] = []
+        self._channel_info: dict[str, tuple[str, str, str, bytes]] = {}
+        self._frame_t_s: float | None = None
         self._chunk_t_s: float | None = None
         self._chunk_wall = time.monotonic()
         self.clock: Any = None
@@ -297,7 +310,13 @@ class Recorder:
         keep = self._grabs % self.frames.every == 0
         self._grabs += 1
         # the image is copied when kept (a camera may reuse its buffer before the writer gets to it)
+        self._frame_t_s = frame.t_s
         self._put(("frame", frame.image.shape, frame.t_s, frame.truth, frame.image.copy() if keep else None))
+
+    def annotate(self, zona: dict | None, polar_body: dict | None) -> None:
+        """What vision saw on the last frame (image px at full size), drawn over it: /vision/annotations."""
+        if self._frame_t_s is not None:
+            self._put(("annotate", self._frame_t_s, zona, polar_body))
 
     def flush(self) -> None:
         """Close the open chunk and push everything queued so far to the file."""
@@ -404,6 +423,8 @@ class Recorder:
                 self._add(item[1], item[2], to_json(item[3]))
             elif kind == "frame":
                 self._write_frame(*item[1:])
+            elif kind == "annotate":
+                self._write_annotations(*item[1:])
             elif kind == "meta":
                 self._writer.add_metadata(item[1], {str(k): to_json(v).decode() for k, v in item[2].items()})
                 self._file.commit()
@@ -430,19 +451,36 @@ class Recorder:
     def _channel(self, topic: str) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            if topic == IMAGE_TOPIC:
-                channel = self._writer.register_channel(topic, "protobuf", self._image_schema)
+            if topic in _PROTO_TOPICS:
+                cls = _PROTO_TOPICS[topic]
+                name = cls.DESCRIPTOR.full_name
+                if name not in self._proto:
+                    data = build_file_descriptor_set(cls).SerializeToString()
+                    self._proto[name] = (self._writer.register_schema(name, "protobuf", data), data)
+                schema, data = self._proto[name]
+                channel = self._writer.register_channel(topic, "protobuf", schema)
+                self._channel_info[topic] = ("protobuf", name, "protobuf", data)
             else:
                 schema_name = _TOPIC_SCHEMA.get(topic) or (
                     "oocyte_orient.PortMessage" if topic.startswith(PORT_PREFIX) else "oocyte_orient.Truth")
+                text = json.dumps(_SCHEMAS[schema_name]).encode()
                 schema = self._schemas.get(schema_name)
                 if schema is None:
-                    schema = self._writer.register_schema(schema_name, "jsonschema",
-                                                          json.dumps(_SCHEMAS[schema_name]).encode())
+                    schema = self._writer.register_schema(schema_name, "jsonschema", text)
                     self._schemas[schema_name] = schema
                 channel = self._writer.register_channel(topic, "json", schema)
+                self._channel_info[topic] = ("json", schema_name, "jsonschema", text)
             self._channels[topic] = channel
         return channel
+
+    def _publish(self, topic: str, ns: int, data: bytes) -> None:
+        """Hand a written message to the live views; one that fails is noted and dropped (the file goes on)."""
+        for sink in list(self.sinks):
+            try:
+                sink.publish(topic, self._channel_info[topic], ns, data)
+            except Exception as exc:  # noqa: BLE001 - a live view must never break the recording
+                self.sink_errors.append(f"{type(sink).__name__}: {type(exc).__name__}: {exc}")
+                self.sinks.remove(sink)
 
     def _add(self, topic: str, t_s: float, data: bytes, sequence: int = 0) -> None:
         channel = self._channel(topic)
@@ -453,6 +491,8 @@ class Recorder:
         self._last_ns[channel] = ns
         self._writer.add_message(channel, log_time=ns, data=data, publish_time=ns, sequence=sequence)
         self._file.commit()   # a chunk the writer closed as it filled (else nothing is pending)
+        if self.sinks:
+            self._publish(topic, ns, data)
         self.messages += 1
         if self._chunk_t_s is None:
             self._chunk_t_s = t_s
@@ -483,10 +523,33 @@ class Recorder:
             self._add(CAMERA_TRUTH_TOPIC, t_s, to_json(truth), index)
         if image is not None:
             msg = CompressedImage(frame_id="camera", format=self.frames.format, data=self.frames.encode(image))
-            seconds = math.floor(t_s)
-            msg.timestamp.seconds = int(seconds)
-            msg.timestamp.nanos = min(int(round((t_s - seconds) * 1e9)), 999_999_999)
+            msg.timestamp.seconds, msg.timestamp.nanos = _stamp(t_s)
             self._add(IMAGE_TOPIC, t_s, msg.SerializeToString(), index)
+
+
+    def _write_annotations(self, t_s: float, zona: dict | None, polar_body: dict | None) -> None:
+        """The zona ellipse (a closed line) and the polar body (a circle) at the recorded image's scale."""
+        scale = self.frames.scale
+        msg = ImageAnnotations()
+        stamp = _stamp(t_s)
+        if zona is not None and all(zona.get(k) is not None for k in ("cx_px", "cy_px", "a_px", "b_px")):
+            ring = msg.points.add(type=PointsAnnotation.LINE_LOOP, thickness=2.0)
+            ring.timestamp.seconds, ring.timestamp.nanos = stamp
+            ring.outline_color.r, ring.outline_color.g, ring.outline_color.b, ring.outline_color.a = ZONA_RGBA
+            t = math.radians(float(zona.get("angle_deg") or 0.0))
+            for k in range(48):
+                u = 2 * math.pi * k / 48
+                x, y = float(zona["a_px"]) * math.cos(u), float(zona["b_px"]) * math.sin(u)
+                point = ring.points.add()
+                point.x = (float(zona["cx_px"]) + x * math.cos(t) - y * math.sin(t) + 0.5) * scale
+                point.y = (float(zona["cy_px"]) + x * math.sin(t) + y * math.cos(t) + 0.5) * scale
+        if polar_body is not None and polar_body.get("x_px") is not None:
+            mark = msg.circles.add(diameter=POLAR_BODY_DIAMETER_PX * scale, thickness=2.0)
+            mark.timestamp.seconds, mark.timestamp.nanos = stamp
+            mark.position.x = (float(polar_body["x_px"]) + 0.5) * scale
+            mark.position.y = (float(polar_body["y_px"]) + 0.5) * scale
+            mark.outline_color.r, mark.outline_color.g, mark.outline_color.b, mark.outline_color.a = POLAR_BODY_RGBA
+        self._add(ANNOTATION_TOPIC, t_s, msg.SerializeToString())
 
 
 # a Footer record (opcode 0x02, 20 bytes: summary_start 0 = "no summary", summary_offset_start 0, crc 0) + magic
@@ -539,6 +602,12 @@ class CrashSafeFile:
         finally:
             os.close(self._fd)
             self._fd = -1
+
+
+def _stamp(t_s: float) -> tuple[int, int]:
+    """(seconds, nanoseconds) of a clock time, as the foxglove protobuf Timestamp holds it."""
+    seconds = math.floor(t_s)
+    return int(seconds), min(int(round((t_s - seconds) * 1e9)), 999_999_999)
 
 
 def rig_metadata(rig: Any) -> dict[str, Any]:

@@ -56,7 +56,9 @@ class RecordingEstimator:
 
     def estimate(self, frame: Any, um_per_px: float) -> Any:
         est = self.inner.estimate(frame, um_per_px)
-        self.recorder.log(IMAGE_ESTIMATE_TOPIC, self.recorder.now(), image_estimate_payload(est, self.count))
+        payload = image_estimate_payload(est, self.count)
+        self.recorder.log(IMAGE_ESTIMATE_TOPIC, self.recorder.now(), payload)
+        self.recorder.annotate(payload["zona"], payload["polar_body"])   # drawn over the frame (Foxglove)
         self.count += 1
         return est
 
@@ -137,8 +139,9 @@ def session_metadata(*, seed: int | None, scenario: Any, controller: str, target
 def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, controller: str = "lqr",
                     target_rad: float = math.pi / 2, faults: dict | None = None, params: Parameters | None = None,
                     estimator: Any = None, frames: FrameEncoding | None = None, observers: Iterable = (),
-                    on_state: Any = None, bench_hook: Any = None, **context: Any) -> dict:
-    """One emulated run, recorded to `path`; the run's summary (with `recording`: the file)."""
+                    on_state: Any = None, bench_hook: Any = None, sinks: Iterable = (), **context: Any) -> dict:
+    """One emulated run, recorded to `path`; the run's summary (with `recording`: the file).
+    `sinks`: live views fed every message as it is written (orient/live.py)."""
     from orient.orchestrator import run_emulated
 
     params = run_parameters(params)
@@ -147,6 +150,7 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
     recorder = Recorder(path, frames=frames, metadata=session_metadata(
         seed=seed, scenario=scenario, controller=controller, target_rad=target_rad, params=params,
         faults=faults, estimator=name, context=context, frames=frames))
+    recorder.sinks.extend(sinks)
 
     def hook(bench: Any) -> None:
         recorder.attach(bench.rig)
@@ -172,8 +176,10 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
 
 def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target_rad: float = math.pi / 2,
                   params: Parameters | None = None, estimator: Any = None, frames: FrameEncoding | None = None,
-                  observers: Iterable = (), on_state: Any = None, seed: int | None = None, **context: Any) -> dict:
-    """`run_on_rig` on an open (real) rig, recorded to `path`; the summary (the caller closes the rig)."""
+                  observers: Iterable = (), on_state: Any = None, seed: int | None = None, sinks: Iterable = (),
+                  **context: Any) -> dict:
+    """`run_on_rig` on an open (real) rig, recorded to `path`; the summary (the caller closes the rig).
+    `sinks`: live views fed every message as it is written (orient/live.py)."""
     from orient.orchestrator import run_on_rig
 
     params = run_parameters(params)
@@ -182,6 +188,7 @@ def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target
     recorder = Recorder(path, frames=frames, metadata=session_metadata(
         seed=seed, scenario=None, controller=controller, target_rad=target_rad, params=params, faults=None,
         estimator=name, context=context, frames=frames))
+    recorder.sinks.extend(sinks)
     recorder.attach(rig)
     stop = _listen(recorder)
     summary: dict | None = None
