@@ -86,3 +86,40 @@ def test_a_second_sigint_during_the_safe_stop_aborts_at_once(tmp_path: Path) -> 
     assert [s["abort"] for s in stops] == [False, True] and stops[0]["port_messages"] >= 400
     verdict = replay(path)
     assert verdict["identical"] and verdict["interrupted"]["messages"] == stops[0]["port_messages"]
+
+
+def _wait_for_signal() -> None:
+    """Let a pending signal's Python handler run (it runs between bytecodes of the main thread)."""
+    import time
+
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline:
+        time.sleep(0.001)
+
+
+def test_the_handlers_wait_for_the_first_state_then_raise_and_a_second_signal_aborts() -> None:
+    import signal
+
+    from orient.recording.signals import StopSignals, active
+    from rig.errors import RunInterrupted
+
+    calls: list[tuple[str, bool]] = []
+    previous = signal.getsignal(signal.SIGINT)
+    with StopSignals() as stop:
+        assert active() is stop
+        stop.on_interrupt(lambda name, abort: calls.append((name, abort)))
+        os.kill(os.getpid(), signal.SIGTERM)        # before the machine's first state: it waits
+        _wait_for_signal()
+        assert stop.first == "SIGTERM" and not stop.raised
+        with pytest.raises(RunInterrupted) as first:
+            stop.on_state(0.0, "idle", None)         # the machine starts: now
+        assert first.value.signal_name == "SIGTERM" and calls == [("SIGTERM", False)]
+        with pytest.raises(RunInterrupted):
+            os.kill(os.getpid(), signal.SIGINT)     # a second: at once
+            _wait_for_signal()
+        assert stop.aborted == "SIGINT" and calls[-1] == ("SIGINT", True) and stop.status == 143
+        stop.finished()
+        os.kill(os.getpid(), signal.SIGINT)         # after the run's end: noted only
+        _wait_for_signal()
+        assert stop.received == ["SIGTERM", "SIGINT", "SIGINT"]
+    assert active() is None and signal.getsignal(signal.SIGINT) is previous
