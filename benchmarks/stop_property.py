@@ -100,7 +100,7 @@ def at_the_signal(path: Path) -> str:
     rec = read_recording(path)
     stop = rec.interrupt or {}
     t = float(stop.get("t_s", 0.0))
-    states = [p["state"] for ts, p in rec.json("/orchestrator/state") if ts <= t + 1e-9]
+    states = [p["state"] for ts, p in rec.json("/orchestrator/state") if ts <= t + 1e-9 and p["state"] != "fault"]
     depths = [p.get("indentation_um") for ts, p in rec.json("/truth") if ts <= t + 1e-9]
     depth = next((d for d in reversed(depths) if d is not None), None)
     return (f"stopped at t = {t:.3f} s in {states[-1] if states else '(before the first state)'}, "
