@@ -42,3 +42,11 @@ class SafetyLimitError(DeviceError):
 class HoldingLineFault(DeviceError):
     """The holding line's pump is lost, or raised an alarm that does not clear: the oocyte's
     hold can no longer be trusted. `port` names the pump."""
+
+
+class RunInterrupted(BaseException):
+    """SIGINT or SIGTERM asked the run to stop: the rig goes to its safe state and the session is closed as interrupted."""
+
+    def __init__(self, signal_name: str) -> None:
+        super().__init__(signal_name)
+        self.signal_name = signal_name

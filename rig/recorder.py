@@ -16,10 +16,12 @@ Topics (JSON schemas unless said; times on the run's clock, in ns):
 | `/orchestrator/state` | state entered | state, reason |
 | `/vision/estimate` | estimate (bench frame) | the orchestrator's on_estimate payload |
 | `/vision/image_estimate` | estimate (image px) | zona px ellipse, polar body px (what replay feeds back) |
+| `/vision/annotations` | estimate | `foxglove.ImageAnnotations` (protobuf): the zona and polar body vision saw, over `/camera/image` |
 | `/vision/sharpness` | focus measure (refocus) | index, x_px, y_px, half_px, sharpness (what replay feeds back) |
 | `/control/decision` | control step | e, ė, d, d', P ... (on_decision payload) |
 | `/truth` | truth sample (emulated) | the hidden bench's truth |
-| `/session/end` | close | complete, t_s, summary |
+| `/session/interrupt` | stop signal (SIGINT/SIGTERM) | signal, abort, t_s, port_messages, frames (where replay stops) |
+| `/session/end` | close | complete, interrupted, t_s, summary |
 
 `data` of a port message is the bytes as latin-1 text (one character per byte, so it
 reads as the protocol's ASCII in Foxglove and `data.encode("latin-1")` gives the bytes
@@ -29,10 +31,15 @@ Metadata records (`session`, `rig`, ...) hold JSON text per key: seed, scenario,
 configuration, software version, controller and gains; only `session.wall_time_utc`
 names the wall time, so the same emulated run gives the same messages.
 
-Crash safety: the writer wakes every 0.2 s (`batch_s`) and closes the open chunk and
-flushes the file once the chunk spans 0.8 s (`chunk_span_s`) of the run's clock or of
-wall time, or reaches `chunk_size` bytes, so a crash loses at most the last second
-(replay reads a cut file up to its last whole chunk, and what a cut chunk still holds).
+Crash safety: the writer wakes every 0.2 s (`batch_s`) and closes the open chunk once it
+spans 0.5 s (`chunk_span_s`) of the run's clock or of wall time, or reaches `chunk_size`
+bytes. Each closed chunk goes to the file in one write() call together with a footer
+that says "no summary" (`CrashSafeFile`); the next chunk overwrites that footer. So at
+every moment, even after a SIGKILL, the file is a valid MCAP ending at a record boundary
+with a footer, which `mcap.reader.make_reader(...).iter_messages()` reads (it finds no
+summary and reads the data section linearly), up to at most a second before the kill.
+Closing writes the real summary and footer. `rig.replay.read_recording` tells such a file
+(no DataEnd before its footer) as truncated.
 
 Log times are strictly increasing per channel: a message at the same clock time as
 the one before it on its channel (many bytes move within one simulated instant) is
@@ -49,7 +56,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import queue
+import struct
 import threading
 import time
 from dataclasses import asdict, dataclass
@@ -59,8 +68,10 @@ from typing import Any
 import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from mcap.writer import CompressionType, IndexType, Writer
-from mcap_protobuf.schema import register_schema
+from mcap_protobuf.schema import build_file_descriptor_set
 
 from .camera import Frame
 
@@ -68,7 +79,8 @@ PORT_PREFIX = "/ports/"
 FRAME_TOPIC, IMAGE_TOPIC, CAMERA_TRUTH_TOPIC = "/camera/frame", "/camera/image", "/truth/camera"
 STATE_TOPIC, ESTIMATE_TOPIC, IMAGE_ESTIMATE_TOPIC = "/orchestrator/state", "/vision/estimate", "/vision/image_estimate"
 DECISION_TOPIC, TRUTH_TOPIC, END_TOPIC = "/control/decision", "/truth", "/session/end"
-SHARPNESS_TOPIC = "/vision/sharpness"
+SHARPNESS_TOPIC, INTERRUPT_TOPIC = "/vision/sharpness", "/session/interrupt"
+ANNOTATION_TOPIC = "/vision/annotations"
 PROFILE = "oocyte-orient"
 
 _NUM = {"type": ["number", "null"]}
@@ -118,10 +130,18 @@ _SCHEMAS: dict[str, dict] = {
                        "d_um": _NUM, "d_prime_um": _NUM, "P_um": {"type": "array"}},
     },
     "oocyte_orient.Truth": {"title": "emulated bench ground truth (evaluation only)", "type": "object"},
-    "oocyte_orient.SessionEnd": {
-        "title": "the recording was closed cleanly",
+    "oocyte_orient.Interrupt": {
+        "title": "a stop signal came: the run goes to its safe state (abort: a second one cut that short)",
         "type": "object",
-        "properties": {"complete": {"type": "boolean"}, "t_s": {"type": "number"}, "summary": {"type": "object"}},
+        "properties": {"signal": {"type": "string"}, "abort": {"type": "boolean"}, "t_s": {"type": "number"},
+                       "port_messages": {"type": "integer", "description": "port messages recorded before it"},
+                       "frames": {"type": "integer"}},
+    },
+    "oocyte_orient.SessionEnd": {
+        "title": "the recording was closed (complete: the run ran to its end; interrupted: a signal stopped it)",
+        "type": "object",
+        "properties": {"complete": {"type": "boolean"}, "interrupted": {"type": ["object", "null"]},
+                       "t_s": {"type": "number"}, "summary": {"type": ["object", "null"]}},
     },
 }
 _TOPIC_SCHEMA = {
@@ -130,7 +150,11 @@ _TOPIC_SCHEMA = {
     SHARPNESS_TOPIC: "oocyte_orient.Sharpness",
     DECISION_TOPIC: "oocyte_orient.Decision", TRUTH_TOPIC: "oocyte_orient.Truth",
     CAMERA_TRUTH_TOPIC: "oocyte_orient.Truth", END_TOPIC: "oocyte_orient.SessionEnd",
+    INTERRUPT_TOPIC: "oocyte_orient.Interrupt",
 }
+_PROTO_TOPICS = {IMAGE_TOPIC: CompressedImage, ANNOTATION_TOPIC: ImageAnnotations}
+ZONA_RGBA, POLAR_BODY_RGBA = (0.1, 0.9, 0.2, 1.0), (1.0, 0.3, 0.1, 1.0)
+POLAR_BODY_DIAMETER_PX = 24.0   # at the camera's full size (the mark's size; vision gives a centre)
 
 
 @dataclass(frozen=True)
@@ -217,29 +241,37 @@ class Recorder:
     """
 
     def __init__(self, path: str | Path, *, metadata: dict[str, dict[str, Any]] | None = None,
-                 frames: FrameEncoding | None = None, chunk_size: int = 256 * 1024, chunk_span_s: float = 0.8,
+                 frames: FrameEncoding | None = None, chunk_size: int = 256 * 1024, chunk_span_s: float = 0.5,
                  batch_s: float = 0.2, compression: CompressionType = CompressionType.ZSTD) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.frames = frames or FrameEncoding()
         self.chunk_span_s = chunk_span_s
-        self._file = open(self.path, "wb")
+        self._file = CrashSafeFile(self.path)
         # no per-message index records: they are optional in MCAP, uncompressed, and would be a
         # third of a session's file; readers (mcap, Foxglove) seek by the chunk indexes
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression,
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression,  # type: ignore[arg-type]
                               index_types=IndexType.ALL & ~IndexType.MESSAGE)
         self._writer.start(profile=PROFILE, library="oocyte-orient rig.recorder")
+        self._file.commit()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._last_ns: dict[int, int] = {}
         self._seq: dict[str, int] = {}
         self._frame_index = 0
         self._grabs = 0
-        self._image_schema = register_schema(self._writer, CompressedImage)
+        self._proto: dict[str, tuple[int, bytes]] = {}   # protobuf schema name → (id, FileDescriptorSet)
+        # live views (orient/live.py): sink.publish(topic, (encoding, schema name, schema encoding, schema
+        # data), log time ns, data) for each message as it is written, the file's bytes exactly
+        self.sinks: list[Any] = []
+        self.sink_errors: list[str] = []
+        self._channel_info: dict[str, tuple[str, str, str, bytes]] = {}
+        self._frame_t_s: float | None = None
         self._chunk_t_s: float | None = None
         self._chunk_wall = time.monotonic()
         self.clock: Any = None
         self.messages = 0
+        self.port_count = 0   # port messages handed to the recorder (the run's thread), for /session/interrupt
         self.closed = False
         self.error: BaseException | None = None
         self.encode_s = 0.0   # the run's thread's time in this recorder (benchmarks)
@@ -271,13 +303,20 @@ class Recorder:
     def tap(self, port: str, direction: str, data: bytes, t_s: float) -> None:
         """A SerialTransport tap: one message per write, per line/frame read, per discard."""
         self._put(("port", port, direction, bytes(data), float(t_s)))
+        self.port_count += 1
 
     def frame(self, frame: Frame) -> None:
         """One camera grab: its info, its truth when it has one, its image when this is a kept frame."""
         keep = self._grabs % self.frames.every == 0
         self._grabs += 1
         # the image is copied when kept (a camera may reuse its buffer before the writer gets to it)
+        self._frame_t_s = frame.t_s
         self._put(("frame", frame.image.shape, frame.t_s, frame.truth, frame.image.copy() if keep else None))
+
+    def annotate(self, zona: dict | None, polar_body: dict | None) -> None:
+        """What vision saw on the last frame (image px at full size), drawn over it: /vision/annotations."""
+        if self._frame_t_s is not None:
+            self._put(("annotate", self._frame_t_s, zona, polar_body))
 
     def flush(self) -> None:
         """Close the open chunk and push everything queued so far to the file."""
@@ -320,11 +359,21 @@ class Recorder:
 
     # --- end ----------------------------------------------------------------------------
 
-    def close(self, summary: dict | None = None) -> None:
-        """Mark the session complete (with its summary) and write the MCAP summary section."""
+    def interrupt(self, signal_name: str, abort: bool = False) -> None:
+        """A stop signal came (orient/recording/signals.py): when, and after how many port messages (replay
+        stops there); `abort`: a second signal that cuts the safe stop short."""
+        self.log(INTERRUPT_TOPIC, self.now(), {"signal": signal_name, "abort": abort, "t_s": self.now(),
+                                               "port_messages": self.port_count, "frames": self._grabs})
+
+    def close(self, summary: dict | None = None, *, interrupted: dict | None = None,
+              complete: bool | None = None) -> None:
+        """The /session/end record (`complete`: by default unless `interrupted`, {signal, aborted, ...}), then
+        the MCAP summary."""
         if self.closed:
             return
-        self.log(END_TOPIC, self.now(), {"complete": True, "t_s": self.now(), "summary": summary})
+        complete = interrupted is None if complete is None else complete
+        self.log(END_TOPIC, self.now(), {"complete": complete, "interrupted": interrupted,
+                                         "t_s": self.now(), "summary": summary})
         self._queue.put(("finish",))
         self._wake.set()
         self.closed = True
@@ -374,15 +423,18 @@ class Recorder:
                 self._add(item[1], item[2], to_json(item[3]))
             elif kind == "frame":
                 self._write_frame(*item[1:])
+            elif kind == "annotate":
+                self._write_annotations(*item[1:])
             elif kind == "meta":
                 self._writer.add_metadata(item[1], {str(k): to_json(v).decode() for k, v in item[2].items()})
+                self._file.commit()
             elif kind == "flush":
                 self._flush()
             elif kind == "sync":
                 item[1].set()
             elif kind == "finish":
                 self._writer.finish()
-                self._file.close()
+                self._file.close(final=True)
                 return False
             elif kind == "abandon":
                 self._file.close()
@@ -399,19 +451,36 @@ class Recorder:
     def _channel(self, topic: str) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            if topic == IMAGE_TOPIC:
-                channel = self._writer.register_channel(topic, "protobuf", self._image_schema)
+            if topic in _PROTO_TOPICS:
+                cls = _PROTO_TOPICS[topic]
+                name = cls.DESCRIPTOR.full_name
+                if name not in self._proto:
+                    data = build_file_descriptor_set(cls).SerializeToString()
+                    self._proto[name] = (self._writer.register_schema(name, "protobuf", data), data)
+                schema, data = self._proto[name]
+                channel = self._writer.register_channel(topic, "protobuf", schema)
+                self._channel_info[topic] = ("protobuf", name, "protobuf", data)
             else:
                 schema_name = _TOPIC_SCHEMA.get(topic) or (
                     "oocyte_orient.PortMessage" if topic.startswith(PORT_PREFIX) else "oocyte_orient.Truth")
+                text = json.dumps(_SCHEMAS[schema_name]).encode()
                 schema = self._schemas.get(schema_name)
                 if schema is None:
-                    schema = self._writer.register_schema(schema_name, "jsonschema",
-                                                          json.dumps(_SCHEMAS[schema_name]).encode())
+                    schema = self._writer.register_schema(schema_name, "jsonschema", text)
                     self._schemas[schema_name] = schema
                 channel = self._writer.register_channel(topic, "json", schema)
+                self._channel_info[topic] = ("json", schema_name, "jsonschema", text)
             self._channels[topic] = channel
         return channel
+
+    def _publish(self, topic: str, ns: int, data: bytes) -> None:
+        """Hand a written message to the live views; one that fails is noted and dropped (the file goes on)."""
+        for sink in list(self.sinks):
+            try:
+                sink.publish(topic, self._channel_info[topic], ns, data)
+            except Exception as exc:  # noqa: BLE001 - a live view must never break the recording
+                self.sink_errors.append(f"{type(sink).__name__}: {type(exc).__name__}: {exc}")
+                self.sinks.remove(sink)
 
     def _add(self, topic: str, t_s: float, data: bytes, sequence: int = 0) -> None:
         channel = self._channel(topic)
@@ -421,6 +490,9 @@ class Recorder:
             ns = last + 1
         self._last_ns[channel] = ns
         self._writer.add_message(channel, log_time=ns, data=data, publish_time=ns, sequence=sequence)
+        self._file.commit()   # a chunk the writer closed as it filled (else nothing is pending)
+        if self.sinks:
+            self._publish(topic, ns, data)
         self.messages += 1
         if self._chunk_t_s is None:
             self._chunk_t_s = t_s
@@ -430,6 +502,7 @@ class Recorder:
 
     def _flush(self) -> None:
         self._writer.flush()
+        self._file.commit()
         self._chunk_wall = time.monotonic()
 
     def _write_port(self, port: str, direction: str, data: bytes, t_s: float) -> None:
@@ -450,10 +523,91 @@ class Recorder:
             self._add(CAMERA_TRUTH_TOPIC, t_s, to_json(truth), index)
         if image is not None:
             msg = CompressedImage(frame_id="camera", format=self.frames.format, data=self.frames.encode(image))
-            seconds = math.floor(t_s)
-            msg.timestamp.seconds = int(seconds)
-            msg.timestamp.nanos = min(int(round((t_s - seconds) * 1e9)), 999_999_999)
+            msg.timestamp.seconds, msg.timestamp.nanos = _stamp(t_s)
             self._add(IMAGE_TOPIC, t_s, msg.SerializeToString(), index)
+
+
+    def _write_annotations(self, t_s: float, zona: dict | None, polar_body: dict | None) -> None:
+        """The zona ellipse (a closed line) and the polar body (a circle) at the recorded image's scale."""
+        scale = self.frames.scale
+        msg = ImageAnnotations()
+        stamp = _stamp(t_s)
+        if zona is not None and all(zona.get(k) is not None for k in ("cx_px", "cy_px", "a_px", "b_px")):
+            ring = msg.points.add(type=PointsAnnotation.LINE_LOOP, thickness=2.0)
+            ring.timestamp.seconds, ring.timestamp.nanos = stamp
+            ring.outline_color.r, ring.outline_color.g, ring.outline_color.b, ring.outline_color.a = ZONA_RGBA
+            t = math.radians(float(zona.get("angle_deg") or 0.0))
+            for k in range(48):
+                u = 2 * math.pi * k / 48
+                x, y = float(zona["a_px"]) * math.cos(u), float(zona["b_px"]) * math.sin(u)
+                point = ring.points.add()
+                point.x = (float(zona["cx_px"]) + x * math.cos(t) - y * math.sin(t) + 0.5) * scale
+                point.y = (float(zona["cy_px"]) + x * math.sin(t) + y * math.cos(t) + 0.5) * scale
+        if polar_body is not None and polar_body.get("x_px") is not None:
+            mark = msg.circles.add(diameter=POLAR_BODY_DIAMETER_PX * scale, thickness=2.0)
+            mark.timestamp.seconds, mark.timestamp.nanos = stamp
+            mark.position.x = (float(polar_body["x_px"]) + 0.5) * scale
+            mark.position.y = (float(polar_body["y_px"]) + 0.5) * scale
+            mark.outline_color.r, mark.outline_color.g, mark.outline_color.b, mark.outline_color.a = POLAR_BODY_RGBA
+        self._add(ANNOTATION_TOPIC, t_s, msg.SerializeToString())
+
+
+# a Footer record (opcode 0x02, 20 bytes: summary_start 0 = "no summary", summary_offset_start 0, crc 0) + magic
+OPEN_FOOTER = b"\x02" + struct.pack("<QQQI", 20, 0, 0, 0) + b"\x89MCAP0\r\n"
+
+
+class CrashSafeFile:
+    """The MCAP writer's output stream: whole records, each batch put on disk in one write() call followed by
+    `OPEN_FOOTER`, so that the file ends in a valid footer at every moment (a kill leaves a readable file).
+
+    The writer writes whole records; `commit()` sends what it wrote since the last one (pwrite at the end of
+    the data so far, over the previous open footer); `close(final=True)` writes the real end and trims.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._pending = bytearray()
+        self._offset = 0      # bytes of data (records) on disk; the open footer follows them
+
+    def write(self, data: bytes) -> int:
+        self._pending += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self._offset + len(self._pending)
+
+    def flush(self) -> None:
+        """The writer's flush: kept for commit(), which knows the pending bytes end at a record boundary."""
+
+    def commit(self, *, footer: bool = True) -> None:
+        """What the writer wrote so far to disk in one write() call, with the open footer after it."""
+        if not self._pending:
+            return
+        data = bytes(self._pending) + (OPEN_FOOTER if footer else b"")
+        done = 0
+        while done < len(data):   # one call in practice: a short write to a regular file means a full disk
+            done += os.pwrite(self._fd, data[done:] if done else data, self._offset + done)
+        self._offset += len(self._pending)
+        self._pending.clear()
+
+    def close(self, *, final: bool = False) -> None:
+        """`final`: the writer has written its summary and footer: put them on disk, trim the open footer."""
+        if self._fd < 0:
+            return
+        try:
+            if final:
+                self.commit(footer=False)
+                os.ftruncate(self._fd, self._offset)
+        finally:
+            os.close(self._fd)
+            self._fd = -1
+
+
+def _stamp(t_s: float) -> tuple[int, int]:
+    """(seconds, nanoseconds) of a clock time, as the foxglove protobuf Timestamp holds it."""
+    seconds = math.floor(t_s)
+    return int(seconds), min(int(round((t_s - seconds) * 1e9)), 999_999_999)
 
 
 def rig_metadata(rig: Any) -> dict[str, Any]:

@@ -20,12 +20,16 @@ from orient import __version__
 from orient.parameters import DEFAULT, Parameters
 from rig.recorder import IMAGE_ESTIMATE_TOPIC, SHARPNESS_TOPIC, FrameEncoding, Recorder
 
+from .signals import StopSignals
+from .signals import active as active_stop_signals
+
 WALL_KEYS = ("wall_time_s", "realtime_factor")
 ZONA_KEYS = ("cx_px", "cy_px", "a_px", "b_px", "angle_deg")
 
 
 def image_estimate_payload(est: Any, index: int) -> dict:
-    """A vision estimate's image-pixel content (zona ellipse, polar body, orientation) as JSON."""
+    """Everything the orchestrator reads of a vision estimate (zona ellipse, polar body, orientation, the
+    CNN's best p), in image pixels, as JSON: replay hands exactly this back."""
     zona = getattr(est, "zona", None)
     pb = getattr(est, "polar_body", None)
     out: dict[str, Any] = {
@@ -36,6 +40,8 @@ def image_estimate_payload(est: Any, index: int) -> dict:
     }
     orientation = getattr(est, "orientation_rad", None)
     out["orientation_rad"] = None if orientation is None else float(orientation)
+    best_p = getattr(est, "best_p", None)   # the search centres a find on it (orient/orchestrator/steps.observe)
+    out["best_p"] = None if best_p is None else float(best_p)
     return out
 
 
@@ -50,7 +56,9 @@ class RecordingEstimator:
 
     def estimate(self, frame: Any, um_per_px: float) -> Any:
         est = self.inner.estimate(frame, um_per_px)
-        self.recorder.log(IMAGE_ESTIMATE_TOPIC, self.recorder.now(), image_estimate_payload(est, self.count))
+        payload = image_estimate_payload(est, self.count)
+        self.recorder.log(IMAGE_ESTIMATE_TOPIC, self.recorder.now(), payload)
+        self.recorder.annotate(payload["zona"], payload["polar_body"])   # drawn over the frame (Foxglove)
         self.count += 1
         return est
 
@@ -131,8 +139,9 @@ def session_metadata(*, seed: int | None, scenario: Any, controller: str, target
 def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, controller: str = "lqr",
                     target_rad: float = math.pi / 2, faults: dict | None = None, params: Parameters | None = None,
                     estimator: Any = None, frames: FrameEncoding | None = None, observers: Iterable = (),
-                    on_state: Any = None, bench_hook: Any = None, **context: Any) -> dict:
-    """One emulated run, recorded to `path`; the run's summary (with `recording`: the file)."""
+                    on_state: Any = None, bench_hook: Any = None, sinks: Iterable = (), **context: Any) -> dict:
+    """One emulated run, recorded to `path`; the run's summary (with `recording`: the file).
+    `sinks`: live views fed every message as it is written (orient/live.py)."""
     from orient.orchestrator import run_emulated
 
     params = run_parameters(params)
@@ -141,6 +150,7 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
     recorder = Recorder(path, frames=frames, metadata=session_metadata(
         seed=seed, scenario=scenario, controller=controller, target_rad=target_rad, params=params,
         faults=faults, estimator=name, context=context, frames=frames))
+    recorder.sinks.extend(sinks)
 
     def hook(bench: Any) -> None:
         recorder.attach(bench.rig)
@@ -153,20 +163,23 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
             bench_hook(bench)
 
     kwargs = _estimator_kwargs(estimator, recorder)
+    stop = _listen(recorder)
     summary: dict | None = None
     try:
         summary = run_emulated(seed, scenario=scenario, controller=controller, target_rad=target_rad, faults=faults,
                                params=params, observers=[recorder, *observers], on_state=on_state,
                                bench_hook=hook, **kwargs, **context)
     finally:
-        _close(recorder, summary)
+        _close(recorder, summary, stop)
     return _noted(summary, recorder)
 
 
 def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target_rad: float = math.pi / 2,
                   params: Parameters | None = None, estimator: Any = None, frames: FrameEncoding | None = None,
-                  observers: Iterable = (), on_state: Any = None, seed: int | None = None, **context: Any) -> dict:
-    """`run_on_rig` on an open (real) rig, recorded to `path`; the summary (the caller closes the rig)."""
+                  observers: Iterable = (), on_state: Any = None, seed: int | None = None, sinks: Iterable = (),
+                  **context: Any) -> dict:
+    """`run_on_rig` on an open (real) rig, recorded to `path`; the summary (the caller closes the rig).
+    `sinks`: live views fed every message as it is written (orient/live.py)."""
     from orient.orchestrator import run_on_rig
 
     params = run_parameters(params)
@@ -175,14 +188,16 @@ def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target
     recorder = Recorder(path, frames=frames, metadata=session_metadata(
         seed=seed, scenario=None, controller=controller, target_rad=target_rad, params=params, faults=None,
         estimator=name, context=context, frames=frames))
+    recorder.sinks.extend(sinks)
     recorder.attach(rig)
+    stop = _listen(recorder)
     summary: dict | None = None
     try:
         summary = run_on_rig(rig, controller=controller, target_rad=target_rad, params=params, seed=seed,
                              observers=[recorder, *observers], on_state=on_state,
                              **_estimator_kwargs(estimator, recorder), **context)
     finally:
-        _close(recorder, summary)
+        _close(recorder, summary, stop)
     return _noted(summary, recorder)
 
 
@@ -204,10 +219,28 @@ def _estimator_kwargs(estimator: Any, recorder: Recorder) -> dict[str, Any]:
     return {"estimator": RecordingEstimator(estimator, recorder)}
 
 
-def _close(recorder: Recorder, summary: dict | None) -> None:
+def _listen(recorder: Recorder) -> StopSignals | None:
+    """The stop signals' handlers installed around this run (orient run installs them), told to note a
+    signal on the recording (where replay stops)."""
+    stop = active_stop_signals()
+    if stop is not None:
+        stop.on_interrupt(recorder.interrupt)
+    return stop
+
+
+def _close(recorder: Recorder, summary: dict | None, stop: StopSignals | None = None) -> None:
+    """The session's end: its summary, and how a stop signal ended it (a signal in here is only noted)."""
+    if stop is not None:
+        stop.finished()
+    interrupted = None
+    if stop is not None and stop.first is not None:
+        interrupted = {"signal": stop.first, "aborted": stop.aborted, "received": list(stop.received)}
+        if summary is not None:
+            summary["interrupted"] = stop.first
     if summary is not None:  # wall time in metadata only: the messages of a seed's run stay the same
         recorder.add_metadata("timing", {k: summary.get(k) for k in WALL_KEYS})
-    recorder.close(None if summary is None else {k: v for k, v in summary.items() if k not in WALL_KEYS})
+    recorder.close(None if summary is None else {k: v for k, v in summary.items() if k not in WALL_KEYS},
+                   interrupted=interrupted, complete=summary is not None and interrupted is None)
 
 
 def _noted(summary: dict, recorder: Recorder) -> dict:
