@@ -32,6 +32,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+_CLOCK_MARGIN_S = 1e-6
+
 
 @dataclass
 class InjectionGate:
@@ -80,7 +82,10 @@ class InjectionGate:
         if self.tripped is not None:
             return
         now = self.rig.clock.now()
-        if now - self._last_poll_s < self.watch_interval_s:
+        # The interval is compared with a margin of a microsecond: a replay's clock sums the
+        # recorded sleeps and may sit 1e-11 s short of the recorded time, and a poll due at
+        # exactly one interval must be due in the replay too.
+        if now - self._last_poll_s < self.watch_interval_s - _CLOCK_MARGIN_S:
             return
         self._last_poll_s = now
         self.polls += 1
