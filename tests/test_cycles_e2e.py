@@ -36,7 +36,7 @@ def test_the_cycle_ends_before_the_cone_lies_flat_on_the_zona() -> None:
 
 
 def test_a_learnt_gain_cuts_the_start_budget_to_what_fits_under_the_ceiling() -> None:
-    from orient.orchestrator.steps import RunContext
+    from orient.orchestrator.context import RunContext
 
     ctx = RunContext(None, None, None, 0.0, params=RUN_PARAMETERS, controller_kind="lqr", indentation_gain=2.5)
     p = learnt_parameters(ctx)

@@ -8,7 +8,9 @@ import pytest
 
 from orient.control import make_controller
 from orient.orchestrator import RunContext
+from orient.orchestrator import primitives as pr
 from orient.orchestrator import steps as st
+from orient.orchestrator.context import OrchestratorError, wrap
 from orient.orchestrator.focus_search import (best_find, first_way, order_search_directions, short_way_first,
                                               turn_to_plane_rad)
 
@@ -82,7 +84,7 @@ def test_the_sweep_finds_the_body_below_and_puts_the_short_way_first() -> None:
     with open_emulated_rig(trial.seed, trial.scenario) as bench:
         ctx = RunContext(bench.rig, estimator, make_controller("lqr"), math.pi / 2)
         st.step_idle(ctx)
-        obs = st.observe(ctx)
+        obs = pr.observe(ctx)
         assert obs.ellipse is not None and obs.orientation_rad is None    # out of focus: a search is due
         working_um = ctx.rig.stage.focus_um()
         way, dx, dz = _true_short_way(bench.truth())
@@ -131,7 +133,7 @@ def test_a_rig_without_a_focus_drive_keeps_the_order() -> None:
     with open_emulated_rig(trial.seed, trial.scenario, device_options={"stage": {"focus_fitted": False}}) as bench:
         ctx = RunContext(bench.rig, estimator, make_controller("lqr"), math.pi / 2)
         st.step_idle(ctx)
-        obs = st.observe(ctx)
+        obs = pr.observe(ctx)
         assert not ctx.rig.stage.has_focus and obs.orientation_rad is None
         t0 = ctx.clock.now()
         order_search_directions(ctx)
@@ -166,7 +168,7 @@ def test_the_coarse_sweep_finds_the_same_body_sooner() -> None:
             ctx = RunContext(bench.rig, estimator, make_controller("lqr"), math.pi / 2,
                              focus_sweep_coarse_um=coarse_um)
             st.step_idle(ctx)
-            st.observe(ctx)
+            pr.observe(ctx)
             order_search_directions(ctx)
             got[coarse_um] = ctx.focus_search_result
             assert ctx.search_directions == (+1, -1)

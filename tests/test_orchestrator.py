@@ -10,7 +10,9 @@ import pytest
 
 from orient.control import make_controller
 from orient.orchestrator import RunContext, run, run_emulated, summarise
+from orient.orchestrator import primitives as pr
 from orient.orchestrator import steps as st
+from orient.orchestrator.context import OrchestratorError, wrap
 from orient.orchestrator.machine import STEPS, OrientationMachine
 from firmware_emulator.clock import SimClock
 from rig.emulated import TruthVision, open_emulated_rig
@@ -186,7 +188,7 @@ def test_the_run_s_out_of_plane_searches_share_one_time_budget(monkeypatch) -> N
     assert st.step_out_of_plane_search(ctx) == "found"
     assert st.step_out_of_plane_search(ctx) == "found"
     assert st.step_out_of_plane_search(ctx) == "found"     # 20 s were left
-    with pytest.raises(st.OrchestratorError, match="searches used their 200 s"):
+    with pytest.raises(OrchestratorError, match="searches used their 200 s"):
         st.step_out_of_plane_search(ctx)
     assert budgets == [ctx.search_max_s, pytest.approx(110.0), pytest.approx(20.0)]
     assert ctx.rig.injection.accelerations == [50, 25] * 3     # each search at its AC, the rig's back after it
@@ -230,7 +232,7 @@ def test_a_polar_body_gone_for_good_is_lost_after_a_bounded_number_of_frames() -
     with open_emulated_rig(SEED) as bench:
         vision = FlickeringVision(bench, every=10 ** 9, gone_after=0)
         ctx = RunContext(bench.rig, vision, make_controller("lqr"), math.radians(90))
-        obs = st.observe_polar_body(ctx)
+        obs = pr.observe_polar_body(ctx)
     assert obs.ellipse is not None and obs.orientation_rad is None
     assert vision.frames == ctx.dropout_frames + 1 and ctx.dropouts == ctx.dropout_frames
 
@@ -259,12 +261,12 @@ def test_a_polar_body_found_again_elsewhere_after_a_miss_is_another_object(shift
     with open_emulated_rig(SEED) as bench:
         vision = JumpingVision(bench, shift_px)
         ctx = RunContext(bench.rig, vision, make_controller("lqr"), math.radians(90))
-        first = st.observe_polar_body(ctx)
-        again = st.observe_polar_body(ctx)
+        first = pr.observe_polar_body(ctx)
+        again = pr.observe_polar_body(ctx)
     assert first.orientation_rad is not None and vision.frames == 4 and ctx.dropouts == 2
     assert (again.orientation_rad is not None) is kept
     if not kept:     # the run's error stays the last one seen of the polar body it had
-        assert ctx.last_error_rad == st.wrap(ctx.target_rad - first.orientation_rad)
+        assert ctx.last_error_rad == wrap(ctx.target_rad - first.orientation_rad)
 
 
 class SwitchingVision(TruthVision):

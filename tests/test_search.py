@@ -19,7 +19,7 @@ from orient.model.geometry import Ellipse
 from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, carry_depth_um, clear_waypoints_xz,
                                        frame_every, frame_needed, past_focus, return_radius_um, search_entries,
                                        surface_bounds, xz_direction)
-from orient.orchestrator.steps import RunContext
+from orient.orchestrator.context import RunContext
 
 ROOT = Path(__file__).resolve().parents[1]
 Y = np.array([0.0, 1.0, 0.0])

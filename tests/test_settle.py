@@ -8,7 +8,9 @@ import pytest
 
 from orient.control import make_controller
 from orient.orchestrator import RunContext
+from orient.orchestrator import primitives as pr
 from orient.orchestrator import steps as st
+from orient.orchestrator.context import OrchestratorError, wrap
 from orient.orchestrator.settle import settled_verdict
 from rig.emulated import TruthVision, open_emulated_rig
 
@@ -21,7 +23,7 @@ def held():
     with open_emulated_rig(SEED, device_options={"stage": {"focus_fitted": False}}) as bench:
         ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), 0.0)
         st.step_idle(ctx)
-        theta = st.observe(ctx).orientation_rad
+        theta = pr.observe(ctx).orientation_rad
         assert theta is not None
         yield ctx, theta
 
@@ -36,7 +38,7 @@ def held():
 ])
 def test_decides_on_the_settled_rest(held, offset_deg: float, direction: int, event: str | None) -> None:
     ctx, theta = held
-    ctx.target_rad = st.wrap(theta + math.radians(offset_deg))
+    ctx.target_rad = wrap(theta + math.radians(offset_deg))
     t0, checks = ctx.clock.now(), ctx.settle_checks
     got, obs, rest = settled_verdict(ctx, direction)
     assert got == event
@@ -102,7 +104,7 @@ def held_focus():
     with open_emulated_rig(SEED, ELEVATED) as bench:
         ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), 0.0)
         st.step_idle(ctx)
-        obs = st.observe(ctx)
+        obs = pr.observe(ctx)
         assert obs.orientation_rad is not None and ctx.rig.stage.has_focus
         yield ctx, obs.orientation_rad, bench
 
@@ -114,7 +116,7 @@ def test_with_a_focus_drive_the_check_is_read_in_focus_and_the_focus_comes_back(
     ctx, theta, bench = held_focus
     working_um = ctx.rig.stage.focus_um()
     dz_um = bench.truth()["polar_body_defocus_um"]
-    ctx.target_rad = st.wrap(theta + math.radians(offset_deg))
+    ctx.target_rad = wrap(theta + math.radians(offset_deg))
     t0, n = ctx.clock.now(), len(ctx.refocus_offsets_um)
     got, obs, rest = settled_verdict(ctx, direction)
     assert got == event and obs is not None
@@ -156,12 +158,12 @@ def test_a_body_beyond_the_span_is_followed_outward_until_its_sharpness_peaks(re
         ctx = RunContext(bench.rig, VisionPipeline(), make_controller("lqr"), 0.0)
         ctx.refocus_reach_um = reach_um
         st.step_idle(ctx)
-        theta = st.observe(ctx).orientation_rad
+        theta = pr.observe(ctx).orientation_rad
         working_um = ctx.rig.stage.focus_um()
         dz_um = bench.truth()["polar_body_defocus_um"]
         assert abs(dz_um) > ctx.refocus_span_um + 0.5          # beyond the coarse sweep
         assert theta is not None
-        ctx.target_rad = st.wrap(theta + math.radians(0.3))
+        ctx.target_rad = wrap(theta + math.radians(0.3))
         _, obs, _ = settled_verdict(ctx, +1)
         assert obs is not None
         assert ctx.rig.stage.focus_um() == pytest.approx(working_um)

@@ -3,7 +3,7 @@ planes it looks at, the height a planned turn predicts."""
 
 import math
 
-from orient.orchestrator.steps import RunContext
+from orient.orchestrator.context import RunContext
 from orient.orchestrator.turn_by_focus import CHECK_MAX_PLANES, CHECK_STEP_UM, PolarBodyXZ, check_planes
 
 INF = (float("-inf"), float("inf"))

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 from orient.model.geometry import Ellipse
 from orient.orchestrator.api import run_emulated
-from orient.orchestrator.steps import Observation, RunContext
+from orient.orchestrator.context import Observation, RunContext
 from orient.orchestrator.turn_check import axis_turn_rad, false_across_cycles, false_polar_body
 from rig.emulated import TruthVision
 

@@ -10,7 +10,9 @@ import pytest
 from orient.control import make_controller
 from orient.model.geometry import Ellipse
 from orient.orchestrator import RunContext
+from orient.orchestrator import primitives as pr
 from orient.orchestrator import steps as st
+from orient.orchestrator.context import OrchestratorError, wrap
 from orient.orchestrator.focus_search import order_search_directions
 from orient.orchestrator.zona3d import fit_ellipsoid
 
@@ -75,7 +77,7 @@ def test_the_sweep_measures_the_zona_along_the_tip() -> None:
     with open_emulated_rig(trial.seed, trial.scenario) as bench:
         ctx = RunContext(bench.rig, estimator, make_controller("lqr"), math.pi / 2)
         st.step_idle(ctx)
-        assert st.observe(ctx).orientation_rad is None
+        assert pr.observe(ctx).orientation_rad is None
         order_search_directions(ctx)
         fit = ctx.search_zona3d
         assert fit is not None and fit.usable(ctx.search_sweep_max_rms_um)

@@ -26,7 +26,7 @@ when the model cannot load). `run_on_rig(rig, ...)` is the same on an open (real
 from .api import run_emulated, run_on_rig
 from .machine import OrientationMachine, run
 from .observer import RunObserver
-from .steps import RunContext
+from .context import RunContext
 from .summary import summarise
 
 __all__ = ["OrientationMachine", "RunContext", "RunObserver", "run", "run_emulated", "run_on_rig", "summarise"]

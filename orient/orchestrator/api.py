@@ -14,7 +14,7 @@ from typing import Any, Callable, Iterable
 from orient.parameters import Parameters
 
 from .machine import run as run_machine
-from .steps import RunContext
+from .context import RunContext
 from .summary import summarise
 from .tuning import RUN_PARAMETERS
 

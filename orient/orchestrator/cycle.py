@@ -40,13 +40,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 from orient.model.force import friction_angle_rad
 from orient.model.geometry import Ellipse, depth_inside_um, normal_angle_rad
 from orient.parameters import Parameters
 from orient.planning.path import CyclePlan, PlanningError, choose_start, next_cycle, setpoint, tip_position_um
 
+from .context import Observation, RunContext
+from .primitives import command_tip, decide, lose_polar_body, observe_polar_body, remaining_rad
 from .settle import settled_verdict
 from .turn_check import axis_turn_rad, false_across_cycles, false_polar_body, reject
 
@@ -67,9 +68,6 @@ JUMP_MARGIN_RAD = math.radians(5.0)
 # the oocyte's real turn back (a recoil), as every such frame was before.
 GLITCH_FRAMES = 2
 
-if TYPE_CHECKING:
-    from .steps import Observation, RunContext
-
 
 def contact_ellipse(plan: CyclePlan, measured: Ellipse, rotated_rad: float) -> Ellipse:
     """The plan's start oocyte turned by `rotated_rad` (its direction), at the measured centre (ccw frame)."""
@@ -87,7 +85,7 @@ def rotated_since(start_rad: float, now_rad: float, direction: int) -> float:
     return math.remainder(now_rad - start_rad, 2 * math.pi) * direction
 
 
-def learnt_parameters(ctx: "RunContext") -> Parameters:
+def learnt_parameters(ctx: RunContext) -> Parameters:
     """The run's parameters with the start budget for d (eq. 6) cut to what the learnt gain leaves.
 
     A later cycle commands about `indentation_gain`·d, so it starts where that fits under the
@@ -107,7 +105,7 @@ def learnt_parameters(ctx: "RunContext") -> Parameters:
     return replace(p, planning=replace(p.planning, start_indentation_max_um=budget))
 
 
-def plan_cycle(ctx: "RunContext", ellipse: Ellipse, direction: int) -> CyclePlan:
+def plan_cycle(ctx: RunContext, ellipse: Ellipse, direction: int) -> CyclePlan:
     """The next cycle's plan: a new start within the learnt budget, but never less than `MIN_RANGE_RAD`
     before the grip limit (there, the start at that α); the run's own start if none fits."""
 
@@ -164,7 +162,7 @@ def within_seen_zona(point_um: tuple[float, float], seen: Ellipse, d_prime_um: f
     return (point_um[0] + excess * nx, point_um[1] + excess * ny), excess
 
 
-def place_tip(ctx: "RunContext", point_um: tuple[float, float], seen: Ellipse, d_prime_um: float) -> tuple[float, float]:
+def place_tip(ctx: RunContext, point_um: tuple[float, float], seen: Ellipse, d_prime_um: float) -> tuple[float, float]:
     """The planned tip, bounded by the zona vision sees (`within_seen_zona`); the bound counted in the context."""
     p, pulled = within_seen_zona(point_um, seen, d_prime_um, ctx.seen_depth_slack_um)
     if pulled > 0.0:
@@ -215,17 +213,15 @@ def shortcut_path_um(ellipse: Ellipse, tip_um: tuple[float, float], waypoints: l
     return path
 
 
-def note_slip(ctx: "RunContext", steps_stuck: int) -> None:
+def note_slip(ctx: RunContext, steps_stuck: int) -> None:
     """A slipping cycle, counted and said: the oocyte did not turn for the last `steps_stuck` steps."""
     ctx.slip_cycles += 1
     ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {steps_stuck} "
                      f"steps at d' up to {max(ctx.commanded_um[-steps_stuck:]):.2f} µm")
 
 
-def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
+def run_cycle(ctx: RunContext, plan: CyclePlan, first: Observation) -> str:
     """Steps of one cycle from the observation at its start; the event for the machine."""
-    from .steps import _lost, command_tip, decide, observe_polar_body, remaining_rad
-
     direction = plan.direction
     step = plan.step_rad
     theta0 = first.orientation_rad
@@ -234,7 +230,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     grip_limit = grip_limit_rad(plan.params)
     gain = ctx.indentation_gain if ctx.controller_kind != "none" else 1.0
 
-    def geometry(obs: "Observation", lead_rad: float):
+    def geometry(obs: Observation, lead_rad: float):
         """The contour and the tip's γ on it: at polar angle ψ0 + rotation + lead, on the measured contour
         (`ctx.measured_contour`) or on the start contour turned by the polar body's measured turn (the
         default: with the CNN pipeline the fitted θ and axes are noisier than the turn, and the measured
@@ -259,7 +255,7 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
     prev = observe_polar_body(ctx)
     ctx.sample_truth()
     if prev.orientation_rad is None or prev.ellipse is None:
-        return _lost(ctx)
+        return lose_polar_body(ctx)
     stuck = streak = glitches = 0
     span = 1
     moved_in_cycle = False
@@ -323,17 +319,17 @@ def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
         ctx.steps += 1
         ctx.sample_truth()
         if o.orientation_rad is None or o.ellipse is None:
-            return _lost(ctx)
+            return lose_polar_body(ctx)
         if false_polar_body(ctx, first, o, direction):   # the zona turned, the reading did not (turn_check.py)
             reject(ctx, o, axis_turn_rad(first.ellipse, o.ellipse, direction))
-            return _lost(ctx)
+            return lose_polar_body(ctx)
         zona_turn = false_across_cycles(ctx, o)          # ... or did not over this cycle and the ones before
         if zona_turn is not None:
             reject(ctx, o, zona_turn)
-            return _lost(ctx)
+            return lose_polar_body(ctx)
         increment = rotated_since(prev.orientation_rad, o.orientation_rad, direction)
         if increment > lead + JUMP_MARGIN_RAD or increment < -JUMP_MARGIN_RAD:
-            return _lost(ctx)       # ahead of the tip, or back: vision has another object, not this turn
+            return lose_polar_body(ctx)       # ahead of the tip, or back: vision has another object, not this turn
         if (ctx.glitch_back_rad is not None and increment < -ctx.glitch_back_rad
                 and glitches + 1 < GLITCH_FRAMES):
             glitches += 1

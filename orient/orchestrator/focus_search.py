@@ -30,20 +30,16 @@ search stalled both ways after a loss, "zona radius ambiguous"). Median of the 2
 In-focus starts run no sweep (0 2, 0 6, 2 1, 3 5 unchanged).
 
 A coarser pass (`RunContext.focus_sweep_coarse_um` 8: every other plane, a find's neighbours added,
-`_look_coarse`) takes the sweep from 2.23 to a median 1.82 s; off by default: on all 79 out-of-focus
+`look_coarse`) takes the sweep from 2.23 to a median 1.82 s; off by default: on all 79 out-of-focus
 trials of seed 1 two searches failed after it (6 0, 2 4; docs/notes/out_of_focus_time.md).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
-
-from .refocus import forget_frames
+from .context import Observation, RunContext
+from .primitives import forget_frames, look_at_plane
 from .zona3d import MIN_SECTION_FRACTION, Zona3D, fit_ellipsoid
-
-if TYPE_CHECKING:
-    from .steps import Observation, RunContext
 
 SPAN_UM = 48.0      # the sweep this far each way (the zona's radius is ~40–50 µm; a body at 67° sat 44.7 µm up)
 STEP_UM = 4.0       # in steps of this (the CNN finds a body within ~±6 µm of its plane)
@@ -52,7 +48,7 @@ MARGIN_RAD = math.radians(30.0)   # the other way first only when it is this muc
 NO_ZONA_PLANES = 2  # this many planes in a row without the zona: the sweep stops (the focus is not where it reads)
 
 
-def can_sweep(ctx: "RunContext") -> bool:
+def can_sweep(ctx: RunContext) -> bool:
     """The run may sweep: asked for, a camera, and the stage controller has a focus drive."""
     return (bool(getattr(ctx, "focus_search", False)) and getattr(ctx.rig, "camera", None) is not None
             and bool(getattr(getattr(ctx.rig, "stage", None), "has_focus", False)))
@@ -64,31 +60,15 @@ def sweep_planes(working_um: float) -> list[float]:
     return [working_um + k * STEP_UM for k in range(-n, n + 1) if k != 0]
 
 
-def _look_at(ctx: "RunContext", z_um: float, finds: dict[float, tuple[float, tuple[float, float]]],
-             sections: list | None) -> "Observation":
-    """Plane z's fresh detection: its zona (its section there) appended to `sections` as (plane, bench
-    ellipse), a polar body the CNN found to `finds` as {plane: (p, bench µm)}; the observation."""
-    from .steps import observe
-
-    ctx.rig.stage.move_focus_to(z_um)
-    forget_frames(ctx)
-    o = observe(ctx)
-    if o.ellipse is not None and sections is not None:
-        sections.append((z_um, o.ellipse))
-    if o.polar_body_um is not None and o.polar_body_p is not None:
-        finds[z_um] = (float(o.polar_body_p), o.polar_body_um)
-    return o
-
-
-def _look(ctx: "RunContext", planes: list[float],
+def look_planes(ctx: RunContext, planes: list[float],
           sections: list | None = None) -> dict[float, tuple[float, tuple[float, float]]] | None:
-    """Each plane's fresh detection (`_look_at`): {plane: (p, polar body in bench µm)} where the CNN found
+    """Each plane's fresh detection (`look_at_plane`): {plane: (p, polar body in bench µm)} where the CNN found
     one; None when `NO_ZONA_PLANES` planes in a row show no zona (a drifting focus: the fault injection's
     focus_drift took the plane 100+ µm off, each frame rendered for seconds, and the sweep went on)."""
     finds: dict[float, tuple[float, tuple[float, float]]] = {}
     no_zona = 0
     for z in planes:
-        no_zona = no_zona + 1 if _look_at(ctx, z, finds, sections).ellipse is None else 0
+        no_zona = no_zona + 1 if look_at_plane(ctx, z, finds, sections).ellipse is None else 0
         if no_zona >= NO_ZONA_PLANES:
             return None
     return finds
@@ -114,13 +94,13 @@ def coarse_planes(working_um: float, coarse_um: float) -> list[float]:
     return [working_um + k * STEP_UM for k in ks]
 
 
-def _look_coarse(ctx: "RunContext", working_um: float, coarse_um: float, fill_p: float,
+def look_coarse(ctx: RunContext, working_um: float, coarse_um: float, fill_p: float,
                  sections: list | None = None,
                  stop_early: bool = False) -> dict[float, tuple[float, tuple[float, float]]] | None:
     """The sweep in `coarse_um` steps (`coarse_planes`), each plane whose CNN finds the polar body, or
     shows a hint of it (p ≥ `fill_p`), followed by its two fine-grid neighbours (the confirming plane
     `best_find` needs: the CNN finds a body within ~±6 µm of its plane, so a body a coarse plane finds is
-    within `STEP_UM` of one of them). Returns as `_look` (the finds, None on `NO_ZONA_PLANES` planes in a row
+    within `STEP_UM` of one of them). Returns as `look_planes` (the finds, None on `NO_ZONA_PLANES` planes in a row
     without the zona; the sections appended).
 
     Why: each plane costs a focus move, accelerated from rest and stopped (2·√(d/a): 0.073 s for 4 µm
@@ -135,10 +115,10 @@ def _look_coarse(ctx: "RunContext", working_um: float, coarse_um: float, fill_p:
     no_zona = 0
 
     def visit(k: int) -> bool:
-        """Look at plane k (`_look_at`); False when the zona has been missing `NO_ZONA_PLANES` planes in a row."""
+        """Look at plane k (`look_at_plane`); False when the zona has been missing `NO_ZONA_PLANES` planes in a row."""
         nonlocal no_zona
         seen.add(k)
-        no_zona = no_zona + 1 if _look_at(ctx, working_um + k * STEP_UM, finds, sections).ellipse is None else 0
+        no_zona = no_zona + 1 if look_at_plane(ctx, working_um + k * STEP_UM, finds, sections).ellipse is None else 0
         return no_zona < NO_ZONA_PLANES
 
     for z in coarse_planes(working_um, coarse_um):
@@ -198,8 +178,8 @@ def first_way(x_pb_um: float, z_pb_um: float, default: int) -> int:
     return short if turn[default] - turn[short] >= MARGIN_RAD else default
 
 
-def sweep(ctx: "RunContext", coarse: bool = True,
-          default_way: int | None = None) -> tuple[dict, "Zona3D | None", tuple[float, float, float] | None]:
+def sweep(ctx: RunContext, coarse: bool = True,
+          default_way: int | None = None) -> tuple[dict, Zona3D | None, tuple[float, float, float] | None]:
     """Look at the planes about the working plane and come back to it, the working plane's view kept.
 
     Returns what it found as `ctx.focus_search_result` keeps it (with `first_way`, the way to turn first
@@ -215,10 +195,10 @@ def sweep(ctx: "RunContext", coarse: bool = True,
     try:
         coarse_um = float(ctx.focus_sweep_coarse_um or STEP_UM) if coarse else STEP_UM
         if coarse_um > STEP_UM:
-            finds = _look_coarse(ctx, working_um, coarse_um, float(ctx.focus_sweep_fill_p), sections,
+            finds = look_coarse(ctx, working_um, coarse_um, float(ctx.focus_sweep_fill_p), sections,
                                  bool(ctx.focus_sweep_stop_early))
         else:
-            finds = _look(ctx, sweep_planes(working_um), sections)
+            finds = look_planes(ctx, sweep_planes(working_um), sections)
     finally:
         stage.move_focus_to(working_um)
         forget_frames(ctx)
@@ -239,7 +219,7 @@ def sweep(ctx: "RunContext", coarse: bool = True,
              "time_s": took_s, "zona3d": shape}, fit, (x_pb, z_pb, p))
 
 
-def order_search_directions(ctx: "RunContext") -> None:
+def order_search_directions(ctx: RunContext) -> None:
     """Sweep the focus (on a rig with a focus drive) and put the short way first in `ctx.search_directions`.
 
     Only before a run's first search (no find yet: a lost body's later searches start the way that

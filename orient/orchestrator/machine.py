@@ -20,6 +20,7 @@ from typing import Callable
 from statemachine import State, StateChart
 
 from . import steps as st
+from .primitives import safe_state
 
 
 class OrientationMachine(StateChart):
@@ -79,14 +80,14 @@ def run(ctx: st.RunContext, machine: OrientationMachine | None = None,
                 st.step_done(ctx)
             except Exception as exc:  # noqa: BLE001 - reached, but the tip could not leave
                 ctx.fault = f"done: {describe(exc)}"
-                st.safe_state(ctx)
+                safe_state(ctx)
             return ctx
         if state == "not_reached":
             try:
                 st.step_not_reached(ctx)
             except Exception as exc:  # noqa: BLE001 - gave up, and the tip could not leave
                 ctx.fault = f"not_reached: {describe(exc)}"
-                st.safe_state(ctx)
+                safe_state(ctx)
             return ctx
         if state == "fault":
             return ctx
@@ -95,10 +96,10 @@ def run(ctx: st.RunContext, machine: OrientationMachine | None = None,
             machine.send(event)
         except Exception as exc:  # noqa: BLE001 - every failure ends in fault, with its reason
             ctx.fault = f"{state}: {describe(exc)}"
-            st.safe_state(ctx)
+            safe_state(ctx)
             machine.send("fail")
     ctx.fault = f"{ctx.states[-1]}: transition budget of {max_transitions} used up"
-    st.safe_state(ctx)
+    safe_state(ctx)
     machine.send("fail")
     ctx.states.append("fault")
     ctx.notify("on_state", "fault", ctx.fault)

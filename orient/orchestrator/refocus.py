@@ -29,28 +29,18 @@ rather than 3 cost ~0.06 s a check.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from orient.vision.sharpness import outline_sharpness, window_sharpness
 
-if TYPE_CHECKING:
-    from .steps import RunContext
+from .context import RunContext
+from .primitives import focus_limits, forget_frames
 
 
-def forget_frames(ctx: "RunContext") -> None:
-    """The estimator detects afresh on the next frame: its tracker's last frame was taken at
-    another focus, and a track across a focus change carries the old plane's centre along."""
-    reset = getattr(ctx.estimator, "reset", None)
-    if callable(reset):
-        reset()
-
-
-def can_refocus(ctx: "RunContext") -> bool:
+def can_refocus(ctx: RunContext) -> bool:
     """The run may refocus: asked for, and the stage controller has a focus drive."""
     return bool(ctx.refocus) and bool(getattr(ctx.rig.stage, "has_focus", False)) and ctx.rig.camera is not None
 
 
-def _sharpness_at(ctx: "RunContext", z_um: float, at_px: tuple[float, float]) -> float:
+def _sharpness_at(ctx: RunContext, z_um: float, at_px: tuple[float, float]) -> float:
     """Focus at `z_um`, one frame, its sharpness around the polar body: through the estimator
     when it measures (a recording logs it, a replay feeds it back), else window_sharpness."""
     ctx.rig.stage.move_focus_to(z_um)
@@ -59,7 +49,7 @@ def _sharpness_at(ctx: "RunContext", z_um: float, at_px: tuple[float, float]) ->
     return float(measure(frame.image, at_px[0], at_px[1], ctx.refocus_window_um / ctx.um_per_px))
 
 
-def _outline_at(ctx: "RunContext", z_um: float, at_px: tuple[float, float]) -> float:
+def _outline_at(ctx: RunContext, z_um: float, at_px: tuple[float, float]) -> float:
     """Focus at `z_um`, one frame, how sharp the polar body's outline is there (the coarse
     measure: vision/sharpness.py), through the estimator when it measures (recording, replay)."""
     ctx.rig.stage.move_focus_to(z_um)
@@ -73,7 +63,7 @@ def _steps(centre_um: float, span_um: float, step_um: float) -> list[float]:
     return [centre_um + k * step_um for k in range(-n, n + 1)]
 
 
-def _sweep(ctx: "RunContext", centre_um: float, span_um: float, step_um: float,
+def _sweep(ctx: RunContext, centre_um: float, span_um: float, step_um: float,
            at_px: tuple[float, float], scores: dict[float, float]) -> tuple[float, bool]:
     """Score the planes `centre_um` ± `span_um` in `step_um` steps (into `scores`); (the sharpest,
     whether it lies strictly inside the swept range)."""
@@ -85,13 +75,7 @@ def _sweep(ctx: "RunContext", centre_um: float, span_um: float, step_um: float,
     return best, best not in (planes[0], planes[-1])
 
 
-def focus_limits(ctx: "RunContext") -> tuple[float, float]:
-    """The focus drive's allowed range (`[safety] focus_range_um`), ±inf when the rig has none."""
-    r = getattr(getattr(ctx.rig, "limits", None), "focus_um", None)
-    return (float(r.min), float(r.max)) if r is not None else (float("-inf"), float("inf"))
-
-
-def _coarse_plane(ctx: "RunContext", working_um: float, at_px: tuple[float, float]) -> float | None:
+def _coarse_plane(ctx: RunContext, working_um: float, at_px: tuple[float, float]) -> float | None:
     """The plane (1 µm steps) where the polar body's outline is sharpest, or None.
 
     ±`refocus_span_um` about the working plane; a best at an edge is followed outward, a plane
@@ -120,7 +104,7 @@ def _coarse_plane(ctx: "RunContext", working_um: float, at_px: tuple[float, floa
     return best
 
 
-def focus_on(ctx: "RunContext", polar_body_um: tuple[float, float]) -> float:
+def focus_on(ctx: RunContext, polar_body_um: tuple[float, float]) -> float:
     """Bring the polar body into focus; returns the working plane's focus position (µm), to go back to.
 
     A run's first time: the plane where the body's outline is sharpest (`_coarse_plane`), then
@@ -150,7 +134,7 @@ def focus_on(ctx: "RunContext", polar_body_um: tuple[float, float]) -> float:
     return working_um
 
 
-def back_to_working_plane(ctx: "RunContext", working_um: float) -> None:
+def back_to_working_plane(ctx: RunContext, working_um: float) -> None:
     """Return the focus to the working plane (the zona's equator, where the tip works)."""
     ctx.rig.stage.move_focus_to(working_um)
     forget_frames(ctx)

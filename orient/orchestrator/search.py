@@ -80,14 +80,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
+
+import numpy as np
 
 from orient.model.geometry import Ellipse
 from orient.planning import choose_start
 from orient.planning.path import PlanningError
 
-if TYPE_CHECKING:
-    from .steps import Observation, RunContext
+from .context import Observation, OrchestratorError, RunContext
+from .focus_search import can_sweep, short_way_first, sweep
+from .primitives import command_tip, current_tip_um, observe
+from .surface_focus import surface_point
+from .turn_by_focus import TURNED_MIN_RAD, can_check, focus_check, from_focus_search
 
 Vec3 = tuple[float, float, float]
 
@@ -225,8 +230,6 @@ class TurnTracker:
     SPAN_RAD = 2.0 * math.pi
 
     def __init__(self, el: Ellipse, shape: ZonaShape, tol_um: float, psi_max_rad: float) -> None:
-        import numpy as np
-
         self._np = np
         self.tol_um = tol_um
         n = int(round(self.SPAN_RAD / self.STEP_RAD))
@@ -455,7 +458,7 @@ def frame_needed(k: int, steps: int, centring: bool, last_p: float, every: int, 
     return centring or last_p >= hint_p or k >= steps or k % max(every, 1) == 0
 
 
-def carry_depth_um(ctx: "RunContext", direction: int, at_ceiling: int, ambiguous: bool,
+def carry_depth_um(ctx: RunContext, direction: int, at_ceiling: int, ambiguous: bool,
                    ceiling_um: float) -> tuple[int, float] | None:
     """Where the next cycle this way starts pressing, (way, depth), or None (eq. (6)'s d or the learnt depth).
     A cycle that reached the ceiling where the zona's radius is known (`ambiguous` False) turned the oocyte
@@ -468,7 +471,7 @@ def carry_depth_um(ctx: "RunContext", direction: int, at_ceiling: int, ambiguous
     return direction, ceiling_um - ctx.search_evidence_um / 2
 
 
-def return_radius_um(ctx: "RunContext", a_hi_um: float, clearance_um: float) -> float:
+def return_radius_um(ctx: RunContext, a_hi_um: float, clearance_um: float) -> float:
     """The radius (from the zona's centre, X–Z plane) a search cycle's end backs off to and the arc to the next
     start runs at: `search_return_clearance_um` outside the largest semi-major the zona can have (no axis puts
     the zona further out along any direction), else the planning clearance (15 µm: the tip's way out, round the
@@ -477,7 +480,7 @@ def return_radius_um(ctx: "RunContext", a_hi_um: float, clearance_um: float) -> 
     return a_hi_um + (c if c > 0 else clearance_um)
 
 
-def frame_every(ctx: "RunContext", spread_um: float) -> int:
+def frame_every(ctx: RunContext, spread_um: float) -> int:
     """One search step in how many gets a frame (no hint of the polar body): `search_frame_every_known` where
     the zona's radius along the tip is known (its bounds `spread_um` within `search_ambiguity_um`: no stall to
     tell from a miss there, the frames follow the turn), else `search_frame_every` (0: that one everywhere)."""
@@ -486,7 +489,7 @@ def frame_every(ctx: "RunContext", spread_um: float) -> int:
     return ctx.search_frame_every
 
 
-def search_entries(ctx: "RunContext") -> list[list]:
+def search_entries(ctx: RunContext) -> list[list]:
     """The ways to turn, in order, each [way, planned budget, planned so far, measured so far].
 
     One way, kept to, brings the polar body into focus within 180° (its circle about y crosses the
@@ -500,7 +503,7 @@ def search_entries(ctx: "RunContext") -> list[list]:
     return ways
 
 
-def use_sweep_shape(ctx: "RunContext", shape: ZonaShape, tracker: TurnTracker) -> bool:
+def use_sweep_shape(ctx: RunContext, shape: ZonaShape, tracker: TurnTracker) -> bool:
     """Narrow a and the long axis's X–Z angle ψ to what the focus sweep's sections measured (zona3d.py), so
     that the tip's bound is the true radius, not the larger of the two signs of u_z (at 2f4b6d4 5 3's first three
     cycles went to the ceiling short of the zona). Only before the oocyte has turned (the first search) and for a
@@ -512,14 +515,9 @@ def use_sweep_shape(ctx: "RunContext", shape: ZonaShape, tracker: TurnTracker) -
     return tracker.restrict(fit.psi_rad, ctx.search_sweep_psi_tol_rad)
 
 
-def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
+def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
     """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises.
     `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
-    from .steps import OrchestratorError, command_tip, current_tip_um, observe
-    from .focus_search import can_sweep, short_way_first, sweep
-    from .surface_focus import surface_point
-    from .turn_by_focus import TURNED_MIN_RAD, can_check, focus_check, from_focus_search
-
     obs = ctx.observation
     if obs is None or obs.ellipse is None:
         raise OrchestratorError("out-of-plane search without a zona")
@@ -623,13 +621,13 @@ def search_out_of_plane(ctx: "RunContext", max_s: float | None = None) -> str:
         ctx.search_found_way = direction
         return "found"
 
-    def found_now(o: "Observation") -> bool:
+    def found_now(o: Observation) -> bool:
         if o.orientation_rad is None:
             return False
         leave()
         return observe(ctx).orientation_rad is not None
 
-    def look_again() -> "Observation":
+    def look_again() -> Observation:
         """No zona in a frame (an odd section, the pipette over it): out of contact, a few more frames."""
         leave()
         for _ in range(ctx.search_zona_retries):

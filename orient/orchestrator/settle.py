@@ -30,18 +30,14 @@ from __future__ import annotations
 import math
 import statistics
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from .context import Observation, RunContext, wrap
+from .primitives import forget_frames, lose_polar_body, observe, remaining_rad
+from .refocus import back_to_working_plane, can_refocus, focus_on
 
-if TYPE_CHECKING:
-    from .steps import Observation, RunContext
 
-
-def _frames(ctx: "RunContext", n: int | None = None, fresh: bool = False) -> list["Observation"]:
+def _frames(ctx: RunContext, n: int | None = None, fresh: bool = False) -> list[Observation]:
     """`n` (default `ctx.final_settle_frames`) observations, those with a zona and a polar body;
     `fresh`: each detected afresh (not tracked from the one before, whose error it would carry)."""
-    from .refocus import forget_frames
-    from .steps import observe
-
     seen = []
     for _ in range(max(1, ctx.final_settle_frames if n is None else n)):
         if fresh:
@@ -52,16 +48,13 @@ def _frames(ctx: "RunContext", n: int | None = None, fresh: bool = False) -> lis
     return seen
 
 
-def _in_focus(ctx: "RunContext", working: list["Observation"]) -> list["Observation"]:
+def _in_focus(ctx: RunContext, working: list[Observation]) -> list[Observation]:
     """The polar body read with it in focus, its angle taken about the working plane's zona centre.
 
     Why that centre: the zona seen in another plane is the section of a (tilted) ellipsoid
     there, whose centre moves with the plane (on seed 1, oocyte 4 trial 2, 3 µm below the
     equator it put the reading 1.6–2.5° off); the working plane passes through the oocyte's
     centre. Empty when the rig cannot refocus or no frame in focus shows the polar body."""
-    from .refocus import back_to_working_plane, can_refocus, focus_on
-    from .steps import wrap
-
     if not working or ctx.calibration is None or not can_refocus(ctx):
         return []
     cx = statistics.median(o.ellipse.centre_x_um for o in working)
@@ -79,13 +72,11 @@ def _in_focus(ctx: "RunContext", working: list["Observation"]) -> list["Observat
     return out
 
 
-def settled_reading(ctx: "RunContext") -> tuple["Observation | None", float]:
+def settled_reading(ctx: RunContext) -> tuple[Observation | None, float]:
     """Hold still `ctx.final_settle_s`, observe `ctx.final_settle_frames` frames, and as many again
     with the polar body in focus where the rig can (refocus.py; those decide then); (last
     observation with a polar body or None, median remaining angle to the target of the deciding
     frames, rad; nan when none had it)."""
-    from .steps import remaining_rad, wrap
-
     if ctx.final_settle_s > 0:
         ctx.clock.sleep(ctx.final_settle_s)
     frames = _frames(ctx)
@@ -100,15 +91,13 @@ def settled_reading(ctx: "RunContext") -> tuple["Observation | None", float]:
     return last, statistics.median(remaining_rad(ctx, o.orientation_rad) for o in frames)
 
 
-def settled_verdict(ctx: "RunContext", direction: int) -> tuple[str | None, "Observation | None", float]:
+def settled_verdict(ctx: RunContext, direction: int) -> tuple[str | None, Observation | None, float]:
     """Hold the tip, let the oocyte settle, observe; (event or None to keep turning, last observation,
     settled rest in the cycle's direction, rad). The event is "reached", "cycle_used_up" (past the
     target) or the lost polar body's."""
-    from .steps import _lost
-
     last, rest = settled_reading(ctx)
     if last is None:        # not one frame of them: lost (one frame without it is vision's noise)
-        return _lost(ctx), None, float("nan")
+        return lose_polar_body(ctx), None, float("nan")
     rest *= direction
     ctx.settle_checks += 1
     if abs(rest) <= ctx.tolerance_rad:
@@ -118,7 +107,7 @@ def settled_verdict(ctx: "RunContext", direction: int) -> tuple[str | None, "Obs
     return None, last, rest
 
 
-def focused_rest(ctx: "RunContext", rest_rad: float) -> float:
+def focused_rest(ctx: RunContext, rest_rad: float) -> float:
     """A reading within tolerance outside a cycle (detect, a cycle's start), checked in focus.
 
     Where the rig can refocus, the remaining angle is read again as the settled check does,
@@ -126,8 +115,6 @@ def focused_rest(ctx: "RunContext", rest_rad: float) -> float:
     reading said "within tolerance" right after the in-focus one had said 1.3° past, and the
     run ended 1.7° off). Elsewhere, or when that reading loses the polar body, `rest_rad` as given.
     """
-    from .refocus import can_refocus
-
     if not can_refocus(ctx) or ctx.observation is None or ctx.observation.polar_body_um is None:
         return rest_rad
     before = ctx.observation

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from .steps import RunContext, wrap
+from .context import RunContext, wrap
 
 
 def slipping(ctx: RunContext) -> dict[str, Any]:

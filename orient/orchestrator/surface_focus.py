@@ -20,14 +20,11 @@ cycle whose start is ambiguous (`search_ambiguity_um`).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
-
 from orient.model.geometry import Ellipse
 
-from .refocus import back_to_working_plane, can_refocus, focus_limits
-
-if TYPE_CHECKING:
-    from .steps import RunContext
+from .context import RunContext
+from .primitives import focus_limits, look_at_plane
+from .refocus import back_to_working_plane, can_refocus
 
 
 def x_on_line(el: Ellipse, y_um: float, side: int = 1) -> float | None:
@@ -44,12 +41,10 @@ def x_on_line(el: Ellipse, y_um: float, side: int = 1) -> float | None:
     return el.centre_x_um + (-qb + side * math.sqrt(disc)) / (2.0 * qa)
 
 
-def surface_point(ctx: "RunContext", centre_um: tuple[float, float], chi_rad: float,
+def surface_point(ctx: RunContext, centre_um: tuple[float, float], chi_rad: float,
                   r_guess_um: float) -> tuple[float, float] | None:
     """(χ, r) of the zona's surface in the X–Z plane y = centre y, seen at the height r_guess·sin χ above the
     working plane (the zona's centre); None without a focus drive, outside the focus range, or no section."""
-    from .focus_search import _look_at
-
     if not can_refocus(ctx):
         return None
     stage = ctx.rig.stage
@@ -59,7 +54,7 @@ def surface_point(ctx: "RunContext", centre_um: tuple[float, float], chi_rad: fl
     if not lo <= working_um + z_um <= hi:
         return None
     try:
-        seen = _look_at(ctx, working_um + z_um, {}, None)
+        seen = look_at_plane(ctx, working_um + z_um, {}, None)
     finally:
         back_to_working_plane(ctx, working_um)
     if seen.ellipse is None:

@@ -19,13 +19,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
-from .focus_search import _look, best_find, sweep_planes
-from .refocus import focus_limits, forget_frames
-
-if TYPE_CHECKING:
-    from .steps import RunContext
+from .focus_search import look_planes, best_find, sweep_planes
+from .context import RunContext
+from .primitives import focus_limits, forget_frames
 
 CHECK_STEP_UM = 4.0        # planes this far apart (the CNN finds a body within ~±6 µm of its plane)
 CHECK_MARGIN_UM = 4.0      # ... from this far below the lower to this far above the higher expected height
@@ -56,7 +52,7 @@ class PolarBodyXZ:
         return self.r_um * math.sin(self.chi_rad + self.planned_rad)
 
 
-def from_focus_search(ctx: "RunContext") -> PolarBodyXZ | None:
+def from_focus_search(ctx: RunContext) -> PolarBodyXZ | None:
     """The first sweep's find (focus_search.py), or None."""
     res = ctx.focus_search_result
     if not res or not res.get("found"):
@@ -77,7 +73,7 @@ def check_planes(pb: PolarBodyXZ, working_um: float, limits: tuple[float, float]
     return [z for z in planes if limits[0] <= z <= limits[1] and abs(z - working_um) > 1e-6]
 
 
-def focus_check(ctx: "RunContext", pb: PolarBodyXZ, centre_x_um: float, direction: int,
+def focus_check(ctx: RunContext, pb: PolarBodyXZ, centre_x_um: float, direction: int,
                 widen: bool = False) -> dict:
     """Look for the polar body around its expected height (tip out of contact); the focus back to the working
     plane; `widen`: when nothing is found there, the first search's whole sweep (focus_search.sweep_planes).
@@ -88,12 +84,12 @@ def focus_check(ctx: "RunContext", pb: PolarBodyXZ, centre_x_um: float, directio
     obs, last_error, t0 = ctx.observation, ctx.last_error_rad, ctx.clock.now()
     planes = check_planes(pb, working_um, focus_limits(ctx))
     try:
-        finds = _look(ctx, planes)
+        finds = look_planes(ctx, planes)
         if widen and finds is not None and best_find(finds, step_um=CHECK_STEP_UM) is None:
             # not where expected (a stale prediction: 2 6, 273° of planned tip turn): the first search's sweep
             wide = [z for z in sweep_planes(working_um) if all(abs(z - q) > 1e-6 for q in planes)]
             planes = planes + wide
-            more = _look(ctx, wide)
+            more = look_planes(ctx, wide)
             finds = None if more is None else {**finds, **more}
     finally:
         stage.move_focus_to(working_um)
@@ -120,7 +116,7 @@ def focus_check(ctx: "RunContext", pb: PolarBodyXZ, centre_x_um: float, directio
     return out
 
 
-def can_check(ctx: "RunContext") -> bool:
+def can_check(ctx: RunContext) -> bool:
     """Asked for, and the rig has a focus drive and a camera."""
     return (bool(getattr(ctx, "search_turn_by_focus", False)) and getattr(ctx.rig, "camera", None) is not None
             and bool(getattr(getattr(ctx.rig, "stage", None), "has_focus", False)))

@@ -29,12 +29,9 @@ reading that ends each cycle "lost" before the zona has turned 8° in it (5 1).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
-
 from orient.model.geometry import Ellipse
 
-if TYPE_CHECKING:
-    from .steps import Observation, RunContext
+from .context import Observation, RunContext
 
 
 def ellipticity(el: Ellipse) -> float:
@@ -47,7 +44,7 @@ def axis_turn_rad(start: Ellipse, now: Ellipse, direction: int) -> float:
     return math.remainder(now.theta_rad - start.theta_rad, math.pi) * direction
 
 
-def false_polar_body(ctx: "RunContext", first: "Observation", now: "Observation", direction: int) -> bool:
+def false_polar_body(ctx: RunContext, first: Observation, now: Observation, direction: int) -> bool:
     """Whether the polar body reading failed to follow the zona's turn since `first` (the cycle's start)."""
     if not ctx.turn_check or first.ellipse is None or now.ellipse is None:
         return False
@@ -62,7 +59,7 @@ def false_polar_body(ctx: "RunContext", first: "Observation", now: "Observation"
     return abs(pb - zona) > ctx.turn_check_share * abs(zona)
 
 
-def false_across_cycles(ctx: "RunContext", now: "Observation") -> float | None:
+def false_across_cycles(ctx: RunContext, now: Observation) -> float | None:
     """The turn check over the in-plane cycles since the last out-of-plane search: the zona's axis turn since the
     reading was anchored (`ctx.turn_check_anchor`: the zona's axis angle, the reading's orientation), when the reading
     did not follow it; else None. A weak false reading that drops out every few steps ends each cycle "lost" before
@@ -92,7 +89,7 @@ def false_across_cycles(ctx: "RunContext", now: "Observation") -> float | None:
     return abs(zona) if off > ctx.turn_check_share * abs(zona) else None
 
 
-def reject(ctx: "RunContext", obs: "Observation", zona_turn_rad: float) -> None:
+def reject(ctx: RunContext, obs: Observation, zona_turn_rad: float) -> None:
     """Remember the false reading's position (not the polar body) and say so in the context."""
     ctx.false_polar_bodies += 1
     if obs.polar_body_um is not None:
@@ -105,7 +102,7 @@ def reject(ctx: "RunContext", obs: "Observation", zona_turn_rad: float) -> None:
                            f"body reading did not follow: not the polar body")
 
 
-def rejected(ctx: "RunContext", polar_body_um: tuple[float, float]) -> bool:
+def rejected(ctx: RunContext, polar_body_um: tuple[float, float]) -> bool:
     """Whether a reading sits where a false polar body was rejected."""
     r = ctx.rejected_polar_body_um
     return r is not None and math.dist(r, polar_body_um) <= ctx.turn_check_reject_um
