@@ -37,3 +37,11 @@ class DeviceReportedError(DeviceError):
 
 class SafetyLimitError(DeviceError):
     """A command was refused before it left the driver because it breaks a safety limit."""
+
+
+class RunInterrupted(BaseException):
+    """SIGINT or SIGTERM asked the run to stop: the rig goes to its safe state and the session is closed as interrupted."""
+
+    def __init__(self, signal_name: str) -> None:
+        super().__init__(signal_name)
+        self.signal_name = signal_name

@@ -13,7 +13,9 @@ from orient.orchestrator import RunContext, run, run_emulated, summarise
 from orient.orchestrator import primitives as pr
 from orient.orchestrator import steps as st
 from orient.orchestrator.context import OrchestratorError, wrap
+from orient.orchestrator import machine as machine_module
 from orient.orchestrator.machine import STEPS, OrientationMachine
+from rig.errors import RunInterrupted
 from firmware_emulator.clock import SimClock
 from rig.emulated import TruthVision, open_emulated_rig
 
@@ -39,8 +41,7 @@ def fake_ctx() -> RunContext:
 
 
 def test_machine_sequences_states_by_the_events_the_steps_return(monkeypatch) -> None:
-    monkeypatch.setattr(st, "step_done", lambda ctx: setattr(ctx, "reached", True))
-    monkeypatch.setattr(st, "command_tip", lambda ctx, p, d=None: None)
+    monkeypatch.setattr(st, "leave_contact", lambda ctx: None)
     steps = scripted({"idle": ["start"], "aspirate": ["held"], "detect": ["search", "found"],
                       "out_of_plane_search": ["search_again", "found"],
                       "in_plane_cycle": ["cycle_used_up", "lost", "cycle_used_up", "reached"],
@@ -64,7 +65,7 @@ def test_a_looping_run_is_stopped_by_the_transition_budget() -> None:
     assert ctx.states[-1] == "fault" and "budget" in ctx.fault
 
 
-NON_FINAL = [s.id for s in OrientationMachine().states if not s.final]
+NON_FINAL = [s.id for s in OrientationMachine.states if not s.final]
 
 
 @pytest.mark.parametrize("failing", NON_FINAL)
@@ -91,6 +92,71 @@ def test_fault_from_every_state_retracts_holds_and_says_why(failing: str) -> Non
     if failing != "idle":  # before initialise the devices are not enabled: cleanup is tried, and fails, but ends
         assert "hold suction (pump stop): ok" in ctx.fault_cleanup
         assert "retract injection: ok" in ctx.fault_cleanup
+    assert truth["indentation_um"] == 0.0
+
+
+def _counting_safe_state(monkeypatch) -> list[RunContext]:
+    calls: list[RunContext] = []
+    monkeypatch.setattr(machine_module, "safe_state", lambda ctx: calls.append(ctx))
+    return calls
+
+
+def test_a_failure_of_the_work_that_ends_the_run_is_a_fault_of_that_state_not_a_half_recorded_done(monkeypatch) -> None:
+    """Leaving contact is the deciding state's work: the machine never sits in `done` with a fault."""
+    def stuck(ctx):
+        raise RuntimeError("injection: no reply")
+
+    monkeypatch.setattr(st, "leave_contact", stuck)
+    calls = _counting_safe_state(monkeypatch)
+    ctx = run(fake_ctx(), steps=scripted({"idle": ["start"], "aspirate": ["held"], "detect": ["found"],
+                                          "in_plane_cycle": ["reached"]}))
+    assert ctx.states == ["idle", "aspirate", "detect", "in_plane_cycle", "fault"]
+    assert ctx.fault == "in_plane_cycle: RuntimeError: injection: no reply" and not ctx.reached
+    assert len(calls) == 1
+
+
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
+def test_an_interrupt_inside_a_state_s_work_ends_in_fault_with_one_safe_stop_and_returns(monkeypatch, signal_name) -> None:
+    def interrupted(ctx):
+        raise RunInterrupted(signal_name)
+
+    calls = _counting_safe_state(monkeypatch)
+    steps = scripted({"idle": ["start"], "aspirate": ["held"], "detect": ["found"]}) | {"in_plane_cycle": interrupted}
+    ctx = run(fake_ctx(), steps=steps)
+    assert ctx.states[-2:] == ["in_plane_cycle", "fault"]
+    assert ctx.fault == f"interrupted by {signal_name}"
+    assert len(calls) == 1
+
+
+def test_an_interrupt_during_the_safe_stop_itself_propagates(monkeypatch) -> None:
+    """A second Ctrl-C while the rig is brought to its safe state aborts at once."""
+    def interrupted(ctx):
+        raise RunInterrupted("SIGINT")
+
+    def stop_interrupted(ctx):
+        raise RunInterrupted("SIGINT")
+
+    monkeypatch.setattr(machine_module, "safe_state", stop_interrupted)
+    with pytest.raises(RunInterrupted):
+        run(fake_ctx(), steps=scripted({"idle": ["start"]}) | {"aspirate": interrupted})
+
+
+def test_an_interrupt_on_the_emulated_rig_retracts_and_holds(monkeypatch) -> None:
+    with open_emulated_rig(SEED) as bench:
+        steps = {s: STEPS[s] for s in ("idle", "aspirate", "detect")}
+
+        def cycle_then_interrupt(ctx):
+            if ctx.cycles >= 1:
+                raise RunInterrupted("SIGINT")
+            return STEPS["in_plane_cycle"](ctx)
+
+        steps["in_plane_cycle"] = cycle_then_interrupt
+        steps["reset_cycle"] = STEPS["reset_cycle"]
+        ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), math.radians(90))
+        run(ctx, steps=steps)
+        truth = bench.truth()
+    assert ctx.states[-1] == "fault" and ctx.fault == "interrupted by SIGINT"
+    assert "retract injection: ok" in ctx.fault_cleanup and "hold suction (pump stop): ok" in ctx.fault_cleanup
     assert truth["indentation_um"] == 0.0
 
 

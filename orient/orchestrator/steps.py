@@ -192,15 +192,7 @@ def step_reset_cycle(ctx: RunContext) -> str:
     return "next_cycle"
 
 
-def step_not_reached(ctx: RunContext) -> None:
-    """The run gave up without a fault (the pipette slips, cycles used up): out of contact."""
+def leave_contact(ctx: RunContext) -> None:
+    """The run ends without a fault (target reached, or given up): the tip out of contact, the truth sampled."""
     retract(ctx)
     ctx.sample_truth()
-
-
-def step_done(ctx: RunContext) -> None:
-    """Target reached: take the tip out of contact."""
-    ctx.reached = True
-    retract(ctx)
-    ctx.sample_truth()
-
