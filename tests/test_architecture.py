@@ -182,7 +182,7 @@ ORCHESTRATOR_FLOORS = [
     ("ground: the context, its settings, the observers", {"context", "observer", "tuning"}),
     ("models: judgments and shapes on the context alone", {"turn_check", "zona3d"}),
     ("primitives: observe, command the tip, retract, the safe state", {"primitives"}),
-    ("the states' work", {"refocus", "focus_search", "surface_focus", "turn_by_focus", "settle", "cycle",
+    ("the states' work", {"refocus", "focus_search", "surface_focus", "settle", "cycle",
                           "search"}),
     ("the states' steps and the summary", {"steps", "summary"}),
     ("the machine", {"machine"}),
@@ -218,3 +218,15 @@ def test_no_private_name_crosses_files_in_the_orchestrator() -> None:
                     and not node.attr.startswith("__") and node.value.id not in {"self", "cls"}:
                 bad.append((path.name, node.lineno, f"{node.value.id}.{node.attr}"))
     assert not bad, f"private names used across files: {bad}"
+
+
+def test_orient_bench_imports_only_packaged_code() -> None:
+    """`orient bench` loads the installed `benchmarks` package, never the source root put on sys.path."""
+    text = (ROOT / "orient" / "commands" / "bench.py").read_text()
+    assert "sys.path" not in text
+    import tomllib
+
+    include = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]["include"]
+    assert "benchmarks*" in include
+    studies = {"lookalike_study", "stage2_offline", "search_psi_trace"}
+    assert not {p.stem for p in (ROOT / "benchmarks").glob("*.py")} & studies, "studies live in studies/, not benchmarks/"

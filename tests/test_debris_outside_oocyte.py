@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from benchmarks.lookalike_study import lookalikes_px, still_camera
+from lookalikes import lookalikes_px, still_camera
 from firmware_emulator.bench.scenario import draw_scenario
 from firmware_emulator.camera.render import Debris, SolidPx, Sprite, debris_depth_um
 from rig.emulated import render_frame

@@ -16,8 +16,8 @@ import pytest
 
 from firmware_emulator.bench.oocyte import rot_axis, section
 from orient.model.geometry import Ellipse
-from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, carry_depth_um, clear_waypoints_xz,
-                                       frame_every, frame_needed, past_focus, return_radius_um, search_entries,
+from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, clear_waypoints_xz,
+                                       frame_needed, past_focus, return_radius_um, search_entries,
                                        surface_bounds, xz_direction)
 from orient.orchestrator.context import RunContext
 
@@ -122,34 +122,6 @@ def test_turn_tracker_follows_the_axis_through_a_half_turn(direction: int, tilt_
             tighter += step > 30 and hi - lo < hi_a - lo_a - 0.5
     assert tracker.resets == 0
     assert tighter > 100
-
-
-@pytest.mark.parametrize("direction", [-1, +1])
-@pytest.mark.parametrize("azimuth_deg", [0.0, 40.0])
-def test_the_bound_between_frames_allows_the_turn_not_yet_seen(direction: int, azimuth_deg: float) -> None:
-    """Frames every 4 steps: between them the oocyte turns unseen (up to the tip's 1° a step). The bound from the
-    last frame's set alone can put the tip deeper than planned (4 4 of seed 1: 4.10 µm true at a commanded
-    2.8 µm); with `turned_rad` it holds the true radius at every step."""
-    a, b = 66.0, 54.0
-    rot = rot_axis(np.array([0.0, 0.0, 1.0]), math.radians(azimuth_deg)) @ rot_axis(Y, math.radians(5.0))
-    el = in_plane(spheroid(a, b, rot))
-    zona = ZonaShape.from_first_section(el, TILT_MAX)
-    tracker = TurnTracker(el, zona, 0.25, TILT_MAX)
-    stale = 0
-    for step in range(1, 121):
-        rot = rot_axis(Y, -direction * math.radians(1.0)) @ rot     # the oocyte follows the tip, 1° a step
-        shape_m = spheroid(a, b, rot)
-        unseen = (step - 1) % 4                                      # steps since the last frame
-        for chi_deg in (-60, -40, 40, 60):
-            r = true_radius_um(shape_m, math.radians(chi_deg))
-            lo, hi = tracker.bounds(el, zona, math.radians(chi_deg), None, math.radians(1.25) * unseen, direction)
-            assert r <= hi + 0.15, (step, chi_deg, r, hi)            # safety, to the set's 0.5° grid
-            stale += r > tracker.bounds(el, zona, math.radians(chi_deg), None)[1] + 0.3
-        if step % 4 == 0:                                            # a frame
-            el = in_plane(shape_m)
-            zona.update(el)
-            tracker.update(el, zona, direction, math.radians(1.25) * 4)
-    assert stale > 0           # without it the bound would have been short somewhere
 
 
 class SearchTruth:
@@ -289,12 +261,10 @@ def test_search_frames_are_skipped_only_while_the_cnn_sees_no_hint() -> None:
     assert all(frame_needed(k, centring=False, last_p=0.0, steps=30, every=1, hint_p=0.05) for k in range(31))
 
 
-def test_a_find_is_past_focus_only_when_p_fell_and_the_polar_body_moved() -> None:
-    """p is noisy at the edge of focus (0.4-0.9 at one pose): a fall alone, the oocyte still, is not past focus."""
-    kw = dict(best_p=0.8, best_pb_um=(10.0, 40.0), drop=0.2, moved_um=1.0)
-    assert not past_focus(0.5, pb_um=(10.1, 40.0), **kw)          # fell, but the polar body did not move
-    assert past_focus(0.5, pb_um=(11.5, 40.0), **kw)              # fell and moved: it turned past focus
-    assert not past_focus(0.7, pb_um=(13.0, 40.0), **kw)          # moved, p within the drop
+def test_a_find_is_past_focus_when_p_fell_by_the_drop_on_a_frame_that_shows_it() -> None:
+    kw = dict(best_p=0.8, best_pb_um=(10.0, 40.0), drop=0.2)
+    assert past_focus(0.5, pb_um=(10.1, 40.0), **kw)              # fell: past focus
+    assert not past_focus(0.7, pb_um=(13.0, 40.0), **kw)          # p within the drop
     assert not past_focus(0.5, pb_um=None, **kw)                  # not seen: the caller's own rule
 
 
@@ -375,27 +345,6 @@ def test_a_stall_rules_out_no_axis_angle_the_oocyte_may_have_turned_into_unseen(
     tracker.rule_out_short(zona, [(chi, r_tip)], 2.5, unseen)
     assert bool(tracker.alive[np.argmin(np.abs(tracker.psi - psi_end))]) is kept
     assert bool(tracker.alive[np.argmin(np.abs(tracker.psi - psi0))])
-
-
-def test_a_cycle_at_the_ceiling_where_the_radius_is_known_carries_its_depth_to_the_next_one() -> None:
-    """10 8: no section showed a turn, so every cycle pressed again from eq. (6)'s d (1.37 µm) and its first 7
-    steps slipped. With `search_carry_depth` the next cycle this way starts half the evidence short of the
-    ceiling, never past it; not after a cycle short of the ceiling or where the radius is ambiguous."""
-    ctx = RunContext(None, None, None, 0.0)
-    assert carry_depth_um(ctx, -1, 10, False, 2.9) is None              # off by default
-    ctx.search_carry_depth = True
-    way, depth = carry_depth_um(ctx, -1, 10, False, 2.9)
-    assert way == -1 and depth == pytest.approx(2.9 - ctx.search_evidence_um / 2) and depth < 2.9
-    assert carry_depth_um(ctx, -1, 0, False, 2.9) is None               # never at the ceiling
-    assert carry_depth_um(ctx, +1, 10, True, 2.9) is None               # radius ambiguous: a stall or a miss
-
-
-def test_sparser_frames_only_where_the_zona_radius_is_known() -> None:
-    ctx = RunContext(None, None, None, 0.0)
-    assert frame_every(ctx, 0.2) == frame_every(ctx, 5.0) == ctx.search_frame_every     # off by default
-    ctx.search_frame_every_known = 4
-    assert frame_every(ctx, 0.2) == 4
-    assert frame_every(ctx, ctx.search_ambiguity_um + 0.1) == ctx.search_frame_every
 
 
 def test_the_return_between_cycles_stays_outside_the_largest_zona_radius() -> None:

@@ -1,6 +1,6 @@
 """The project's performance figures, each beside its reference (a benchmark, never a test).
 
-Aggregates the measuring functions of the `benchmarks/` modules with small repeat counts:
+Aggregates the measuring functions of the `benchmarks` package (installed with orient) with small repeat counts:
 per-frame vision time by stage at full frame size (reference 33 ms for 30 frames/s; the
 paper's detection 0.2 s on a GTX 1080), camera emulator frames per second, serial round
 trip per command on each port beside the wire time at its baud rate, a whole emulated
@@ -21,13 +21,11 @@ import json
 import statistics
 import sys
 import time
-from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from orient.errors import InputError
 
 EXAMPLE = "orient bench --quick --only camera,serial --json"
-ROOT = Path(__file__).resolve().parents[2]
 SEED = 2_000_000
 RUN_SEED = 6  # whole runs: the seed the end-to-end tests use (polar body in focus at the start)
 
@@ -62,9 +60,7 @@ def row(figure: str, unit: str, reference: str, stats: dict[str, Any] | None = N
 
 
 def load_benchmark(name: str):
-    """`benchmarks.<name>` from the source tree; NotAvailable when it is not there."""
-    if (ROOT / "benchmarks").is_dir() and str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
+    """`benchmarks.<name>` (a package of the distribution, installed with orient); NotAvailable when it is not there."""
     try:
         return importlib.import_module(f"benchmarks.{name}")
     except ModuleNotFoundError as exc:

@@ -99,23 +99,13 @@ class RunContext:
     search_idle_cycles: int = 2       # cycles in a row one way without the oocyte turning: turn the other way
     search_rule_outs: int = 3         # stalled cycles in a row one way that may each rule radii out (deeper next)
     search_rule_out_gap_um: float = 0.4  # a stalled cycle rules out zona radii this much short of the ceiling
-    search_carry_depth: bool = False   # a cycle at the ceiling where the radius is known: the next starts near it (search.carry_depth_um)
     search_rule_out_turned: bool = True   # a stall's rule-out allows the turn the frames may not show (safety: 2 6 at settle 0.06)
     search_centre_steps: int = 20     # after a find, up to this many steps more while the CNN's p still rises
     search_centre_p: float = 0.95     # ... until it is this sure, then `search_centre_extra_steps` more ...
     search_centre_extra_steps: int = 3
     search_centre_drop: float = 0.2   # ... or its p falls this far below the best (past focus; p is noisy) ...
-    # ... with the polar body moved this far since that best (it turned). 0: off, a fall of p alone is past
-    # focus. At 1.0 µm (search2), seed 1 trial 3 2 turned through focus unnoticed after the focus sweep's
-    # short way (+1) and went round again: its search took 42 s instead of 13 s (test_focus_search).
-    search_centre_moved_um: float = 0.0
     search_lost_turn_rad: float = math.radians(30.0)  # a lost polar body: first this far the way that found it
     search_frame_every: int = 2       # a frame every this many search steps ...
-    search_frame_every_known: int = 0   # ... this many where the zona's radius is known (0: the same; search.frame_every) ...
-    # the tip's bound between frames allows the turn they have not seen (TurnTracker.bounds turned_rad). Off: on, with
-    # frames every 4 where known, 4 4 of seed 1 stays at 2.91 µm true (4.10 without); with the default frames 10 1
-    # faulted in the search (57 out-of-focus trials, the rest at the bar). Turn it on with search_frame_every_known.
-    search_bound_unseen_turn: bool = False
     search_hint_p: float = 0.05       # ... unless the CNN's p shows a hint of the polar body
     search_zona_retries: int = 2      # frames without a zona during the search: out of contact, look again
     search_found_way: int = 0         # the way the last search found the polar body (0: none yet)
@@ -131,10 +121,6 @@ class RunContext:
     search_sweep_max_rms_um: float = 1.0  # ... when its outline points sit this close to it (rms 0.2–0.7 µm)
     focus_search: bool = True         # before the first search, a focus sweep puts the short way first (focus_search.py)
     focus_search_result: dict | None = None   # ... what it found
-    search_turn_by_focus: bool = False   # EXPLORATORY: a cycle seen idle is judged by the polar body's height (turn_by_focus.py)
-    search_turn_by_focus_every: bool = False   # ... after every cycle not seen turning (False: only one about to give a way up)
-    search_turn_by_focus_widen: bool = False   # ... nothing where expected: the whole ±48 µm sweep
-    search_focus_checks: list[dict] = field(default_factory=list)   # ... each check's result
     search_resweeps: int = 2          # both ways stalled, radius ambiguous: sweep the focus again this often a run (search.py)
     search_resweep_results: list[dict] = field(default_factory=list)   # ... what each found
     # the focus sweep in coarser steps (focus_search._look_coarse): the planes this far apart, a find's 4 µm
@@ -168,7 +154,6 @@ class RunContext:
     max_lead_steps: float = 30.0       # the plan at most this many Δθd ahead of the measured orientation
     min_lead_steps: float = 0.6        # the last step's lead never less (a smaller one does not load the grip)
     keep_up_fraction: float = 0.5      # a step "keeps up" when it turns at least this share of Δθd
-    measured_contour: bool = False     # the tip on vision's contour as fitted now (else the start one, turned)
     keep_up_steps: int = 2             # consecutive such steps: the slip is overcome (the error first 0)
     glitch_back_rad: float | None = math.radians(1.5)  # a frame turned back this far: a glitch (cycle.py GLITCH_FRAMES)
     glitch_frames: int = 0             # ... how many the run had
@@ -214,10 +199,6 @@ class RunContext:
     turn_check_note: str | None = None
     contact: dict | None = None        # first push of the first cycle: t_s, commanded/truth sample index
     zero_error: dict | None = None     # first step that kept up: t_s, cumulative deformation since contact
-    # between cycles (steps.between_cycles_path): straight moves that stay this far outside the zona replace
-    # the arc's waypoints (cycle.shortcut_path_um); None: the arc as planned. Off: 10 µm took the in-focus
-    # median 9.1 -> 8.2 s, but 69/71 in-focus runs met the bar against 71/71 (docs/notes/out_of_focus_time.md)
-    between_chord_clear_um: float | None = None
 
     @property
     def um_per_px(self) -> float:

@@ -171,48 +171,6 @@ def place_tip(ctx: RunContext, point_um: tuple[float, float], seen: Ellipse, d_p
     return p
 
 
-HOLDING_SIDE_COS = -0.5   # a shortcut keeps off the holding pipette's side: its points' polar cos above this
-
-
-def clear_segment(ellipse: Ellipse, a_um: tuple[float, float], b_um: tuple[float, float], clear_um: float,
-                  sample_um: float = 1.0) -> bool:
-    """A straight move from a to b stays `clear_um` outside the zona (depth along its normal, sampled every
-    `sample_um`) and off the holding pipette's side (polar angle about the centre within ±120°)."""
-    n = max(1, int(math.ceil(math.dist(a_um, b_um) / sample_um)))
-    cx, cy = ellipse.centre_um
-    for i in range(n + 1):
-        x = a_um[0] + (b_um[0] - a_um[0]) * i / n
-        y = a_um[1] + (b_um[1] - a_um[1]) * i / n
-        r = math.hypot(x - cx, y - cy)
-        if r < 1e-9 or (x - cx) / r < HOLDING_SIDE_COS:
-            return False
-        if depth_inside_um(ellipse, x, y)[0] > -clear_um:
-            return False
-    return True
-
-
-def shortcut_path_um(ellipse: Ellipse, tip_um: tuple[float, float], waypoints: list[tuple[float, float]],
-                     clear_um: float) -> list[tuple[float, float]]:
-    """The between-cycles waypoints (planning.between_cycles_um) with those left out that a straight move
-    passes clear of the zona: from the tip (then from each kept point) straight to the farthest waypoint
-    whose segment is `clear_segment`; where none is, the next waypoint as planned (the retract from contact,
-    whose start is inside the zona). The last waypoint (the approach point) is always kept.
-
-    Why: each waypoint is a move from rest to rest; the arc at a + clearance in 10° steps was 5–7 moves
-    of 0.06–0.1 s in each reset (seed 1, 12 5: 0.7 s a reset), where one or two chords, 4–5 µm inside
-    the arc, stay more than `clear_um` outside the zona."""
-    path: list[tuple[float, float]] = []
-    here, i = (float(tip_um[0]), float(tip_um[1])), 0
-    pts = [(float(p[0]), float(p[1])) for p in waypoints]
-    while i < len(pts):
-        j = len(pts) - 1
-        while j > i and not clear_segment(ellipse, here, pts[j], clear_um):
-            j -= 1
-        path.append(pts[j])
-        here, i = pts[j], j + 1
-    return path
-
-
 def note_slip(ctx: RunContext, steps_stuck: int) -> None:
     """A slipping cycle, counted and said: the oocyte did not turn for the last `steps_stuck` steps."""
     ctx.slip_cycles += 1
@@ -231,17 +189,11 @@ def run_cycle(ctx: RunContext, plan: CyclePlan, first: Observation) -> str:
     gain = ctx.indentation_gain if ctx.controller_kind != "none" else 1.0
 
     def geometry(obs: Observation, lead_rad: float):
-        """The contour and the tip's γ on it: at polar angle ψ0 + rotation + lead, on the measured contour
-        (`ctx.measured_contour`) or on the start contour turned by the polar body's measured turn (the
-        default: with the CNN pipeline the fitted θ and axes are noisier than the turn, and the measured
-        contour ran the true indentation up to 6.4 µm on seed 12 against 4.5 µm)."""
+        """The contour and the tip's γ on it: the start contour turned by the polar body's measured turn, at the
+        measured centre, γ plus the lead (with the CNN pipeline the fitted θ and axes are noisier than the turn:
+        the contour as fitted ran the true indentation up to 6.4 µm on seed 12 against 4.5 µm)."""
         rotated = rotated_since(theta0, obs.orientation_rad, direction)
-        el = contact_ellipse(plan, obs.ellipse, rotated)
-        if ctx.measured_contour:
-            measured = obs.ellipse if direction > 0 else obs.ellipse.mirrored_y()
-            psi = el.theta_rad + plan.gamma_rad + lead_rad
-            return rotated, measured, psi - measured.theta_rad
-        return rotated, el, plan.gamma_rad + lead_rad
+        return rotated, contact_ellipse(plan, obs.ellipse, rotated), plan.gamma_rad + lead_rad
 
     # in along the normal to the start contact, at the contact-mechanics d (no lead)
     _, el, gamma = geometry(first, 0.0)

@@ -54,8 +54,7 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    `search_step_settle_s` (0: the settle was ~12 s of a 28 s run, 5 3); a find is centred: the
    search keeps turning while the CNN's p rises (up to `search_centre_steps`, `search_centre_extra_steps`
    past `search_centre_p`), so that the polar body is handed over in focus, not at the edge of
-   detection (a fall of p is past focus, `past_focus`; it can also ask that the polar body has moved,
-   `search_centre_moved_um`, off by default: see steps.py); then it retracts in the X–Z plane and comes back to z = 0.
+   detection (a fall of p is past focus, `past_focus`); then it retracts in the X–Z plane and comes back to z = 0.
    A cycle that did not find it ends radially out at r_out (`back_off`) and the next one starts round the arc
    at r_out from there (`round_to`), not through the focal plane (~1 s a cycle). A frame that showed it and,
    out of contact, no longer does, goes on from there: every move to a setpoint keeps clear of the
@@ -92,7 +91,6 @@ from .context import Observation, OrchestratorError, RunContext
 from .focus_search import can_sweep, short_way_first, sweep
 from .primitives import command_tip, current_tip_um, observe
 from .surface_focus import surface_point
-from .turn_by_focus import TURNED_MIN_RAD, can_check, focus_check, from_focus_search
 
 Vec3 = tuple[float, float, float]
 
@@ -350,21 +348,12 @@ class TurnTracker:
         self.alive = kept
         return True
 
-    def bounds(self, el: Ellipse, shape: ZonaShape, chi_rad: float, sign: int | None,
-               turned_rad: float = 0.0, direction: int = 0) -> tuple[float, float]:
+    def bounds(self, el: Ellipse, shape: ZonaShape, chi_rad: float, sign: int | None) -> tuple[float, float]:
         """(least, largest) distance from the centre to the zona along the X–Z direction χ: over the set and a,
-        within `surface_bounds` for the sign `AxisTracker` holds (each bounds the truth; together tighter).
-        `turned_rad` (sense `direction`): the oocyte may have turned this much since the frame the set is
-        from (steps without a frame): the set turned by 0 … that, and `surface_bounds` (from that frame's a')
-        left out. Without it, frames every 4 steps let 4 4 of seed 1 go 4.10 µm deep at a commanded 2.8 µm."""
-        unseen = turned_rad > 0 and direction in (-1, 1)
-        mask = (self.reached(self.alive, self.alive, direction, int(math.ceil(turned_rad / self.STEP_RAD - 1e-9)))
-                if unseen else self.alive)
-        radii = [self.radius_um(a, shape.b_um, chi_rad)[mask] for a in (shape.a_lo_um, shape.a_hi_um)]
+        within `surface_bounds` for the sign `AxisTracker` holds (each bounds the truth; together tighter)."""
+        radii = [self.radius_um(a, shape.b_um, chi_rad)[self.alive] for a in (shape.a_lo_um, shape.a_hi_um)]
         lo = float(min(r.min() for r in radii))
         hi = float(max(r.max() for r in radii)) + self.U_Y_MARGIN_UM
-        if unseen:
-            return lo, hi
         lo_s, hi_s = surface_bounds(el, shape, chi_rad, sign)
         if max(lo, lo_s) > min(hi, hi_s):      # they disagree: the frames are not as modelled, the wider one
             return min(lo, lo_s), max(hi, hi_s)
@@ -438,15 +427,11 @@ def _changed_um(a: Ellipse, b: Ellipse) -> float:
 
 
 def past_focus(p: float, best_p: float, pb_um: tuple[float, float] | None, best_pb_um: tuple[float, float] | None,
-               drop: float, moved_um: float) -> bool:
-    """Whether a find being centred has turned past focus: the CNN's p fell `drop` below its best, and the polar body
-    moved at least `moved_um` since that best frame (the oocyte turned). p alone is noisy at the edge of focus
-    (0.4-0.9 frame to frame at one pose): 9 5 was handed over at 8.3° of elevation (6.8 µm of defocus) on a drop
-    from 0.79 to 0.50 while the tip was still coming into contact, and its in-plane cycles then lost it again and
-    again (vision 1-8° off near the target)."""
-    if p >= best_p - drop or pb_um is None or best_pb_um is None:
-        return False
-    return math.dist(pb_um, best_pb_um) >= moved_um
+               drop: float) -> bool:
+    """Whether a find being centred has turned past focus: the CNN's p fell `drop` below its best on a frame that
+    shows the polar body (p is noisy at the edge of focus, 0.4-0.9 frame to frame at one pose; asking also that the
+    polar body moved since that best frame missed a turn through focus: docs/notes/search_speed.md)."""
+    return p < best_p - drop and pb_um is not None and best_pb_um is not None
 
 
 def frame_needed(k: int, steps: int, centring: bool, last_p: float, every: int, hint_p: float) -> bool:
@@ -458,19 +443,6 @@ def frame_needed(k: int, steps: int, centring: bool, last_p: float, every: int, 
     return centring or last_p >= hint_p or k >= steps or k % max(every, 1) == 0
 
 
-def carry_depth_um(ctx: RunContext, direction: int, at_ceiling: int, ambiguous: bool,
-                   ceiling_um: float) -> tuple[int, float] | None:
-    """Where the next cycle this way starts pressing, (way, depth), or None (eq. (6)'s d or the learnt depth).
-    A cycle that reached the ceiling where the zona's radius is known (`ambiguous` False) turned the oocyte
-    there, seen or not (10 8: its sections never showed a turn, and each cycle's first 7 steps, pressing from
-    1.37 µm to 2.9 µm, slipped without turning it: ~0.5 s and 7° of tip a cycle). The next one starts
-    `search_evidence_um` / 2 short of the ceiling, as a cycle seen turning teaches (`learnt_depth`): the
-    commanded depth never passes the ceiling either way. Off (`search_carry_depth` False): None."""
-    if not ctx.search_carry_depth or at_ceiling <= 0 or ambiguous:
-        return None
-    return direction, ceiling_um - ctx.search_evidence_um / 2
-
-
 def return_radius_um(ctx: RunContext, a_hi_um: float, clearance_um: float) -> float:
     """The radius (from the zona's centre, X–Z plane) a search cycle's end backs off to and the arc to the next
     start runs at: `search_return_clearance_um` outside the largest semi-major the zona can have (no axis puts
@@ -478,15 +450,6 @@ def return_radius_um(ctx: RunContext, a_hi_um: float, clearance_um: float) -> fl
     arc and in again was ~0.65 s of a ~2.9 s cycle, 10 8)."""
     c = ctx.search_return_clearance_um
     return a_hi_um + (c if c > 0 else clearance_um)
-
-
-def frame_every(ctx: RunContext, spread_um: float) -> int:
-    """One search step in how many gets a frame (no hint of the polar body): `search_frame_every_known` where
-    the zona's radius along the tip is known (its bounds `spread_um` within `search_ambiguity_um`: no stall to
-    tell from a miss there, the frames follow the turn), else `search_frame_every` (0: that one everywhere)."""
-    if ctx.search_frame_every_known > 0 and spread_um <= ctx.search_ambiguity_um:
-        return ctx.search_frame_every_known
-    return ctx.search_frame_every
 
 
 def search_entries(ctx: RunContext) -> list[list]:
@@ -545,11 +508,9 @@ def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
     centre_left = 0
     learnt_depth: float | None = None      # the depth at which the oocyte first turned: later cycles start there
     learnt_way = 0                         # the way it turned then (up costs the net weight, down gains it)
-    carried: tuple[int, float] | None = None   # (way, depth) the next cycle starts at (`carry_depth_um`)
     chi_max = math.pi / 2 - ctx.params.pipettes.tip_half_apex_angle_rad - ctx.search_grip_margin_rad
     notes: list[str] = []
     cycles = 0
-    pb_xz = from_focus_search(ctx) if first_search and can_check(ctx) else None   # turn_by_focus.py
 
     def r_out() -> float:
         return shape.a_hi_um + clearance
@@ -646,17 +607,6 @@ def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
         entries[i], entries[other[0]] = entries[other[0]], entries[i]
         return True
 
-    def focus_turned(direction: int) -> bool:
-        """A focus check (turn_by_focus.py; the tip backed off, out of contact): the polar body's height changed
-        by at least `TURNED_MIN_RAD` of X–Z elevation this way since it was last measured."""
-        check = focus_check(ctx, pb_xz, zona_centre()[0], direction, ctx.search_turn_by_focus_widen)
-        check.update(cycle=cycles, way=direction, t_s=round(ctx.clock.now() - t_start, 3))
-        ctx.search_focus_checks.append(check)
-        if check["found"] and check["turned_rad"] >= TURNED_MIN_RAD:
-            entries[i][3] += check["turned_rad"]
-            return True
-        return False
-
     resweeps = ctx.search_resweep_results
 
     def sweep_again(allowed: bool) -> "tuple[TurnTracker, AxisTracker, list[list]] | None":
@@ -708,7 +658,7 @@ def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
             tracker, signs, entries = again
             idle.clear()
             ruled.clear()
-            carried, i = None, 0
+            i = 0
             continue
         o = observe(ctx)
         if o.ellipse is None:
@@ -761,12 +711,8 @@ def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
             if abs(chi) > chi_max:          # the cone's flank turns onto the zona: the grip goes
                 break
             cx, cy = el_now.centre_um
-            unseen = max(k - k_frame - 1, 0) if ctx.search_bound_unseen_turn else 0   # steps since the last frame
-            r_lo, r_hi = tracker.bounds(el_now, shape, chi, signs.sign,
-                                        ctx.search_turn_slack * plan.step_rad * unseen, direction)
+            r_lo, r_hi = tracker.bounds(el_now, shape, chi, signs.sign)
             start = ctx.search_gain * sp.contact_indentation_um if learnt_depth is None else learnt_depth
-            if carried is not None and carried[0] == direction:
-                start = max(start, carried[1])
             depth = min(start + extra, ceiling)
             r_tip = r_hi - depth
             tip_now = current_tip_um(ctx)      # clear of the zona from wherever the tip is (a lost find left it)
@@ -775,7 +721,7 @@ def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
                 command_tip(ctx, (cx + wx, cy, wz))
             command_tip(ctx, (cx + r_tip * math.cos(chi), cy, r_tip * math.sin(chi)), depth)
             framed = frame_needed(k, steps, best_p is not None, last_p,
-                                  frame_every(ctx, r_hi - r_lo), ctx.search_hint_p)
+                                  ctx.search_frame_every, ctx.search_hint_p)
             settle_s = ctx.search_settle_s if framed else ctx.search_step_settle_s
             if settle_s > 0:     # let the oocyte keep up with the tip (it lags a moving tip) before a frame
                 ctx.clock.sleep(settle_s)
@@ -802,8 +748,7 @@ def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
                 else:
                     centre_left -= 1
                     centred = (not seen or centre_left <= 0
-                               or past_focus(p, best_p, o.polar_body_um, best_pb_um, ctx.search_centre_drop,
-                                             ctx.search_centre_moved_um))
+                               or past_focus(p, best_p, o.polar_body_um, best_pb_um, ctx.search_centre_drop))
                     if p >= best_p:
                         best_p, best_pb_um = p, o.polar_body_um
                 if p >= ctx.search_centre_p:     # sure: the CNN is from 5-6 µm of defocus; a few steps more
@@ -838,12 +783,6 @@ def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
                     break
         back_off(r_back())                 # the next cycle goes round from here (`approach`)
         entries[i][3] += max(0.0, tracker.turned_rad - turned_before)
-        if pb_xz is not None:
-            pb_xz.planned_rad += direction * max(k_done, 1) * plan.step_rad
-            if not turning and ctx.search_turn_by_focus_every and focus_turned(direction):
-                turning = True   # every cycle the section shows no turn: the polar body's height may
-        carried = carry_depth_um(ctx, direction, at_ceiling, aborted or r_hi - r_lo > ctx.search_ambiguity_um,
-                                 ceiling)
         if turning:
             idle[direction] = ruled[direction] = 0
         elif (learnt_depth is not None and learnt_way == direction and at_ceiling >= ctx.search_probe_steps
@@ -862,17 +801,13 @@ def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
             # cycles (or a probe at the ceiling that would have shown a turn) the other way, where the same
             # ambiguity puts the zona at the larger radius (9 7, 6 0, 2 4, 10 5: 26-29 cycles alike, 100+ s)
             idle[direction] = idle.get(direction, 0) + 1
-            if (pb_xz is not None and not ctx.search_turn_by_focus_every
-                    and (aborted or idle[direction] >= ctx.search_idle_cycles) and focus_turned(direction)):
-                idle[direction] = 0      # about to give this way up: the polar body's height says it turned
-            else:
-                if not aborted and idle[direction] < ctx.search_idle_cycles:
-                    continue
-                way = 'down' if direction < 0 else 'up'
-                why = (f"no contact turning {way} (zona radius ambiguous)" if aborted
-                       else f"the oocyte did not turn {way} in {idle[direction]} cycle(s) (zona radius ambiguous)")
-                if give_up_way(i, direction, why):
-                    continue
+            if not aborted and idle[direction] < ctx.search_idle_cycles:
+                continue
+            way = 'down' if direction < 0 else 'up'
+            why = (f"no contact turning {way} (zona radius ambiguous)" if aborted
+                   else f"the oocyte did not turn {way} in {idle[direction]} cycle(s) (zona radius ambiguous)")
+            if give_up_way(i, direction, why):
+                continue
         entries[i][2] += max(k_done, 1) * plan.step_rad     # as planned: seen turning, or cannot be seen to
     leave()
     done = ", ".join(f"{math.degrees(t):.0f}° {'down' if d < 0 else 'up'}"

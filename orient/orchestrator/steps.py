@@ -16,7 +16,7 @@ from orient.planning import between_cycles_um, choose_start
 from orient.planning.path import CyclePlan, PlanningError
 
 from .context import OrchestratorError, RunContext
-from .cycle import plan_cycle, run_cycle, shortcut_path_um
+from .cycle import plan_cycle, run_cycle
 from .focus_search import order_search_directions
 from .primitives import (command_tip, current_tip_um, lose_polar_body, observe, observe_polar_body,
                          remaining_rad, retract)
@@ -119,12 +119,8 @@ def _cycles_used_up(ctx: RunContext) -> str:
 
 def between_cycles_path(ctx: RunContext, ellipse: Ellipse, tip_um: tuple[float, ...],
                         plan: CyclePlan) -> list[tuple[float, float]]:
-    """Retract, round and approach the next start (planning.between_cycles_um), with the arc's waypoints
-    that straight moves pass clear of the zona left out when `ctx.between_chord_clear_um` is set (cycle.py)."""
-    path = between_cycles_um(ellipse, (tip_um[0], tip_um[1]), plan)
-    if ctx.between_chord_clear_um is None:
-        return path
-    return shortcut_path_um(ellipse, (tip_um[0], tip_um[1]), path, ctx.between_chord_clear_um)
+    """Retract, round and approach the next start (planning.between_cycles_um)."""
+    return between_cycles_um(ellipse, (tip_um[0], tip_um[1]), plan)
 
 
 def step_in_plane_cycle(ctx: RunContext) -> str:

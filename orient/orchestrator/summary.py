@@ -86,7 +86,6 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "false_polar_bodies": {"count": ctx.false_polar_bodies, "note": ctx.turn_check_note},
         "refocus_offsets_um": list(ctx.refocus_offsets_um),
         "focus_search": ctx.focus_search_result,
-        "search_focus_checks": list(getattr(ctx, "search_focus_checks", [])),
         "search_resweeps": list(getattr(ctx, "search_resweep_results", [])),
         "search_surface_checks": list(getattr(ctx, "search_surface_checks", [])),
         "gains": gains(ctx),

@@ -1,15 +1,15 @@
 """Second-stage (verifier) experiments in minutes: first-stage candidates cached once, verifiers trained and scored offline.
 
-    .venv/bin/python benchmarks/stage2_offline.py collect --train 5000 1500 /tmp/tr5000.pkl
-    .venv/bin/python benchmarks/stage2_offline.py collect --eval 50 /tmp/e50.pkl      # selection block, 300 Table-I frames
-    .venv/bin/python benchmarks/stage2_offline.py collect --eval 50 --model FILE /tmp/e50_m.pkl   # another first stage
-    .venv/bin/python benchmarks/stage2_offline.py score --train /tmp/tr5000.pkl --eval /tmp/e50.pkl [--epochs 20] [--seed 0]
-    .venv/bin/python benchmarks/stage2_offline.py score --model orient/models/polar_body_cnn.pt --eval /tmp/e50.pkl
+    .venv/bin/python studies/stage2_offline.py collect --train 5000 1500 /tmp/tr5000.pkl
+    .venv/bin/python studies/stage2_offline.py collect --eval 50 /tmp/e50.pkl      # selection block, 300 Table-I frames
+    .venv/bin/python studies/stage2_offline.py collect --eval 50 --model FILE /tmp/e50_m.pkl   # another first stage
+    .venv/bin/python studies/stage2_offline.py score --train /tmp/tr5000.pkl --eval /tmp/e50.pkl [--epochs 20] [--seed 0]
+    .venv/bin/python studies/stage2_offline.py score --model orient/models/polar_body_cnn.pt --eval /tmp/e50.pkl
 
 `collect` runs the whole pipeline (first stage only, as train.collect_candidates does) on
 each frame and keeps its candidates (crop, p_cnn, label as collect_candidates gives it,
 distance to the polar body in rig px) with the frame's kind and normalisation, its scale,
-the polar body's truth and the pipeline's zona and cytoplasm (working px; benchmarks/lookalike_study.py
+the polar body's truth and the pipeline's zona and cytoplasm (working px; studies/lookalike_study.py
 uses them). --model FILE: another weights file's first stage. Training
 frames are dataset.stage2_render's (seeds as train.verifier_seeds gives them); evaluation
 frames are dataset.render's from dataset.evaluation_seeds(seed) on until 300 Table-I frames.

@@ -1,10 +1,10 @@
-"""benchmarks/lookalike_study.py reads the world's look-alikes where the renderer draws them."""
+"""tests/lookalikes.py (used by studies/lookalike_study.py) reads the world's look-alikes where the renderer draws them."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.lookalike_study import lookalikes_px
+from lookalikes import lookalikes_px
 from rig.emulated import render_frame
 
 

@@ -1,8 +1,8 @@
 """Where the emulator's polar-body look-alikes lie on cached evaluation frames, and which of them the detector takes.
 
-    .venv/bin/python benchmarks/lookalike_study.py --model orient/models/polar_body_cnn.pt --eval /tmp/e50.pkl /tmp/e100.pkl
+    .venv/bin/python studies/lookalike_study.py --model orient/models/polar_body_cnn.pt --eval /tmp/e50.pkl /tmp/e100.pkl
 
-The evaluation frames are those of `benchmarks/stage2_offline.py collect --eval` (the records must
+The evaluation frames are those of `studies/stage2_offline.py collect --eval` (the records must
 carry the pipeline's zona and cytoplasm: `zona`, `cyto`, `scale`, `um`). For every Table-I frame
 with no polar body visible, the emulator's look-alike debris (firmware_emulator's renderer, the
 world's own list: this is a study of the world, not something vision may read) are placed in
@@ -24,41 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+ROOT = Path(__file__).resolve().parent.parent
+sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
-from benchmarks.stage2_offline import best_candidates  # noqa: E402
+from lookalikes import lookalikes_px, still_camera  # noqa: E402,F401 - the world's look-alikes (tests/lookalikes.py)
+from studies.stage2_offline import best_candidates  # noqa: E402
 
 BAND_UM = (-22.0, -6.0)   # signed distance to the zona's outer contour (inside < 0)
 NEAR_UM = 3.0
-
-
-def still_camera(seed: int, **sections: dict):
-    """The camera emulator of the still frame `seed` as render_still sets it up, and that frame's (scene, truth), unrendered.
-
-    `sections` are scenario sections merged over the drawn ones, as render_still's overrides (e.g.
-    `debris={"lookalikes": 6}`, `camera={"focus_offset_um": -20.0}`)."""
-    from firmware_emulator.bench.scenario import draw_scenario
-    from firmware_emulator.camera import emulator as em
-
-    sc = draw_scenario(dict(sections), seed)
-    inputs = em.StaticInputs(suction=sc.holding.suction_pa, stage=(0.0, 0.0))
-    world = em.World(sc, seed, em._NullClock(), inputs)
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x571]))
-    inputs.injection_tip = em._still_tip(world, rng)
-    world._sample = world._read_inputs()
-    world.advance_to(em.World.SUBSTEP_S)
-    cam = em.CameraEmulator(world, em._NullClock(), fps=sc.camera.fps)
-    scene, truth = cam.builder.build(0)
-    return cam, scene, truth
-
-
-def lookalikes_px(seed: int, **sections: dict) -> list[tuple[float, float, float]]:
-    """(x, y, defocus_um) in rig px of the look-alike debris of the still frame `seed` (as render_still draws it).
-
-    `sections` as `still_camera`. The defocus is the one the frame shows: a look-alike whose drawn
-    place was inside the oocyte lies beyond its surface (render.debris_depth_um)."""
-    cam, scene, _ = still_camera(seed, **sections)
-    return [(x, y, dz) for x, y, dz, d in cam.renderer.debris_in(scene) if d.lookalike]
 
 
 def depth_um(r: dict, x: float, y: float) -> float:
