@@ -34,9 +34,10 @@ TARGET_RAD = math.pi / 2   # 12 o'clock
 CASES: dict[str, tuple[str, dict]] = {
     "lqr_seed5": ("LQR run to 12 o'clock on the default oocyte", {"seed": 5, "controller": "lqr"}),
     "pid_seed5": ("PID run to 12 o'clock on the default oocyte, at most 4 cycles",
-                  {"seed": 5, "controller": "pid", "max_cycles": 4}),
+                  {"seed": 5, "controller": "pid", "settings": {"cycle": {"max_cycles": 4}}}),
     "slip_none_seed5": ("no update (d' = d) on the soft, slippery oocyte: the pipette slips",
-                        {"seed": 5, "controller": "none", "scenario": "soft_slippery", "max_cycles": 3}),
+                        {"seed": 5, "controller": "none", "scenario": "soft_slippery",
+                         "settings": {"cycle": {"max_cycles": 3}}}),
     "fault_injection_seed5": ("the injection manipulator answers with errors: the run ends in fault",
                               {"seed": 5, "controller": "lqr", "faults": {"injection": {"error_replies": 5}}}),
 }
@@ -44,11 +45,13 @@ CASES: dict[str, tuple[str, dict]] = {
 
 def record_case(name: str, path: Path, **overrides) -> dict:
     """Record one reference case to `path`; the run's summary."""
+    from orient.orchestrator.settings import RunSettings
     from orient.recording import record_emulated
 
     _, kwargs = CASES[name]
     kwargs = {"target_rad": TARGET_RAD, "frames": REFERENCE_FRAMES, "estimator": TruthVision, **kwargs, **overrides}
     seed = kwargs.pop("seed")
+    kwargs["settings"] = RunSettings.from_dict(kwargs.get("settings", {}))
     return record_emulated(path, seed, **kwargs)
 
 

@@ -15,6 +15,7 @@ import pytest
 from orient.orchestrator import run_emulated
 from orient.orchestrator.cycle import grip_limit_rad, learnt_parameters
 from orient.orchestrator.tuning import RUN_PARAMETERS
+from orient.orchestrator.settings import RunSettings
 from rig.emulated import TruthVision
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "firmware_emulator" / "scenarios"
@@ -38,7 +39,8 @@ def test_the_cycle_ends_before_the_cone_lies_flat_on_the_zona() -> None:
 def test_a_learnt_gain_cuts_the_start_budget_to_what_fits_under_the_ceiling() -> None:
     from orient.orchestrator.context import RunContext
 
-    ctx = RunContext(None, None, None, 0.0, params=RUN_PARAMETERS, controller_kind="lqr", indentation_gain=2.5)
+    ctx = RunContext(None, None, None, 0.0, params=RUN_PARAMETERS, controller_kind="lqr")
+    ctx.state.slip.indentation_gain = 2.5
     p = learnt_parameters(ctx)
     assert p.planning.start_indentation_max_um == pytest.approx(RUN_PARAMETERS.limits.ceiling_um / 2.5)
     ctx.controller_kind = "none"
@@ -69,7 +71,8 @@ def test_a_polar_body_that_does_not_follow_the_zona_does_not_drive_the_tip_into_
     rejected once the zona has turned 8°, and as this double never shows another polar body the
     out-of-plane search cannot find one (a fault, with the tip within the same bound)."""
     path = str(SCENARIOS / "high_ellipticity.toml")
-    s = run_emulated(5, scenario=path, controller="lqr", estimator=StuckPolarBody, turn_check=False)
+    s = run_emulated(5, scenario=path, controller="lqr", estimator=StuckPolarBody,
+                     settings=RunSettings.from_dict({"turn_check": {"enabled": False}}))
     assert s["fault"] is None and s["safety_refusals"] == []
     assert s["depth_bounded"]["steps"] > 0
     assert s["truth"]["max_deformation_um"] < RUN_PARAMETERS.limits.ceiling_um + 0.5
@@ -136,7 +139,8 @@ def test_a_frame_that_jumps_back_is_not_taken_for_lag() -> None:
         def factory(bench):
             doubles.append(BackGlitches(bench))
             return doubles[-1]
-        s = run_emulated(5, controller="lqr", estimator=factory, glitch_back_rad=glitch_back_rad)
+        s = run_emulated(5, controller="lqr", estimator=factory,
+                         settings=RunSettings.from_dict({"cycle": {"glitch_back_rad": glitch_back_rad}}))
         assert s["fault"] is None and s["reached"], s["not_reached_reason"]
         assert doubles[0].glitches >= 2
         assert s["glitch_frames"] == (doubles[0].glitches if glitch_back_rad is not None else 0)

@@ -13,6 +13,7 @@ from orient.orchestrator import steps as st
 from orient.orchestrator.context import OrchestratorError, wrap
 from orient.orchestrator.focus_search import (best_find, first_way, order_search_directions, short_way_first,
                                               turn_to_plane_rad)
+from orient.orchestrator.settings import RunSettings
 
 
 @pytest.mark.parametrize("x_um,z_um,way", [
@@ -90,12 +91,12 @@ def test_the_sweep_finds_the_body_below_and_puts_the_short_way_first() -> None:
         way, dx, dz = _true_short_way(bench.truth())
         assert way == +1 and dz < -8.0 and dx > 15.0
         order_search_directions(ctx)
-        got = ctx.focus_search_result
+        got = ctx.state.search.focus_sweep_result
         assert got is not None and got["found"]
         assert got["z_pb_um"] == pytest.approx(dz, abs=4.0) and got["x_pb_um"] == pytest.approx(dx, abs=3.0)
-        assert ctx.search_directions == (+1, -1)
+        assert ctx.state.search.directions == (+1, -1)
         assert ctx.rig.stage.focus_um() == pytest.approx(working_um)
-        assert ctx.observation is obs
+        assert ctx.state.observation is obs
         assert bench.truth()["polar_body_defocus_um"] == pytest.approx(dz, abs=0.5)   # nothing moved
 
 
@@ -137,7 +138,7 @@ def test_a_rig_without_a_focus_drive_keeps_the_order() -> None:
         assert not ctx.rig.stage.has_focus and obs.orientation_rad is None
         t0 = ctx.clock.now()
         order_search_directions(ctx)
-        assert ctx.search_directions == (-1, +1) and ctx.focus_search_result is None
+        assert ctx.state.search.directions == (-1, +1) and ctx.state.search.focus_sweep_result is None
         assert ctx.clock.now() == t0
 
 
@@ -166,12 +167,12 @@ def test_the_coarse_sweep_finds_the_same_body_sooner() -> None:
     for coarse_um in (4.0, 8.0):
         with open_emulated_rig(trial.seed, trial.scenario) as bench:
             ctx = RunContext(bench.rig, estimator, make_controller("lqr"), math.pi / 2,
-                             focus_sweep_coarse_um=coarse_um)
+                             settings=RunSettings.from_dict({"focus_sweep": {"coarse_um": coarse_um}}))
             st.step_idle(ctx)
             pr.observe(ctx)
             order_search_directions(ctx)
-            got[coarse_um] = ctx.focus_search_result
-            assert ctx.search_directions == (+1, -1)
+            got[coarse_um] = ctx.state.search.focus_sweep_result
+            assert ctx.state.search.directions == (+1, -1)
     fine, coarse = got[4.0], got[8.0]
     assert coarse["found"] and coarse["z_pb_um"] == pytest.approx(fine["z_pb_um"], abs=4.0)
     assert coarse["time_s"] < fine["time_s"] - 0.3

@@ -15,6 +15,7 @@ from orient.orchestrator import steps as st
 from orient.orchestrator.context import OrchestratorError, wrap
 from orient.orchestrator import machine as machine_module
 from orient.orchestrator.machine import STEPS, OrientationMachine
+from orient.orchestrator.settings import RunSettings
 from rig.errors import RunInterrupted
 from firmware_emulator.clock import SimClock
 from rig.emulated import TruthVision, open_emulated_rig
@@ -36,7 +37,7 @@ def fake_ctx() -> RunContext:
     injection.set_acceleration = set_acceleration
     rig = SimpleNamespace(injection=injection, pump=SimpleNamespace(stop=lambda: None))
     ctx = RunContext(rig, estimator=None, controller=None, target_rad=0.0)
-    ctx.tip_um = (100.0, 0.0, 0.0)
+    ctx.state.tip_um = (100.0, 0.0, 0.0)
     return ctx
 
 
@@ -47,22 +48,22 @@ def test_machine_sequences_states_by_the_events_the_steps_return(monkeypatch) ->
                       "in_plane_cycle": ["cycle_used_up", "lost", "cycle_used_up", "reached"],
                       "reset_cycle": ["next_cycle", "next_cycle"]})
     ctx = run(fake_ctx(), steps=steps)
-    assert ctx.states == ["idle", "aspirate", "detect", "out_of_plane_search", "out_of_plane_search",
+    assert ctx.state.states == ["idle", "aspirate", "detect", "out_of_plane_search", "out_of_plane_search",
                           "in_plane_cycle", "reset_cycle", "in_plane_cycle", "detect", "in_plane_cycle",
                           "reset_cycle", "in_plane_cycle", "done"]
-    assert ctx.reached and ctx.fault is None
+    assert ctx.state.reached and ctx.state.fault is None
 
 
 def test_an_event_the_state_does_not_take_ends_in_fault_not_a_hang() -> None:
     ctx = run(fake_ctx(), steps=scripted({"idle": ["start"], "aspirate": ["reached"]}))
-    assert ctx.states[-1] == "fault" and ctx.fault.startswith("aspirate:")
+    assert ctx.state.states[-1] == "fault" and ctx.state.fault.startswith("aspirate:")
 
 
 def test_a_looping_run_is_stopped_by_the_transition_budget() -> None:
     steps = scripted({"idle": ["start"], "aspirate": ["held"], "detect": ["found"] * 50,
                       "in_plane_cycle": ["lost"] * 50})
     ctx = run(fake_ctx(), steps=steps, max_transitions=20)
-    assert ctx.states[-1] == "fault" and "budget" in ctx.fault
+    assert ctx.state.states[-1] == "fault" and "budget" in ctx.state.fault
 
 
 NON_FINAL = [s.id for s in OrientationMachine.states if not s.final]
@@ -85,13 +86,13 @@ def test_fault_from_every_state_retracts_holds_and_says_why(failing: str) -> Non
         ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), math.radians(90))
         run(ctx, steps=steps)
         truth = bench.truth()
-    assert ctx.states[-1] == "fault"
-    assert ctx.states[-2] == failing
-    assert ctx.fault == f"{failing}: RuntimeError: injected failure in {failing}"
-    assert any(c.startswith("hold suction") for c in ctx.fault_cleanup)
+    assert ctx.state.states[-1] == "fault"
+    assert ctx.state.states[-2] == failing
+    assert ctx.state.fault == f"{failing}: RuntimeError: injected failure in {failing}"
+    assert any(c.startswith("hold suction") for c in ctx.state.fault_cleanup)
     if failing != "idle":  # before initialise the devices are not enabled: cleanup is tried, and fails, but ends
-        assert "hold suction (pump stop): ok" in ctx.fault_cleanup
-        assert "retract injection: ok" in ctx.fault_cleanup
+        assert "hold suction (pump stop): ok" in ctx.state.fault_cleanup
+        assert "retract injection: ok" in ctx.state.fault_cleanup
     assert truth["indentation_um"] == 0.0
 
 
@@ -110,8 +111,8 @@ def test_a_failure_of_the_work_that_ends_the_run_is_a_fault_of_that_state_not_a_
     calls = _counting_safe_state(monkeypatch)
     ctx = run(fake_ctx(), steps=scripted({"idle": ["start"], "aspirate": ["held"], "detect": ["found"],
                                           "in_plane_cycle": ["reached"]}))
-    assert ctx.states == ["idle", "aspirate", "detect", "in_plane_cycle", "fault"]
-    assert ctx.fault == "in_plane_cycle: RuntimeError: injection: no reply" and not ctx.reached
+    assert ctx.state.states == ["idle", "aspirate", "detect", "in_plane_cycle", "fault"]
+    assert ctx.state.fault == "in_plane_cycle: RuntimeError: injection: no reply" and not ctx.state.reached
     assert len(calls) == 1
 
 
@@ -123,8 +124,8 @@ def test_an_interrupt_inside_a_state_s_work_ends_in_fault_with_one_safe_stop_and
     calls = _counting_safe_state(monkeypatch)
     steps = scripted({"idle": ["start"], "aspirate": ["held"], "detect": ["found"]}) | {"in_plane_cycle": interrupted}
     ctx = run(fake_ctx(), steps=steps)
-    assert ctx.states[-2:] == ["in_plane_cycle", "fault"]
-    assert ctx.fault == f"interrupted by {signal_name}"
+    assert ctx.state.states[-2:] == ["in_plane_cycle", "fault"]
+    assert ctx.state.fault == f"interrupted by {signal_name}"
     assert len(calls) == 1
 
 
@@ -146,7 +147,7 @@ def test_an_interrupt_on_the_emulated_rig_retracts_and_holds(monkeypatch) -> Non
         steps = {s: STEPS[s] for s in ("idle", "aspirate", "detect")}
 
         def cycle_then_interrupt(ctx):
-            if ctx.cycles >= 1:
+            if ctx.state.cycles >= 1:
                 raise RunInterrupted("SIGINT")
             return STEPS["in_plane_cycle"](ctx)
 
@@ -155,8 +156,8 @@ def test_an_interrupt_on_the_emulated_rig_retracts_and_holds(monkeypatch) -> Non
         ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), math.radians(90))
         run(ctx, steps=steps)
         truth = bench.truth()
-    assert ctx.states[-1] == "fault" and ctx.fault == "interrupted by SIGINT"
-    assert "retract injection: ok" in ctx.fault_cleanup and "hold suction (pump stop): ok" in ctx.fault_cleanup
+    assert ctx.state.states[-1] == "fault" and ctx.state.fault == "interrupted by SIGINT"
+    assert "retract injection: ok" in ctx.state.fault_cleanup and "hold suction (pump stop): ok" in ctx.state.fault_cleanup
     assert truth["indentation_um"] == 0.0
 
 
@@ -164,9 +165,9 @@ def test_a_device_fault_on_the_injection_manipulator_ends_in_fault_with_the_devi
     with open_emulated_rig(SEED, faults={"injection": {"error_replies": 5}}) as bench:
         ctx = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), math.radians(90))
         run(ctx)
-    assert ctx.states[-1] == "fault"
-    assert "injection" in ctx.fault
-    assert len(ctx.fault_cleanup) >= 3
+    assert ctx.state.states[-1] == "fault"
+    assert "injection" in ctx.state.fault
+    assert len(ctx.state.fault_cleanup) >= 3
 
 
 def test_a_refused_command_ends_in_fault_with_the_refusal_and_the_tip_out_of_contact() -> None:
@@ -178,11 +179,11 @@ def test_a_refused_command_ends_in_fault_with_the_refusal_and_the_tip_out_of_con
         truth = bench.truth()
         summary = summarise(ctx, seed=SEED, controller="lqr", sim_time_s=bench.clock.now(), wall_time_s=0.0,
                             final_truth=truth)
-    assert ctx.states[-1] == "fault"
-    assert "SafetyLimitError" in ctx.fault and "ceiling" in ctx.fault
+    assert ctx.state.states[-1] == "fault"
+    assert "SafetyLimitError" in ctx.state.fault and "ceiling" in ctx.state.fault
     assert bench.rig.limits.refusals
     assert truth["indentation_um"] == 0.0
-    assert summary["reached"] is False and summary["fault"] == ctx.fault
+    assert summary["reached"] is False and summary["fault"] == ctx.state.fault
     for key in ("final_error_deg", "max_deformation_um", "total_deformation_um", "cycles", "sim_time_s",
                 "wall_time_s", "seed", "controller", "tip_path"):
         assert key in summary
@@ -235,9 +236,9 @@ def test_the_cycle_budget_holds_when_the_run_comes_back_through_detect(monkeypat
     budget must hold there too (it let a run go to 29 cycles, or to the transition budget)."""
     monkeypatch.setattr(st, "retract", lambda ctx: None)
     ctx = fake_ctx()
-    ctx.cycles = ctx.max_cycles
+    ctx.state.cycles = ctx.settings.cycle.max_cycles
     assert st.step_in_plane_cycle(ctx) == "give_up"
-    assert f"within {ctx.max_cycles} cycles" in ctx.not_reached_reason
+    assert f"within {ctx.settings.cycle.max_cycles} cycles" in ctx.state.not_reached_reason
 
 
 def test_the_run_s_out_of_plane_searches_share_one_time_budget(monkeypatch) -> None:
@@ -256,7 +257,7 @@ def test_the_run_s_out_of_plane_searches_share_one_time_budget(monkeypatch) -> N
     assert st.step_out_of_plane_search(ctx) == "found"     # 20 s were left
     with pytest.raises(OrchestratorError, match="searches used their 200 s"):
         st.step_out_of_plane_search(ctx)
-    assert budgets == [ctx.search_max_s, pytest.approx(110.0), pytest.approx(20.0)]
+    assert budgets == [ctx.settings.search.max_s, pytest.approx(110.0), pytest.approx(20.0)]
     assert ctx.rig.injection.accelerations == [50, 25] * 3     # each search at its AC, the rig's back after it
 
 
@@ -289,7 +290,7 @@ def test_a_polar_body_missed_on_single_frames_does_not_end_the_cycle() -> None:
     assert flicker["truth"]["final_error_deg"] < 1.0
     # without the frames grabbed again, the same misses end cycles as "lost"
     lossy = run_emulated(SEED, controller="lqr", estimator=lambda b: FlickeringVision(b, every=5),
-                         dropout_frames=0)
+                         settings=RunSettings.from_dict({"cycle": {"dropout_frames": 0}}))
     assert lossy["states"][3:].count("detect") >= 3
     assert lossy["polar_body_dropouts"] == 0
 
@@ -300,7 +301,7 @@ def test_a_polar_body_gone_for_good_is_lost_after_a_bounded_number_of_frames() -
         ctx = RunContext(bench.rig, vision, make_controller("lqr"), math.radians(90))
         obs = pr.observe_polar_body(ctx)
     assert obs.ellipse is not None and obs.orientation_rad is None
-    assert vision.frames == ctx.dropout_frames + 1 and ctx.dropouts == ctx.dropout_frames
+    assert vision.frames == ctx.settings.cycle.dropout_frames + 1 and ctx.state.slip.dropouts == ctx.settings.cycle.dropout_frames
 
 
 class JumpingVision(TruthVision):
@@ -329,10 +330,10 @@ def test_a_polar_body_found_again_elsewhere_after_a_miss_is_another_object(shift
         ctx = RunContext(bench.rig, vision, make_controller("lqr"), math.radians(90))
         first = pr.observe_polar_body(ctx)
         again = pr.observe_polar_body(ctx)
-    assert first.orientation_rad is not None and vision.frames == 4 and ctx.dropouts == 2
+    assert first.orientation_rad is not None and vision.frames == 4 and ctx.state.slip.dropouts == 2
     assert (again.orientation_rad is not None) is kept
     if not kept:     # the run's error stays the last one seen of the polar body it had
-        assert ctx.last_error_rad == wrap(ctx.target_rad - first.orientation_rad)
+        assert ctx.state.last_error_rad == wrap(ctx.target_rad - first.orientation_rad)
 
 
 class SwitchingVision(TruthVision):

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from orient.orchestrator.settings import RunSettings
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "firmware_emulator" / "scenarios"
 KEYS = {"reached", "fault", "final_error_deg", "max_deformation_um", "total_deformation_um", "cycles",
@@ -136,7 +138,7 @@ FAULTS = {
     "stalled stage move": ({"stage": {"stall_moves": True}}, None, {}),
     "error replies": ({"injection": {"error_replies": 3}}, None, {}),
     "dropped replies": ({"injection": {"drop_prob": 0.3}}, None, {}),
-    "pump alarm": ({"pump": {"stall_moves": True}}, None, {"aspirate_pa": 60.0}),
+    "pump alarm": ({"pump": {"stall_moves": True}}, None, {"aspirate": {"pressure_pa": 60.0}}),
     "lost polar body": (None, {"faults": [{"kind": "focus_drift", "at_s": 1.5, "rate_um_s": 40.0}]}, {}),
 }
 
@@ -145,8 +147,9 @@ FAULTS = {
 def test_an_injected_fault_ends_in_fault_or_is_recovered_never_a_hang(vision, name) -> None:
     from orient.orchestrator import run_emulated
 
-    faults, scenario, context = FAULTS[name]
-    s = run_emulated(6, scenario=scenario, controller="lqr", faults=faults, estimator=vision, **context)
+    faults, scenario, settings = FAULTS[name]
+    s = run_emulated(6, scenario=scenario, controller="lqr", faults=faults, estimator=vision,
+                     settings=RunSettings.from_dict(settings))
     assert s["outcome"] in {"reached", "not_reached", "fault"}
     if s["outcome"] == "fault":
         assert s["fault"] and s["states"][-1] == "fault"

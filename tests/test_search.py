@@ -20,6 +20,7 @@ from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, cle
                                        frame_needed, past_focus, return_radius_um, search_entries,
                                        surface_bounds, xz_direction)
 from orient.orchestrator.context import RunContext
+from orient.orchestrator.settings import RunSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 Y = np.array([0.0, 1.0, 0.0])
@@ -244,11 +245,11 @@ def test_each_way_gets_the_whole_turn_and_a_lost_polar_body_is_looked_for_near_f
     ways = search_entries(ctx)
     assert [w[0] for w in ways] == [-1, +1]
     assert all(w[1] >= math.radians(180.0) for w in ways)
-    assert ctx.search_turn_max_rad >= math.radians(180.0)
-    ctx.search_found_way = +1
+    assert ctx.settings.search.turn_max_rad >= math.radians(180.0)
+    ctx.state.search.found_way = +1
     ways = search_entries(ctx)
     assert [w[0] for w in ways] == [+1, -1, +1]
-    assert ways[0][1] == ctx.search_lost_turn_rad < math.radians(90.0)
+    assert ways[0][1] == ctx.settings.search.lost_turn_rad < math.radians(90.0)
     assert all(w[2] == w[3] == 0.0 for w in ways)
 
 
@@ -319,10 +320,10 @@ def test_the_search_turns_on_past_the_edge_of_focus() -> None:
 
     scenario = ROOT / "firmware_emulator/scenarios/out_of_focus.toml"
     runs = {}
-    for centre_steps in (0, RunContext(None, None, None, 0.0).search_centre_steps):
+    for centre_steps in (0, RunSettings().search_centring.steps):
         watch = SearchSightings()
         s = run_emulated(0, scenario=scenario, estimator=EdgeVision, observers=[watch],
-                         search_centre_steps=centre_steps)
+                         settings=RunSettings.from_dict({"search_centring": {"steps": centre_steps}}))
         assert s["outcome"] == "reached" and s["truth"]["final_error_deg"] < 1.0
         runs[centre_steps] = watch.defocus_um
     first, centred = runs.values()
@@ -350,7 +351,7 @@ def test_a_stall_rules_out_no_axis_angle_the_oocyte_may_have_turned_into_unseen(
 def test_the_return_between_cycles_stays_outside_the_largest_zona_radius() -> None:
     ctx = RunContext(None, None, None, 0.0)
     assert return_radius_um(ctx, 66.0, 15.0) == pytest.approx(81.0)     # the planning clearance by default
-    ctx.search_return_clearance_um = 5.0
+    ctx.settings = ctx.settings.merged({"search_motion": {"return_clearance_um": 5.0}})
     assert return_radius_um(ctx, 66.0, 15.0) == pytest.approx(71.0)
     a, b = 66.0, 53.0
     for tilt in range(0, 91, 15):          # no axis puts the zona out to the return arc, along any direction

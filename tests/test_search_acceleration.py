@@ -10,6 +10,7 @@ from __future__ import annotations
 import pytest
 
 from orient.orchestrator import run_emulated
+from orient.orchestrator.settings import RunSettings
 
 
 def _cnn() -> None:
@@ -51,12 +52,13 @@ def test_the_search_runs_at_its_own_acceleration_and_the_cycles_at_the_rigs() ->
         injection.set_acceleration = recorded
 
     fast = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad,
-                        search_acceleration_ac=50, bench_hook=hook, observers=[fast_states])
+                        settings=RunSettings.from_dict({"search": {"acceleration_ac": 50}}), bench_hook=hook, observers=[fast_states])
     assert seen == [(50, "out_of_plane_search"), (25, "out_of_plane_search")]   # set, then back before the cycles
     assert fast["reached"] and fast["fault"] is None
     assert fast["truth"]["final_error_deg"] < 1.0 and fast["truth"]["max_deformation_um"] < 4.0
     plain = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad,
-                         search_acceleration_ac=None, observers=[plain_states])
+                         settings=RunSettings.from_dict({"search": {"acceleration_ac": None}}),
+                         observers=[plain_states])
     assert plain["reached"]
     search_fast, search_plain = (s.spent["out_of_plane_search"] for s in (fast_states, plain_states))
     assert search_fast < search_plain      # measured 7.0 s against 7.6 s (each move: test_manipulator_driver.py)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import pytest
 
 from orient.orchestrator import run_emulated
+from orient.orchestrator.settings import RunSettings
 
 
 def _trial(oocyte: int, trial: int):
@@ -46,6 +47,6 @@ def test_without_it_the_same_search_faults_with_the_reason() -> None:
     _cnn()
     design, trial = _trial(9, 8)
     s = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad,
-                     search_resweeps=0)
+                     settings=RunSettings.from_dict({"search": {"resweeps": 0}}))
     assert s["search_resweeps"] == [] and not s["reached"]
     assert "polar body not found" in s["fault"] and "zona radius ambiguous" in s["fault"]

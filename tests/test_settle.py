@@ -39,14 +39,14 @@ def held():
 def test_decides_on_the_settled_rest(held, offset_deg: float, direction: int, event: str | None) -> None:
     ctx, theta = held
     ctx.target_rad = wrap(theta + math.radians(offset_deg))
-    t0, checks = ctx.clock.now(), ctx.settle_checks
+    t0, checks = ctx.clock.now(), ctx.state.slip.settle_checks
     got, obs, rest = settled_verdict(ctx, direction)
     assert got == event
     assert obs is not None and obs.orientation_rad is not None
     assert math.degrees(rest) == pytest.approx(offset_deg * direction, abs=0.1)
-    assert ctx.settle_checks == checks + 1
+    assert ctx.state.slip.settle_checks == checks + 1
     # costs the settle time and a few frames (30 frames/s), not seconds
-    assert ctx.clock.now() - t0 <= ctx.final_settle_s + (ctx.final_settle_frames + 1) / 30.0 + 1e-6
+    assert ctx.clock.now() - t0 <= ctx.settings.settle.hold_s + (ctx.settings.settle.frames + 1) / 30.0 + 1e-6
 
 
 class DropsOneFrame:
@@ -117,13 +117,13 @@ def test_with_a_focus_drive_the_check_is_read_in_focus_and_the_focus_comes_back(
     working_um = ctx.rig.stage.focus_um()
     dz_um = bench.truth()["polar_body_defocus_um"]
     ctx.target_rad = wrap(theta + math.radians(offset_deg))
-    t0, n = ctx.clock.now(), len(ctx.refocus_offsets_um)
+    t0, n = ctx.clock.now(), len(ctx.state.refocus_offsets_um)
     got, obs, rest = settled_verdict(ctx, direction)
     assert got == event and obs is not None
     assert math.degrees(rest) == pytest.approx(offset_deg * direction, abs=0.1)
     # the sweep found the polar body's plane, and the focus is back in the working plane
-    assert len(ctx.refocus_offsets_um) == n + 1
-    assert ctx.refocus_offsets_um[-1] == pytest.approx(dz_um, abs=0.5)   # the measure peaks within ~0.4 µm
+    assert len(ctx.state.refocus_offsets_um) == n + 1
+    assert ctx.state.refocus_offsets_um[-1] == pytest.approx(dz_um, abs=0.5)   # the measure peaks within ~0.4 µm
     assert ctx.rig.stage.focus_um() == pytest.approx(working_um)
     assert bench.truth()["polar_body_defocus_um"] == pytest.approx(dz_um, abs=0.01)   # the oocyte settles a little
     # the sweep's cost: some 20 frames and focus moves of 1 µm, about a second of bench time
@@ -133,13 +133,13 @@ def test_with_a_focus_drive_the_check_is_read_in_focus_and_the_focus_comes_back(
 def test_refocus_can_be_turned_off(held_focus) -> None:
     ctx, theta, bench = held_focus
     ctx.target_rad = theta
-    ctx.refocus = False
+    ctx.settings = ctx.settings.merged({"refocus": {"enabled": False}})
     try:
-        n = len(ctx.refocus_offsets_um)
+        n = len(ctx.state.refocus_offsets_um)
         got, _, _ = settled_verdict(ctx, +1)
     finally:
-        ctx.refocus = True
-    assert got == "reached" and len(ctx.refocus_offsets_um) == n
+        ctx.settings = ctx.settings.merged({"refocus": {"enabled": True}})
+    assert got == "reached" and len(ctx.state.refocus_offsets_um) == n
 
 
 # a polar body farther off the working plane than the coarse sweep's ±refocus_span_um
@@ -156,18 +156,18 @@ def test_a_body_beyond_the_span_is_followed_outward_until_its_sharpness_peaks(re
 
     with open_emulated_rig(SEED, FAR) as bench:
         ctx = RunContext(bench.rig, VisionPipeline(), make_controller("lqr"), 0.0)
-        ctx.refocus_reach_um = reach_um
+        ctx.settings = ctx.settings.merged({"refocus": {"reach_um": reach_um}})
         st.step_idle(ctx)
         theta = pr.observe(ctx).orientation_rad
         working_um = ctx.rig.stage.focus_um()
         dz_um = bench.truth()["polar_body_defocus_um"]
-        assert abs(dz_um) > ctx.refocus_span_um + 0.5          # beyond the coarse sweep
+        assert abs(dz_um) > ctx.settings.refocus.span_um + 0.5          # beyond the coarse sweep
         assert theta is not None
         ctx.target_rad = wrap(theta + math.radians(0.3))
         _, obs, _ = settled_verdict(ctx, +1)
         assert obs is not None
         assert ctx.rig.stage.focus_um() == pytest.approx(working_um)
         if reach_um > abs(dz_um):
-            assert ctx.refocus_offsets_um == [pytest.approx(dz_um, abs=0.5)]
+            assert ctx.state.refocus_offsets_um == [pytest.approx(dz_um, abs=0.5)]
         else:
-            assert ctx.refocus_offsets_um == [0.0]
+            assert ctx.state.refocus_offsets_um == [0.0]

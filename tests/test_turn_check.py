@@ -10,6 +10,7 @@ from orient.model.geometry import Ellipse
 from orient.orchestrator.api import run_emulated
 from orient.orchestrator.context import Observation, RunContext
 from orient.orchestrator.turn_check import axis_turn_rad, false_across_cycles, false_polar_body
+from orient.orchestrator.settings import RunSettings
 from rig.emulated import TruthVision
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,7 +74,7 @@ def test_a_reading_that_does_not_follow_the_zona_is_false_only_past_the_threshol
     assert not false_polar_body(ctx, start, obs(40.0, 179.0), +1)      # it follows (within half the turn)
     assert not false_polar_body(ctx, start, obs(35.0, 170.0), +1)      # the zona turned less than 8°
     assert not false_polar_body(ctx, obs(30.0, 170.0, e=0.05), obs(40.0, 170.0, e=0.05), +1)  # nearly round
-    ctx.turn_check = False
+    ctx.settings = ctx.settings.merged({"turn_check": {"enabled": False}})
     assert not false_polar_body(ctx, start, obs(40.0, 170.0), +1)
 
 
@@ -92,8 +93,8 @@ def test_the_check_across_cycles_passes_a_reading_that_follows_and_starts_again_
     assert false_across_cycles(ctx, obs(60.0, 129.0)) is None              # anchored again there: 5°
     assert false_across_cycles(ctx, obs(70.0, 129.0 + 40.0)) is None       # turned 40° on 10°: another object
     assert false_across_cycles(ctx, obs(30.0, 25.0, e=0.01)) is None       # round: the check cannot tell
-    assert ctx.turn_check_anchor is None
-    ctx.turn_check = False
+    assert ctx.state.turn_check.anchor is None
+    ctx.settings = ctx.settings.merged({"turn_check": {"enabled": False}})
     false_across_cycles(ctx, obs(30.0, 25.0))
     assert false_across_cycles(ctx, obs(60.0, 25.0)) is None
 
@@ -103,7 +104,8 @@ def test_a_static_false_polar_body_on_an_elliptical_oocyte_is_not_taken_for_slip
     ended "the pipette slips" (experiment trials 4 4, 1 4, 12 3), the tip digging in on a contour the oocyte had
     left. With the check the reading is rejected once the zona has turned 8°, and the out-of-plane search finds
     the real one."""
-    runs = {on: run_emulated(3, scenario=SCENARIO, estimator=StaticFalseVision, turn_check=on) for on in (True, False)}
+    runs = {on: run_emulated(3, scenario=SCENARIO, estimator=StaticFalseVision,
+                             settings=RunSettings.from_dict({"turn_check": {"enabled": on}})) for on in (True, False)}
     on, off = runs[True], runs[False]
     assert on["false_polar_bodies"]["count"] >= 1
     assert "out_of_plane_search" in on["states"]

@@ -79,8 +79,8 @@ def test_the_sweep_measures_the_zona_along_the_tip() -> None:
         st.step_idle(ctx)
         assert pr.observe(ctx).orientation_rad is None
         order_search_directions(ctx)
-        fit = ctx.search_zona3d
-        assert fit is not None and fit.usable(ctx.search_sweep_max_rms_um)
+        fit = ctx.state.search.zona3d
+        assert fit is not None and fit.usable(ctx.settings.zona_model.sweep_max_rms_um)
         oocyte = bench.world.oocyte
         m = oocyte.shape_matrix()
         evals, evecs = np.linalg.eigh(m)
@@ -92,7 +92,7 @@ def test_the_sweep_measures_the_zona_along_the_tip() -> None:
         for chi_deg in (-60.0, -45.0, -30.0, 30.0, 45.0, 60.0):
             v = np.array([math.cos(math.radians(chi_deg)), 0.0, math.sin(math.radians(chi_deg))])
             assert 1.0 / math.sqrt(v @ fitted @ v) == pytest.approx(1.0 / math.sqrt(v @ m @ v), abs=0.6)
-        assert ctx.focus_search_result["zona3d"]["planes"] == fit.planes
+        assert ctx.state.search.focus_sweep_result["zona3d"]["planes"] == fit.planes
 
 
 def test_the_run_with_the_sweeps_shape_is_done_in_time() -> None:

@@ -31,6 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=("lqr", "pid", "none"), default="lqr")
     parser.add_argument("--rig", metavar="FILE", help="a real bench's rig configuration (wall clock)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON document")
+    parser.add_argument("--settings", metavar="FILE", help="the run's settings from a TOML file of [section] tables "
+                                                          "(orient/orchestrator/settings.py)")
+    parser.add_argument("--set", metavar="SECTION.NAME=VALUE", action="append", default=[], dest="set_values",
+                        help="one setting, e.g. --set search.gain=2.0 (after --settings; repeatable)")
     from orient.recording.cli import add_record_arguments  # --record FILE / --no-record (issue 7)
 
     add_record_arguments(parser)
@@ -65,15 +69,28 @@ def _progress():
     console = Console(stderr=True)
 
     def on_state(state, ctx):
-        err = "–" if ctx.last_error_rad is None else f"{math.degrees(ctx.last_error_rad):+.1f}°"
-        console.print(f"[bold]{state:20s}[/] t={ctx.clock.now():7.2f} s  cycles={ctx.cycles}  steps={ctx.steps}  "
+        err = "–" if ctx.state.last_error_rad is None else f"{math.degrees(ctx.state.last_error_rad):+.1f}°"
+        console.print(f"[bold]{state:20s}[/] t={ctx.clock.now():7.2f} s  cycles={ctx.state.cycles}  "
+                      f"steps={ctx.state.steps}  "
                       f"error={err}")
 
     return on_state
 
 
+def run_settings(args: argparse.Namespace):
+    """The run's settings: the shipped ones, `--settings FILE` over them, then each `--set`."""
+    from orient.orchestrator.settings import RunSettings, SettingsError
+
+    try:
+        base = RunSettings.from_toml(args.settings) if args.settings else RunSettings()
+        return base.with_overrides(args.set_values)
+    except SettingsError as exc:
+        raise InputError(f"--settings/--set: {exc}") from exc
+
+
 def run(args: argparse.Namespace) -> int:
     target = parse_target_rad(args.target)
+    settings = run_settings(args)
     from orient.recording.cli import recording_entry_points
 
     run_emulated, run_on_rig = recording_entry_points(args)  # recorded unless --no-record (issue 7)
@@ -89,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         rig = open_rig(config)
         try:
             summary = run_on_rig(rig, controller=args.controller, target_rad=target, seed=args.seed,
-                                 on_state=_progress())
+                                 settings=settings, on_state=_progress())
         finally:
             rig.close()
     else:
@@ -102,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError(f"--scenario {args.scenario}: no such file")
         try:
             summary = run_emulated(seed, scenario=args.scenario, controller=args.controller, target_rad=target,
-                                   on_state=_progress())
+                                   settings=settings, on_state=_progress())
         except (OSError, ValueError, KeyError) as exc:
             raise InputError(f"--scenario {args.scenario}: {exc}") from exc
     if args.json:

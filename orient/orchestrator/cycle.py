@@ -18,14 +18,14 @@ ends and the next turns back), when the polar body is lost, or when the oocyte h
 turned for `stuck_steps` steps, or after `STEP_BUDGET_FACTOR` times the plan's steps (an
 oocyte that crawls at 0.1–0.5 of a step per step, or vision noise of that size, neither
 counts as stuck nor as turning, and the plan is held while it lags). A cycle that ended without the oocyte turning at all is
-a slipping cycle (`ctx.slip_note`, `ctx.cycles_without_turn`). Near the target the tip
+a slipping cycle (`ctx.state.slip.slip_note`, `ctx.state.slip.cycles_without_turn`). Near the target the tip
 advances by the rest (at most Δθd) rather than stopping at the target's polar angle:
 the slip it built up stays between tip and oocyte, and a tip held there left the oocyte
 short (high_ellipticity.toml, seed 5: stuck 5.8° short for 30 steps).
 
 Between cycles the controller is reset (its interface), but the run keeps what the
 last cycle learnt: d'/d at the step where the oocyte first kept up
-(`ctx.indentation_gain`) scales the next cycles' contact-mechanics d, so each cycle
+(`ctx.state.slip.indentation_gain`) scales the next cycles' contact-mechanics d, so each cycle
 does not overcome the slip from scratch; after a slipping cycle, the largest d'/d it
 commanded (it was not enough). The next start is planned where that gain times d fits
 under the ceiling (`plan_cycle`). With `none` the gain stays 1 (d' = d).
@@ -60,7 +60,7 @@ GRIP_MARGIN_RAD = math.radians(5.0)  # the grip limit this short of where the co
 # back) is vision on another object, not a turn (lost). Taken as a turn past the target it ends the cycle
 # "reached" (trial 4 6 with frames grabbed again: vision 51.9° to 147.0° in a cycle, the truth at 51.9°).
 JUMP_MARGIN_RAD = math.radians(5.0)
-# A glitch: a step's measured turn back by more than `ctx.glitch_back_rad` (but within JUMP_MARGIN_RAD) while
+# A glitch: a step's measured turn back by more than `ctx.settings.cycle.glitch_back_rad` (but within JUMP_MARGIN_RAD) while
 # the tip pushes forward. Experiment 020e9d3, trial 4 4: the tracker lost the polar body, a fresh detection
 # landed 12 px off (vision 3.7° behind the truth for one frame), the lag it implied raised the LQR's d' to
 # 3.47 µm and the true indentation reached 4.03 µm. Such a frame is not given to the controller: d' is held
@@ -97,9 +97,9 @@ def learnt_parameters(ctx: RunContext) -> Parameters:
     a shorter least range (15°) started too late round: 12 cycles of ~12°.
     """
     p = ctx.params
-    if ctx.controller_kind == "none" or ctx.indentation_gain <= 1.0:
+    if ctx.controller_kind == "none" or ctx.state.slip.indentation_gain <= 1.0:
         return p
-    budget = START_HEADROOM * p.limits.ceiling_um / ctx.indentation_gain
+    budget = START_HEADROOM * p.limits.ceiling_um / ctx.state.slip.indentation_gain
     if budget >= p.planning.start_indentation_max_um:
         return p
     return replace(p, planning=replace(p.planning, start_indentation_max_um=budget))
@@ -110,8 +110,8 @@ def plan_cycle(ctx: RunContext, ellipse: Ellipse, direction: int) -> CyclePlan:
     before the grip limit (there, the start at that α); the run's own start if none fits."""
 
     def choose(params: Parameters) -> CyclePlan:
-        if ctx.plan is not None and direction == ctx.plan.direction:
-            return next_cycle(ellipse, ctx.plan, params)
+        if ctx.state.plan is not None and direction == ctx.state.plan.direction:
+            return next_cycle(ellipse, ctx.state.plan, params)
         return choose_start(ellipse, params, direction)
 
     learnt = learnt_parameters(ctx)
@@ -164,145 +164,203 @@ def within_seen_zona(point_um: tuple[float, float], seen: Ellipse, d_prime_um: f
 
 def place_tip(ctx: RunContext, point_um: tuple[float, float], seen: Ellipse, d_prime_um: float) -> tuple[float, float]:
     """The planned tip, bounded by the zona vision sees (`within_seen_zona`); the bound counted in the context."""
-    p, pulled = within_seen_zona(point_um, seen, d_prime_um, ctx.seen_depth_slack_um)
+    p, pulled = within_seen_zona(point_um, seen, d_prime_um, ctx.settings.cycle.seen_depth_slack_um)
     if pulled > 0.0:
-        ctx.depth_bounded_steps += 1
-        ctx.depth_bounded_max_um = max(ctx.depth_bounded_max_um, pulled)
+        ctx.state.slip.depth_bounded_steps += 1
+        ctx.state.slip.depth_bounded_max_um = max(ctx.state.slip.depth_bounded_max_um, pulled)
     return p
 
 
 def note_slip(ctx: RunContext, steps_stuck: int) -> None:
     """A slipping cycle, counted and said: the oocyte did not turn for the last `steps_stuck` steps."""
-    ctx.slip_cycles += 1
-    ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {steps_stuck} "
-                     f"steps at d' up to {max(ctx.commanded_um[-steps_stuck:]):.2f} µm")
+    ctx.state.slip.slip_cycles += 1
+    ctx.state.slip.slip_note = (f"cycle {ctx.state.cycles}: the pipette slipped, the oocyte did not turn for {steps_stuck} "
+                     f"steps at d' up to {max(ctx.state.commanded_um[-steps_stuck:]):.2f} µm")
 
 
-def run_cycle(ctx: RunContext, plan: CyclePlan, first: Observation) -> str:
-    """Steps of one cycle from the observation at its start; the event for the machine."""
-    direction = plan.direction
-    step = plan.step_rad
-    theta0 = first.orientation_rad
-    range_rad = plan.max_steps * step
-    step_budget = STEP_BUDGET_FACTOR * plan.max_steps + ctx.stuck_steps
-    grip_limit = grip_limit_rad(plan.params)
-    gain = ctx.indentation_gain if ctx.controller_kind != "none" else 1.0
+class InPlaceCycle:
+    """One cycle's steps from the observation at its start, as the paper's loop: press in at the contact
+    (`contact`), then each step plan the setpoint with its lead (`plan_step`), push to the controller's d'
+    (`push`), look and judge the frame (`judge`), learn whether the oocyte kept up (`learn`); `run` returns
+    the event for the machine."""
 
-    def geometry(obs: Observation, lead_rad: float):
+    def __init__(self, ctx: RunContext, plan: CyclePlan, first: Observation) -> None:
+        self.ctx, self.plan, self.first = ctx, plan, first
+        self.c = ctx.settings.cycle
+        self.direction, self.step = plan.direction, plan.step_rad
+        self.theta0 = first.orientation_rad
+        self.range_rad = plan.max_steps * plan.step_rad
+        self.step_budget = STEP_BUDGET_FACTOR * plan.max_steps + self.c.stuck_steps
+        self.grip_limit = grip_limit_rad(plan.params)
+        self.gain = ctx.state.slip.indentation_gain if ctx.controller_kind != "none" else 1.0
+        self.prev: Observation = first
+        self.stuck = self.streak = self.glitches = 0
+        self.span = 1
+        self.moved = False                 # the oocyte kept up at least once in this cycle
+        self.peak_gain = self.gain         # the largest d'/d commanded while the oocyte has not turned
+        self.k = 0
+        self.planned = 0.0                 # the desired curve's rotation so far (θd − θ0), held while it lags
+        self.increment = self.dt = 0.0
+        self.d_prime = 0.0
+
+    def geometry(self, obs: Observation, lead_rad: float) -> tuple[float, Ellipse, float]:
         """The contour and the tip's γ on it: the start contour turned by the polar body's measured turn, at the
         measured centre, γ plus the lead (with the CNN pipeline the fitted θ and axes are noisier than the turn:
         the contour as fitted ran the true indentation up to 6.4 µm on seed 12 against 4.5 µm)."""
-        rotated = rotated_since(theta0, obs.orientation_rad, direction)
-        return rotated, contact_ellipse(plan, obs.ellipse, rotated), plan.gamma_rad + lead_rad
+        rotated = rotated_since(self.theta0, obs.orientation_rad, self.direction)
+        return rotated, contact_ellipse(self.plan, obs.ellipse, rotated), self.plan.gamma_rad + lead_rad
 
-    # in along the normal to the start contact, at the contact-mechanics d (no lead)
-    _, el, gamma = geometry(first, 0.0)
-    sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
-    d0 = ctx.params.limits.clip(gain * sp.contact_indentation_um)
-    p0 = place_tip(ctx, to_bench(tip_position_um(el, gamma, d0), direction), first.ellipse, d0)
-    command_tip(ctx, p0, d0)
-    ctx.commanded_um.append(d0)
-    ctx.mark_contact()
-    decide(ctx, 0, None, None, sp.contact_indentation_um, d0, p0)
-    prev = observe_polar_body(ctx)
-    ctx.sample_truth()
-    if prev.orientation_rad is None or prev.ellipse is None:
-        return lose_polar_body(ctx)
-    stuck = streak = glitches = 0
-    span = 1
-    moved_in_cycle = False
-    peak_gain = gain         # the largest d'/d (contact mechanics) commanded while the oocyte has not turned
-    k = 0
+    def contact(self) -> str | None:
+        """In along the normal to the start contact, at the contact-mechanics d (no lead); None, or "lost"."""
+        ctx, plan = self.ctx, self.plan
+        _, el, gamma = self.geometry(self.first, 0.0)
+        sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
+        d0 = ctx.params.limits.clip(self.gain * sp.contact_indentation_um)
+        p0 = place_tip(ctx, to_bench(tip_position_um(el, gamma, d0), self.direction), self.first.ellipse, d0)
+        command_tip(ctx, p0, d0)
+        ctx.state.commanded_um.append(d0)
+        ctx.mark_contact()
+        decide(ctx, 0, None, None, sp.contact_indentation_um, d0, p0)
+        self.prev = observe_polar_body(ctx)
+        ctx.sample_truth()
+        if self.prev.orientation_rad is None or self.prev.ellipse is None:
+            return lose_polar_body(ctx)
+        return None
 
-    def used_up() -> str:
+    def used_up(self) -> str:
         """The cycle ends; one that never turned the oocyte is a slipping cycle, said so, and the next
         starts from the d'/d its controller had reached (not from scratch: it was not enough)."""
-        if not moved_in_cycle and k > 1:
-            ctx.cycles_without_turn += 1
-            note_slip(ctx, max(stuck, 1))
+        ctx = self.ctx
+        if not self.moved and self.k > 1:
+            ctx.state.slip.cycles_without_turn += 1
+            note_slip(ctx, max(self.stuck, 1))
             if ctx.controller_kind != "none":
-                ctx.cycle_gain = peak_gain
+                ctx.state.slip.cycle_gain = self.peak_gain
         return "cycle_used_up"
 
-    planned = 0.0            # the desired curve's rotation so far (θd − θ0), held back while the oocyte lags
-    increment = dt = 0.0
-    while True:
-        k += 1
-        if k > step_budget:
-            return used_up()
-        rest = remaining_rad(ctx, prev.orientation_rad) * direction
-        if rest <= ctx.tolerance_rad:     # decided on the settled oocyte (settle.py)
-            event, prev, rest = settled_verdict(ctx, direction)
+    def plan_step(self) -> tuple[str | None, tuple | None]:
+        """The next setpoint: (event, None) when the cycle ends here, else (None, (el, γ, setpoint, lead)).
+
+        The plan steps by Δθd, but never more than `max_lead_steps` ahead of the measured rotation, and the tip
+        never by more than the rest (the slip it built up stays between tip and oocyte)."""
+        ctx, step = self.ctx, self.step
+        rest = remaining_rad(ctx, self.prev.orientation_rad) * self.direction
+        if rest <= self.c.tolerance_rad:     # decided on the settled oocyte (settle.py)
+            event, prev, rest = settled_verdict(ctx, self.direction)
             if event is not None:
-                return event
-        rotated = rotated_since(theta0, prev.orientation_rad, direction)
-        # the plan steps by Δθd, but never more than max_lead_steps ahead of the measured rotation,
-        # and the tip never by more than the rest (the slip it built up stays between tip and oocyte)
-        advance = min(step, max(rest, ctx.min_lead_steps * step))
-        planned = min(planned + advance, rotated + ctx.max_lead_steps * step)
-        lead = planned - rotated
-        if rotated + lead > range_rad + 1e-9:
-            return used_up()
-        _, el, gamma = geometry(prev, lead)
-        if normal_angle_rad(el, gamma) > grip_limit:
-            return used_up()        # the cone's flank turns tangent here: the tip grips no more
+                return event, None
+            self.prev = prev
+        rotated = rotated_since(self.theta0, self.prev.orientation_rad, self.direction)
+        advance = min(step, max(rest, self.c.min_lead_steps * step))
+        self.planned = min(self.planned + advance, rotated + self.c.max_lead_steps * step)
+        lead = self.planned - rotated
+        if rotated + lead > self.range_rad + 1e-9:
+            return self.used_up(), None
+        _, el, gamma = self.geometry(self.prev, lead)
+        if normal_angle_rad(el, gamma) > self.grip_limit:
+            return self.used_up(), None        # the cone's flank turns tangent here: the tip grips no more
         try:
-            sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
+            sp = setpoint(el, gamma, self.plan.params, self.plan.out_of_plane)
         except ValueError:
-            return used_up()
-        d = gain * sp.contact_indentation_um
-        if k == 1:
-            d_prime = ctx.params.limits.clip(d)
-            measured = None
-        elif glitches:
+            return self.used_up(), None
+        return None, (el, gamma, sp, lead)
+
+    def push(self, el: Ellipse, gamma: float, sp, d: float) -> None:
+        """The controller's d' (held after a glitch; the contact mechanics' at the first step), commanded."""
+        ctx = self.ctx
+        if self.k == 1:
+            self.d_prime, measured = ctx.params.limits.clip(d), None
+        elif self.glitches:
             measured = None          # the last frame was a glitch: d' held, nothing new for the controller
         else:
-            measured = increment
-            d_prime = ctx.controller.update(step * span, increment, dt, d, sp.torque_coefficient_un_per_um)
-        p = place_tip(ctx, to_bench(tip_position_um(el, gamma, d_prime), direction), prev.ellipse, d_prime)
+            measured = self.increment
+            self.d_prime = ctx.controller.update(self.step * self.span, self.increment, self.dt, d,
+                                                 sp.torque_coefficient_un_per_um)
+        d_prime = self.d_prime
+        p = place_tip(ctx, to_bench(tip_position_um(el, gamma, d_prime), self.direction), self.prev.ellipse, d_prime)
         command_tip(ctx, p, d_prime)
-        ctx.commanded_um.append(d_prime)
-        if not moved_in_cycle and sp.contact_indentation_um > 0:
-            peak_gain = max(peak_gain, d_prime / sp.contact_indentation_um)
-        decide(ctx, k, step, measured, sp.contact_indentation_um, d_prime, p)
-        if ctx.settle_s > 0:
-            ctx.clock.sleep(ctx.settle_s)
-        o = observe_polar_body(ctx)
-        ctx.steps += 1
-        ctx.sample_truth()
+        ctx.state.commanded_um.append(d_prime)
+        if not self.moved and sp.contact_indentation_um > 0:
+            self.peak_gain = max(self.peak_gain, d_prime / sp.contact_indentation_um)
+        decide(ctx, self.k, self.step, measured, sp.contact_indentation_um, d_prime, p)
+        if self.c.settle_s > 0:
+            ctx.clock.sleep(self.c.settle_s)
+
+    def judge(self, o: Observation, lead: float) -> str | None:
+        """The frame after a push: "lost" (no polar body, a false one, a jump), "glitch" (turned back: the next
+        frame measured from the last good one), or None (the increment is the oocyte's turn)."""
+        ctx, direction = self.ctx, self.direction
         if o.orientation_rad is None or o.ellipse is None:
             return lose_polar_body(ctx)
-        if false_polar_body(ctx, first, o, direction):   # the zona turned, the reading did not (turn_check.py)
-            reject(ctx, o, axis_turn_rad(first.ellipse, o.ellipse, direction))
+        if false_polar_body(ctx, self.first, o, direction):   # the zona turned, the reading did not (turn_check.py)
+            reject(ctx, o, axis_turn_rad(self.first.ellipse, o.ellipse, direction))
             return lose_polar_body(ctx)
         zona_turn = false_across_cycles(ctx, o)          # ... or did not over this cycle and the ones before
         if zona_turn is not None:
             reject(ctx, o, zona_turn)
             return lose_polar_body(ctx)
-        increment = rotated_since(prev.orientation_rad, o.orientation_rad, direction)
-        if increment > lead + JUMP_MARGIN_RAD or increment < -JUMP_MARGIN_RAD:
+        self.increment = rotated_since(self.prev.orientation_rad, o.orientation_rad, direction)
+        if self.increment > lead + JUMP_MARGIN_RAD or self.increment < -JUMP_MARGIN_RAD:
             return lose_polar_body(ctx)       # ahead of the tip, or back: vision has another object, not this turn
-        if (ctx.glitch_back_rad is not None and increment < -ctx.glitch_back_rad
-                and glitches + 1 < GLITCH_FRAMES):
-            glitches += 1
-            ctx.glitch_frames += 1
-            continue                # a glitch: prev kept, the next frame measured from it
-        span, glitches = glitches + 1, 0    # steps the next update's increment spans
-        dt = max(o.t_s - prev.t_s, 1e-3)
-        kept_up = increment >= ctx.keep_up_fraction * step
-        streak = streak + 1 if kept_up else 0
+        back = self.c.glitch_back_rad
+        if back is not None and self.increment < -back and self.glitches + 1 < GLITCH_FRAMES:
+            self.glitches += 1
+            ctx.state.slip.glitch_frames += 1
+            return "glitch"
+        return None
+
+    def learn(self, o: Observation, d: float) -> str | None:
+        """Whether the step kept up (the slip overcome, the gain learnt) or stuck (a cycle stuck too long ends)."""
+        ctx = self.ctx
+        self.span, self.glitches = self.glitches + 1, 0    # steps the next update's increment spans
+        self.dt = max(o.t_s - self.prev.t_s, 1e-3)
+        kept_up = self.increment >= self.c.keep_up_fraction * self.step
+        self.streak = self.streak + 1 if kept_up else 0
         if kept_up:
-            stuck = 0
-            moved_in_cycle = True
-            if ctx.cycle_gain is None and d > 0:
-                ctx.cycle_gain = d_prime / d * gain
-        if streak >= ctx.keep_up_steps and ctx.zero_error is None:   # one step alone can be vision's noise
+            self.stuck = 0
+            self.moved = True
+            if ctx.state.slip.cycle_gain is None and d > 0:
+                ctx.state.slip.cycle_gain = self.d_prime / d * self.gain
+        if self.streak >= self.c.keep_up_steps and ctx.state.zero_error is None:   # one step alone can be noise
             ctx.mark_zero_error()
-        elif increment < 0.1 * step:
-            stuck += 1
-            ctx.slip_steps += 1
-            if stuck >= ctx.stuck_steps:
-                if moved_in_cycle:
-                    note_slip(ctx, stuck)
-                return used_up()
-        prev = o
+        elif self.increment < 0.1 * self.step:
+            self.stuck += 1
+            ctx.state.slip.slip_steps += 1
+            if self.stuck >= self.c.stuck_steps:
+                if self.moved:
+                    note_slip(ctx, self.stuck)
+                return self.used_up()
+        self.prev = o
+        return None
+
+    def run(self) -> str:
+        """The cycle, step by step; the event for the machine."""
+        event = self.contact()
+        if event is not None:
+            return event
+        while True:
+            self.k += 1
+            if self.k > self.step_budget:
+                return self.used_up()
+            event, planned = self.plan_step()
+            if event is not None:
+                return event
+            el, gamma, sp, lead = planned
+            d = self.gain * sp.contact_indentation_um
+            self.push(el, gamma, sp, d)
+            o = observe_polar_body(self.ctx)
+            self.ctx.state.steps += 1
+            self.ctx.sample_truth()
+            verdict = self.judge(o, lead)
+            if verdict == "glitch":
+                continue
+            if verdict is not None:
+                return verdict
+            event = self.learn(o, d)
+            if event is not None:
+                return event
+
+
+def run_cycle(ctx: RunContext, plan: CyclePlan, first: Observation) -> str:
+    """Steps of one cycle from the observation at its start (`InPlaceCycle`); the event for the machine."""
+    return InPlaceCycle(ctx, plan, first).run()

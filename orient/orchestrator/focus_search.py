@@ -50,7 +50,7 @@ NO_ZONA_PLANES = 2  # this many planes in a row without the zona: the sweep stop
 
 def can_sweep(ctx: RunContext) -> bool:
     """The run may sweep: asked for, a camera, and the stage controller has a focus drive."""
-    return (bool(getattr(ctx, "focus_search", False)) and getattr(ctx.rig, "camera", None) is not None
+    return (ctx.settings.focus_sweep.enabled and getattr(ctx.rig, "camera", None) is not None
             and bool(getattr(getattr(ctx.rig, "stage", None), "has_focus", False)))
 
 
@@ -127,7 +127,7 @@ def look_coarse(ctx: RunContext, working_um: float, coarse_um: float, fill_p: fl
             continue
         if not visit(k):
             return None
-        o = ctx.observation
+        o = ctx.state.observation
         p = o.polar_body_p if o is not None else None
         if z in finds or (p is not None and p >= fill_p):
             for nk in (k - 1, k + 1):
@@ -182,27 +182,27 @@ def sweep(ctx: RunContext, coarse: bool = True,
           default_way: int | None = None) -> tuple[dict, Zona3D | None, tuple[float, float, float] | None]:
     """Look at the planes about the working plane and come back to it, the working plane's view kept.
 
-    Returns what it found as `ctx.focus_search_result` keeps it (with `first_way`, the way to turn first
+    Returns what it found as `ctx.state.search.focus_sweep_result` keeps it (with `first_way`, the way to turn first
     against `default_way`, when that is given), the spheroid fitted to the zona's sections at the planes
     (zona3d.py; None when the zona went out of view), and the polar body's (x about the zona's centre,
     z above the working plane, the CNN's p), or None. `coarse`: the coarse pass where
     `focus_sweep_coarse_um` asks for it (else every plane)."""
-    obs = ctx.observation
+    obs = ctx.state.observation
     stage = ctx.rig.stage
     working_um = stage.focus_um()
-    last_error, t0 = ctx.last_error_rad, ctx.clock.now()
+    last_error, t0 = ctx.state.last_error_rad, ctx.clock.now()
     sections = [(working_um, obs.ellipse)]
     try:
-        coarse_um = float(ctx.focus_sweep_coarse_um or STEP_UM) if coarse else STEP_UM
+        coarse_um = float(ctx.settings.focus_sweep.coarse_um or STEP_UM) if coarse else STEP_UM
         if coarse_um > STEP_UM:
-            finds = look_coarse(ctx, working_um, coarse_um, float(ctx.focus_sweep_fill_p), sections,
-                                 bool(ctx.focus_sweep_stop_early))
+            finds = look_coarse(ctx, working_um, coarse_um, float(ctx.settings.focus_sweep.fill_p), sections,
+                                 bool(ctx.settings.focus_sweep.stop_early))
         else:
             finds = look_planes(ctx, sweep_planes(working_um), sections)
     finally:
         stage.move_focus_to(working_um)
         forget_frames(ctx)
-        ctx.observation, ctx.last_error_rad = obs, last_error    # the working plane's view, as before
+        ctx.state.observation, ctx.state.last_error_rad = obs, last_error    # the working plane's view, as before
     fit = fit_ellipsoid([(z - working_um, el) for z, el in sections]) if finds is not None else None
     best, took_s = (None if finds is None else best_find(finds)), round(ctx.clock.now() - t0, 3)
     shape = None if fit is None else {"u": [round(v, 4) for v in fit.u], "a_um": round(fit.a_um, 2),
@@ -220,14 +220,14 @@ def sweep(ctx: RunContext, coarse: bool = True,
 
 
 def order_search_directions(ctx: RunContext) -> None:
-    """Sweep the focus (on a rig with a focus drive) and put the short way first in `ctx.search_directions`.
+    """Sweep the focus (on a rig with a focus drive) and put the short way first in `ctx.state.search.directions`.
 
     Only before a run's first search (no find yet: a lost body's later searches start the way that
-    found it, search.search_entries). Records what it found in `ctx.focus_search_result`."""
-    obs = ctx.observation
-    if obs is None or obs.ellipse is None or ctx.search_found_way != 0 or not can_sweep(ctx):
+    found it, search.search_entries). Records what it found in `ctx.state.search.focus_sweep_result`."""
+    obs = ctx.state.observation
+    if obs is None or obs.ellipse is None or ctx.state.search.found_way != 0 or not can_sweep(ctx):
         return
-    ctx.focus_search_result, ctx.search_zona3d, _ = sweep(ctx, default_way=ctx.search_directions[0])
-    first = ctx.focus_search_result.get("first_way")
+    ctx.state.search.focus_sweep_result, ctx.state.search.zona3d, _ = sweep(ctx, default_way=ctx.state.search.directions[0])
+    first = ctx.state.search.focus_sweep_result.get("first_way")
     if first is not None:
-        ctx.search_directions = (first,) + tuple(d for d in ctx.search_directions if d != first)
+        ctx.state.search.directions = (first,) + tuple(d for d in ctx.state.search.directions if d != first)

@@ -11,7 +11,7 @@ One place runs the work: `on_enter_state`, called by the machine on entering eac
 runs the state's step (`STEPS`, orient/orchestrator/steps.py) and sends the event the step returns. Any failure
 of that work (an exception, a device error, a refused command, a planning failure, an event the state does not
 take, the transition budget used up, a `RunInterrupted` from SIGINT/SIGTERM) sends `fail`: the machine enters
-`fault`, whose entry brings the rig to its safe state once and keeps the reason in `ctx.fault`. The final
+`fault`, whose entry brings the rig to its safe state once and keeps the reason in `ctx.state.fault`. The final
 states have no way out and no work that can fail: a step whose event ends the run (`reached`, `give_up`) first
 takes the tip out of contact (`steps.leave_contact`), as part of its own state's work, so a failure there is a
 fault of that state. A `RunInterrupted` raised during the safe stop itself propagates (a second Ctrl-C aborts).
@@ -76,7 +76,7 @@ class OrientationMachine(StateChart):
         if target.final:
             self._record(name)
             if name == "done":
-                ctx.reached = True
+                ctx.state.reached = True
             elif name == "fault":
                 safe_state(ctx)         # once, on entry; a RunInterrupted raised here propagates
             return
@@ -91,17 +91,17 @@ class OrientationMachine(StateChart):
             if event in ENDING_EVENTS:
                 st.leave_contact(ctx)
         except RunInterrupted as exc:
-            ctx.fault = f"interrupted by {exc.signal_name}"
+            ctx.state.fault = f"interrupted by {exc.signal_name}"
             event = "fail"
         except Exception as exc:  # noqa: BLE001 - every failure of a state's work ends in fault, with its reason
-            ctx.fault = f"{name}: {type(exc).__name__}: {exc}"
+            ctx.state.fault = f"{name}: {type(exc).__name__}: {exc}"
             event = "fail"
         self.send(event)
 
     def _record(self, name: str) -> None:
         ctx = self.ctx
-        ctx.states.append(name)
-        ctx.notify("on_state", name, ctx.fault if name == "fault" else None)
+        ctx.state.states.append(name)
+        ctx.notify("on_state", name, ctx.state.fault if name == "fault" else None)
         if self.on_state is not None:
             self.on_state(name, ctx)
 
@@ -128,3 +128,15 @@ def run(ctx: RunContext, steps: dict[str, Step] | None = None, max_transitions: 
     """Drive the machine to `done`, `not_reached` or `fault`; returns the context with what happened."""
     OrientationMachine(ctx, steps=steps, max_transitions=max_transitions, on_state=on_state)
     return ctx
+
+
+def mermaid() -> str:
+    """The machine as a mermaid state diagram, from its own transitions (docs/orchestrator.md shows it)."""
+    lines = ["stateDiagram-v2", f"    [*] --> {OrientationMachine.initial_state.id}"]
+    for state in OrientationMachine.states:
+        for t in state.transitions:
+            for event in t.events:
+                lines.append(f"    {state.id} --> {t.target.id}: {event}")
+        if state.final:
+            lines.append(f"    {state.id} --> [*]")
+    return "\n".join(lines)

@@ -28,29 +28,29 @@ def observe(ctx: RunContext) -> Observation:
     if zona is None:
         obs = Observation(frame.t_s, None, None, None)
     else:
-        if ctx.calibration is None:
-            ctx.calibration = ImageCalibration.from_held_zona(zona, ctx.um_per_px)
-        ellipse = ctx.calibration.ellipse_to_bench(zona)
+        if ctx.state.calibration is None:
+            ctx.state.calibration = ImageCalibration.from_held_zona(zona, ctx.um_per_px)
+        ellipse = ctx.state.calibration.ellipse_to_bench(zona)
         pb = getattr(est, "polar_body", None)
         p = getattr(est, "best_p", None)
         p = None if p is None else float(p)
-        bench_pb = None if pb is None else ctx.calibration.to_bench(pb.x_px, pb.y_px)
+        bench_pb = None if pb is None else ctx.state.calibration.to_bench(pb.x_px, pb.y_px)
         if bench_pb is None or rejected(ctx, bench_pb):   # not there, or a false one (turn_check.py)
             obs = Observation(frame.t_s, ellipse, None, None, p)
         else:
             px, py = bench_pb
             angle = math.atan2(py - ellipse.centre_y_um, px - ellipse.centre_x_um)
             obs = Observation(frame.t_s, ellipse, angle, (px, py), p)
-    ctx.observation = obs
+    ctx.state.observation = obs
     if obs.orientation_rad is not None:
-        ctx.last_error_rad = wrap(ctx.target_rad - obs.orientation_rad)
+        ctx.state.last_error_rad = wrap(ctx.target_rad - obs.orientation_rad)
     if ctx.observers:
         ctx.notify("on_estimate", estimate_payload(obs))
     return obs
 
 
 def observe_polar_body(ctx: RunContext) -> Observation:
-    """`observe`, grabbing up to `ctx.dropout_frames` more frames while the zona shows but the polar body does not.
+    """`observe`, grabbing up to `ctx.settings.cycle.dropout_frames` more frames while the zona shows but the polar body does not.
 
     Near the edge of focus (polar body elevation 4–10°) the CNN's probability sits at its
     threshold and single frames miss a polar body that the next frame finds again. Taken as
@@ -64,18 +64,18 @@ def observe_polar_body(ctx: RunContext) -> Observation:
     object (after a miss vision detects afresh, over the whole zona): lost, as before, rather than
     a turn of the oocyte that the tip would follow (the polar body turns ~1 µm a step).
     """
-    last = ctx.observation.polar_body_um if ctx.observation is not None else None
-    last_error_rad = ctx.last_error_rad
+    last = ctx.state.observation.polar_body_um if ctx.state.observation is not None else None
+    last_error_rad = ctx.state.last_error_rad
     obs = observe(ctx)
     missed = 0
-    while missed < ctx.dropout_frames and obs.ellipse is not None and obs.orientation_rad is None:
+    while missed < ctx.settings.cycle.dropout_frames and obs.ellipse is not None and obs.orientation_rad is None:
         missed += 1
-        ctx.dropouts += 1
+        ctx.state.slip.dropouts += 1
         obs = observe(ctx)
     if missed and last is not None and obs.polar_body_um is not None \
-            and math.dist(last, obs.polar_body_um) > ctx.dropout_jump_um:
+            and math.dist(last, obs.polar_body_um) > ctx.settings.cycle.dropout_jump_um:
         obs = replace(obs, orientation_rad=None, polar_body_um=None)
-        ctx.observation, ctx.last_error_rad = obs, last_error_rad
+        ctx.state.observation, ctx.state.last_error_rad = obs, last_error_rad
     return obs
 
 
@@ -100,8 +100,8 @@ def command_tip(ctx: RunContext, point_um: tuple[float, ...], indentation_um: fl
     limits.check_position("injection", (x, y, z))
     axes = ctx.rig.frames["injection"].to_axes((x, y, z))
     ctx.rig.injection.move_to(axes)
-    ctx.tip_um = (x, y, z)
-    ctx.tip_path.append({"t_s": ctx.clock.now(), "x_um": x, "y_um": y, "z_um": z,
+    ctx.state.tip_um = (x, y, z)
+    ctx.state.tip_path.append({"t_s": ctx.clock.now(), "x_um": x, "y_um": y, "z_um": z,
                          "indentation_um": indentation_um})
 
 
@@ -112,24 +112,24 @@ def decide(ctx: RunContext, step: int, expected_rad: float | None, measured_rad:
         return
     last = getattr(ctx.controller, "last", None)
     ctx.notify("on_decision", jsonable({
-        "cycle": ctx.cycles, "step": step, "direction": ctx.direction,
+        "cycle": ctx.state.cycles, "step": step, "direction": ctx.state.direction,
         "expected_increment_rad": expected_rad, "measured_increment_rad": measured_rad,
         "error_rad": None if last is None else last.lag_rad,
         "error_rate_rad_s": None if last is None else last.lag_rate_rad_s,
-        "remaining_rad": ctx.last_error_rad,
+        "remaining_rad": ctx.state.last_error_rad,
         "d_um": d_um, "d_prime_um": d_prime_um, "P_um": list(tip_um)}))
 
 
 def current_tip_um(ctx: RunContext) -> tuple[float, float, float]:
-    if ctx.tip_um is None:
-        ctx.tip_um = ctx.rig.frames["injection"].to_bench(ctx.rig.injection.position())
-    return ctx.tip_um
+    if ctx.state.tip_um is None:
+        ctx.state.tip_um = ctx.rig.frames["injection"].to_bench(ctx.rig.injection.position())
+    return ctx.state.tip_um
 
 
 def retract(ctx: RunContext) -> None:
     """Take the tip radially out of contact to the planning clearance (bench frame)."""
     tip = current_tip_um(ctx)
-    obs = ctx.observation
+    obs = ctx.state.observation
     clearance = ctx.params.planning.clearance_um
     if obs is None or obs.ellipse is None:
         command_tip(ctx, (tip[0] + clearance, tip[1], tip[2]))
@@ -149,15 +149,15 @@ def safe_state(ctx: RunContext) -> None:
                          ("hold suction (pump stop)", lambda: rig.pump.stop())):
         try:
             action()
-            ctx.fault_cleanup.append(f"{what}: ok")
+            ctx.state.fault_cleanup.append(f"{what}: ok")
         except Exception as exc:  # noqa: BLE001 - keep going: every safety action is tried
-            ctx.fault_cleanup.append(f"{what}: failed ({exc})")
+            ctx.state.fault_cleanup.append(f"{what}: failed ({exc})")
             if what == "retract injection":
                 try:
                     rig.injection.withdraw(50.0)
-                    ctx.fault_cleanup.append("withdraw injection 50 µm along its approach axis: ok")
+                    ctx.state.fault_cleanup.append("withdraw injection 50 µm along its approach axis: ok")
                 except Exception as exc2:  # noqa: BLE001
-                    ctx.fault_cleanup.append(f"withdraw injection: failed ({exc2})")
+                    ctx.state.fault_cleanup.append(f"withdraw injection: failed ({exc2})")
 
 
 def remaining_rad(ctx: RunContext, orientation_rad: float) -> float:
@@ -168,7 +168,7 @@ def remaining_rad(ctx: RunContext, orientation_rad: float) -> float:
 def lose_polar_body(ctx: RunContext) -> str:
     """The polar body went out of view mid-cycle: out of contact, plan dropped, detect again ("lost")."""
     retract(ctx)
-    ctx.plan = None
+    ctx.state.plan = None
     return "lost"
 
 

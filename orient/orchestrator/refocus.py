@@ -37,7 +37,7 @@ from .primitives import focus_limits, forget_frames
 
 def can_refocus(ctx: RunContext) -> bool:
     """The run may refocus: asked for, and the stage controller has a focus drive."""
-    return bool(ctx.refocus) and bool(getattr(ctx.rig.stage, "has_focus", False)) and ctx.rig.camera is not None
+    return bool(ctx.settings.refocus.enabled) and bool(getattr(ctx.rig.stage, "has_focus", False)) and ctx.rig.camera is not None
 
 
 def _sharpness_at(ctx: RunContext, z_um: float, at_px: tuple[float, float]) -> float:
@@ -46,7 +46,7 @@ def _sharpness_at(ctx: RunContext, z_um: float, at_px: tuple[float, float]) -> f
     ctx.rig.stage.move_focus_to(z_um)
     frame = ctx.rig.camera.grab()
     measure = getattr(ctx.estimator, "sharpness", None) or window_sharpness
-    return float(measure(frame.image, at_px[0], at_px[1], ctx.refocus_window_um / ctx.um_per_px))
+    return float(measure(frame.image, at_px[0], at_px[1], ctx.settings.refocus.window_um / ctx.um_per_px))
 
 
 def _outline_at(ctx: RunContext, z_um: float, at_px: tuple[float, float]) -> float:
@@ -82,10 +82,10 @@ def _coarse_plane(ctx: RunContext, working_um: float, at_px: tuple[float, float]
     at a time, until one scores lower (the peak bracketed) or `refocus_reach_um` or the focus
     limit is reached (then None: nothing peaks). On seed 1, oocyte 7 trial 0 the body lies
     5.9 µm below the working plane, 9 7's 7.3 µm: the ±5 µm sweep's best was its edge."""
-    step = ctx.refocus_coarse_um
+    step = ctx.settings.refocus.coarse_um
     lo_um, hi_um = focus_limits(ctx)
     scores: dict[float, float] = {}
-    planes = [z for z in _steps(working_um, ctx.refocus_span_um, step) if lo_um <= z <= hi_um]
+    planes = [z for z in _steps(working_um, ctx.settings.refocus.span_um, step) if lo_um <= z <= hi_um]
     if not planes:
         return None
     for z in planes:
@@ -94,7 +94,7 @@ def _coarse_plane(ctx: RunContext, working_um: float, at_px: tuple[float, float]
     while best in (planes[0], planes[-1]):
         side = -1 if best == planes[0] and best != planes[-1] else +1
         nxt = best + side * step
-        if abs(nxt - working_um) > ctx.refocus_reach_um + 1e-9 or not lo_um <= nxt <= hi_um:
+        if abs(nxt - working_um) > ctx.settings.refocus.reach_um + 1e-9 or not lo_um <= nxt <= hi_um:
             return None
         scores[nxt] = _outline_at(ctx, nxt, at_px)
         planes = [nxt] + planes if side < 0 else planes + [nxt]
@@ -115,21 +115,21 @@ def focus_on(ctx: RunContext, polar_body_um: tuple[float, float]) -> float:
     """
     stage = ctx.rig.stage
     working_um = stage.focus_um()
-    at_px = ctx.calibration.to_image(*polar_body_um)
+    at_px = ctx.state.calibration.to_image(*polar_body_um)
     scores: dict[float, float] = {}
     best, inside = None, False
-    if ctx.refocus_offsets_um:
-        best, inside = _sweep(ctx, working_um + ctx.refocus_offsets_um[-1], 2 * ctx.refocus_fine_um,
-                              ctx.refocus_fine_um, at_px, scores)
+    if ctx.state.refocus_offsets_um:
+        best, inside = _sweep(ctx, working_um + ctx.state.refocus_offsets_um[-1], 2 * ctx.settings.refocus.fine_um,
+                              ctx.settings.refocus.fine_um, at_px, scores)
     if not inside:
         coarse = _coarse_plane(ctx, working_um, at_px)
         if coarse is not None:
-            best, _ = _sweep(ctx, coarse, ctx.refocus_coarse_um - ctx.refocus_fine_um, ctx.refocus_fine_um,
+            best, _ = _sweep(ctx, coarse, ctx.settings.refocus.coarse_um - ctx.settings.refocus.fine_um, ctx.settings.refocus.fine_um,
                              at_px, scores)
         else:
             best = working_um
     stage.move_focus_to(best)
-    ctx.refocus_offsets_um.append(round(best - working_um, 3))
+    ctx.state.refocus_offsets_um.append(round(best - working_um, 3))
     forget_frames(ctx)
     return working_um
 

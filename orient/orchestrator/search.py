@@ -13,7 +13,7 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    a' = 1/√(cos²φ/a² + sin²φ/b²), with φ the elevation of the long axis u; the in-plane
    angle of a' is u's azimuth (`ZonaShape`, `axis_candidates`). a is bounded from the first
    search's first frame (the axis starts within `search_tilt_max_rad` of the plane; kept in
-   `ctx.search_shape` for later searches, which start with the axis turned); only the sign
+   `ctx.state.search.shape` for later searches, which start with the axis turned); only the sign
    of u_z is not seen. The radius of the zona along the tip's X–Z direction follows for both signs;
    the tip goes `depth` inside the LARGER one (`surface_bounds`), so the true indentation
    never exceeds the depth (≤ `search_ceiling_um`), whatever the sign. Where the focus sweep before
@@ -78,7 +78,7 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -448,7 +448,7 @@ def return_radius_um(ctx: RunContext, a_hi_um: float, clearance_um: float) -> fl
     start runs at: `search_return_clearance_um` outside the largest semi-major the zona can have (no axis puts
     the zona further out along any direction), else the planning clearance (15 µm: the tip's way out, round the
     arc and in again was ~0.65 s of a ~2.9 s cycle, 10 8)."""
-    c = ctx.search_return_clearance_um
+    c = ctx.settings.search_motion.return_clearance_um
     return a_hi_um + (c if c > 0 else clearance_um)
 
 
@@ -459,10 +459,10 @@ def search_entries(ctx: RunContext) -> list[list]:
     focal plane); turning back costs the way out again, so each way gets the whole turn. A polar body
     lost after a find is near the focal plane: first a short turn the way that found it, then the
     other way (back through the start), then that way again."""
-    ways = [[d, b, 0.0, 0.0] for d, b in zip(ctx.search_directions, ctx.search_turns_rad)]
-    last = ctx.search_found_way
+    ways = [[d, b, 0.0, 0.0] for d, b in zip(ctx.state.search.directions, ctx.settings.search.turns_rad)]
+    last = ctx.state.search.found_way
     if last in (-1, 1):
-        ways = [[last, ctx.search_lost_turn_rad, 0.0, 0.0]] + sorted(ways, key=lambda w: w[0] == last)
+        ways = [[last, ctx.settings.search.lost_turn_rad, 0.0, 0.0]] + sorted(ways, key=lambda w: w[0] == last)
     return ways
 
 
@@ -471,202 +471,221 @@ def use_sweep_shape(ctx: RunContext, shape: ZonaShape, tracker: TurnTracker) -> 
     that the tip's bound is the true radius, not the larger of the two signs of u_z (at 2f4b6d4 5 3's first three
     cycles went to the ceiling short of the zona). Only before the oocyte has turned (the first search) and for a
     fit `Zona3D.usable`. The set still widens as the tip turns where a' cannot show a turn (axis near the plane)."""
-    fit = ctx.search_zona3d
-    if not ctx.search_sweep_shape or fit is None or not fit.usable(ctx.search_sweep_max_rms_um):
+    fit = ctx.state.search.zona3d
+    if not ctx.settings.zona_model.sweep_shape or fit is None or not fit.usable(ctx.settings.zona_model.sweep_max_rms_um):
         return False
-    shape.narrow(fit.a_um, ctx.search_sweep_a_tol_um)
-    return tracker.restrict(fit.psi_rad, ctx.search_sweep_psi_tol_rad)
+    shape.narrow(fit.a_um, ctx.settings.zona_model.sweep_a_tol_um)
+    return tracker.restrict(fit.psi_rad, ctx.settings.zona_model.sweep_psi_tol_rad)
 
 
-def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
-    """The search; returns "found" (the polar body is in view, tip out of contact at z = 0) or raises.
-    `max_s`: its time budget (simulated s; default `ctx.search_max_s`)."""
-    obs = ctx.observation
-    if obs is None or obs.ellipse is None:
-        raise OrchestratorError("out-of-plane search without a zona")
-    el = obs.ellipse
-    ctx.turn_check_anchor = None           # the turn check across cycles starts again after the search (turn_check.py)
-    first_search = ctx.search_shape is None
-    if first_search:   # from the first search's first frame: later ones start with the axis turned
-        ctx.search_shape = ZonaShape.from_first_section(el, ctx.search_tilt_max_rad)
-    shape = ctx.search_shape
-    shape.update(el)
-    signs = AxisTracker(el, ctx.search_evidence_um, ctx.search_tilt_max_rad)
-    tracker = TurnTracker(el, shape, ctx.search_section_tol_um,
-                          ctx.search_tilt_max_rad if first_search else math.pi / 2)
-    if first_search:
-        use_sweep_shape(ctx, shape, tracker)
-    ceiling = min(ctx.search_ceiling_um, ctx.params.limits.ceiling_um)
-    clearance = ctx.params.planning.clearance_um
-    t_start = ctx.clock.now()
-    budget_s = ctx.search_max_s if max_s is None else max_s
-    entries = search_entries(ctx)          # [way, budget (planned), planned so far, measured so far]
-    idle: dict[int, int] = {}              # cycles in a row, per way, not seen turning where the radius is ambiguous
-    ruled: dict[int, int] = {}             # cycles in a row, per way, that ruled zona radii out
-    best_p: float | None = None            # centring a find: the CNN's best p since (it goes on over cycles)
-    best_pb_um: tuple[float, float] | None = None   # ... and where the polar body was on that frame
-    centre_left = 0
-    learnt_depth: float | None = None      # the depth at which the oocyte first turned: later cycles start there
-    learnt_way = 0                         # the way it turned then (up costs the net weight, down gains it)
-    chi_max = math.pi / 2 - ctx.params.pipettes.tip_half_apex_angle_rad - ctx.search_grip_margin_rad
-    notes: list[str] = []
-    cycles = 0
+# --- the tip's paths: pure waypoint functions (bench µm; the X–Z plane through the zona's centre) ---------------
 
-    def r_out() -> float:
-        return shape.a_hi_um + clearance
 
-    def r_back() -> float:
+def back_off_point(centre_um: tuple[float, float], tip_um: Vec3, r_to_um: float) -> Vec3:
+    """Out of contact radially in the X–Z plane, at least to `r_to_um` from the centre."""
+    cx, cy = centre_um
+    dx, dz = tip_um[0] - cx, tip_um[2]
+    r = math.hypot(dx, dz) or 1.0
+    return (cx + dx / r * max(r, r_to_um), cy, dz / r * max(r, r_to_um))
+
+
+def leave_path(centre_um: tuple[float, float], tip_um: Vec3, r_out_um: float) -> list[Vec3]:
+    """Out of contact in the X–Z plane, then back to the focal plane outside the zona."""
+    out = back_off_point(centre_um, tip_um, r_out_um)
+    x = max(out[0], centre_um[0] + r_out_um)
+    return [out, (x, out[1], out[2]), (x, out[1], 0.0)]
+
+
+def round_path(centre_um: tuple[float, float], tip_um: Vec3, chi_rad: float, r_back_um: float,
+               round_y_um: float) -> list[Vec3] | None:
+    """From a cycle's end (out of the focal plane, at r_back in the X–Z plane) round the arc to χ, not back
+    through the focal plane and down again (~1 s a cycle); None when the tip is not there."""
+    cx, cy = centre_um
+    dx, dz = tip_um[0] - cx, tip_um[2]
+    if abs(dz) < 1e-6 or abs(tip_um[1] - cy) > round_y_um or math.hypot(dx, dz) < r_back_um - 0.5:
+        return None
+    end = (r_back_um * math.cos(chi_rad), r_back_um * math.sin(chi_rad))
+    return [(cx + wx, cy, wz) for wx, wz in clear_waypoints_xz((dx, dz), end, r_back_um)
+            if math.hypot(wx - dx, wz - dz) > 0.05]
+
+
+def approach_path(centre_um: tuple[float, float], tip_um: Vec3, chi_rad: float, r_out_um: float) -> list[Vec3]:
+    """From outside at χ = 0 round an arc at r_out to χ, clear of the zona (a tip in the focal plane elsewhere
+    first rounds to 3 o'clock, one out of it comes back to the plane outside the zona)."""
+    cx, cy = centre_um
+    path: list[Vec3] = []
+    tip = tip_um
+    if abs(tip[1] - cy) > 1e-6 and abs(tip[2]) < 1e-6:    # in the focal plane elsewhere: round to 3 o'clock
+        psi = math.atan2(tip[1] - cy, tip[0] - cx)
+        r = max(math.hypot(tip[0] - cx, tip[1] - cy), r_out_um)
+        path.append((cx + r * math.cos(psi), cy + r * math.sin(psi), 0.0))
+        n = max(1, int(math.ceil(abs(psi) / math.radians(10.0))))
+        path += [(cx + r * math.cos(psi * j / n), cy + r * math.sin(psi * j / n), 0.0) for j in range(n - 1, -1, -1)]
+        tip = path[-1]
+    if abs(tip[2]) > 1e-6 or tip[0] < cx + r_out_um - 1e-6:
+        path += [(max(tip[0], cx + r_out_um), cy, tip[2]), (max(tip[0], cx + r_out_um), cy, 0.0)]
+    n = max(1, int(math.ceil(abs(chi_rad) / math.radians(10.0))))
+    path += [(cx + r_out_um * math.cos(chi_rad * i / n), cy, r_out_um * math.sin(chi_rad * i / n))
+             for i in range(1, n + 1)]
+    return path
+
+
+def press_path(centre_um: tuple[float, float], tip_um: Vec3, chi_rad: float, r_tip_um: float,
+               r_out_um: float) -> list[Vec3]:
+    """To the search step's setpoint at r_tip along χ, clear of the zona from wherever the tip is (last: it)."""
+    cx, cy = centre_um
+    target_xz = (r_tip_um * math.cos(chi_rad), r_tip_um * math.sin(chi_rad))
+    via = clear_waypoints_xz((tip_um[0] - cx, tip_um[2]), target_xz, r_out_um)[:-1]
+    return [(cx + wx, cy, wz) for wx, wz in via] + [(cx + r_tip_um * math.cos(chi_rad), cy, r_tip_um * math.sin(chi_rad))]
+
+
+# --- the search, step by step ----------------------------------------------------------------------------------
+
+
+@dataclass
+class SearchCycle:
+    """One search cycle's own state: its plan, where it started, and what its steps have seen."""
+
+    direction: int
+    plan: object
+    section: Ellipse
+    chi0_rad: float
+    offset: int
+    steps: int
+    first: Ellipse                    # the zona's section at the cycle's start
+    el_now: Ellipse                   # ... and in its last frame
+    turned_before_rad: float
+    extra_um: float = 0.0             # deeper than the start depth by this (no evidence yet)
+    turning: bool = False
+    k_done: int = 0
+    at_ceiling: int = 0
+    probes: list = field(default_factory=list)   # (χ, r_tip) at the ceiling without the oocyte turning
+    r_lo_um: float = 0.0
+    r_hi_um: float = 0.0
+    aborted: bool = False
+    k_frame: int = -1                 # the step of the last frame
+    last_p: float = 0.0               # the CNN's p on it
+
+
+class OutOfPlaneSearch:
+    """The search as the method's steps: choose the next way (`run`), plan the cycle (`plan_cycle`), step
+    (`step`), end the cycle (`end_cycle`); the zona's model (`ZonaShape`, `AxisTracker`, `TurnTracker`) is
+    read through `tracker` and `signs`, and `on_frame` (a hook, None by default) is told each frame's model."""
+
+    on_frame: Callable | None = None
+
+    def __init__(self, ctx: RunContext, max_s: float | None = None) -> None:
+        obs = ctx.state.observation
+        if obs is None or obs.ellipse is None:
+            raise OrchestratorError("out-of-plane search without a zona")
+        self.ctx, s = ctx, ctx.settings
+        self.search_s, self.motion, self.centring, self.model = s.search, s.search_motion, s.search_centring, s.zona_model
+        el = self.el = obs.ellipse
+        ctx.state.turn_check.anchor = None     # the turn check across cycles starts again after the search
+        first_search = ctx.state.search.shape is None
+        if first_search:   # from the first search's first frame: later ones start with the axis turned
+            ctx.state.search.shape = ZonaShape.from_first_section(el, self.model.tilt_max_rad)
+        self.shape = ctx.state.search.shape
+        self.shape.update(el)
+        self.signs = AxisTracker(el, self.search_s.evidence_um, self.model.tilt_max_rad)
+        self.tracker = TurnTracker(el, self.shape, self.model.section_tol_um,
+                                   self.model.tilt_max_rad if first_search else math.pi / 2)
+        if first_search:
+            use_sweep_shape(ctx, self.shape, self.tracker)
+        self.ceiling_um = min(self.search_s.ceiling_um, ctx.params.limits.ceiling_um)
+        self.clearance_um = ctx.params.planning.clearance_um
+        self.t_start = ctx.clock.now()
+        self.budget_s = self.search_s.max_s if max_s is None else max_s
+        self.entries = search_entries(ctx)     # [way, budget (planned), planned so far, measured so far]
+        self.idle: dict[int, int] = {}         # cycles in a row, per way, not seen turning where the radius is ambiguous
+        self.ruled: dict[int, int] = {}        # cycles in a row, per way, that ruled zona radii out
+        self.best_p: float | None = None       # centring a find: the CNN's best p since (it goes on over cycles)
+        self.best_pb_um: tuple[float, float] | None = None   # ... and where the polar body was on that frame
+        self.centre_left = 0
+        self.learnt_depth_um: float | None = None   # the depth at which the oocyte first turned: later cycles start there
+        self.learnt_way = 0                    # the way it turned then (up costs the net weight, down gains it)
+        self.chi_max_rad = math.pi / 2 - ctx.params.pipettes.tip_half_apex_angle_rad - self.search_s.grip_margin_rad
+        self.notes: list[str] = []
+        self.cycles = 0
+
+    # radii and moves ---------------------------------------------------------------------------------------------
+
+    def r_out(self) -> float:
+        return self.shape.a_hi_um + self.clearance_um
+
+    def r_back(self) -> float:
         """Where a cycle's end backs off to and the arc to the next start runs (`return_radius_um`)."""
-        return return_radius_um(ctx, shape.a_hi_um, clearance)
+        return return_radius_um(self.ctx, self.shape.a_hi_um, self.clearance_um)
 
-    def zona_centre() -> tuple[float, float]:
+    def zona_centre(self) -> tuple[float, float]:
         """The zona's centre in the last frame that showed it (else the search's first)."""
-        return ctx.observation.ellipse.centre_um if ctx.observation and ctx.observation.ellipse else el.centre_um
+        o = self.ctx.state.observation
+        return o.ellipse.centre_um if o and o.ellipse else self.el.centre_um
 
-    def back_off(radius_um: float | None = None) -> tuple[float, float, float]:
-        """Out of contact radially in the X–Z plane, to r_out or `radius_um` (the end of a cycle: the next one
-        starts from here)."""
-        cx, cy = zona_centre()
-        tip = current_tip_um(ctx)
-        dx, dz = tip[0] - cx, tip[2]
-        r = math.hypot(dx, dz) or 1.0
-        r_to = r_out() if radius_um is None else radius_um
-        out = (cx + dx / r * max(r, r_to), cy, dz / r * max(r, r_to))
-        command_tip(ctx, out)
-        return out
+    def go(self, path: list[Vec3]) -> None:
+        for point in path:
+            command_tip(self.ctx, point)
 
-    def leave() -> None:
-        """Out of contact in the X–Z plane, then back to the focal plane outside the zona."""
-        cx = zona_centre()[0]
-        out = back_off()
-        command_tip(ctx, (max(out[0], cx + r_out()), out[1], out[2]))
-        command_tip(ctx, (max(out[0], cx + r_out()), out[1], 0.0))
+    def back_off(self, radius_um: float) -> None:
+        """Out of contact radially to `radius_um` (the end of a cycle: the next one starts from here)."""
+        self.go([back_off_point(self.zona_centre(), current_tip_um(self.ctx), radius_um)])
 
-    def round_to(centre: tuple[float, float], chi_rad: float) -> bool:
-        """From a cycle's end (out of the focal plane, at r_out in the X–Z plane) round the arc at r_out to χ,
-        not back through the focal plane and down again (~1 s a cycle). False when the tip is not there."""
-        cx, cy = centre
-        tip = current_tip_um(ctx)
-        dx, dz = tip[0] - cx, tip[2]
-        if abs(dz) < 1e-6 or abs(tip[1] - cy) > ctx.search_round_y_um or math.hypot(dx, dz) < r_back() - 0.5:
-            return False
-        end = (r_back() * math.cos(chi_rad), r_back() * math.sin(chi_rad))
-        for wx, wz in clear_waypoints_xz((dx, dz), end, r_back()):
-            if math.hypot(wx - dx, wz - dz) > 0.05:
-                command_tip(ctx, (cx + wx, cy, wz))
-        return True
+    def leave(self) -> None:
+        self.go(leave_path(self.zona_centre(), current_tip_um(self.ctx), self.r_out()))
 
-    def approach(centre: tuple[float, float], chi_rad: float) -> None:
-        """From outside at χ = 0 round an arc at r_out to χ, clear of the zona (from a cycle's end: `round_to`)."""
-        if ctx.search_round_between_cycles and round_to(centre, chi_rad):
-            return
-        cx, cy = centre
-        tip = current_tip_um(ctx)
-        if abs(tip[1] - cy) > 1e-6 and abs(tip[2]) < 1e-6:    # in the focal plane elsewhere: round to 3 o'clock
-            psi = math.atan2(tip[1] - cy, tip[0] - cx)
-            r = max(math.hypot(tip[0] - cx, tip[1] - cy), r_out())
-            command_tip(ctx, (cx + r * math.cos(psi), cy + r * math.sin(psi), 0.0))
-            n = max(1, int(math.ceil(abs(psi) / math.radians(10.0))))
-            for j in range(n - 1, -1, -1):
-                command_tip(ctx, (cx + r * math.cos(psi * j / n), cy + r * math.sin(psi * j / n), 0.0))
-            tip = current_tip_um(ctx)
-        if abs(tip[2]) > 1e-6 or tip[0] < cx + r_out() - 1e-6:
-            command_tip(ctx, (max(tip[0], cx + r_out()), cy, tip[2]))
-            command_tip(ctx, (max(tip[0], cx + r_out()), cy, 0.0))
-        n = max(1, int(math.ceil(abs(chi_rad) / math.radians(10.0))))
-        for i in range(1, n + 1):
-            c = chi_rad * i / n
-            command_tip(ctx, (cx + r_out() * math.cos(c), cy, r_out() * math.sin(c)))
+    def approach(self, centre: tuple[float, float], chi_rad: float) -> None:
+        """To the cycle's start at χ: round from a cycle's end (`round_path`), else from outside (`approach_path`)."""
+        tip = current_tip_um(self.ctx)
+        path = (round_path(centre, tip, chi_rad, self.r_back(), self.motion.round_y_um)
+                if self.motion.round_between_cycles else None)
+        self.go(path if path is not None else approach_path(centre, tip, chi_rad, self.r_out()))
 
-    def found(direction: int) -> str:
-        ctx.search_found_way = direction
+    # looking -----------------------------------------------------------------------------------------------------
+
+    def found(self, direction: int) -> str:
+        self.ctx.state.search.found_way = direction
         return "found"
 
-    def found_now(o: Observation) -> bool:
+    def found_at_rest(self, o: Observation) -> bool:
         if o.orientation_rad is None:
             return False
-        leave()
-        return observe(ctx).orientation_rad is not None
+        self.leave()
+        return observe(self.ctx).orientation_rad is not None
 
-    def look_again() -> Observation:
+    def look_again(self) -> Observation:
         """No zona in a frame (an odd section, the pipette over it): out of contact, a few more frames."""
-        leave()
-        for _ in range(ctx.search_zona_retries):
-            o = observe(ctx)
+        self.leave()
+        for _ in range(self.search_s.zona_retries):
+            o = observe(self.ctx)
             if o.ellipse is not None:
                 return o
         raise OrchestratorError("vision: no zona in view during the out-of-plane search")
 
-    def give_up_way(i: int, direction: int, why: str) -> bool:
-        """This way cannot turn the oocyte now: the other way next (this one after it); False if none left."""
-        if why not in notes:
-            notes.append(why)
-        other = [j for j in range(i + 1, len(entries)) if entries[j][0] != direction]
-        if not other:
-            return False
-        entries[i], entries[other[0]] = entries[other[0]], entries[i]
-        return True
+    def centred(self, o: Observation) -> bool:
+        """A find: keep turning while the CNN grows surer (the polar body nears the focal plane), so that it is
+        handed over well in focus, not at the edge of detection (0 9: found at 7 µm, lost, 4 times)."""
+        seen = o.orientation_rad is not None
+        p = o.polar_body_p if o.polar_body_p is not None else 0.0
+        if self.best_p is None:
+            self.best_p, self.best_pb_um, self.centre_left = p, o.polar_body_um, self.centring.steps
+            done = self.centre_left <= 0
+        else:
+            self.centre_left -= 1
+            done = (not seen or self.centre_left <= 0
+                    or past_focus(p, self.best_p, o.polar_body_um, self.best_pb_um, self.centring.drop))
+            if p >= self.best_p:
+                self.best_p, self.best_pb_um = p, o.polar_body_um
+        if p >= self.centring.p:     # sure: the CNN is from 5-6 µm of defocus; a few steps more
+            self.centre_left = min(self.centre_left, self.centring.extra_steps)
+            done = done or self.centre_left <= 0
+        return done
 
-    resweeps = ctx.search_resweep_results
+    # the cycle -----------------------------------------------------------------------------------------------
 
-    def sweep_again(allowed: bool) -> "tuple[TurnTracker, AxisTracker, list[list]] | None":
-        """Both ways stalled where the zona's radius along the tip is ambiguous (the sign of the long axis's
-        elevation not told apart): out of contact, the focus swept again (focus_search.sweep, every plane). A
-        spheroid fitted there gives the axis's X–Z angle ψ at this pose, so the tip's bound is the true radius;
-        the polar body's height, the short way. The new (tracker, signs, ways), or None (not allowed, no focus
-        drive, no usable fit: the search ends as before). Seed 1, 9 8: both ways given up so in every experiment
-        since session 4; 2 6 and 2 4 too, when the frames or the sweep changed a little (out_of_focus_time.md)."""
-        if not allowed or not can_sweep(ctx):
-            return None
-        leave()
-        o = observe(ctx)
-        if o.ellipse is None:
-            return None
-        result, fit, pb = sweep(ctx, coarse=False)
-        result = {**result, "cycle": cycles, "t_s": round(ctx.clock.now() - t_start, 3)}
-        resweeps.append(result)
-        if fit is None or not fit.usable(ctx.search_sweep_max_rms_um):
-            return None
-        shape.update(o.ellipse)
-        shape.narrow(fit.a_um, ctx.search_sweep_a_tol_um)
-        fresh = TurnTracker(o.ellipse, shape, ctx.search_section_tol_um, math.pi / 2)
-        if not fresh.restrict(fit.psi_rad, ctx.search_sweep_psi_tol_rad):
-            return None
-        ways = list(ctx.search_directions)
-        if pb is not None:
-            first = short_way_first(pb[0], pb[1])
-            ways = [first] + [d for d in ways if d != first]
-        result["ways"] = ways
-        notes.append(f"the focus swept again at cycle {cycles}")
-        return (fresh, AxisTracker(o.ellipse, ctx.search_evidence_um, ctx.search_tilt_max_rad),
-                [[d, b, 0.0, 0.0] for d, b in zip(ways, ctx.search_turns_rad)])
-
-    i = 0
-    while i < len(entries):
-        direction, budget, done_rad, measured_rad = entries[i]
-        if done_rad >= budget - 1e-9 or measured_rad >= ctx.search_turn_max_rad:
-            i += 1
-            continue
-        if cycles >= ctx.max_search_cycles or ctx.clock.now() - t_start > budget_s:
-            break
-        if all(idle.get(d, 0) >= ctx.search_idle_cycles for d in {w[0] for w in entries}):
-            # neither way turns the oocyte where the radius is ambiguous: more cycles will not either, unless the
-            # focus, swept again at this pose, tells the zona's axis (so the radius along the tip) and the way
-            again = sweep_again(len(resweeps) < ctx.search_resweeps)
-            if again is None:
-                break
-            tracker, signs, entries = again
-            idle.clear()
-            ruled.clear()
-            i = 0
-            continue
-        o = observe(ctx)
-        if o.ellipse is None:
-            o = look_again()
-        if best_p is None and found_now(o):
-            return found(direction)
-        if best_p is not None and o.orientation_rad is None:
-            best_p = None                    # a find left unfinished by the last cycle, gone at rest
+    def plan_cycle(self, direction: int, budget_rad: float, done_rad: float, o: Observation) -> SearchCycle:
+        """A cycle from the frame at rest: its start where the possible radii agree best (`least_ambiguous_start`),
+        the tip round to it, the surface looked at where the start is still ambiguous (surface_focus.py)."""
+        ctx, shape, tracker = self.ctx, self.shape, self.tracker
         el_now = o.ellipse
         shape.update(el_now)
         tracker.update(el_now, shape, direction, 0.0)
@@ -675,143 +694,245 @@ def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
             plan = choose_start(section, ctx.params, direction, True)
         except PlanningError as exc:
             raise OrchestratorError(f"out-of-plane search: {exc}") from exc
-        cycles += 1
+        self.cycles += 1
         turned_before = tracker.turned_rad
         chi0 = direction * plan.start_polar_angle_rad        # X–Z elevation of the start (bench)
-        el_start = el_now
-        offset = least_ambiguous_start(lambda c: tracker.bounds(el_start, shape, c, signs.sign), chi0, chi_max,
-                                       plan.step_rad,
-                                       ctx.search_ambiguity_um, ctx.search_min_cycle_steps)
+        offset = least_ambiguous_start(lambda c: tracker.bounds(el_now, shape, c, self.signs.sign), chi0,
+                                       self.chi_max_rad, plan.step_rad, self.search_s.ambiguity_um,
+                                       self.search_s.min_cycle_steps)
         chi0 += direction * offset * plan.step_rad
-        approach(el_now.centre_um, chi0)
-        if ctx.search_surface_by_focus:
-            lo0, hi0 = tracker.bounds(el_now, shape, chi0, signs.sign)
-            if hi0 - lo0 > ctx.search_ambiguity_um:
-                seen_at = surface_point(ctx, el_now.centre_um, chi0, 0.5 * (lo0 + hi0))
-                cut = seen_at is not None and tracker.within_surface(shape, *seen_at, ctx.search_surface_tol_um)
-                lo1, hi1 = tracker.bounds(el_now, shape, chi0, signs.sign)
-                ctx.search_surface_checks.append({
-                    "cycle": cycles, "way": direction, "chi_deg": round(math.degrees(chi0), 2),
-                    "bounds_um": [round(lo0, 2), round(hi0, 2)], "cut": cut,
-                    "seen": None if seen_at is None else [round(math.degrees(seen_at[0]), 2), round(seen_at[1], 2)],
-                    "bounds_after_um": [round(lo1, 2), round(hi1, 2)]})
-        steps = min(plan.max_steps - offset, max(ctx.search_min_cycle_steps, int(math.ceil((budget - done_rad) / plan.step_rad))))
-        extra, turning, k_done, at_ceiling = 0.0, False, 0, 0
-        probes: list[tuple[float, float]] = []      # (χ, r_tip) at the ceiling without the oocyte turning
-        r_lo = r_hi = 0.0
-        first = el_now
-        aborted = False
-        k_frame, last_p = -1, 0.0                   # the step of the last frame, the CNN's p on it
-        for k in range(0, steps + 1):
-            try:
-                sp = plan.setpoint(k + offset, ellipse=section)
-            except ValueError:
-                break
-            chi = chi0 + direction * k * plan.step_rad
-            if abs(chi) > chi_max:          # the cone's flank turns onto the zona: the grip goes
-                break
-            cx, cy = el_now.centre_um
-            r_lo, r_hi = tracker.bounds(el_now, shape, chi, signs.sign)
-            start = ctx.search_gain * sp.contact_indentation_um if learnt_depth is None else learnt_depth
-            depth = min(start + extra, ceiling)
-            r_tip = r_hi - depth
-            tip_now = current_tip_um(ctx)      # clear of the zona from wherever the tip is (a lost find left it)
-            target_xz = (r_tip * math.cos(chi), r_tip * math.sin(chi))
-            for wx, wz in clear_waypoints_xz((tip_now[0] - cx, tip_now[2]), target_xz, r_out())[:-1]:
-                command_tip(ctx, (cx + wx, cy, wz))
-            command_tip(ctx, (cx + r_tip * math.cos(chi), cy, r_tip * math.sin(chi)), depth)
-            framed = frame_needed(k, steps, best_p is not None, last_p,
-                                  ctx.search_frame_every, ctx.search_hint_p)
-            settle_s = ctx.search_settle_s if framed else ctx.search_step_settle_s
-            if settle_s > 0:     # let the oocyte keep up with the tip (it lags a moving tip) before a frame
-                ctx.clock.sleep(settle_s)
-            ctx.commanded_um.append(depth)
-            ctx.steps += 1
-            if not framed:
-                ctx.sample_truth()
-                k_done = k
-                continue
-            o = observe(ctx)
+        self.approach(el_now.centre_um, chi0)
+        if self.model.surface_by_focus:
+            self.look_at_surface(direction, el_now, chi0)
+        steps = min(plan.max_steps - offset, max(self.search_s.min_cycle_steps,
+                                                 int(math.ceil((budget_rad - done_rad) / plan.step_rad))))
+        return SearchCycle(direction, plan, section, chi0, offset, steps, el_now, el_now, turned_before)
+
+    def look_at_surface(self, direction: int, el_now: Ellipse, chi0: float) -> None:
+        """Where the start's radius is ambiguous, the surface seen at the tip's height cuts the axis angles."""
+        tracker, shape = self.tracker, self.shape
+        lo0, hi0 = tracker.bounds(el_now, shape, chi0, self.signs.sign)
+        if hi0 - lo0 <= self.search_s.ambiguity_um:
+            return
+        seen_at = surface_point(self.ctx, el_now.centre_um, chi0, 0.5 * (lo0 + hi0))
+        cut = seen_at is not None and tracker.within_surface(shape, *seen_at, self.model.surface_tol_um)
+        lo1, hi1 = tracker.bounds(el_now, shape, chi0, self.signs.sign)
+        self.ctx.state.search.surface_checks.append({
+            "cycle": self.cycles, "way": direction, "chi_deg": round(math.degrees(chi0), 2),
+            "bounds_um": [round(lo0, 2), round(hi0, 2)], "cut": cut,
+            "seen": None if seen_at is None else [round(math.degrees(seen_at[0]), 2), round(seen_at[1], 2)],
+            "bounds_after_um": [round(lo1, 2), round(hi1, 2)]})
+
+    def step(self, cyc: SearchCycle, k: int) -> str | None:
+        """Step k of a cycle: press `depth` inside the larger possible radius along χ, look (one step in
+        `frame_every` while no hint), centre a find; "found", "stop" (the cycle ends here) or None (go on)."""
+        ctx, plan, direction = self.ctx, cyc.plan, cyc.direction
+        try:
+            sp = plan.setpoint(k + cyc.offset, ellipse=cyc.section)
+        except ValueError:
+            return "stop"
+        chi = cyc.chi0_rad + direction * k * plan.step_rad
+        if abs(chi) > self.chi_max_rad:          # the cone's flank turns onto the zona: the grip goes
+            return "stop"
+        cyc.r_lo_um, cyc.r_hi_um = self.tracker.bounds(cyc.el_now, self.shape, chi, self.signs.sign)
+        d_um = self.search_s.gain * sp.contact_indentation_um
+        start = d_um if self.learnt_depth_um is None else self.learnt_depth_um
+        depth = min(start + cyc.extra_um, self.ceiling_um)
+        r_tip = cyc.r_hi_um - depth
+        path = press_path(cyc.el_now.centre_um, current_tip_um(ctx), chi, r_tip, self.r_out())
+        self.go(path[:-1])
+        command_tip(ctx, path[-1], depth)
+        framed = frame_needed(k, cyc.steps, self.best_p is not None, cyc.last_p, self.motion.frame_every,
+                              self.motion.hint_p)
+        settle_s = self.motion.settle_s if framed else self.motion.step_settle_s
+        if settle_s > 0:     # let the oocyte keep up with the tip (it lags a moving tip) before a frame
+            ctx.clock.sleep(settle_s)
+        ctx.state.commanded_um.append(depth)
+        ctx.state.steps += 1
+        if not framed:
             ctx.sample_truth()
-            last_p = o.polar_body_p if o.polar_body_p is not None else 0.0
-            if o.ellipse is None:
-                look_again()
-                break                        # the zona is back: a new cycle from where the oocyte is now
-            seen = o.orientation_rad is not None
-            if seen or best_p is not None:
-                # a find: keep turning while the CNN grows surer (the polar body nears the focal plane), so that
-                # it is handed over well in focus, not at the edge of detection (0 9: found at 7 µm, lost, 4 times)
-                p = o.polar_body_p if o.polar_body_p is not None else 0.0
-                if best_p is None:
-                    best_p, best_pb_um, centre_left = p, o.polar_body_um, ctx.search_centre_steps
-                    centred = centre_left <= 0
-                else:
-                    centre_left -= 1
-                    centred = (not seen or centre_left <= 0
-                               or past_focus(p, best_p, o.polar_body_um, best_pb_um, ctx.search_centre_drop))
-                    if p >= best_p:
-                        best_p, best_pb_um = p, o.polar_body_um
-                if p >= ctx.search_centre_p:     # sure: the CNN is from 5-6 µm of defocus; a few steps more
-                    centre_left = min(centre_left, ctx.search_centre_extra_steps)
-                    centred = centred or centre_left <= 0
-                if centred:
-                    leave()
-                    if observe(ctx).orientation_rad is not None:
-                        return found(direction)
-                    best_p = None            # not in view at rest: go on from there
-            el_now = o.ellipse
-            shape.update(el_now)
-            if not turning and _changed_um(el_now, first) >= ctx.search_evidence_um:
-                turning = True
-                learnt_depth = max(depth - ctx.search_evidence_um / 2, ctx.search_gain * sp.contact_indentation_um)
-                learnt_way = direction
-            since = k - k_frame                      # steps since the last frame (1, or `search_frame_every`)
-            k_frame = k
-            tracker.update(el_now, shape, direction, ctx.search_turn_slack * plan.step_rad * since, (chi, r_tip))
-            signs.update(el_now, shape, direction, turning)
-            k_done = k
-            if not turning:
-                extra += ctx.search_deepen_um * since
-                at_ceiling += since if depth >= ceiling - 1e-9 else 0
-                if depth >= ceiling - 1e-9:
-                    probes.append((chi, r_tip))
-                if (learnt_depth is None and at_ceiling >= ctx.search_probe_steps
-                        and r_hi - r_lo > ctx.search_ambiguity_um
-                        and visible_change_um(first, shape, direction, 0.5 * k * plan.step_rad)
-                        >= 2 * ctx.search_evidence_um):
-                    aborted = True     # short of the zona: the truth is the smaller radius on this side
-                    break
-        back_off(r_back())                 # the next cycle goes round from here (`approach`)
-        entries[i][3] += max(0.0, tracker.turned_rad - turned_before)
-        if turning:
-            idle[direction] = ruled[direction] = 0
-        elif (learnt_depth is not None and learnt_way == direction and at_ceiling >= ctx.search_probe_steps
-              and ruled.get(direction, 0) < ctx.search_rule_outs
-              and tracker.rule_out_short(shape, probes, min(learnt_depth + ctx.search_contact_margin_um,
-                                                            ceiling - ctx.search_rule_out_gap_um),
-                                         (direction, ctx.search_turn_slack, probes[-1][0])
-                                         if ctx.search_rule_out_turned else None)):
+            cyc.k_done = k
+            return None
+        return self.frame(cyc, k, chi, r_tip, depth, d_um)
+
+    def frame(self, cyc: SearchCycle, k: int, chi: float, r_tip: float, depth: float, d_um: float) -> str | None:
+        """A step's frame: a find centred and handed over ("found"), the model told what the section shows, the
+        depth deepened without evidence, a probe at the ceiling that would have shown a turn ends it ("stop")."""
+        ctx, direction, step_rad = self.ctx, cyc.direction, cyc.plan.step_rad
+        o = observe(ctx)
+        ctx.sample_truth()
+        cyc.last_p = o.polar_body_p if o.polar_body_p is not None else 0.0
+        if o.ellipse is None:
+            self.look_again()
+            return "stop"                       # the zona is back: a new cycle from where the oocyte is now
+        if (o.orientation_rad is not None or self.best_p is not None) and self.centred(o):
+            self.leave()
+            if observe(ctx).orientation_rad is not None:
+                return self.found(direction)
+            self.best_p = None                  # not in view at rest: go on from there
+        cyc.el_now = o.ellipse
+        self.shape.update(cyc.el_now)
+        if not cyc.turning and _changed_um(cyc.el_now, cyc.first) >= self.search_s.evidence_um:
+            cyc.turning = True
+            self.learnt_depth_um = max(depth - self.search_s.evidence_um / 2, d_um)
+            self.learnt_way = direction
+        since = k - cyc.k_frame                 # steps since the last frame (1, or `frame_every`)
+        cyc.k_frame = k
+        self.tracker.update(cyc.el_now, self.shape, direction, self.model.turn_slack * step_rad * since, (chi, r_tip))
+        self.signs.update(cyc.el_now, self.shape, direction, cyc.turning)
+        if self.on_frame is not None:
+            self.on_frame(self, cyc, k)
+        cyc.k_done = k
+        if cyc.turning:
+            return None
+        at_ceiling = depth >= self.ceiling_um - 1e-9
+        cyc.extra_um += self.search_s.deepen_um * since
+        cyc.at_ceiling += since if at_ceiling else 0
+        if at_ceiling:
+            cyc.probes.append((chi, r_tip))
+        if (self.learnt_depth_um is None and cyc.at_ceiling >= self.search_s.probe_steps
+                and cyc.r_hi_um - cyc.r_lo_um > self.search_s.ambiguity_um
+                and visible_change_um(cyc.first, self.shape, direction, 0.5 * k * step_rad)
+                >= 2 * self.search_s.evidence_um):
+            cyc.aborted = True     # short of the zona: the truth is the smaller radius on this side
+            return "stop"
+        return None
+
+    def end_cycle(self, cyc: SearchCycle, i: int) -> bool:
+        """Out of contact, the turn counted; whether the cycle counts as planned (False: once again, or this way
+        given up for the other: not counted)."""
+        direction, ss = cyc.direction, self.search_s
+        self.back_off(self.r_back())                 # the next cycle goes round from here (`approach`)
+        self.entries[i][3] += max(0.0, self.tracker.turned_rad - cyc.turned_before_rad)
+        ambiguous = cyc.r_hi_um - cyc.r_lo_um > ss.ambiguity_um
+        if cyc.turning:
+            self.idle[direction] = self.ruled[direction] = 0
+        elif self.rules_out(cyc):
             # short of the zona where it turned before: the larger radii are not the truth, the next cycle
             # goes deeper (capped below the ceiling, else nothing is ruled out when it first turned near it)
-            ruled[direction] = ruled.get(direction, 0) + 1
-            continue
-        elif aborted or r_hi - r_lo > ctx.search_ambiguity_um:
+            self.ruled[direction] = self.ruled.get(direction, 0) + 1
+            return False
+        elif cyc.aborted or ambiguous:
             # nothing seen where the radius is ambiguous: the tip may be short of the zona (the truth the smaller
-            # radius). Once again from the least ambiguous start, not counted; after `search_idle_cycles` such
-            # cycles (or a probe at the ceiling that would have shown a turn) the other way, where the same
-            # ambiguity puts the zona at the larger radius (9 7, 6 0, 2 4, 10 5: 26-29 cycles alike, 100+ s)
-            idle[direction] = idle.get(direction, 0) + 1
-            if not aborted and idle[direction] < ctx.search_idle_cycles:
-                continue
+            # radius). Once again from the least ambiguous start, not counted; after `idle_cycles` such cycles
+            # (or a probe at the ceiling that would have shown a turn) the other way, where the same ambiguity
+            # puts the zona at the larger radius (9 7, 6 0, 2 4, 10 5: 26-29 cycles alike, 100+ s)
+            self.idle[direction] = self.idle.get(direction, 0) + 1
+            if not cyc.aborted and self.idle[direction] < ss.idle_cycles:
+                return False
             way = 'down' if direction < 0 else 'up'
-            why = (f"no contact turning {way} (zona radius ambiguous)" if aborted
-                   else f"the oocyte did not turn {way} in {idle[direction]} cycle(s) (zona radius ambiguous)")
-            if give_up_way(i, direction, why):
+            why = (f"no contact turning {way} (zona radius ambiguous)" if cyc.aborted
+                   else f"the oocyte did not turn {way} in {self.idle[direction]} cycle(s) (zona radius ambiguous)")
+            if self.give_up_way(i, direction, why):
+                return False
+        self.entries[i][2] += max(cyc.k_done, 1) * cyc.plan.step_rad   # as planned: seen turning, or cannot be seen to
+        return True
+
+    def rules_out(self, cyc: SearchCycle) -> bool:
+        """A stalled cycle at the ceiling this way, where a shallower depth turned it before: rule radii out."""
+        ss, direction = self.search_s, cyc.direction
+        if not (self.learnt_depth_um is not None and self.learnt_way == direction
+                and cyc.at_ceiling >= ss.probe_steps and self.ruled.get(direction, 0) < ss.rule_outs):
+            return False
+        unseen = (direction, self.model.turn_slack, cyc.probes[-1][0]) if ss.rule_out_turned else None
+        return self.tracker.rule_out_short(self.shape, cyc.probes,
+                                           min(self.learnt_depth_um + ss.contact_margin_um,
+                                               self.ceiling_um - ss.rule_out_gap_um), unseen)
+
+    # the ways --------------------------------------------------------------------------------------------------
+
+    def give_up_way(self, i: int, direction: int, why: str) -> bool:
+        """This way cannot turn the oocyte now: the other way next (this one after it); False if none left."""
+        entries = self.entries
+        if why not in self.notes:
+            self.notes.append(why)
+        other = [j for j in range(i + 1, len(entries)) if entries[j][0] != direction]
+        if not other:
+            return False
+        entries[i], entries[other[0]] = entries[other[0]], entries[i]
+        return True
+
+    def sweep_again(self) -> bool:
+        """Both ways stalled where the zona's radius along the tip is ambiguous (the sign of the long axis's
+        elevation not told apart): out of contact, the focus swept again (focus_search.sweep, every plane). A
+        spheroid fitted there gives the axis's X–Z angle ψ at this pose, so the tip's bound is the true radius;
+        the polar body's height, the short way. Whether the ways start again (False: not allowed, no focus
+        drive, no usable fit: the search ends as before). Seed 1, 9 8: both ways given up so in every experiment
+        since session 4; 2 6 and 2 4 too, when the frames or the sweep changed a little (out_of_focus_time.md)."""
+        ctx, shape, model = self.ctx, self.shape, self.model
+        resweeps = ctx.state.search.resweep_results
+        if len(resweeps) >= self.search_s.resweeps or not can_sweep(ctx):
+            return False
+        self.leave()
+        o = observe(ctx)
+        if o.ellipse is None:
+            return False
+        result, fit, pb = sweep(ctx, coarse=False)
+        result = {**result, "cycle": self.cycles, "t_s": round(ctx.clock.now() - self.t_start, 3)}
+        resweeps.append(result)
+        if fit is None or not fit.usable(model.sweep_max_rms_um):
+            return False
+        shape.update(o.ellipse)
+        shape.narrow(fit.a_um, model.sweep_a_tol_um)
+        fresh = TurnTracker(o.ellipse, shape, model.section_tol_um, math.pi / 2)
+        if not fresh.restrict(fit.psi_rad, model.sweep_psi_tol_rad):
+            return False
+        ways = list(ctx.state.search.directions)
+        if pb is not None:
+            first = short_way_first(pb[0], pb[1])
+            ways = [first] + [d for d in ways if d != first]
+        result["ways"] = ways
+        self.notes.append(f"the focus swept again at cycle {self.cycles}")
+        self.tracker = fresh
+        self.signs = AxisTracker(o.ellipse, self.search_s.evidence_um, model.tilt_max_rad)
+        self.entries = [[d, b, 0.0, 0.0] for d, b in zip(ways, self.search_s.turns_rad)]
+        self.idle.clear()
+        self.ruled.clear()
+        return True
+
+    def run(self) -> str:
+        """Way by way (`search_entries`): a cycle at a time until the polar body is found and handed over in
+        focus ("found"), or the ways and budgets are used up (OrchestratorError with what was tried)."""
+        ctx, ss = self.ctx, self.search_s
+        i = 0
+        while i < len(self.entries):
+            direction, budget, done_rad, measured_rad = self.entries[i]
+            if done_rad >= budget - 1e-9 or measured_rad >= ss.turn_max_rad:
+                i += 1
                 continue
-        entries[i][2] += max(k_done, 1) * plan.step_rad     # as planned: seen turning, or cannot be seen to
-    leave()
-    done = ", ".join(f"{math.degrees(t):.0f}° {'down' if d < 0 else 'up'}"
-                     + (f" (measured {math.degrees(m):.0f}°)" if m > 0 else "") for d, _, t, m in entries)
-    raise OrchestratorError(f"polar body not found by the out-of-plane search ({done}; {cycles} cycle(s), "
-                            f"budget {ctx.max_search_cycles} cycles / {budget_s:.0f} s"
-                            + (f"; {'; '.join(notes)}" if notes else "") + ")")
+            if self.cycles >= ss.max_cycles or ctx.clock.now() - self.t_start > self.budget_s:
+                break
+            if all(self.idle.get(d, 0) >= ss.idle_cycles for d in {w[0] for w in self.entries}):
+                # neither way turns the oocyte where the radius is ambiguous: more cycles will not either, unless
+                # the focus, swept again at this pose, tells the zona's axis (so the radius along the tip) and the way
+                if not self.sweep_again():
+                    break
+                i = 0
+                continue
+            o = observe(ctx)
+            if o.ellipse is None:
+                o = self.look_again()
+            if self.best_p is None and self.found_at_rest(o):
+                return self.found(direction)
+            if self.best_p is not None and o.orientation_rad is None:
+                self.best_p = None               # a find left unfinished by the last cycle, gone at rest
+            cyc = self.plan_cycle(direction, budget, done_rad, o)
+            for k in range(0, cyc.steps + 1):
+                event = self.step(cyc, k)
+                if event == "found":
+                    return event
+                if event == "stop":
+                    break
+            self.end_cycle(cyc, i)
+        self.leave()
+        done = ", ".join(f"{math.degrees(t):.0f}° {'down' if d < 0 else 'up'}"
+                         + (f" (measured {math.degrees(m):.0f}°)" if m > 0 else "") for d, _, t, m in self.entries)
+        raise OrchestratorError(f"polar body not found by the out-of-plane search ({done}; {self.cycles} cycle(s), "
+                                f"budget {ss.max_cycles} cycles / {self.budget_s:.0f} s"
+                                + (f"; {'; '.join(self.notes)}" if self.notes else "") + ")")
+
+
+def search_out_of_plane(ctx: RunContext, max_s: float | None = None) -> str:
+    """The search (`OutOfPlaneSearch`); returns "found" (the polar body is in view, tip out of contact at z = 0)
+    or raises. `max_s`: its time budget (simulated s; default `search.max_s`)."""
+    return OutOfPlaneSearch(ctx, max_s).run()

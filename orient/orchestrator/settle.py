@@ -5,7 +5,7 @@ the tip viscously (0.1–1.5° on the emulated bench) and while one frame's visi
 (~0.2° median, up to ~2° on defocused polar bodies) is in it. Saying "reached" on the
 first frame within tolerance stopped runs short, or past the target on an overshoot (the
 test `rest <= tolerance` also passes there). So the tip is held where it is for
-`ctx.final_settle_s`, `ctx.final_settle_frames` frames are observed, and the decision is
+`ctx.settings.settle.hold_s`, `ctx.settings.settle.frames` frames are observed, and the decision is
 taken on the median rest (in the cycle's direction) of those with a polar body (lost
 only when none has one: on experiment seed 1, oocyte 0 trial 0, one frame without it
 sent a run 0.9° from the target back through detection, to end 1° past it the other way):
@@ -36,10 +36,10 @@ from .refocus import back_to_working_plane, can_refocus, focus_on
 
 
 def _frames(ctx: RunContext, n: int | None = None, fresh: bool = False) -> list[Observation]:
-    """`n` (default `ctx.final_settle_frames`) observations, those with a zona and a polar body;
+    """`n` (default `ctx.settings.settle.frames`) observations, those with a zona and a polar body;
     `fresh`: each detected afresh (not tracked from the one before, whose error it would carry)."""
     seen = []
-    for _ in range(max(1, ctx.final_settle_frames if n is None else n)):
+    for _ in range(max(1, ctx.settings.settle.frames if n is None else n)):
         if fresh:
             forget_frames(ctx)
         obs = observe(ctx)
@@ -55,13 +55,13 @@ def _in_focus(ctx: RunContext, working: list[Observation]) -> list[Observation]:
     there, whose centre moves with the plane (on seed 1, oocyte 4 trial 2, 3 µm below the
     equator it put the reading 1.6–2.5° off); the working plane passes through the oocyte's
     centre. Empty when the rig cannot refocus or no frame in focus shows the polar body."""
-    if not working or ctx.calibration is None or not can_refocus(ctx):
+    if not working or ctx.state.calibration is None or not can_refocus(ctx):
         return []
     cx = statistics.median(o.ellipse.centre_x_um for o in working)
     cy = statistics.median(o.ellipse.centre_y_um for o in working)
     working_um = focus_on(ctx, working[-1].polar_body_um)
     try:
-        focused = _frames(ctx, ctx.refocus_frames, fresh=True)
+        focused = _frames(ctx, ctx.settings.refocus.frames, fresh=True)
     finally:
         back_to_working_plane(ctx, working_um)
     out = []
@@ -73,18 +73,18 @@ def _in_focus(ctx: RunContext, working: list[Observation]) -> list[Observation]:
 
 
 def settled_reading(ctx: RunContext) -> tuple[Observation | None, float]:
-    """Hold still `ctx.final_settle_s`, observe `ctx.final_settle_frames` frames, and as many again
+    """Hold still `ctx.settings.settle.hold_s`, observe `ctx.settings.settle.frames` frames, and as many again
     with the polar body in focus where the rig can (refocus.py; those decide then); (last
     observation with a polar body or None, median remaining angle to the target of the deciding
     frames, rad; nan when none had it)."""
-    if ctx.final_settle_s > 0:
-        ctx.clock.sleep(ctx.final_settle_s)
+    if ctx.settings.settle.hold_s > 0:
+        ctx.clock.sleep(ctx.settings.settle.hold_s)
     frames = _frames(ctx)
     focused = _in_focus(ctx, frames)
     if focused:   # what the run saw last (no focus drive: the working plane's last frame, as observed)
         frames = focused
-        ctx.observation = focused[-1]
-        ctx.last_error_rad = wrap(ctx.target_rad - focused[-1].orientation_rad)
+        ctx.state.observation = focused[-1]
+        ctx.state.last_error_rad = wrap(ctx.target_rad - focused[-1].orientation_rad)
     if not frames:
         return None, float("nan")
     last = frames[-1]
@@ -99,8 +99,8 @@ def settled_verdict(ctx: RunContext, direction: int) -> tuple[str | None, Observ
     if last is None:        # not one frame of them: lost (one frame without it is vision's noise)
         return lose_polar_body(ctx), None, float("nan")
     rest *= direction
-    ctx.settle_checks += 1
-    if abs(rest) <= ctx.tolerance_rad:
+    ctx.state.slip.settle_checks += 1
+    if abs(rest) <= ctx.settings.cycle.tolerance_rad:
         return "reached", last, rest
     if rest < 0:
         return "cycle_used_up", last, rest
@@ -115,12 +115,12 @@ def focused_rest(ctx: RunContext, rest_rad: float) -> float:
     reading said "within tolerance" right after the in-focus one had said 1.3° past, and the
     run ended 1.7° off). Elsewhere, or when that reading loses the polar body, `rest_rad` as given.
     """
-    if not can_refocus(ctx) or ctx.observation is None or ctx.observation.polar_body_um is None:
+    if not can_refocus(ctx) or ctx.state.observation is None or ctx.state.observation.polar_body_um is None:
         return rest_rad
-    before = ctx.observation
+    before = ctx.state.observation
     last, rest = settled_reading(ctx)
     if last is None:
-        ctx.observation = before
+        ctx.state.observation = before
         return rest_rad
-    ctx.observation = last
+    ctx.state.observation = last
     return rest

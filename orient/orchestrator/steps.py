@@ -37,12 +37,12 @@ def minimum_suction_pa(params: Parameters) -> float:
 
 def step_idle(ctx: RunContext) -> str:
     ctx.rig.initialise()
-    ctx.tip_um = ctx.rig.frames["injection"].to_bench(ctx.rig.injection.position())
+    ctx.state.tip_um = ctx.rig.frames["injection"].to_bench(ctx.rig.injection.position())
     return "start"
 
 
 def step_aspirate(ctx: RunContext, rate_ul_min: float = 5.0) -> str:
-    """Holding suction to `ctx.aspirate_pa` (just above the minimum), or left as found when None.
+    """Holding suction to `ctx.settings.aspirate.pressure_pa` (just above the minimum), or left as found when None.
 
     The pump's estimate only integrates what it pumped: it does not know the line's
     suction at start. Withdrawing "up to" a target from an estimate of 0 doubled the
@@ -50,17 +50,17 @@ def step_aspirate(ctx: RunContext, rate_ul_min: float = 5.0) -> str:
     so by default the line is kept as found; the model keeps its aspiration value.
     """
     pump = ctx.rig.pump
-    if ctx.aspirate_pa is None:
+    if ctx.settings.aspirate.pressure_pa is None:
         ctx.sample_truth()
         return "held"
-    target = max(ctx.aspirate_pa, 1.5 * minimum_suction_pa(ctx.params))
+    target = max(ctx.settings.aspirate.pressure_pa, 1.5 * minimum_suction_pa(ctx.params))
     now = pump.suction_estimate_pa()
     missing = target - now
     if missing > 1e-6:
         volume = pump.calibration.volume_for_suction_ul(missing)
         pump.withdraw(volume, rate_ul_min)
         pump.wait_idle()
-    ctx.suction_pa = pump.suction_estimate_pa()
+    ctx.state.suction_pa = pump.suction_estimate_pa()
     ctx.params = replace(ctx.params, pipettes=replace(ctx.params.pipettes, aspiration_pressure_pa=target))
     ctx.sample_truth()
     return "held"
@@ -73,7 +73,7 @@ def step_detect(ctx: RunContext) -> str:
     if obs.orientation_rad is None:
         return "search"
     rest = remaining_rad(ctx, obs.orientation_rad)
-    if abs(rest) <= ctx.tolerance_rad and abs(focused_rest(ctx, rest)) <= ctx.tolerance_rad:
+    if abs(rest) <= ctx.settings.cycle.tolerance_rad and abs(focused_rest(ctx, rest)) <= ctx.settings.cycle.tolerance_rad:
         return "reached"
     return "found"
 
@@ -83,20 +83,20 @@ def step_out_of_plane_search(ctx: RunContext) -> str:
 
     A polar body near the edge of focus can be lost and searched for again several times in a
     run; all the searches together get `search_total_max_s`, so such a run ends in bounded time."""
-    left_s = ctx.search_total_max_s - ctx.search_time_s
+    left_s = ctx.settings.search.total_max_s - ctx.state.search.time_s
     if left_s <= 0:
         raise OrchestratorError(f"polar body lost again: the run's out-of-plane searches used their "
-                                f"{ctx.search_total_max_s:.0f} s")
+                                f"{ctx.settings.search.total_max_s:.0f} s")
     started = ctx.clock.now()
-    injection, search_ac = ctx.rig.injection, ctx.search_acceleration_ac
+    injection, search_ac = ctx.rig.injection, ctx.settings.search.acceleration_ac
     rig_ac = injection.accel_ac if search_ac is not None else None
     try:
         if search_ac is not None:
             injection.set_acceleration(search_ac)
         order_search_directions(ctx)
-        event = search_out_of_plane(ctx, max_s=min(ctx.search_max_s, left_s))
+        event = search_out_of_plane(ctx, max_s=min(ctx.settings.search.max_s, left_s))
     finally:
-        ctx.search_time_s += ctx.clock.now() - started
+        ctx.state.search.time_s += ctx.clock.now() - started
     if rig_ac is not None:          # the in-plane steps at the rig's (they lag a faster tip)
         injection.set_acceleration(rig_ac)
     return event
@@ -112,8 +112,8 @@ def _start_plan(ctx: RunContext, ellipse: Ellipse, direction: int) -> CyclePlan:
 def _cycles_used_up(ctx: RunContext) -> str:
     """The run's cycle budget is used up: out of contact, not reached, with the reason."""
     retract(ctx)
-    ctx.not_reached_reason = f"target not reached within {ctx.max_cycles} cycles" + (
-        f"; {ctx.slip_note}" if ctx.slip_note else "")
+    ctx.state.not_reached_reason = f"target not reached within {ctx.settings.cycle.max_cycles} cycles" + (
+        f"; {ctx.state.slip.slip_note}" if ctx.state.slip.slip_note else "")
     return "give_up"
 
 
@@ -128,50 +128,50 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
 
     The cycle budget is checked here too: after a lost polar body the run comes back through
     detect, not through the reset cycle."""
-    if ctx.cycles >= ctx.max_cycles:
+    if ctx.state.cycles >= ctx.settings.cycle.max_cycles:
         return _cycles_used_up(ctx)
-    obs = ctx.observation
+    obs = ctx.state.observation
     if obs is None or obs.ellipse is None or obs.orientation_rad is None:
         return lose_polar_body(ctx)
     rest = remaining_rad(ctx, obs.orientation_rad)
-    if abs(rest) <= ctx.tolerance_rad:
+    if abs(rest) <= ctx.settings.cycle.tolerance_rad:
         rest = focused_rest(ctx, rest)    # checked with the polar body in focus, where the rig can (settle.py)
-        if abs(rest) <= ctx.tolerance_rad:
+        if abs(rest) <= ctx.settings.cycle.tolerance_rad:
             return "reached"
-        obs = ctx.observation
+        obs = ctx.state.observation
     direction = +1 if rest > 0 else -1
-    if ctx.plan is None or ctx.plan.direction != direction:
-        ctx.direction = direction
-        ctx.plan = _start_plan(ctx, obs.ellipse, direction)
+    if ctx.state.plan is None or ctx.state.plan.direction != direction:
+        ctx.state.direction = direction
+        ctx.state.plan = _start_plan(ctx, obs.ellipse, direction)
         tip = current_tip_um(ctx)
-        for p in between_cycles_path(ctx, obs.ellipse, tip, ctx.plan):
+        for p in between_cycles_path(ctx, obs.ellipse, tip, ctx.state.plan):
             command_tip(ctx, p)
         obs = observe_polar_body(ctx)
         if obs.ellipse is None or obs.orientation_rad is None:
             return lose_polar_body(ctx)
     ctx.controller.reset()
-    ctx.cycles += 1
-    ctx.cycle_gain = None
-    event = run_cycle(ctx, ctx.plan, obs)
-    if ctx.cycle_gain is not None:
-        ctx.indentation_gain = ctx.cycle_gain
-    if event == "cycle_used_up" and ctx.cycles_without_turn >= ctx.max_slipping_cycles:
-        ctx.not_reached_reason = (f"the pipette slips: the oocyte did not turn in {ctx.cycles_without_turn} "
-                                  f"cycle(s) ({ctx.slip_note})")
+    ctx.state.cycles += 1
+    ctx.state.slip.cycle_gain = None
+    event = run_cycle(ctx, ctx.state.plan, obs)
+    if ctx.state.slip.cycle_gain is not None:
+        ctx.state.slip.indentation_gain = ctx.state.slip.cycle_gain
+    if event == "cycle_used_up" and ctx.state.slip.cycles_without_turn >= ctx.settings.cycle.max_slipping_cycles:
+        ctx.state.not_reached_reason = (f"the pipette slips: the oocyte did not turn in {ctx.state.slip.cycles_without_turn} "
+                                  f"cycle(s) ({ctx.state.slip.slip_note})")
         return "give_up"
     return event
 
 
 def step_reset_cycle(ctx: RunContext) -> str:
     """Retract, move round to a new start point (never past 9 o'clock), approach."""
-    if ctx.cycles >= ctx.max_cycles:
+    if ctx.state.cycles >= ctx.settings.cycle.max_cycles:
         return _cycles_used_up(ctx)
     obs = observe_polar_body(ctx)
     if obs.ellipse is None:
         raise OrchestratorError("vision: no zona in view between cycles")
     if obs.orientation_rad is None:
         retract(ctx)
-        ctx.plan = None
+        ctx.state.plan = None
         return "lost_between"
     rest = remaining_rad(ctx, obs.orientation_rad)
     direction = +1 if rest > 0 else -1
@@ -182,8 +182,8 @@ def step_reset_cycle(ctx: RunContext) -> str:
         raise OrchestratorError(f"planning: {exc}") from exc
     for p in between_cycles_path(ctx, obs.ellipse, tip, plan):
         command_tip(ctx, p)
-    ctx.plan = plan
-    ctx.direction = direction
+    ctx.state.plan = plan
+    ctx.state.direction = direction
     observe(ctx)
     return "next_cycle"
 

@@ -34,8 +34,8 @@ from .context import RunContext, wrap
 
 def slipping(ctx: RunContext) -> dict[str, Any]:
     """Whether, and how much, the pipette slipped (steps where the oocyte did not turn)."""
-    return {"slipped": ctx.slip_steps > 0, "slip_steps": ctx.slip_steps, "slipping_cycles": ctx.slip_cycles,
-            "cycles_without_turn": ctx.cycles_without_turn, "note": ctx.slip_note}
+    return {"slipped": ctx.state.slip.slip_steps > 0, "slip_steps": ctx.state.slip.slip_steps, "slipping_cycles": ctx.state.slip.slip_cycles,
+            "cycles_without_turn": ctx.state.slip.cycles_without_turn, "note": ctx.state.slip.slip_note}
 
 
 def gains(ctx: RunContext) -> dict[str, Any]:
@@ -54,47 +54,47 @@ def gains(ctx: RunContext) -> dict[str, Any]:
 
 def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s: float, wall_time_s: float,
               final_truth: dict | None = None) -> dict[str, Any]:
-    err = None if ctx.last_error_rad is None else abs(math.degrees(ctx.last_error_rad))
+    err = None if ctx.state.last_error_rad is None else abs(math.degrees(ctx.state.last_error_rad))
     summary: dict[str, Any] = {
-        "reached": bool(ctx.reached and ctx.fault is None),
-        "fault": ctx.fault,
+        "reached": bool(ctx.state.reached and ctx.state.fault is None),
+        "fault": ctx.state.fault,
         "final_error_deg": err,
-        "max_deformation_um": max(ctx.commanded_um, default=0.0),
-        "total_deformation_um": float(sum(ctx.commanded_um)),
-        "cycles": ctx.cycles,
-        "steps": ctx.steps,
+        "max_deformation_um": max(ctx.state.commanded_um, default=0.0),
+        "total_deformation_um": float(sum(ctx.state.commanded_um)),
+        "cycles": ctx.state.cycles,
+        "steps": ctx.state.steps,
         "sim_time_s": sim_time_s,
         "wall_time_s": wall_time_s,
         "realtime_factor": sim_time_s / wall_time_s if wall_time_s > 0 else None,
         "seed": seed,
         "controller": controller,
         "target_deg": math.degrees(ctx.target_rad),
-        "suction_pa": ctx.suction_pa,
-        "states": ctx.states,
-        "outcome": "fault" if ctx.fault is not None else ("reached" if ctx.reached else "not_reached"),
-        "not_reached_reason": None if ctx.reached or ctx.fault is not None else (
-            ctx.not_reached_reason or "target not reached"),
+        "suction_pa": ctx.state.suction_pa,
+        "states": ctx.state.states,
+        "outcome": "fault" if ctx.state.fault is not None else ("reached" if ctx.state.reached else "not_reached"),
+        "not_reached_reason": None if ctx.state.reached or ctx.state.fault is not None else (
+            ctx.state.not_reached_reason or "target not reached"),
         "slipping": slipping(ctx),
-        "time_to_zero_error_s": None if ctx.zero_error is None else ctx.zero_error["time_s"],
-        "total_deformation_to_zero_error_um": None if ctx.zero_error is None else {
-            "commanded": ctx.zero_error["commanded_um"], "truth": ctx.zero_error["truth_um"]},
-        "steps_to_zero_error": None if ctx.zero_error is None else ctx.zero_error["steps"],
-        "indentation_gain": ctx.indentation_gain,
-        "depth_bounded": {"steps": ctx.depth_bounded_steps, "max_um": ctx.depth_bounded_max_um},
-        "polar_body_dropouts": ctx.dropouts,
-        "glitch_frames": ctx.glitch_frames,
-        "false_polar_bodies": {"count": ctx.false_polar_bodies, "note": ctx.turn_check_note},
-        "refocus_offsets_um": list(ctx.refocus_offsets_um),
-        "focus_search": ctx.focus_search_result,
-        "search_resweeps": list(getattr(ctx, "search_resweep_results", [])),
-        "search_surface_checks": list(getattr(ctx, "search_surface_checks", [])),
+        "time_to_zero_error_s": None if ctx.state.zero_error is None else ctx.state.zero_error["time_s"],
+        "total_deformation_to_zero_error_um": None if ctx.state.zero_error is None else {
+            "commanded": ctx.state.zero_error["commanded_um"], "truth": ctx.state.zero_error["truth_um"]},
+        "steps_to_zero_error": None if ctx.state.zero_error is None else ctx.state.zero_error["steps"],
+        "indentation_gain": ctx.state.slip.indentation_gain,
+        "depth_bounded": {"steps": ctx.state.slip.depth_bounded_steps, "max_um": ctx.state.slip.depth_bounded_max_um},
+        "polar_body_dropouts": ctx.state.slip.dropouts,
+        "glitch_frames": ctx.state.slip.glitch_frames,
+        "false_polar_bodies": {"count": ctx.state.turn_check.false_polar_bodies, "note": ctx.state.turn_check.note},
+        "refocus_offsets_um": list(ctx.state.refocus_offsets_um),
+        "focus_search": ctx.state.search.focus_sweep_result,
+        "search_resweeps": list(ctx.state.search.resweep_results),
+        "search_surface_checks": list(ctx.state.search.surface_checks),
         "gains": gains(ctx),
-        "fault_cleanup": ctx.fault_cleanup,
-        "observer_errors": ctx.observer_errors,
-        "tip_path": ctx.tip_path,
+        "fault_cleanup": ctx.state.fault_cleanup,
+        "observer_errors": ctx.state.observer_errors,
+        "tip_path": ctx.state.tip_path,
     }
     if final_truth is not None:
-        samples = [*ctx.truth_samples, final_truth]
+        samples = [*ctx.state.truth_samples, final_truth]
         indents = [float(s.get("indentation_um", 0.0)) for s in samples]
         summary["truth"] = {
             "final_error_deg": abs(math.degrees(wrap(ctx.target_rad - math.radians(final_truth["orientation_deg"])))),

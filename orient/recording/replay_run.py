@@ -18,6 +18,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+from orient.orchestrator.settings import RunSettings, from_old_context
 from orient.parameters import Parameters
 from rig.recorder import IMAGE_ESTIMATE_TOPIC, SHARPNESS_TOPIC
 from rig.replay import ReplaySession, metadata_json, read_recording
@@ -76,6 +77,17 @@ class _Tracker:
         self.session.last_estimate = {"t_s": t_s, **estimate}
 
 
+def recorded_settings(meta: dict) -> tuple[RunSettings, str]:
+    """The settings the recording ran under, and how they were found: "recorded" (whole), "recorded as
+    overrides" (a recording before issue 18: its `context` over today's defaults) or "not recorded: today's
+    defaults"."""
+    if meta.get("settings") is not None:
+        return RunSettings.from_dict(meta["settings"]), "recorded"
+    if meta.get("context"):
+        return from_old_context(meta["context"]), "recorded as overrides of today's defaults"
+    return RunSettings(), "not recorded: today's defaults"
+
+
 def replay(path: str | Path, *, params: Parameters | None = None, controller: str | None = None,
            target_rad: float | None = None, vision: str = "recorded") -> dict[str, Any]:
     """Replay a recording; the verdict (see module doc). Raises rig.replay.RecordingError on an unreadable file."""
@@ -110,8 +122,9 @@ def replay(path: str | Path, *, params: Parameters | None = None, controller: st
     else:
         raise ValueError(f"vision must be 'recorded' or 'rerun', got {vision!r}")
     tracker = _Tracker(session)
-    summary = run_on_rig(rig, controller=controller, target_rad=target, params=params, observers=[tracker],
-                         seed=meta.get("seed"), **kwargs, **(meta.get("context") or {}))
+    settings, settings_note = recorded_settings(meta)
+    summary = run_on_rig(rig, controller=controller, target_rad=target, params=params, settings=settings,
+                         observers=[tracker], seed=meta.get("seed"), **kwargs)
     verdict = session.finish()
     recorded_states = [p["state"] for _, p in rec.json("/orchestrator/state")]
     verdict.update({
@@ -121,6 +134,7 @@ def replay(path: str | Path, *, params: Parameters | None = None, controller: st
         "replayed": {k: summary.get(k) for k in ("reached", "fault", "cycles", "steps", "states")},
         "recorded": {k: (rec.end_summary() or {}).get(k) for k in ("reached", "fault", "cycles", "steps")},
         "controller": controller, "seed": meta.get("seed"), "sim_time_s": session.clock.now(),
+        "settings": settings_note,
     })
     if session.ended is not None or (rec.truncated and verdict["first_divergence"] is None):
         verdict["ended"] = session.ended or f"the recording ends at t = {rec.end_s():.6f} s ({rec.problem})"

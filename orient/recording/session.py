@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from orient import __version__
+from orient.orchestrator.settings import RunSettings
 from orient.parameters import DEFAULT, Parameters
 from rig.recorder import IMAGE_ESTIMATE_TOPIC, SHARPNESS_TOPIC, FrameEncoding, Recorder
 
@@ -109,8 +110,23 @@ def controller_gains(controller: str, params: Parameters) -> dict[str, Any]:
     return {}
 
 
+def git_commit() -> str | None:
+    """The source tree's git commit (with "+dirty" when it has changes), or None outside a git checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("+dirty" if dirty else "") if head else None
+
+
 def session_metadata(*, seed: int | None, scenario: Any, controller: str, target_rad: float,
-                     params: Parameters, faults: dict | None, estimator: str, context: dict,
+                     params: Parameters, faults: dict | None, estimator: str, settings: RunSettings | None,
                      frames: FrameEncoding) -> dict[str, dict[str, Any]]:
     """The `session` metadata record: what a replay and a report need to know about the run."""
     if isinstance(scenario, (str, Path)):
@@ -121,7 +137,8 @@ def session_metadata(*, seed: int | None, scenario: Any, controller: str, target
     return {"session": {
         "seed": seed, "scenario": scen, "controller": controller, "target_rad": target_rad,
         "params": params.to_dict(), "gains": controller_gains(controller, params), "faults": faults,
-        "estimator": estimator, "context": context, "software_version": __version__,
+        "estimator": estimator, "settings": (settings or RunSettings()).to_dict(), "software_version": __version__,
+        "git_commit": git_commit(),
         "frames": {"format": frames.format, "quality": frames.quality, "scale": frames.scale,
                    "every": frames.every, "lossless": frames.lossless},
         "wall_time_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
@@ -131,7 +148,7 @@ def session_metadata(*, seed: int | None, scenario: Any, controller: str, target
 def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, controller: str = "lqr",
                     target_rad: float = math.pi / 2, faults: dict | None = None, params: Parameters | None = None,
                     estimator: Any = None, frames: FrameEncoding | None = None, observers: Iterable = (),
-                    on_state: Any = None, bench_hook: Any = None, **context: Any) -> dict:
+                    on_state: Any = None, bench_hook: Any = None, settings: RunSettings | None = None) -> dict:
     """One emulated run, recorded to `path`; the run's summary (with `recording`: the file)."""
     from orient.orchestrator import run_emulated
 
@@ -140,7 +157,7 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
     name = "VisionPipeline" if estimator is None else getattr(estimator, "__name__", type(estimator).__name__)
     recorder = Recorder(path, frames=frames, metadata=session_metadata(
         seed=seed, scenario=scenario, controller=controller, target_rad=target_rad, params=params,
-        faults=faults, estimator=name, context=context, frames=frames))
+        faults=faults, estimator=name, settings=settings, frames=frames))
 
     def hook(bench: Any) -> None:
         recorder.attach(bench.rig)
@@ -157,7 +174,7 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
     try:
         summary = run_emulated(seed, scenario=scenario, controller=controller, target_rad=target_rad, faults=faults,
                                params=params, observers=[recorder, *observers], on_state=on_state,
-                               bench_hook=hook, **kwargs, **context)
+                               bench_hook=hook, settings=settings, **kwargs)
     finally:
         _close(recorder, summary)
     return _noted(summary, recorder)
@@ -165,7 +182,8 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
 
 def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target_rad: float = math.pi / 2,
                   params: Parameters | None = None, estimator: Any = None, frames: FrameEncoding | None = None,
-                  observers: Iterable = (), on_state: Any = None, seed: int | None = None, **context: Any) -> dict:
+                  observers: Iterable = (), on_state: Any = None, seed: int | None = None,
+                  settings: RunSettings | None = None) -> dict:
     """`run_on_rig` on an open (real) rig, recorded to `path`; the summary (the caller closes the rig)."""
     from orient.orchestrator import run_on_rig
 
@@ -174,13 +192,13 @@ def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target
     name = "VisionPipeline" if estimator is None else type(estimator).__name__
     recorder = Recorder(path, frames=frames, metadata=session_metadata(
         seed=seed, scenario=None, controller=controller, target_rad=target_rad, params=params, faults=None,
-        estimator=name, context=context, frames=frames))
+        estimator=name, settings=settings, frames=frames))
     recorder.attach(rig)
     summary: dict | None = None
     try:
         summary = run_on_rig(rig, controller=controller, target_rad=target_rad, params=params, seed=seed,
                              observers=[recorder, *observers], on_state=on_state,
-                             **_estimator_kwargs(estimator, recorder), **context)
+                             settings=settings, **_estimator_kwargs(estimator, recorder))
     finally:
         _close(recorder, summary)
     return _noted(summary, recorder)
