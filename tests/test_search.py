@@ -16,9 +16,9 @@ import pytest
 
 from firmware_emulator.bench.oocyte import rot_axis, section
 from orient.model.geometry import Ellipse
-from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, clear_waypoints_xz,
-                                       frame_needed, past_focus, return_radius_um, search_entries,
-                                       surface_bounds, xz_direction)
+from orient.orchestrator.search import (approach_path, back_off_point, clear_waypoints_xz, frame_needed,
+                                       leave_path, past_focus, return_radius_um, round_path, search_entries)
+from orient.orchestrator.zona_model import AxisTracker, TurnTracker, ZonaShape, surface_bounds, xz_direction
 from orient.orchestrator.context import RunContext
 from orient.orchestrator.settings import RunSettings
 
@@ -135,6 +135,10 @@ class SearchTruth:
         self.entered_s: list[float] = []
         self.left_s: list[float] = []
         self.defocus_um: float | None = None
+        self.models: list[dict] = []
+
+    def on_search_frame(self, t_s: float, model: dict) -> None:
+        self.models.append(model)
 
     def on_state(self, t_s: float, state: str, reason: str | None) -> None:
         if state == "out_of_plane_search" and self.state != state:
@@ -166,6 +170,24 @@ def test_out_of_focus_polar_body_found_and_reached_safely_with_the_vision_pipeli
     assert summary["truth"]["final_error_deg"] < 1.0
     assert 0.5 < watch.max_um < 4.0          # in contact, and under the bar, during the search
     assert summary["safety_refusals"] == []
+    # the zona model is observable through the observers (no patching): every frame of the search
+    assert watch.models and all(m["a_lo_um"] <= m["a_hi_um"] and m["psi_count"] > 0 for m in watch.models)
+    assert all(m["bounds_um"][0] <= m["bounds_um"][1] for m in watch.models)
+
+
+def test_the_tip_s_paths_are_pure_waypoints_that_keep_clear_of_the_zona() -> None:
+    centre, r_out = (100.0, 20.0), 70.0
+    out = back_off_point(centre, (150.0, 20.0, -20.0), r_out)         # radially out in the X–Z plane
+    assert math.hypot(out[0] - 100.0, out[2]) == pytest.approx(r_out) and out[1] == 20.0
+    assert out[2] / (out[0] - 100.0) == pytest.approx(-20.0 / 50.0)
+    leave = leave_path(centre, (150.0, 20.0, -20.0), r_out)
+    assert leave[0] == out and leave[-1][2] == 0.0 and leave[-1][0] >= 100.0 + r_out
+    assert round_path(centre, (170.0, 20.0, 0.0), math.radians(-40.0), r_out, 2.0) is None   # in the plane: no
+    arc = approach_path(centre, (170.0, 20.0, 0.0), math.radians(-40.0), r_out)
+    assert all(math.hypot(x - 100.0, z) == pytest.approx(r_out) for x, _, z in arc)
+    assert math.atan2(arc[-1][2], arc[-1][0] - 100.0) == pytest.approx(math.radians(-40.0))
+    back = round_path(centre, arc[-1], math.radians(-10.0), r_out, 2.0)   # from a cycle's end, round the arc
+    assert back and math.atan2(back[-1][2], back[-1][0] - 100.0) == pytest.approx(math.radians(-10.0))
 
 
 def test_turn_tracker_never_left_empty_by_a_frame_nothing_explains() -> None:

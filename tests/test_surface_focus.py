@@ -9,7 +9,7 @@ import pytest
 
 from firmware_emulator.bench.oocyte import rot_axis
 from orient.model.geometry import Ellipse
-from orient.orchestrator.search import TurnTracker, ZonaShape
+from orient.orchestrator.zona_model import TurnTracker, ZonaShape
 from orient.orchestrator.surface_focus import x_on_line
 from tests.test_search import Y, in_plane, spheroid, true_radius_um
 

@@ -9,7 +9,11 @@ Library API (the recorder of issue 7 and the experiment harness of issue 8 use i
         def on_truth(self, t_s: float, truth: dict) -> None: ...         # emulated bench only
     RunContext.observers: list[RunObserver]   # notified by the steps/machine
     def run_emulated(seed: int, *, scenario=None, controller: str = "lqr", target_rad: float = math.pi/2,
-                     faults: dict | None = None, params=None, observers=(), estimator=None) -> dict   # the summary dict (same keys as `orient run --json`)
+                     faults: dict | None = None, params=None, settings: RunSettings | None = None,
+                     observers=(), estimator=None) -> dict   # the summary dict (same keys as `orient run --json`)
+
+The run's settings are data (settings.py: `RunSettings`, from TOML or `section.name=value` overrides);
+docs/orchestrator.md draws the machine, its states and the settings each reads.
 
 Payloads. on_estimate: {"frame_t_s", "zona": {"centre_x_um", "centre_y_um", "semi_major_um",
 "semi_minor_um", "angle_rad"} | None, "polar_body_um": [x, y] | None, "orientation_rad": float | None}.
@@ -25,8 +29,10 @@ when the model cannot load). `run_on_rig(rig, ...)` is the same on an open (real
 
 from .api import run_emulated, run_on_rig
 from .machine import OrientationMachine, run
-from .observer import RunObserver
 from .context import RunContext
+from .observer import RunObserver
+from .settings import RunSettings
 from .summary import summarise
 
-__all__ = ["OrientationMachine", "RunContext", "RunObserver", "run", "run_emulated", "run_on_rig", "summarise"]
+__all__ = ["OrientationMachine", "RunContext", "RunObserver", "RunSettings", "run", "run_emulated", "run_on_rig",
+           "summarise"]

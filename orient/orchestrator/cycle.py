@@ -6,7 +6,7 @@ measured since the cycle started, at the measured centre, and the tip sits at th
 plan's contact γ plus the lead θd − θ, d' inside along the normal. While the pipette
 slips the lead grows a step at a time (the tip slides ahead over the zona, where α is
 larger and eq. (5) asks for less force) and the controller's lag grows with it, so d'
-rises until the oocyte turns. `max_lead_steps` bounds that lead (the plan is held
+rises until the oocyte turns. `cycle.max_lead_steps` bounds that lead (the plan is held
 while the oocyte lags by more); holding it at one step (tip one step ahead of the
 material point) was tried and is worse on the emulated bench: a static grip cannot
 be loaded past its spring travel (~1 µm), and the oocyte crept at 0.3–0.5°/step.
@@ -15,7 +15,7 @@ A cycle ends at its usable range (90° − (θ + γ), or where the normal turns
 vertical), where the tip's normal passes the grip limit of a cone (`grip_limit_rad`:
 90° − λ − 5°), at the target (decided on the settled oocyte: settle.py; past it, the cycle
 ends and the next turns back), when the polar body is lost, or when the oocyte has not
-turned for `stuck_steps` steps, or after `STEP_BUDGET_FACTOR` times the plan's steps (an
+turned for `cycle.stuck_steps` steps, or after `STEP_BUDGET_FACTOR` times the plan's steps (an
 oocyte that crawls at 0.1–0.5 of a step per step, or vision noise of that size, neither
 counts as stuck nor as turning, and the plan is held while it lags). A cycle that ended without the oocyte turning at all is
 a slipping cycle (`ctx.state.slip.slip_note`, `ctx.state.slip.cycles_without_turn`). Near the target the tip
@@ -30,8 +30,8 @@ does not overcome the slip from scratch; after a slipping cycle, the largest d'/
 commanded (it was not enough). The next start is planned where that gain times d fits
 under the ceiling (`plan_cycle`). With `none` the gain stays 1 (d' = d).
 
-Zero error (the paper's "until the error reaches 0"): the first `keep_up_steps`
-consecutive steps whose measured increment is at least `keep_up_fraction`·Δθd (one
+Zero error (the paper's "until the error reaches 0"): the first `cycle.keep_up_steps`
+consecutive steps whose measured increment is at least `cycle.keep_up_fraction`·Δθd (one
 alone can be vision's noise); the deformation is summed from the first
 push of the first cycle to that step (`RunContext.mark_zero_error`).
 """
@@ -88,7 +88,7 @@ def rotated_since(start_rad: float, now_rad: float, direction: int) -> float:
 def learnt_parameters(ctx: RunContext) -> Parameters:
     """The run's parameters with the start budget for d (eq. 6) cut to what the learnt gain leaves.
 
-    A later cycle commands about `indentation_gain`·d, so it starts where that fits under the
+    A later cycle commands about `state.slip.indentation_gain`·d, so it starts where that fits under the
     ceiling: d ≤ START_HEADROOM·ceiling/gain. Eq. (5) asks for less force at larger α, so the
     start moves round the contour to where the last cycle's d'/d is enough, instead of sliding
     the tip there at the ceiling for several steps (soft_slippery.toml, seed 5: 7–9 such steps
@@ -241,7 +241,7 @@ class InPlaceCycle:
     def plan_step(self) -> tuple[str | None, tuple | None]:
         """The next setpoint: (event, None) when the cycle ends here, else (None, (el, γ, setpoint, lead)).
 
-        The plan steps by Δθd, but never more than `max_lead_steps` ahead of the measured rotation, and the tip
+        The plan steps by Δθd, but never more than `cycle.max_lead_steps` ahead of the measured rotation, and the tip
         never by more than the rest (the slip it built up stays between tip and oocyte)."""
         ctx, step = self.ctx, self.step
         rest = remaining_rad(ctx, self.prev.orientation_rad) * self.direction

@@ -186,7 +186,7 @@ def sweep(ctx: RunContext, coarse: bool = True,
     against `default_way`, when that is given), the spheroid fitted to the zona's sections at the planes
     (zona3d.py; None when the zona went out of view), and the polar body's (x about the zona's centre,
     z above the working plane, the CNN's p), or None. `coarse`: the coarse pass where
-    `focus_sweep_coarse_um` asks for it (else every plane)."""
+    `focus_sweep.coarse_um` asks for it (else every plane)."""
     obs = ctx.state.observation
     stage = ctx.rig.stage
     working_um = stage.focus_um()

@@ -60,7 +60,7 @@ def observe_polar_body(ctx: RunContext) -> Observation:
     or a short search, found it again). Waiting 30 frames instead of 4 did worse on trial 1 0:
     long gaps remain at the edge of focus, which the search's centring of a find deals with (search.py). The tip holds
     still meanwhile; a polar body really gone is lost 4 frames (0.13 s) later.
-    One found again more than `dropout_jump_um` from where it was last seen is taken as another
+    One found again more than `cycle.dropout_jump_um` from where it was last seen is taken as another
     object (after a miss vision detects afresh, over the whole zona): lost, as before, rather than
     a turn of the oocyte that the tip would follow (the polar body turns ~1 µm a step).
     """

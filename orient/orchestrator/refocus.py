@@ -8,9 +8,9 @@ into focus; there vision's centre on it scatters (|tangential| median 0.45 µm, 
 (seed 1) 11 LQR runs were "reached" with a true final error of 1.0–1.6° that way.
 
 So, on a rig with a focus drive, the final check (settle.py) first finds the plane where
-the polar body's traced outline is sharpest (±`refocus_span_um` about the working plane in
-`refocus_coarse_um` steps; a best at an edge followed outward until it peaks, at most
-`refocus_reach_um` and within the focus limit), then refines it in `refocus_fine_um` steps
+the polar body's traced outline is sharpest (±`refocus.span_um` about the working plane in
+`refocus.coarse_um` steps; a best at an edge followed outward until it peaks, at most
+`refocus.reach_um` and within the focus limit), then refines it in `refocus.fine_um` steps
 scored by the variance of the Laplacian of a window around the polar body
 (orient/vision/sharpness.py), takes its measurement there, and returns the focus to the
 working plane (where the tip and the contact planning work on the zona's outline) before
@@ -78,8 +78,8 @@ def _sweep(ctx: RunContext, centre_um: float, span_um: float, step_um: float,
 def _coarse_plane(ctx: RunContext, working_um: float, at_px: tuple[float, float]) -> float | None:
     """The plane (1 µm steps) where the polar body's outline is sharpest, or None.
 
-    ±`refocus_span_um` about the working plane; a best at an edge is followed outward, a plane
-    at a time, until one scores lower (the peak bracketed) or `refocus_reach_um` or the focus
+    ±`refocus.span_um` about the working plane; a best at an edge is followed outward, a plane
+    at a time, until one scores lower (the peak bracketed) or `refocus.reach_um` or the focus
     limit is reached (then None: nothing peaks). On seed 1, oocyte 7 trial 0 the body lies
     5.9 µm below the working plane, 9 7's 7.3 µm: the ±5 µm sweep's best was its edge."""
     step = ctx.settings.refocus.coarse_um
@@ -108,7 +108,7 @@ def focus_on(ctx: RunContext, polar_body_um: tuple[float, float]) -> float:
     """Bring the polar body into focus; returns the working plane's focus position (µm), to go back to.
 
     A run's first time: the plane where the body's outline is sharpest (`_coarse_plane`), then
-    `refocus_fine_um` steps about it scored by the window's Laplacian; when nothing peaks the
+    `refocus.fine_um` steps about it scored by the window's Laplacian; when nothing peaks the
     focus stays in the working plane. Later: turning about the optical axis keeps the polar
     body's elevation, so only a fine sweep (±2 fine steps) about the plane found last, the
     whole search again if the best is at its edge.

@@ -12,14 +12,14 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    Its central in-plane section always has semi-minor b, and semi-major
    a' = 1/√(cos²φ/a² + sin²φ/b²), with φ the elevation of the long axis u; the in-plane
    angle of a' is u's azimuth (`ZonaShape`, `axis_candidates`). a is bounded from the first
-   search's first frame (the axis starts within `search_tilt_max_rad` of the plane; kept in
+   search's first frame (the axis starts within `zona_model.tilt_max_rad` of the plane; kept in
    `ctx.state.search.shape` for later searches, which start with the axis turned); only the sign
    of u_z is not seen. The radius of the zona along the tip's X–Z direction follows for both signs;
    the tip goes `depth` inside the LARGER one (`surface_bounds`), so the true indentation
-   never exceeds the depth (≤ `search_ceiling_um`), whatever the sign. Where the focus sweep before
+   never exceeds the depth (≤ `search.ceiling_um`), whatever the sign. Where the focus sweep before
    the first search (focus_search.py) fitted a spheroid to the zona's sections at its planes
    (zona3d.py: their centres shift with height with the sign of u_x·u_z), the first search starts
-   with a within `search_sweep_a_tol_um` and the axis's X–Z angle ψ within `search_sweep_psi_tol_rad`
+   with a within `zona_model.sweep_a_tol_um` and the axis's X–Z angle ψ within `zona_model.sweep_psi_tol_rad`
    of that fit (`use_sweep_shape`): the sign is known from the start where |ψ| exceeds the tolerance
    (5 3: its first cycle starts at the planned start and turns the oocyte 14°; without the fit 11 steps
    later, where the two radii agree, and 5°).
@@ -31,29 +31,29 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    angles the frames allow (a turn only with σ, no faster than the tip, none for an axis that
    puts the zona off the tip), which follows the axis through the vertical. The tip's bound
    is the tighter of the two. A cycle at the ceiling that did not turn the oocyte, though a
-   shallower indentation did before (+ `search_contact_margin_um`), rules out the angles that
+   shallower indentation did before (+ `search.contact_margin_um`), rules out the angles that
    put the zona that far round the tip (`TurnTracker.rule_out_short`): the search misses no
    longer stall there with the tip short of the zona (seed 27: 25 idle cycles). Where a cycle's
    start is still ambiguous, the surface is looked at with the focus at the tip's height
-   (surface_focus.py, `search_surface_by_focus`): the angles whose least radius there lies beyond
-   the section seen + `search_surface_tol_um` are not the truth (`TurnTracker.within_surface`; 1 4
+   (surface_focus.py, `zona_model.surface_by_focus`): the angles whose least radius there lies beyond
+   the section seen + `zona_model.surface_tol_um` are not the truth (`TurnTracker.within_surface`; 1 4
    of seed 1, a later search whose way down stalled short of the zona, 42 s and a fault → 32 s).
 3. Contact evidence: the in-plane section (a', its centre) changes once the oocyte turns.
    The depth starts at eq. (6)'s d for an out-of-plane turn (net weight included) times
-   `search_gain` (later cycles: where the oocyte first turned) and deepens by
-   `search_deepen_um` per step without evidence, never past the ceiling. With the sign
-   unknown and the two bounds far apart, `search_probe_steps` at the ceiling without
+   `search.gain` (later cycles: where the oocyte first turned) and deepens by
+   `search.deepen_um` per step without evidence, never past the ceiling. With the sign
+   unknown and the two bounds far apart, `search.probe_steps` at the ceiling without
    evidence, where half the tip's travel would have shown (`visible_change_um`), mean the tip is short of the zona (the truth is the smaller radius): the
    search turns the other way, where the same ambiguity puts the zona at the
    larger radius (r(χ, s) = r(−χ, −s)), so there the tip is in contact.
    Where the two radii differ, a cycle starts past the planned start where they agree best
    (`least_ambiguous_start`), so that the tip grips whichever is true.
 4. After each step a frame is grabbed (once the oocyte follows the tip, one step in
-   `search_frame_every` unless the CNN's p shows a hint: `frame_needed`), after `search_settle_s` for the
+   `search_motion.frame_every` unless the CNN's p shows a hint: `frame_needed`), after `search_motion.settle_s` for the
    oocyte to catch up with the tip (it lags a moving tip); steps without a frame wait
-   `search_step_settle_s` (0: the settle was ~12 s of a 28 s run, 5 3); a find is centred: the
-   search keeps turning while the CNN's p rises (up to `search_centre_steps`, `search_centre_extra_steps`
-   past `search_centre_p`), so that the polar body is handed over in focus, not at the edge of
+   `search_motion.step_settle_s` (0: the settle was ~12 s of a 28 s run, 5 3); a find is centred: the
+   search keeps turning while the CNN's p rises (up to `search_centring.steps`, `search_centring.extra_steps`
+   past `search_centring.p`), so that the polar body is handed over in focus, not at the edge of
    detection (a fall of p is past focus, `past_focus`); then it retracts in the X–Z plane and comes back to z = 0.
    A cycle that did not find it ends radially out at r_out (`back_off`) and the next one starts round the arc
    at r_out from there (`round_to`), not through the focal plane (~1 s a cycle). A frame that showed it and,
@@ -61,18 +61,18 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    zona (`clear_waypoints_xz`).
 5. Ways and budgets (`search_entries`): one way, kept to, brings the polar body into focus within
    180° (its circle about y crosses the focal plane), so each way gets the whole turn: counted as
-   planned (`search_turns_rad`; a slipping turn counts too) and as measured (`TurnTracker.turned_rad`,
-   done past `search_turn_max_rad`). A polar body lost after a find is near the plane: first
-   `search_lost_turn_rad` the way that found it, then the other way, then that way again. Cycles not
-   seen turning where the radius is ambiguous are not counted, but `search_idle_cycles` of them in a
+   planned (`search.turns_rad`; a slipping turn counts too) and as measured (`TurnTracker.turned_rad`,
+   done past `search.turn_max_rad`). A polar body lost after a find is near the plane: first
+   `search.lost_turn_rad` the way that found it, then the other way, then that way again. Cycles not
+   seen turning where the radius is ambiguous are not counted, but `search.idle_cycles` of them in a
    row turn the search the other way, and when both ways stall it ends (it burnt 26-29 identical
-   cycles, 100+ s, before), unless the focus, swept again there (`search_resweeps` times a run), fits the
+   cycles, 100+ s, before), unless the focus, swept again there (`search.resweeps` times a run), fits the
    zona's spheroid at this pose and finds the body's height: then the ways start again, the short one first
-   (`sweep_again`; 9 8 of seed 1 faulted so in every experiment); each cycle ends before the grip goes (χ ≤ 90° − λ − `search_grip_margin_rad`);
-   `max_search_cycles` and `search_max_s` (less what earlier searches of the run used of
-   `search_total_max_s`) bound it; a search that never finds it faults with the reason. A frame
+   (`sweep_again`; 9 8 of seed 1 faulted so in every experiment); each cycle ends before the grip goes (χ ≤ 90° − λ − `search.grip_margin_rad`);
+   `search.max_cycles` and `search.max_s` (less what earlier searches of the run used of
+   `search.total_max_s`) bound it; a search that never finds it faults with the reason. A frame
    without a zona (an odd section, the pipette over it) takes the tip out of contact and looks again
-   (`search_zona_retries`) before it faults.
+   (`search.zona_retries`) before it faults.
 """
 
 from __future__ import annotations
@@ -80,8 +80,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from typing import Callable
-
-import numpy as np
 
 from orient.model.geometry import Ellipse
 from orient.planning import choose_start
@@ -91,286 +89,8 @@ from .context import Observation, OrchestratorError, RunContext
 from .focus_search import can_sweep, short_way_first, sweep
 from .primitives import command_tip, current_tip_um, observe
 from .surface_focus import surface_point
+from .zona_model import AxisTracker, TurnTracker, Vec3, ZonaShape, visible_change_um, xz_section
 
-Vec3 = tuple[float, float, float]
-
-
-def xz_section(el: Ellipse) -> Ellipse:
-    """A nominal X–Z section through the centre (in-plane extent along x, b along z): for planning d only."""
-    t = el.theta_rad
-    rx = 1.0 / math.sqrt((math.cos(t) / el.semi_major_um) ** 2 + (math.sin(t) / el.semi_minor_um) ** 2)
-    rz = el.semi_minor_um
-    if rx >= rz:
-        return Ellipse(el.centre_x_um, 0.0, rx, rz, 0.0)
-    return Ellipse(el.centre_x_um, 0.0, rz, rx, math.pi / 2)
-
-
-@dataclass
-class ZonaShape:
-    """What the search knows of the zona's 3-D shape, a prolate spheroid (a, b, b), from in-plane sections."""
-
-    a_lo_um: float      # the largest in-plane semi-major seen: a is at least this
-    a_hi_um: float      # a at most this (the first section's axis within the tilt bound of the plane)
-    b_um: float         # the in-plane semi-minor (b for every central section)
-
-    @classmethod
-    def from_first_section(cls, el: Ellipse, tilt_max_rad: float) -> "ZonaShape":
-        a1, b = el.semi_major_um, el.semi_minor_um
-        s2, c2 = math.sin(tilt_max_rad) ** 2, math.cos(tilt_max_rad) ** 2
-        inv = (1.0 / a1 ** 2 - s2 / b ** 2) / c2
-        a_hi = 1.0 / math.sqrt(inv) if inv > 0 else a1
-        return cls(a1, max(a_hi, a1), b)
-
-    def update(self, el: Ellipse) -> None:
-        self.a_lo_um = max(self.a_lo_um, el.semi_major_um)
-        self.a_hi_um = max(self.a_hi_um, self.a_lo_um)
-
-    def narrow(self, a_um: float, tol_um: float) -> None:
-        """a measured (the focus sweep's fit, zona3d.py) within `tol_um`: the bounds closed round it, never
-        emptied (a measure outside them is off: they are kept)."""
-        lo, hi = max(self.a_lo_um, a_um - tol_um), min(self.a_hi_um, a_um + tol_um)
-        if lo <= hi:
-            self.a_lo_um, self.a_hi_um = lo, hi
-
-
-def cos2_elevation(el: Ellipse, a_um: float, b_um: float) -> float:
-    """cos²φ of the long axis from the in-plane semi-major a' (1 when the zona is nearly round)."""
-    if a_um - b_um < 0.3:
-        return 1.0
-    a1 = min(max(el.semi_major_um, b_um), a_um)
-    return (1.0 / b_um ** 2 - 1.0 / a1 ** 2) / (1.0 / b_um ** 2 - 1.0 / a_um ** 2)
-
-
-def axis_candidates(el: Ellipse, a_um: float, b_um: float, sign: int | None) -> list[Vec3]:
-    """The long axis u (u_x ≥ 0) that explains the in-plane section; both signs of u_z unless `sign` is known."""
-    c2 = min(max(cos2_elevation(el, a_um, b_um), 0.0), 1.0)
-    c, sz = math.sqrt(c2), math.sqrt(1.0 - c2)
-    ux, uy = c * math.cos(el.theta_rad), c * math.sin(el.theta_rad)
-    if ux < 0:
-        ux, uy = -ux, -uy
-    signs = (+1, -1) if sign is None else (sign,)
-    return [(ux, uy, s * sz) for s in signs]
-
-
-def radius_along_um(u: Vec3, a_um: float, b_um: float, v: Vec3) -> float:
-    """Centre-to-zona distance of the spheroid (long axis u) along the unit direction v."""
-    k = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-    return 1.0 / math.sqrt(k * k / a_um ** 2 + (1.0 - k * k) / b_um ** 2)
-
-
-def xz_direction(chi_rad: float) -> Vec3:
-    return (math.cos(chi_rad), 0.0, math.sin(chi_rad))
-
-
-def surface_bounds(el: Ellipse, shape: ZonaShape, chi_rad: float, sign: int | None) -> tuple[float, float]:
-    """(least, largest) distance from the centre to the zona along the X–Z direction χ, over what is not known."""
-    v = xz_direction(chi_rad)
-    radii = [radius_along_um(u, a, shape.b_um, v)
-             for a in (shape.a_lo_um, shape.a_hi_um) for u in axis_candidates(el, a, shape.b_um, sign)]
-    return min(radii), max(radii)
-
-
-class AxisTracker:
-    """The sign of u_x·u_z (u_x ≥ 0), learnt from how a' changes while the oocyte turns with sense σ.
-
-    The sign flips unseen where the long axis crosses the focal plane (a' at its largest)
-    or the vertical plane through y (u_x = 0): a' changes only to second order there. Within
-    `band_rad` of elevation of the first (a' above a'(band)) and with |u_x| < sin
-    `vertical_band_rad`, the sign is taken as unknown again (both radii bound the tip).
-    """
-
-    def __init__(self, el: Ellipse, evidence_um: float, band_rad: float,
-                 vertical_band_rad: float = math.radians(30.0)) -> None:
-        self.sign: int | None = None
-        self.evidence_um = evidence_um
-        self.band_rad = band_rad
-        self.vertical_band_rad = vertical_band_rad
-        self._ref = el.semi_major_um
-        self._trend: int | None = None     # sign(d cos²φ/dβ)·σ seen last while turning: −sign(u_x u_z)
-
-    def in_band(self, el: Ellipse, shape: ZonaShape) -> bool:
-        """Where the sign may flip unseen: the axis near the focal plane (a' near its largest) or near
-        the vertical plane through y (u_x near 0: a' changes only to second order there)."""
-        a, b = shape.a_lo_um, shape.b_um
-        c2, s2 = math.cos(self.band_rad) ** 2, math.sin(self.band_rad) ** 2
-        a_band = 1.0 / math.sqrt(c2 / a ** 2 + s2 / b ** 2)
-        ux = math.sqrt(max(cos2_elevation(el, a, b), 0.0)) * abs(math.cos(el.theta_rad))
-        return el.semi_major_um > a_band - 1e-9 or ux < math.sin(self.vertical_band_rad)
-
-    def update(self, el: Ellipse, shape: ZonaShape, direction: int, turning: bool) -> None:
-        """Called after each step; `turning`: this cycle has shown the oocyte turning."""
-        change = el.semi_major_um - self._ref
-        if abs(change) >= self.evidence_um:
-            # cos²φ grows with a': d(cos²φ)/dβ = −2σ u_x u_z
-            self._trend = (-direction if change > 0 else direction) if turning else None
-            self._ref = el.semi_major_um
-        if self.in_band(el, shape):    # the sign may flip here unseen: forget it, learn it again past the band
-            self._trend, self._ref = None, el.semi_major_um
-        self.sign = self._trend
-
-
-class TurnTracker:
-    """The X–Z angle ψ of the long axis, u = (ρ cos ψ, u_y, ρ sin ψ), as the set of angles the frames allow.
-
-    A turn about y keeps u_y (and ρ = √(1 − u_y²)) and moves ψ one way only, with the tip's
-    sense σ and never faster than the tip (the oocyte lags it, never overshoots). a' gives
-    u_z² = ρ² sin²ψ, so each frame cuts the set to the ψ that explain a' (within `tol_um`,
-    over a ∈ [a_lo, a_hi]) and are reachable from the last set by a turn of 0 … `max_turn`
-    with sense σ. The wrong sign dies as soon as a' moves (its mirror would have to turn
-    against σ), and the set follows the axis through the vertical, where the sign flips unseen
-    (`AxisTracker` must forget it there). If no angle is left (the model or a frame is off),
-    the set falls back to every angle a' allows: both signs, safe. `bounds` gives the least and
-    largest zona radius along an X–Z direction over the set.
-    """
-
-    STEP_RAD = math.radians(0.5)
-    U_Y_MARGIN_UM = 0.1         # u_y is estimated from the first section (its angle is not quite the axis's)
-    SPAN_RAD = 2.0 * math.pi
-
-    def __init__(self, el: Ellipse, shape: ZonaShape, tol_um: float, psi_max_rad: float) -> None:
-        self._np = np
-        self.tol_um = tol_um
-        n = int(round(self.SPAN_RAD / self.STEP_RAD))
-        self.psi = np.arange(-n, n + 1) * self.STEP_RAD
-        c2 = min(max(cos2_elevation(el, shape.a_lo_um, shape.b_um), 0.0), 1.0)
-        self.u_y = math.sqrt(c2) * math.sin(el.theta_rad)
-        self.rho = math.sqrt(max(1.0 - self.u_y ** 2, 0.0))
-        self.alive = (np.abs(self.psi) <= psi_max_rad + 1e-9) & self._consistent(el, shape)
-        if not self.alive.any():
-            self.alive = self._fallback(el, shape)
-        self.turned_rad = 0.0          # the measured turn (least turn the set has had to make)
-        self.resets = 0
-
-    def _consistent(self, el: Ellipse, shape: ZonaShape):
-        np = self._np
-        s2 = (self.rho * np.sin(self.psi)) ** 2
-        pred = [1.0 / np.sqrt((1.0 - s2) / a ** 2 + s2 / shape.b_um ** 2) for a in (shape.a_lo_um, shape.a_hi_um)]
-        return (el.semi_major_um >= pred[0] - self.tol_um) & (el.semi_major_um <= pred[1] + self.tol_um)
-
-    def _fallback(self, el: Ellipse, shape: ZonaShape):
-        """Every angle a' allows; if even none does (the frame is not as modelled), every angle: never empty."""
-        np = self._np
-        every = np.abs(self.psi) <= math.pi / 2 + 1e-9
-        allowed = every & self._consistent(el, shape)
-        return allowed if allowed.any() else every
-
-    def shifted(self, mask, direction: int, j: int):
-        """`mask` over the grid of ψ moved `j` steps with sense `direction` (the angles a turn of j steps
-        reaches), nothing wrapping round the grid's ends."""
-        out = self._np.roll(mask, direction * j)
-        if direction > 0:
-            out[:j] = False
-        else:
-            out[-j:] = False
-        return out
-
-    def reached(self, stay, movers, direction: int, n_steps: int):
-        """`stay`, and `movers` turned by 1 … `n_steps` grid steps with sense `direction`: the angles a turn of
-        0 … that reaches."""
-        out = stay.copy()
-        for j in range(1, n_steps + 1):
-            out |= self.shifted(movers, direction, j)
-        return out
-
-    def radius_um(self, a_um: float, b_um: float, chi_rad: float):
-        """The zona radius along the X–Z direction χ for every angle of the grid (long axis a)."""
-        np = self._np
-        k = self.rho * np.cos(self.psi - chi_rad)
-        return 1.0 / np.sqrt(k * k / a_um ** 2 + (1.0 - k * k) / b_um ** 2)
-
-    def update(self, el: Ellipse, shape: ZonaShape, direction: int, max_turn_rad: float,
-               tip: tuple[float, float] | None = None) -> None:
-        """After a frame: the set turned by 0 … `max_turn_rad` with sense `direction`, cut to what a' allows.
-        `tip` (χ, r_tip): only the angles that put the zona round the tip can have turned (no contact, no turn)."""
-        before = self.psi[self.alive]
-        movers = self.alive.copy()
-        if tip is not None:
-            movers &= self.radius_um(shape.a_hi_um, shape.b_um, tip[0]) > tip[1]
-        reach = self.reached(self.alive, movers, direction, int(math.ceil(max_turn_rad / self.STEP_RAD)))
-        alive = reach & self._consistent(el, shape)
-        if not alive.any():
-            self.resets += 1
-            alive = self._fallback(el, shape)
-            self.alive = alive
-            return
-        self.alive = alive
-        mid = lambda v: 0.5 * float(v.min() + v.max())   # noqa: E731
-        self.turned_rad += max(0.0, direction * (mid(self.psi[alive]) - mid(before)))
-
-    def restrict(self, psi_rad: float, tol_rad: float) -> bool:
-        """ψ measured (the focus sweep's fit, zona3d.py) within `tol_rad`: the set cut to it (the sign of u_z
-        with it, where |ψ| > `tol_rad`). Returns whether it did (not when it would leave nothing)."""
-        kept = self.alive & (self._np.abs(self.psi - psi_rad) <= tol_rad + 1e-9)
-        if not kept.any():
-            return False
-        self.alive = kept
-        return True
-
-    def within_surface(self, shape: ZonaShape, chi_rad: float, r_um: float, tol_um: float) -> bool:
-        """The zona's surface seen at (χ, r) (surface_focus.py): the angles whose least radius along χ (over the
-        shape's a) lies beyond r + `tol_um` are not the truth. One-sided: where the surface is steep the section
-        seen is wide of the true one (+0.2 to +1.5 µm on seed 1's 1 4 and 9 8, once −0.66 µm on 10 1), so it can
-        only say how far out the zona is not, that bound being the one the tip goes inside; `tol_um` covers the
-        narrow case. Returns whether the set changed (not when it would leave nothing: the section is not as
-        modelled)."""
-        np = self._np
-        r1, r2 = (self.radius_um(a, shape.b_um, chi_rad) for a in (shape.a_lo_um, shape.a_hi_um))
-        kept = self.alive & (np.minimum(r1, r2) <= r_um + tol_um)
-        if not kept.any() or kept.sum() == self.alive.sum():
-            return False
-        self.alive = kept
-        return True
-
-    def rule_out_short(self, shape: ZonaShape, probes: list[tuple[float, float]], turns_um: float,
-                       unseen: tuple[int, float, float] | None = None) -> bool:
-        """The tip at (χ, r_tip) for each probe did not turn the oocyte, though `turns_um` of indentation did
-        before: the axis angles that put the zona `turns_um` or more outside the tip there are not the truth.
-        `unseen` (σ, slack, χ at the cycle's end): the oocyte may have turned unseen since a probe (a' is flat
-        with the axis near the focal plane): an angle of the set now is ruled out only if every angle it can
-        have turned from since that probe (0 … slack × the tip's turn since, with sense σ) put the zona that far
-        outside the tip there. Without it, 2 6 at settle 0.06 (turned 12° unseen) lost its true ψ and the tip
-        went 6.4 µm deep. Returns whether the set changed (not when it would leave nothing: the model is off)."""
-        np = self._np
-        out = np.zeros_like(self.alive)
-        for chi, r_tip in probes:
-            short = self.radius_um(shape.a_lo_um, shape.b_um, chi) - r_tip >= turns_um
-            if unseen is not None:
-                direction, slack, chi_end = unseen
-                n = int(math.ceil(slack * abs(chi_end - chi) / self.STEP_RAD))
-                from_all = short.copy()
-                for j in range(1, n + 1):        # ψ now came from ψ − σ·j·step: all of them short
-                    from_all &= self.shifted(short, direction, j)
-                short = from_all
-            out |= short
-        kept = self.alive & ~out
-        if not kept.any() or kept.sum() == self.alive.sum():
-            return False
-        self.alive = kept
-        return True
-
-    def bounds(self, el: Ellipse, shape: ZonaShape, chi_rad: float, sign: int | None) -> tuple[float, float]:
-        """(least, largest) distance from the centre to the zona along the X–Z direction χ: over the set and a,
-        within `surface_bounds` for the sign `AxisTracker` holds (each bounds the truth; together tighter)."""
-        radii = [self.radius_um(a, shape.b_um, chi_rad)[self.alive] for a in (shape.a_lo_um, shape.a_hi_um)]
-        lo = float(min(r.min() for r in radii))
-        hi = float(max(r.max() for r in radii)) + self.U_Y_MARGIN_UM
-        lo_s, hi_s = surface_bounds(el, shape, chi_rad, sign)
-        if max(lo, lo_s) > min(hi, hi_s):      # they disagree: the frames are not as modelled, the wider one
-            return min(lo, lo_s), max(hi, hi_s)
-        return max(lo, lo_s), min(hi, hi_s)
-
-
-def visible_change_um(el: Ellipse, shape: ZonaShape, direction: int, turn_rad: float) -> float:
-    """The least change of a' that a turn `turn_rad` with sense σ would show, over the axes not told apart."""
-    least = math.inf
-    for u in axis_candidates(el, shape.a_lo_um, shape.b_um, None):
-        chi = math.atan2(u[2], u[0]) + direction * turn_rad
-        rho = math.hypot(u[0], u[2])
-        turned = (rho * math.cos(chi), u[1], rho * math.sin(chi))
-        a_now, a_then = (1.0 / math.sqrt((v[0] ** 2 + v[1] ** 2) / shape.a_lo_um ** 2
-                                         + (1.0 - v[0] ** 2 - v[1] ** 2) / shape.b_um ** 2) for v in (u, turned))
-        least = min(least, abs(a_then - a_now))
-    return least
 
 
 def least_ambiguous_start(bounds: "Callable[[float], tuple[float, float]]", chi0_rad: float, chi_max_rad: float,
@@ -445,7 +165,7 @@ def frame_needed(k: int, steps: int, centring: bool, last_p: float, every: int, 
 
 def return_radius_um(ctx: RunContext, a_hi_um: float, clearance_um: float) -> float:
     """The radius (from the zona's centre, X–Z plane) a search cycle's end backs off to and the arc to the next
-    start runs at: `search_return_clearance_um` outside the largest semi-major the zona can have (no axis puts
+    start runs at: `search_motion.return_clearance_um` outside the largest semi-major the zona can have (no axis puts
     the zona further out along any direction), else the planning clearance (15 µm: the tip's way out, round the
     arc and in again was ~0.65 s of a ~2.9 s cycle, 10 8)."""
     c = ctx.settings.search_motion.return_clearance_um
@@ -570,9 +290,8 @@ class SearchCycle:
 class OutOfPlaneSearch:
     """The search as the method's steps: choose the next way (`run`), plan the cycle (`plan_cycle`), step
     (`step`), end the cycle (`end_cycle`); the zona's model (`ZonaShape`, `AxisTracker`, `TurnTracker`) is
-    read through `tracker` and `signs`, and `on_frame` (a hook, None by default) is told each frame's model."""
-
-    on_frame: Callable | None = None
+    read through `tracker` and `signs`; an observer with `on_search_frame(t_s, payload)` is told each frame's
+    model (`model_payload`), so a study follows it without patching the classes."""
 
     def __init__(self, ctx: RunContext, max_s: float | None = None) -> None:
         obs = ctx.state.observation
@@ -639,6 +358,15 @@ class OutOfPlaneSearch:
         path = (round_path(centre, tip, chi_rad, self.r_back(), self.motion.round_y_um)
                 if self.motion.round_between_cycles else None)
         self.go(path if path is not None else approach_path(centre, tip, chi_rad, self.r_out()))
+
+    def model_payload(self, cyc: SearchCycle, k: int, chi_rad: float, r_tip_um: float) -> dict:
+        """What the search believes after a frame: the shape's bounds, the sign, the axis angles left, the tip."""
+        psi = self.tracker.psi[self.tracker.alive]
+        return {"cycle": self.cycles, "way": cyc.direction, "step": k, "chi_rad": float(chi_rad),
+                "r_tip_um": float(r_tip_um), "a_lo_um": float(self.shape.a_lo_um), "a_hi_um": float(self.shape.a_hi_um),
+                "b_um": float(self.shape.b_um), "sign": self.signs.sign, "turning": cyc.turning,
+                "psi_min_rad": float(psi.min()), "psi_max_rad": float(psi.max()), "psi_count": int(psi.size),
+                "turned_rad": float(self.tracker.turned_rad), "bounds_um": [cyc.r_lo_um, cyc.r_hi_um]}
 
     # looking -----------------------------------------------------------------------------------------------------
 
@@ -780,8 +508,8 @@ class OutOfPlaneSearch:
         cyc.k_frame = k
         self.tracker.update(cyc.el_now, self.shape, direction, self.model.turn_slack * step_rad * since, (chi, r_tip))
         self.signs.update(cyc.el_now, self.shape, direction, cyc.turning)
-        if self.on_frame is not None:
-            self.on_frame(self, cyc, k)
+        if ctx.observers:       # the zona model after each frame, for studies (the recorder does not take it)
+            ctx.notify("on_search_frame", self.model_payload(cyc, k, chi, r_tip))
         cyc.k_done = k
         if cyc.turning:
             return None

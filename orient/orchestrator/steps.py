@@ -82,7 +82,7 @@ def step_out_of_plane_search(ctx: RunContext) -> str:
     """Turn the oocyte about the in-plane y axis, one way then the other, until the polar body shows (search.py).
 
     A polar body near the edge of focus can be lost and searched for again several times in a
-    run; all the searches together get `search_total_max_s`, so such a run ends in bounded time."""
+    run; all the searches together get `search.total_max_s`, so such a run ends in bounded time."""
     left_s = ctx.settings.search.total_max_s - ctx.state.search.time_s
     if left_s <= 0:
         raise OrchestratorError(f"polar body lost again: the run's out-of-plane searches used their "

@@ -15,7 +15,7 @@ first push to the first step that kept up with Δθd: the paper's "until the err
 d' + slack inside the zona as vision sees it: the plan's contour had the tip deeper, see cycle.within_seen_zona),
 polar_body_dropouts (frames that missed the polar body and were
 grabbed again, `steps.observe_polar_body`), glitch_frames (in-plane frames whose polar body sat
-more than `glitch_back_rad` behind the last one: not given to the controller, cycle.py), false_polar_bodies {count, note} (readings rejected because
+more than `cycle.glitch_back_rad` behind the last one: not given to the controller, cycle.py), false_polar_bodies {count, note} (readings rejected because
 they did not turn with the zona's axis, turn_check.py), refocus_offsets_um (where each settled
 final check found the polar body sharpest, µm from the working plane; empty without a focus drive,
 refocus.py), focus_search (what the focus sweep before the first out-of-plane search found: its

@@ -12,9 +12,9 @@ crossed with the tip's line y = y_centre on the tip's side, is the X–Z surface
 direction and distance from the centre cut the set of axis angles (`TurnTracker.within_surface`). Only
 from above: where the surface is steep (χ ≈ 50° at a cycle's start) the section seen is wider than the
 true one (+0.2 to +1.5 µm on seed 1's 1 4 and 9 8, once −0.66 µm on 10 1), so it tells how far out the
-zona is not (the bound the tip goes inside), within `search_surface_tol_um` (1 µm). The focus is back in
+zona is not (the bound the tip goes inside), within `zona_model.surface_tol_um` (1 µm). The focus is back in
 the working plane before the tip moves; a look costs two focus moves and a frame (~0.3 s), only at a
-cycle whose start is ambiguous (`search_ambiguity_um`).
+cycle whose start is ambiguous (`search.ambiguity_um`).
 """
 
 from __future__ import annotations

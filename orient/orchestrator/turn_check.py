@@ -66,7 +66,7 @@ def false_across_cycles(ctx: RunContext, now: Observation) -> float | None:
     the zona has turned 8° in it (5 1: the reading held at 22-28° over 3 cycles while the oocyte turned 35°): here
     the turns add up. Its section is rounder than the in-cycle check's bound (e 0.015-0.07 on 5 1: the long axis
     out of the plane), but its axis turned with the truth within a degree or two (34.3° against 35.1°, 15.3° against
-    15.2°): so from `turn_check_cycles_min_ellipticity`, once the zona turned `turn_check_cycles_min_rad`.
+    15.2°): so from `turn_check.cycles_min_ellipticity`, once the zona turned `turn_check.cycles_min_rad`.
     The anchor moves to the reading once it has followed the zona (a real polar body) or jumped off it
     (another object); a search clears it (its out-of-plane turn moves the section's axis as well)."""
     if not ctx.settings.turn_check.enabled or now.ellipse is None or now.orientation_rad is None:

@@ -2,7 +2,7 @@
 
 Why: the out-of-plane search (search.py) sees one section of the zona, the working plane's.
 From it the long axis's elevation is known but not the sign of its u_z, nor the long semi-axis a
-exactly (only bounds), so the tip goes `search_ceiling_um` inside the LARGER possible radius
+exactly (only bounds), so the tip goes `search.ceiling_um` inside the LARGER possible radius
 along its X–Z direction; where the truth is the smaller one, whole cycles go by without contact
 (seed 1, trial 5 3: three cycles, ~13 s). The in-focus outline of a thick cell is its section at
 the focal plane, and the sweep already detects the zona at each plane: for an ellipsoid
