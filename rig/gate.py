@@ -20,15 +20,13 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from .errors import DeviceReportedError, DeviceTimeout, HoldingLineFault, PortLost, ProtocolError
+from .pump import PumpAlarm
 
 # What a lost pump looks like on its port (a replay's divergence, also a DeviceError, is not one)
 _LOST = (PortLost, DeviceTimeout, ProtocolError, DeviceReportedError)
-
-if TYPE_CHECKING:
-    from .rig import Rig
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +37,7 @@ _CLOCK_MARGIN_S = 1e-6
 class InjectionGate:
     """The rig's checks before each injection-manipulator command (see the module doc)."""
 
-    rig: "Rig"
+    rig: Any      # the rig.rig.Rig it guards (its injection manipulator, pump, frames, limits and clock)
     watch_interval_s: float = 0.5
     polls: int = 0
     recovered: list[str] = field(default_factory=list)
@@ -89,8 +87,6 @@ class InjectionGate:
             return
         self._last_poll_s = now
         self.polls += 1
-        from .pump import PumpAlarm
-
         try:
             self.rig.pump.status()
         except PumpAlarm as alarm:
@@ -100,8 +96,6 @@ class InjectionGate:
 
     def _settle_alarm(self, alarm: Any) -> None:
         """An alarm (acknowledged by its own reply): recover if the pump stood still and it clears."""
-        from .pump import PumpAlarm
-
         pump = self.rig.pump
         if pump.flowing(self.rig.clock.now()):
             raise self._trip(f"pump alarm {alarm.code} ({alarm.text}) while it drove the holding line") from alarm

@@ -16,10 +16,11 @@ import pytest
 
 from firmware_emulator.bench.oocyte import rot_axis, section
 from orient.model.geometry import Ellipse
-from orient.orchestrator.search import (AxisTracker, TurnTracker, ZonaShape, carry_depth_um, clear_waypoints_xz,
-                                       frame_every, frame_needed, past_focus, return_radius_um, search_entries,
-                                       surface_bounds, xz_direction)
-from orient.orchestrator.steps import RunContext
+from orient.orchestrator.search import (approach_path, back_off_point, clear_waypoints_xz, frame_needed,
+                                       leave_path, past_focus, return_radius_um, round_path, search_entries)
+from orient.orchestrator.zona_model import AxisTracker, TurnTracker, ZonaShape, surface_bounds, xz_direction
+from orient.orchestrator.context import RunContext
+from orient.orchestrator.settings import RunSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 Y = np.array([0.0, 1.0, 0.0])
@@ -124,34 +125,6 @@ def test_turn_tracker_follows_the_axis_through_a_half_turn(direction: int, tilt_
     assert tighter > 100
 
 
-@pytest.mark.parametrize("direction", [-1, +1])
-@pytest.mark.parametrize("azimuth_deg", [0.0, 40.0])
-def test_the_bound_between_frames_allows_the_turn_not_yet_seen(direction: int, azimuth_deg: float) -> None:
-    """Frames every 4 steps: between them the oocyte turns unseen (up to the tip's 1° a step). The bound from the
-    last frame's set alone can put the tip deeper than planned (4 4 of seed 1: 4.10 µm true at a commanded
-    2.8 µm); with `turned_rad` it holds the true radius at every step."""
-    a, b = 66.0, 54.0
-    rot = rot_axis(np.array([0.0, 0.0, 1.0]), math.radians(azimuth_deg)) @ rot_axis(Y, math.radians(5.0))
-    el = in_plane(spheroid(a, b, rot))
-    zona = ZonaShape.from_first_section(el, TILT_MAX)
-    tracker = TurnTracker(el, zona, 0.25, TILT_MAX)
-    stale = 0
-    for step in range(1, 121):
-        rot = rot_axis(Y, -direction * math.radians(1.0)) @ rot     # the oocyte follows the tip, 1° a step
-        shape_m = spheroid(a, b, rot)
-        unseen = (step - 1) % 4                                      # steps since the last frame
-        for chi_deg in (-60, -40, 40, 60):
-            r = true_radius_um(shape_m, math.radians(chi_deg))
-            lo, hi = tracker.bounds(el, zona, math.radians(chi_deg), None, math.radians(1.25) * unseen, direction)
-            assert r <= hi + 0.15, (step, chi_deg, r, hi)            # safety, to the set's 0.5° grid
-            stale += r > tracker.bounds(el, zona, math.radians(chi_deg), None)[1] + 0.3
-        if step % 4 == 0:                                            # a frame
-            el = in_plane(shape_m)
-            zona.update(el)
-            tracker.update(el, zona, direction, math.radians(1.25) * 4)
-    assert stale > 0           # without it the bound would have been short somewhere
-
-
 class SearchTruth:
     """Observer: the largest true indentation while the run is in the out-of-plane search, its time, and the
     polar body's true defocus on the search's last sample (where it hands over)."""
@@ -162,6 +135,10 @@ class SearchTruth:
         self.entered_s: list[float] = []
         self.left_s: list[float] = []
         self.defocus_um: float | None = None
+        self.models: list[dict] = []
+
+    def on_search_frame(self, t_s: float, model: dict) -> None:
+        self.models.append(model)
 
     def on_state(self, t_s: float, state: str, reason: str | None) -> None:
         if state == "out_of_plane_search" and self.state != state:
@@ -193,6 +170,24 @@ def test_out_of_focus_polar_body_found_and_reached_safely_with_the_vision_pipeli
     assert summary["truth"]["final_error_deg"] < 1.0
     assert 0.5 < watch.max_um < 4.0          # in contact, and under the bar, during the search
     assert summary["safety_refusals"] == []
+    # the zona model is observable through the observers (no patching): every frame of the search
+    assert watch.models and all(m["a_lo_um"] <= m["a_hi_um"] and m["psi_count"] > 0 for m in watch.models)
+    assert all(m["bounds_um"][0] <= m["bounds_um"][1] for m in watch.models)
+
+
+def test_the_tip_s_paths_are_pure_waypoints_that_keep_clear_of_the_zona() -> None:
+    centre, r_out = (100.0, 20.0), 70.0
+    out = back_off_point(centre, (150.0, 20.0, -20.0), r_out)         # radially out in the X–Z plane
+    assert math.hypot(out[0] - 100.0, out[2]) == pytest.approx(r_out) and out[1] == 20.0
+    assert out[2] / (out[0] - 100.0) == pytest.approx(-20.0 / 50.0)
+    leave = leave_path(centre, (150.0, 20.0, -20.0), r_out)
+    assert leave[0] == out and leave[-1][2] == 0.0 and leave[-1][0] >= 100.0 + r_out
+    assert round_path(centre, (170.0, 20.0, 0.0), math.radians(-40.0), r_out, 2.0) is None   # in the plane: no
+    arc = approach_path(centre, (170.0, 20.0, 0.0), math.radians(-40.0), r_out)
+    assert all(math.hypot(x - 100.0, z) == pytest.approx(r_out) for x, _, z in arc)
+    assert math.atan2(arc[-1][2], arc[-1][0] - 100.0) == pytest.approx(math.radians(-40.0))
+    back = round_path(centre, arc[-1], math.radians(-10.0), r_out, 2.0)   # from a cycle's end, round the arc
+    assert back and math.atan2(back[-1][2], back[-1][0] - 100.0) == pytest.approx(math.radians(-10.0))
 
 
 def test_turn_tracker_never_left_empty_by_a_frame_nothing_explains() -> None:
@@ -272,11 +267,11 @@ def test_each_way_gets_the_whole_turn_and_a_lost_polar_body_is_looked_for_near_f
     ways = search_entries(ctx)
     assert [w[0] for w in ways] == [-1, +1]
     assert all(w[1] >= math.radians(180.0) for w in ways)
-    assert ctx.search_turn_max_rad >= math.radians(180.0)
-    ctx.search_found_way = +1
+    assert ctx.settings.search.turn_max_rad >= math.radians(180.0)
+    ctx.state.search.found_way = +1
     ways = search_entries(ctx)
     assert [w[0] for w in ways] == [+1, -1, +1]
-    assert ways[0][1] == ctx.search_lost_turn_rad < math.radians(90.0)
+    assert ways[0][1] == ctx.settings.search.lost_turn_rad < math.radians(90.0)
     assert all(w[2] == w[3] == 0.0 for w in ways)
 
 
@@ -289,12 +284,10 @@ def test_search_frames_are_skipped_only_while_the_cnn_sees_no_hint() -> None:
     assert all(frame_needed(k, centring=False, last_p=0.0, steps=30, every=1, hint_p=0.05) for k in range(31))
 
 
-def test_a_find_is_past_focus_only_when_p_fell_and_the_polar_body_moved() -> None:
-    """p is noisy at the edge of focus (0.4-0.9 at one pose): a fall alone, the oocyte still, is not past focus."""
-    kw = dict(best_p=0.8, best_pb_um=(10.0, 40.0), drop=0.2, moved_um=1.0)
-    assert not past_focus(0.5, pb_um=(10.1, 40.0), **kw)          # fell, but the polar body did not move
-    assert past_focus(0.5, pb_um=(11.5, 40.0), **kw)              # fell and moved: it turned past focus
-    assert not past_focus(0.7, pb_um=(13.0, 40.0), **kw)          # moved, p within the drop
+def test_a_find_is_past_focus_when_p_fell_by_the_drop_on_a_frame_that_shows_it() -> None:
+    kw = dict(best_p=0.8, best_pb_um=(10.0, 40.0), drop=0.2)
+    assert past_focus(0.5, pb_um=(10.1, 40.0), **kw)              # fell: past focus
+    assert not past_focus(0.7, pb_um=(13.0, 40.0), **kw)          # p within the drop
     assert not past_focus(0.5, pb_um=None, **kw)                  # not seen: the caller's own rule
 
 
@@ -349,10 +342,10 @@ def test_the_search_turns_on_past_the_edge_of_focus() -> None:
 
     scenario = ROOT / "firmware_emulator/scenarios/out_of_focus.toml"
     runs = {}
-    for centre_steps in (0, RunContext(None, None, None, 0.0).search_centre_steps):
+    for centre_steps in (0, RunSettings().search_centring.steps):
         watch = SearchSightings()
         s = run_emulated(0, scenario=scenario, estimator=EdgeVision, observers=[watch],
-                         search_centre_steps=centre_steps)
+                         settings=RunSettings.from_dict({"search_centring": {"steps": centre_steps}}))
         assert s["outcome"] == "reached" and s["truth"]["final_error_deg"] < 1.0
         runs[centre_steps] = watch.defocus_um
     first, centred = runs.values()
@@ -377,31 +370,10 @@ def test_a_stall_rules_out_no_axis_angle_the_oocyte_may_have_turned_into_unseen(
     assert bool(tracker.alive[np.argmin(np.abs(tracker.psi - psi0))])
 
 
-def test_a_cycle_at_the_ceiling_where_the_radius_is_known_carries_its_depth_to_the_next_one() -> None:
-    """10 8: no section showed a turn, so every cycle pressed again from eq. (6)'s d (1.37 µm) and its first 7
-    steps slipped. With `search_carry_depth` the next cycle this way starts half the evidence short of the
-    ceiling, never past it; not after a cycle short of the ceiling or where the radius is ambiguous."""
-    ctx = RunContext(None, None, None, 0.0)
-    assert carry_depth_um(ctx, -1, 10, False, 2.9) is None              # off by default
-    ctx.search_carry_depth = True
-    way, depth = carry_depth_um(ctx, -1, 10, False, 2.9)
-    assert way == -1 and depth == pytest.approx(2.9 - ctx.search_evidence_um / 2) and depth < 2.9
-    assert carry_depth_um(ctx, -1, 0, False, 2.9) is None               # never at the ceiling
-    assert carry_depth_um(ctx, +1, 10, True, 2.9) is None               # radius ambiguous: a stall or a miss
-
-
-def test_sparser_frames_only_where_the_zona_radius_is_known() -> None:
-    ctx = RunContext(None, None, None, 0.0)
-    assert frame_every(ctx, 0.2) == frame_every(ctx, 5.0) == ctx.search_frame_every     # off by default
-    ctx.search_frame_every_known = 4
-    assert frame_every(ctx, 0.2) == 4
-    assert frame_every(ctx, ctx.search_ambiguity_um + 0.1) == ctx.search_frame_every
-
-
 def test_the_return_between_cycles_stays_outside_the_largest_zona_radius() -> None:
     ctx = RunContext(None, None, None, 0.0)
     assert return_radius_um(ctx, 66.0, 15.0) == pytest.approx(81.0)     # the planning clearance by default
-    ctx.search_return_clearance_um = 5.0
+    ctx.settings = ctx.settings.merged({"search_motion": {"return_clearance_um": 5.0}})
     assert return_radius_um(ctx, 66.0, 15.0) == pytest.approx(71.0)
     a, b = 66.0, 53.0
     for tilt in range(0, 91, 15):          # no axis puts the zona out to the return arc, along any direction

@@ -36,6 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fault tables as for `orient emulate --faults` (a TOML table per device: latency_s, "
                              "drop_prob, corrupt_prob, error_replies, stall_moves, disconnect_at_s); recorded")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON document")
+    parser.add_argument("--settings", metavar="FILE", help="the run's settings from a TOML file of [section] tables "
+                                                          "(orient/orchestrator/settings.py)")
+    parser.add_argument("--set", metavar="SECTION.NAME=VALUE", action="append", default=[], dest="set_values",
+                        help="one setting, e.g. --set search.gain=2.0 (after --settings; repeatable)")
     from orient.recording.cli import add_record_arguments  # --record FILE / --no-record (issue 7)
 
     add_record_arguments(parser)
@@ -70,8 +74,9 @@ def _progress():
     console = Console(stderr=True)
 
     def on_state(state, ctx):
-        err = "–" if ctx.last_error_rad is None else f"{math.degrees(ctx.last_error_rad):+.1f}°"
-        console.print(f"[bold]{state:20s}[/] t={ctx.clock.now():7.2f} s  cycles={ctx.cycles}  steps={ctx.steps}  "
+        err = "–" if ctx.state.last_error_rad is None else f"{math.degrees(ctx.state.last_error_rad):+.1f}°"
+        console.print(f"[bold]{state:20s}[/] t={ctx.clock.now():7.2f} s  cycles={ctx.state.cycles}  "
+                      f"steps={ctx.state.steps}  "
                       f"error={err}")
 
     return on_state
@@ -118,8 +123,20 @@ def emulated_inputs(args: argparse.Namespace) -> tuple[int, dict | None]:
     return seed, (load_faults(args.faults) if args.faults is not None else None)
 
 
+def run_settings(args: argparse.Namespace):
+    """The run's settings: the shipped ones, `--settings FILE` over them, then each `--set`."""
+    from orient.orchestrator.settings import RunSettings, SettingsError
+
+    try:
+        base = RunSettings.from_toml(args.settings) if args.settings else RunSettings()
+        return base.with_overrides(args.set_values)
+    except SettingsError as exc:
+        raise InputError(f"--settings/--set: {exc}") from exc
+
+
 def run(args: argparse.Namespace) -> int:
     target = parse_target_rad(args.target)
+    settings = run_settings(args)
     from orient.recording.cli import recording_entry_points
     from orient.recording.signals import StopSignals
     from rig.errors import RunInterrupted
@@ -129,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--faults {args.faults}: faults are injected on the emulated bench only, not with --rig")
     with StopSignals() as stop:   # SIGINT/SIGTERM: safe stop, session closed as interrupted (issue 24)
         try:
-            summary = _run(args, target, run_emulated, run_on_rig, stop)
+            summary = _run(args, target, settings, run_emulated, run_on_rig, stop)
         except RunInterrupted as exc:
             print(f"orient run: aborted by a second {exc.signal_name} during the safe stop: the rig may not be in "
                   "its safe state (the recording says so)", file=sys.stderr)
@@ -147,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     return 0 if summary["reached"] else 1
 
 
-def _run(args: argparse.Namespace, target: float, run_emulated, run_on_rig, stop) -> dict:
+def _run(args: argparse.Namespace, target: float, settings, run_emulated, run_on_rig, stop) -> dict:
     """One run on a real rig (`--rig`) or the emulated bench, with `stop` among its observers."""
     if args.rig is not None:
         from rig.config import ConfigError, load_rig_config
@@ -160,12 +177,12 @@ def _run(args: argparse.Namespace, target: float, run_emulated, run_on_rig, stop
         rig = open_rig(config)
         try:
             return run_on_rig(rig, controller=args.controller, target_rad=target, seed=args.seed,
-                              on_state=_progress(), observers=[stop])
+                              settings=settings, on_state=_progress(), observers=[stop])
         finally:
             rig.close()
     seed, faults = emulated_inputs(args)
     return run_emulated(seed, scenario=args.scenario, controller=args.controller, target_rad=target,
-                        faults=faults, on_state=_progress(), observers=[stop])
+                        faults=faults, settings=settings, on_state=_progress(), observers=[stop])
 
 
 def _tell(s: dict) -> None:

@@ -6,7 +6,7 @@ measured since the cycle started, at the measured centre, and the tip sits at th
 plan's contact γ plus the lead θd − θ, d' inside along the normal. While the pipette
 slips the lead grows a step at a time (the tip slides ahead over the zona, where α is
 larger and eq. (5) asks for less force) and the controller's lag grows with it, so d'
-rises until the oocyte turns. `max_lead_steps` bounds that lead (the plan is held
+rises until the oocyte turns. `cycle.max_lead_steps` bounds that lead (the plan is held
 while the oocyte lags by more); holding it at one step (tip one step ahead of the
 material point) was tried and is worse on the emulated bench: a static grip cannot
 be loaded past its spring travel (~1 µm), and the oocyte crept at 0.3–0.5°/step.
@@ -15,23 +15,23 @@ A cycle ends at its usable range (90° − (θ + γ), or where the normal turns
 vertical), where the tip's normal passes the grip limit of a cone (`grip_limit_rad`:
 90° − λ − 5°), at the target (decided on the settled oocyte: settle.py; past it, the cycle
 ends and the next turns back), when the polar body is lost, or when the oocyte has not
-turned for `stuck_steps` steps, or after `STEP_BUDGET_FACTOR` times the plan's steps (an
+turned for `cycle.stuck_steps` steps, or after `STEP_BUDGET_FACTOR` times the plan's steps (an
 oocyte that crawls at 0.1–0.5 of a step per step, or vision noise of that size, neither
 counts as stuck nor as turning, and the plan is held while it lags). A cycle that ended without the oocyte turning at all is
-a slipping cycle (`ctx.slip_note`, `ctx.cycles_without_turn`). Near the target the tip
+a slipping cycle (`ctx.state.slip.slip_note`, `ctx.state.slip.cycles_without_turn`). Near the target the tip
 advances by the rest (at most Δθd) rather than stopping at the target's polar angle:
 the slip it built up stays between tip and oocyte, and a tip held there left the oocyte
 short (high_ellipticity.toml, seed 5: stuck 5.8° short for 30 steps).
 
 Between cycles the controller is reset (its interface), but the run keeps what the
 last cycle learnt: d'/d at the step where the oocyte first kept up
-(`ctx.indentation_gain`) scales the next cycles' contact-mechanics d, so each cycle
+(`ctx.state.slip.indentation_gain`) scales the next cycles' contact-mechanics d, so each cycle
 does not overcome the slip from scratch; after a slipping cycle, the largest d'/d it
 commanded (it was not enough). The next start is planned where that gain times d fits
 under the ceiling (`plan_cycle`). With `none` the gain stays 1 (d' = d).
 
-Zero error (the paper's "until the error reaches 0"): the first `keep_up_steps`
-consecutive steps whose measured increment is at least `keep_up_fraction`·Δθd (one
+Zero error (the paper's "until the error reaches 0"): the first `cycle.keep_up_steps`
+consecutive steps whose measured increment is at least `cycle.keep_up_fraction`·Δθd (one
 alone can be vision's noise); the deformation is summed from the first
 push of the first cycle to that step (`RunContext.mark_zero_error`).
 """
@@ -40,13 +40,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 from orient.model.force import friction_angle_rad
 from orient.model.geometry import Ellipse, depth_inside_um, normal_angle_rad
 from orient.parameters import Parameters
 from orient.planning.path import CyclePlan, PlanningError, choose_start, next_cycle, setpoint, tip_position_um
 
+from .context import Observation, RunContext
+from .primitives import command_tip, decide, lose_polar_body, observe_polar_body, remaining_rad
 from .settle import settled_verdict
 from .turn_check import axis_turn_rad, false_across_cycles, false_polar_body, reject
 
@@ -59,16 +60,13 @@ GRIP_MARGIN_RAD = math.radians(5.0)  # the grip limit this short of where the co
 # back) is vision on another object, not a turn (lost). Taken as a turn past the target it ends the cycle
 # "reached" (trial 4 6 with frames grabbed again: vision 51.9° to 147.0° in a cycle, the truth at 51.9°).
 JUMP_MARGIN_RAD = math.radians(5.0)
-# A glitch: a step's measured turn back by more than `ctx.glitch_back_rad` (but within JUMP_MARGIN_RAD) while
+# A glitch: a step's measured turn back by more than `ctx.settings.cycle.glitch_back_rad` (but within JUMP_MARGIN_RAD) while
 # the tip pushes forward. Experiment 020e9d3, trial 4 4: the tracker lost the polar body, a fresh detection
 # landed 12 px off (vision 3.7° behind the truth for one frame), the lag it implied raised the LQR's d' to
 # 3.47 µm and the true indentation reached 4.03 µm. Such a frame is not given to the controller: d' is held
 # and the next frame's turn is measured from the last good one. The `GLITCH_FRAMES`th in a row is taken as
 # the oocyte's real turn back (a recoil), as every such frame was before.
 GLITCH_FRAMES = 2
-
-if TYPE_CHECKING:
-    from .steps import Observation, RunContext
 
 
 def contact_ellipse(plan: CyclePlan, measured: Ellipse, rotated_rad: float) -> Ellipse:
@@ -87,10 +85,10 @@ def rotated_since(start_rad: float, now_rad: float, direction: int) -> float:
     return math.remainder(now_rad - start_rad, 2 * math.pi) * direction
 
 
-def learnt_parameters(ctx: "RunContext") -> Parameters:
+def learnt_parameters(ctx: RunContext) -> Parameters:
     """The run's parameters with the start budget for d (eq. 6) cut to what the learnt gain leaves.
 
-    A later cycle commands about `indentation_gain`·d, so it starts where that fits under the
+    A later cycle commands about `state.slip.indentation_gain`·d, so it starts where that fits under the
     ceiling: d ≤ START_HEADROOM·ceiling/gain. Eq. (5) asks for less force at larger α, so the
     start moves round the contour to where the last cycle's d'/d is enough, instead of sliding
     the tip there at the ceiling for several steps (soft_slippery.toml, seed 5: 7–9 such steps
@@ -99,21 +97,21 @@ def learnt_parameters(ctx: "RunContext") -> Parameters:
     a shorter least range (15°) started too late round: 12 cycles of ~12°.
     """
     p = ctx.params
-    if ctx.controller_kind == "none" or ctx.indentation_gain <= 1.0:
+    if ctx.controller_kind == "none" or ctx.state.slip.indentation_gain <= 1.0:
         return p
-    budget = START_HEADROOM * p.limits.ceiling_um / ctx.indentation_gain
+    budget = START_HEADROOM * p.limits.ceiling_um / ctx.state.slip.indentation_gain
     if budget >= p.planning.start_indentation_max_um:
         return p
     return replace(p, planning=replace(p.planning, start_indentation_max_um=budget))
 
 
-def plan_cycle(ctx: "RunContext", ellipse: Ellipse, direction: int) -> CyclePlan:
+def plan_cycle(ctx: RunContext, ellipse: Ellipse, direction: int) -> CyclePlan:
     """The next cycle's plan: a new start within the learnt budget, but never less than `MIN_RANGE_RAD`
     before the grip limit (there, the start at that α); the run's own start if none fits."""
 
     def choose(params: Parameters) -> CyclePlan:
-        if ctx.plan is not None and direction == ctx.plan.direction:
-            return next_cycle(ellipse, ctx.plan, params)
+        if ctx.state.plan is not None and direction == ctx.state.plan.direction:
+            return next_cycle(ellipse, ctx.state.plan, params)
         return choose_start(ellipse, params, direction)
 
     learnt = learnt_parameters(ctx)
@@ -164,197 +162,205 @@ def within_seen_zona(point_um: tuple[float, float], seen: Ellipse, d_prime_um: f
     return (point_um[0] + excess * nx, point_um[1] + excess * ny), excess
 
 
-def place_tip(ctx: "RunContext", point_um: tuple[float, float], seen: Ellipse, d_prime_um: float) -> tuple[float, float]:
+def place_tip(ctx: RunContext, point_um: tuple[float, float], seen: Ellipse, d_prime_um: float) -> tuple[float, float]:
     """The planned tip, bounded by the zona vision sees (`within_seen_zona`); the bound counted in the context."""
-    p, pulled = within_seen_zona(point_um, seen, d_prime_um, ctx.seen_depth_slack_um)
+    p, pulled = within_seen_zona(point_um, seen, d_prime_um, ctx.settings.cycle.seen_depth_slack_um)
     if pulled > 0.0:
-        ctx.depth_bounded_steps += 1
-        ctx.depth_bounded_max_um = max(ctx.depth_bounded_max_um, pulled)
+        ctx.state.slip.depth_bounded_steps += 1
+        ctx.state.slip.depth_bounded_max_um = max(ctx.state.slip.depth_bounded_max_um, pulled)
     return p
 
 
-HOLDING_SIDE_COS = -0.5   # a shortcut keeps off the holding pipette's side: its points' polar cos above this
-
-
-def clear_segment(ellipse: Ellipse, a_um: tuple[float, float], b_um: tuple[float, float], clear_um: float,
-                  sample_um: float = 1.0) -> bool:
-    """A straight move from a to b stays `clear_um` outside the zona (depth along its normal, sampled every
-    `sample_um`) and off the holding pipette's side (polar angle about the centre within ±120°)."""
-    n = max(1, int(math.ceil(math.dist(a_um, b_um) / sample_um)))
-    cx, cy = ellipse.centre_um
-    for i in range(n + 1):
-        x = a_um[0] + (b_um[0] - a_um[0]) * i / n
-        y = a_um[1] + (b_um[1] - a_um[1]) * i / n
-        r = math.hypot(x - cx, y - cy)
-        if r < 1e-9 or (x - cx) / r < HOLDING_SIDE_COS:
-            return False
-        if depth_inside_um(ellipse, x, y)[0] > -clear_um:
-            return False
-    return True
-
-
-def shortcut_path_um(ellipse: Ellipse, tip_um: tuple[float, float], waypoints: list[tuple[float, float]],
-                     clear_um: float) -> list[tuple[float, float]]:
-    """The between-cycles waypoints (planning.between_cycles_um) with those left out that a straight move
-    passes clear of the zona: from the tip (then from each kept point) straight to the farthest waypoint
-    whose segment is `clear_segment`; where none is, the next waypoint as planned (the retract from contact,
-    whose start is inside the zona). The last waypoint (the approach point) is always kept.
-
-    Why: each waypoint is a move from rest to rest; the arc at a + clearance in 10° steps was 5–7 moves
-    of 0.06–0.1 s in each reset (seed 1, 12 5: 0.7 s a reset), where one or two chords, 4–5 µm inside
-    the arc, stay more than `clear_um` outside the zona."""
-    path: list[tuple[float, float]] = []
-    here, i = (float(tip_um[0]), float(tip_um[1])), 0
-    pts = [(float(p[0]), float(p[1])) for p in waypoints]
-    while i < len(pts):
-        j = len(pts) - 1
-        while j > i and not clear_segment(ellipse, here, pts[j], clear_um):
-            j -= 1
-        path.append(pts[j])
-        here, i = pts[j], j + 1
-    return path
-
-
-def note_slip(ctx: "RunContext", steps_stuck: int) -> None:
+def note_slip(ctx: RunContext, steps_stuck: int) -> None:
     """A slipping cycle, counted and said: the oocyte did not turn for the last `steps_stuck` steps."""
-    ctx.slip_cycles += 1
-    ctx.slip_note = (f"cycle {ctx.cycles}: the pipette slipped, the oocyte did not turn for {steps_stuck} "
-                     f"steps at d' up to {max(ctx.commanded_um[-steps_stuck:]):.2f} µm")
+    ctx.state.slip.slip_cycles += 1
+    ctx.state.slip.slip_note = (f"cycle {ctx.state.cycles}: the pipette slipped, the oocyte did not turn for {steps_stuck} "
+                     f"steps at d' up to {max(ctx.state.commanded_um[-steps_stuck:]):.2f} µm")
 
 
-def run_cycle(ctx: "RunContext", plan: CyclePlan, first: "Observation") -> str:
-    """Steps of one cycle from the observation at its start; the event for the machine."""
-    from .steps import _lost, command_tip, decide, observe_polar_body, remaining_rad
+class InPlaceCycle:
+    """One cycle's steps from the observation at its start, as the paper's loop: press in at the contact
+    (`contact`), then each step plan the setpoint with its lead (`plan_step`), push to the controller's d'
+    (`push`), look and judge the frame (`judge`), learn whether the oocyte kept up (`learn`); `run` returns
+    the event for the machine."""
 
-    direction = plan.direction
-    step = plan.step_rad
-    theta0 = first.orientation_rad
-    range_rad = plan.max_steps * step
-    step_budget = STEP_BUDGET_FACTOR * plan.max_steps + ctx.stuck_steps
-    grip_limit = grip_limit_rad(plan.params)
-    gain = ctx.indentation_gain if ctx.controller_kind != "none" else 1.0
+    def __init__(self, ctx: RunContext, plan: CyclePlan, first: Observation) -> None:
+        self.ctx, self.plan, self.first = ctx, plan, first
+        self.c = ctx.settings.cycle
+        self.direction, self.step = plan.direction, plan.step_rad
+        self.theta0 = first.orientation_rad
+        self.range_rad = plan.max_steps * plan.step_rad
+        self.step_budget = STEP_BUDGET_FACTOR * plan.max_steps + self.c.stuck_steps
+        self.grip_limit = grip_limit_rad(plan.params)
+        self.gain = ctx.state.slip.indentation_gain if ctx.controller_kind != "none" else 1.0
+        self.prev: Observation = first
+        self.stuck = self.streak = self.glitches = 0
+        self.span = 1
+        self.moved = False                 # the oocyte kept up at least once in this cycle
+        self.peak_gain = self.gain         # the largest d'/d commanded while the oocyte has not turned
+        self.k = 0
+        self.planned = 0.0                 # the desired curve's rotation so far (θd − θ0), held while it lags
+        self.increment = self.dt = 0.0
+        self.d_prime = 0.0
 
-    def geometry(obs: "Observation", lead_rad: float):
-        """The contour and the tip's γ on it: at polar angle ψ0 + rotation + lead, on the measured contour
-        (`ctx.measured_contour`) or on the start contour turned by the polar body's measured turn (the
-        default: with the CNN pipeline the fitted θ and axes are noisier than the turn, and the measured
-        contour ran the true indentation up to 6.4 µm on seed 12 against 4.5 µm)."""
-        rotated = rotated_since(theta0, obs.orientation_rad, direction)
-        el = contact_ellipse(plan, obs.ellipse, rotated)
-        if ctx.measured_contour:
-            measured = obs.ellipse if direction > 0 else obs.ellipse.mirrored_y()
-            psi = el.theta_rad + plan.gamma_rad + lead_rad
-            return rotated, measured, psi - measured.theta_rad
-        return rotated, el, plan.gamma_rad + lead_rad
+    def geometry(self, obs: Observation, lead_rad: float) -> tuple[float, Ellipse, float]:
+        """The contour and the tip's γ on it: the start contour turned by the polar body's measured turn, at the
+        measured centre, γ plus the lead (with the CNN pipeline the fitted θ and axes are noisier than the turn:
+        the contour as fitted ran the true indentation up to 6.4 µm on seed 12 against 4.5 µm)."""
+        rotated = rotated_since(self.theta0, obs.orientation_rad, self.direction)
+        return rotated, contact_ellipse(self.plan, obs.ellipse, rotated), self.plan.gamma_rad + lead_rad
 
-    # in along the normal to the start contact, at the contact-mechanics d (no lead)
-    _, el, gamma = geometry(first, 0.0)
-    sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
-    d0 = ctx.params.limits.clip(gain * sp.contact_indentation_um)
-    p0 = place_tip(ctx, to_bench(tip_position_um(el, gamma, d0), direction), first.ellipse, d0)
-    command_tip(ctx, p0, d0)
-    ctx.commanded_um.append(d0)
-    ctx.mark_contact()
-    decide(ctx, 0, None, None, sp.contact_indentation_um, d0, p0)
-    prev = observe_polar_body(ctx)
-    ctx.sample_truth()
-    if prev.orientation_rad is None or prev.ellipse is None:
-        return _lost(ctx)
-    stuck = streak = glitches = 0
-    span = 1
-    moved_in_cycle = False
-    peak_gain = gain         # the largest d'/d (contact mechanics) commanded while the oocyte has not turned
-    k = 0
+    def contact(self) -> str | None:
+        """In along the normal to the start contact, at the contact-mechanics d (no lead); None, or "lost"."""
+        ctx, plan = self.ctx, self.plan
+        _, el, gamma = self.geometry(self.first, 0.0)
+        sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
+        d0 = ctx.params.limits.clip(self.gain * sp.contact_indentation_um)
+        p0 = place_tip(ctx, to_bench(tip_position_um(el, gamma, d0), self.direction), self.first.ellipse, d0)
+        command_tip(ctx, p0, d0)
+        ctx.state.commanded_um.append(d0)
+        ctx.mark_contact()
+        decide(ctx, 0, None, None, sp.contact_indentation_um, d0, p0)
+        self.prev = observe_polar_body(ctx)
+        ctx.sample_truth()
+        if self.prev.orientation_rad is None or self.prev.ellipse is None:
+            return lose_polar_body(ctx)
+        return None
 
-    def used_up() -> str:
+    def used_up(self) -> str:
         """The cycle ends; one that never turned the oocyte is a slipping cycle, said so, and the next
         starts from the d'/d its controller had reached (not from scratch: it was not enough)."""
-        if not moved_in_cycle and k > 1:
-            ctx.cycles_without_turn += 1
-            note_slip(ctx, max(stuck, 1))
+        ctx = self.ctx
+        if not self.moved and self.k > 1:
+            ctx.state.slip.cycles_without_turn += 1
+            note_slip(ctx, max(self.stuck, 1))
             if ctx.controller_kind != "none":
-                ctx.cycle_gain = peak_gain
+                ctx.state.slip.cycle_gain = self.peak_gain
         return "cycle_used_up"
 
-    planned = 0.0            # the desired curve's rotation so far (θd − θ0), held back while the oocyte lags
-    increment = dt = 0.0
-    while True:
-        k += 1
-        if k > step_budget:
-            return used_up()
-        rest = remaining_rad(ctx, prev.orientation_rad) * direction
-        if rest <= ctx.tolerance_rad:     # decided on the settled oocyte (settle.py)
-            event, prev, rest = settled_verdict(ctx, direction)
+    def plan_step(self) -> tuple[str | None, tuple | None]:
+        """The next setpoint: (event, None) when the cycle ends here, else (None, (el, γ, setpoint, lead)).
+
+        The plan steps by Δθd, but never more than `cycle.max_lead_steps` ahead of the measured rotation, and the tip
+        never by more than the rest (the slip it built up stays between tip and oocyte)."""
+        ctx, step = self.ctx, self.step
+        rest = remaining_rad(ctx, self.prev.orientation_rad) * self.direction
+        if rest <= self.c.tolerance_rad:     # decided on the settled oocyte (settle.py)
+            event, prev, rest = settled_verdict(ctx, self.direction)
             if event is not None:
-                return event
-        rotated = rotated_since(theta0, prev.orientation_rad, direction)
-        # the plan steps by Δθd, but never more than max_lead_steps ahead of the measured rotation,
-        # and the tip never by more than the rest (the slip it built up stays between tip and oocyte)
-        advance = min(step, max(rest, ctx.min_lead_steps * step))
-        planned = min(planned + advance, rotated + ctx.max_lead_steps * step)
-        lead = planned - rotated
-        if rotated + lead > range_rad + 1e-9:
-            return used_up()
-        _, el, gamma = geometry(prev, lead)
-        if normal_angle_rad(el, gamma) > grip_limit:
-            return used_up()        # the cone's flank turns tangent here: the tip grips no more
+                return event, None
+            self.prev = prev
+        rotated = rotated_since(self.theta0, self.prev.orientation_rad, self.direction)
+        advance = min(step, max(rest, self.c.min_lead_steps * step))
+        self.planned = min(self.planned + advance, rotated + self.c.max_lead_steps * step)
+        lead = self.planned - rotated
+        if rotated + lead > self.range_rad + 1e-9:
+            return self.used_up(), None
+        _, el, gamma = self.geometry(self.prev, lead)
+        if normal_angle_rad(el, gamma) > self.grip_limit:
+            return self.used_up(), None        # the cone's flank turns tangent here: the tip grips no more
         try:
-            sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
+            sp = setpoint(el, gamma, self.plan.params, self.plan.out_of_plane)
         except ValueError:
-            return used_up()
-        d = gain * sp.contact_indentation_um
-        if k == 1:
-            d_prime = ctx.params.limits.clip(d)
-            measured = None
-        elif glitches:
+            return self.used_up(), None
+        return None, (el, gamma, sp, lead)
+
+    def push(self, el: Ellipse, gamma: float, sp, d: float) -> None:
+        """The controller's d' (held after a glitch; the contact mechanics' at the first step), commanded."""
+        ctx = self.ctx
+        if self.k == 1:
+            self.d_prime, measured = ctx.params.limits.clip(d), None
+        elif self.glitches:
             measured = None          # the last frame was a glitch: d' held, nothing new for the controller
         else:
-            measured = increment
-            d_prime = ctx.controller.update(step * span, increment, dt, d, sp.torque_coefficient_un_per_um)
-        p = place_tip(ctx, to_bench(tip_position_um(el, gamma, d_prime), direction), prev.ellipse, d_prime)
+            measured = self.increment
+            self.d_prime = ctx.controller.update(self.step * self.span, self.increment, self.dt, d,
+                                                 sp.torque_coefficient_un_per_um)
+        d_prime = self.d_prime
+        p = place_tip(ctx, to_bench(tip_position_um(el, gamma, d_prime), self.direction), self.prev.ellipse, d_prime)
         command_tip(ctx, p, d_prime)
-        ctx.commanded_um.append(d_prime)
-        if not moved_in_cycle and sp.contact_indentation_um > 0:
-            peak_gain = max(peak_gain, d_prime / sp.contact_indentation_um)
-        decide(ctx, k, step, measured, sp.contact_indentation_um, d_prime, p)
-        if ctx.settle_s > 0:
-            ctx.clock.sleep(ctx.settle_s)
-        o = observe_polar_body(ctx)
-        ctx.steps += 1
-        ctx.sample_truth()
+        ctx.state.commanded_um.append(d_prime)
+        if not self.moved and sp.contact_indentation_um > 0:
+            self.peak_gain = max(self.peak_gain, d_prime / sp.contact_indentation_um)
+        decide(ctx, self.k, self.step, measured, sp.contact_indentation_um, d_prime, p)
+        if self.c.settle_s > 0:
+            ctx.clock.sleep(self.c.settle_s)
+
+    def judge(self, o: Observation, lead: float) -> str | None:
+        """The frame after a push: "lost" (no polar body, a false one, a jump), "glitch" (turned back: the next
+        frame measured from the last good one), or None (the increment is the oocyte's turn)."""
+        ctx, direction = self.ctx, self.direction
         if o.orientation_rad is None or o.ellipse is None:
-            return _lost(ctx)
-        if false_polar_body(ctx, first, o, direction):   # the zona turned, the reading did not (turn_check.py)
-            reject(ctx, o, axis_turn_rad(first.ellipse, o.ellipse, direction))
-            return _lost(ctx)
+            return lose_polar_body(ctx)
+        if false_polar_body(ctx, self.first, o, direction):   # the zona turned, the reading did not (turn_check.py)
+            reject(ctx, o, axis_turn_rad(self.first.ellipse, o.ellipse, direction))
+            return lose_polar_body(ctx)
         zona_turn = false_across_cycles(ctx, o)          # ... or did not over this cycle and the ones before
         if zona_turn is not None:
             reject(ctx, o, zona_turn)
-            return _lost(ctx)
-        increment = rotated_since(prev.orientation_rad, o.orientation_rad, direction)
-        if increment > lead + JUMP_MARGIN_RAD or increment < -JUMP_MARGIN_RAD:
-            return _lost(ctx)       # ahead of the tip, or back: vision has another object, not this turn
-        if (ctx.glitch_back_rad is not None and increment < -ctx.glitch_back_rad
-                and glitches + 1 < GLITCH_FRAMES):
-            glitches += 1
-            ctx.glitch_frames += 1
-            continue                # a glitch: prev kept, the next frame measured from it
-        span, glitches = glitches + 1, 0    # steps the next update's increment spans
-        dt = max(o.t_s - prev.t_s, 1e-3)
-        kept_up = increment >= ctx.keep_up_fraction * step
-        streak = streak + 1 if kept_up else 0
+            return lose_polar_body(ctx)
+        self.increment = rotated_since(self.prev.orientation_rad, o.orientation_rad, direction)
+        if self.increment > lead + JUMP_MARGIN_RAD or self.increment < -JUMP_MARGIN_RAD:
+            return lose_polar_body(ctx)       # ahead of the tip, or back: vision has another object, not this turn
+        back = self.c.glitch_back_rad
+        if back is not None and self.increment < -back and self.glitches + 1 < GLITCH_FRAMES:
+            self.glitches += 1
+            ctx.state.slip.glitch_frames += 1
+            return "glitch"
+        return None
+
+    def learn(self, o: Observation, d: float) -> str | None:
+        """Whether the step kept up (the slip overcome, the gain learnt) or stuck (a cycle stuck too long ends)."""
+        ctx = self.ctx
+        self.span, self.glitches = self.glitches + 1, 0    # steps the next update's increment spans
+        self.dt = max(o.t_s - self.prev.t_s, 1e-3)
+        kept_up = self.increment >= self.c.keep_up_fraction * self.step
+        self.streak = self.streak + 1 if kept_up else 0
         if kept_up:
-            stuck = 0
-            moved_in_cycle = True
-            if ctx.cycle_gain is None and d > 0:
-                ctx.cycle_gain = d_prime / d * gain
-        if streak >= ctx.keep_up_steps and ctx.zero_error is None:   # one step alone can be vision's noise
+            self.stuck = 0
+            self.moved = True
+            if ctx.state.slip.cycle_gain is None and d > 0:
+                ctx.state.slip.cycle_gain = self.d_prime / d * self.gain
+        if self.streak >= self.c.keep_up_steps and ctx.state.zero_error is None:   # one step alone can be noise
             ctx.mark_zero_error()
-        elif increment < 0.1 * step:
-            stuck += 1
-            ctx.slip_steps += 1
-            if stuck >= ctx.stuck_steps:
-                if moved_in_cycle:
-                    note_slip(ctx, stuck)
-                return used_up()
-        prev = o
+        elif self.increment < 0.1 * self.step:
+            self.stuck += 1
+            ctx.state.slip.slip_steps += 1
+            if self.stuck >= self.c.stuck_steps:
+                if self.moved:
+                    note_slip(ctx, self.stuck)
+                return self.used_up()
+        self.prev = o
+        return None
+
+    def run(self) -> str:
+        """The cycle, step by step; the event for the machine."""
+        event = self.contact()
+        if event is not None:
+            return event
+        while True:
+            self.k += 1
+            if self.k > self.step_budget:
+                return self.used_up()
+            event, planned = self.plan_step()
+            if event is not None:
+                return event
+            el, gamma, sp, lead = planned
+            d = self.gain * sp.contact_indentation_um
+            self.push(el, gamma, sp, d)
+            o = observe_polar_body(self.ctx)
+            self.ctx.state.steps += 1
+            self.ctx.sample_truth()
+            verdict = self.judge(o, lead)
+            if verdict == "glitch":
+                continue
+            if verdict is not None:
+                return verdict
+            event = self.learn(o, d)
+            if event is not None:
+                return event
+
+
+def run_cycle(ctx: RunContext, plan: CyclePlan, first: Observation) -> str:
+    """Steps of one cycle from the observation at its start (`InPlaceCycle`); the event for the machine."""
+    return InPlaceCycle(ctx, plan, first).run()

@@ -8,9 +8,9 @@ into focus; there vision's centre on it scatters (|tangential| median 0.45 µm, 
 (seed 1) 11 LQR runs were "reached" with a true final error of 1.0–1.6° that way.
 
 So, on a rig with a focus drive, the final check (settle.py) first finds the plane where
-the polar body's traced outline is sharpest (±`refocus_span_um` about the working plane in
-`refocus_coarse_um` steps; a best at an edge followed outward until it peaks, at most
-`refocus_reach_um` and within the focus limit), then refines it in `refocus_fine_um` steps
+the polar body's traced outline is sharpest (±`refocus.span_um` about the working plane in
+`refocus.coarse_um` steps; a best at an edge followed outward until it peaks, at most
+`refocus.reach_um` and within the focus limit), then refines it in `refocus.fine_um` steps
 scored by the variance of the Laplacian of a window around the polar body
 (orient/vision/sharpness.py), takes its measurement there, and returns the focus to the
 working plane (where the tip and the contact planning work on the zona's outline) before
@@ -29,37 +29,27 @@ rather than 3 cost ~0.06 s a check.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from orient.vision.sharpness import outline_sharpness, window_sharpness
 
-if TYPE_CHECKING:
-    from .steps import RunContext
+from .context import RunContext
+from .primitives import focus_limits, forget_frames
 
 
-def forget_frames(ctx: "RunContext") -> None:
-    """The estimator detects afresh on the next frame: its tracker's last frame was taken at
-    another focus, and a track across a focus change carries the old plane's centre along."""
-    reset = getattr(ctx.estimator, "reset", None)
-    if callable(reset):
-        reset()
-
-
-def can_refocus(ctx: "RunContext") -> bool:
+def can_refocus(ctx: RunContext) -> bool:
     """The run may refocus: asked for, and the stage controller has a focus drive."""
-    return bool(ctx.refocus) and bool(getattr(ctx.rig.stage, "has_focus", False)) and ctx.rig.camera is not None
+    return bool(ctx.settings.refocus.enabled) and bool(getattr(ctx.rig.stage, "has_focus", False)) and ctx.rig.camera is not None
 
 
-def _sharpness_at(ctx: "RunContext", z_um: float, at_px: tuple[float, float]) -> float:
+def _sharpness_at(ctx: RunContext, z_um: float, at_px: tuple[float, float]) -> float:
     """Focus at `z_um`, one frame, its sharpness around the polar body: through the estimator
     when it measures (a recording logs it, a replay feeds it back), else window_sharpness."""
     ctx.rig.stage.move_focus_to(z_um)
     frame = ctx.rig.camera.grab()
     measure = getattr(ctx.estimator, "sharpness", None) or window_sharpness
-    return float(measure(frame.image, at_px[0], at_px[1], ctx.refocus_window_um / ctx.um_per_px))
+    return float(measure(frame.image, at_px[0], at_px[1], ctx.settings.refocus.window_um / ctx.um_per_px))
 
 
-def _outline_at(ctx: "RunContext", z_um: float, at_px: tuple[float, float]) -> float:
+def _outline_at(ctx: RunContext, z_um: float, at_px: tuple[float, float]) -> float:
     """Focus at `z_um`, one frame, how sharp the polar body's outline is there (the coarse
     measure: vision/sharpness.py), through the estimator when it measures (recording, replay)."""
     ctx.rig.stage.move_focus_to(z_um)
@@ -73,7 +63,7 @@ def _steps(centre_um: float, span_um: float, step_um: float) -> list[float]:
     return [centre_um + k * step_um for k in range(-n, n + 1)]
 
 
-def _sweep(ctx: "RunContext", centre_um: float, span_um: float, step_um: float,
+def _sweep(ctx: RunContext, centre_um: float, span_um: float, step_um: float,
            at_px: tuple[float, float], scores: dict[float, float]) -> tuple[float, bool]:
     """Score the planes `centre_um` ± `span_um` in `step_um` steps (into `scores`); (the sharpest,
     whether it lies strictly inside the swept range)."""
@@ -85,23 +75,17 @@ def _sweep(ctx: "RunContext", centre_um: float, span_um: float, step_um: float,
     return best, best not in (planes[0], planes[-1])
 
 
-def focus_limits(ctx: "RunContext") -> tuple[float, float]:
-    """The focus drive's allowed range (`[safety] focus_range_um`), ±inf when the rig has none."""
-    r = getattr(getattr(ctx.rig, "limits", None), "focus_um", None)
-    return (float(r.min), float(r.max)) if r is not None else (float("-inf"), float("inf"))
-
-
-def _coarse_plane(ctx: "RunContext", working_um: float, at_px: tuple[float, float]) -> float | None:
+def _coarse_plane(ctx: RunContext, working_um: float, at_px: tuple[float, float]) -> float | None:
     """The plane (1 µm steps) where the polar body's outline is sharpest, or None.
 
-    ±`refocus_span_um` about the working plane; a best at an edge is followed outward, a plane
-    at a time, until one scores lower (the peak bracketed) or `refocus_reach_um` or the focus
+    ±`refocus.span_um` about the working plane; a best at an edge is followed outward, a plane
+    at a time, until one scores lower (the peak bracketed) or `refocus.reach_um` or the focus
     limit is reached (then None: nothing peaks). On seed 1, oocyte 7 trial 0 the body lies
     5.9 µm below the working plane, 9 7's 7.3 µm: the ±5 µm sweep's best was its edge."""
-    step = ctx.refocus_coarse_um
+    step = ctx.settings.refocus.coarse_um
     lo_um, hi_um = focus_limits(ctx)
     scores: dict[float, float] = {}
-    planes = [z for z in _steps(working_um, ctx.refocus_span_um, step) if lo_um <= z <= hi_um]
+    planes = [z for z in _steps(working_um, ctx.settings.refocus.span_um, step) if lo_um <= z <= hi_um]
     if not planes:
         return None
     for z in planes:
@@ -110,7 +94,7 @@ def _coarse_plane(ctx: "RunContext", working_um: float, at_px: tuple[float, floa
     while best in (planes[0], planes[-1]):
         side = -1 if best == planes[0] and best != planes[-1] else +1
         nxt = best + side * step
-        if abs(nxt - working_um) > ctx.refocus_reach_um + 1e-9 or not lo_um <= nxt <= hi_um:
+        if abs(nxt - working_um) > ctx.settings.refocus.reach_um + 1e-9 or not lo_um <= nxt <= hi_um:
             return None
         scores[nxt] = _outline_at(ctx, nxt, at_px)
         planes = [nxt] + planes if side < 0 else planes + [nxt]
@@ -120,37 +104,37 @@ def _coarse_plane(ctx: "RunContext", working_um: float, at_px: tuple[float, floa
     return best
 
 
-def focus_on(ctx: "RunContext", polar_body_um: tuple[float, float]) -> float:
+def focus_on(ctx: RunContext, polar_body_um: tuple[float, float]) -> float:
     """Bring the polar body into focus; returns the working plane's focus position (µm), to go back to.
 
     A run's first time: the plane where the body's outline is sharpest (`_coarse_plane`), then
-    `refocus_fine_um` steps about it scored by the window's Laplacian; when nothing peaks the
+    `refocus.fine_um` steps about it scored by the window's Laplacian; when nothing peaks the
     focus stays in the working plane. Later: turning about the optical axis keeps the polar
     body's elevation, so only a fine sweep (±2 fine steps) about the plane found last, the
     whole search again if the best is at its edge.
     """
     stage = ctx.rig.stage
     working_um = stage.focus_um()
-    at_px = ctx.calibration.to_image(*polar_body_um)
+    at_px = ctx.state.calibration.to_image(*polar_body_um)
     scores: dict[float, float] = {}
     best, inside = None, False
-    if ctx.refocus_offsets_um:
-        best, inside = _sweep(ctx, working_um + ctx.refocus_offsets_um[-1], 2 * ctx.refocus_fine_um,
-                              ctx.refocus_fine_um, at_px, scores)
+    if ctx.state.refocus_offsets_um:
+        best, inside = _sweep(ctx, working_um + ctx.state.refocus_offsets_um[-1], 2 * ctx.settings.refocus.fine_um,
+                              ctx.settings.refocus.fine_um, at_px, scores)
     if not inside:
         coarse = _coarse_plane(ctx, working_um, at_px)
         if coarse is not None:
-            best, _ = _sweep(ctx, coarse, ctx.refocus_coarse_um - ctx.refocus_fine_um, ctx.refocus_fine_um,
+            best, _ = _sweep(ctx, coarse, ctx.settings.refocus.coarse_um - ctx.settings.refocus.fine_um, ctx.settings.refocus.fine_um,
                              at_px, scores)
         else:
             best = working_um
     stage.move_focus_to(best)
-    ctx.refocus_offsets_um.append(round(best - working_um, 3))
+    ctx.state.refocus_offsets_um.append(round(best - working_um, 3))
     forget_frames(ctx)
     return working_um
 
 
-def back_to_working_plane(ctx: "RunContext", working_um: float) -> None:
+def back_to_working_plane(ctx: RunContext, working_um: float) -> None:
     """Return the focus to the working plane (the zona's equator, where the tip works)."""
     ctx.rig.stage.move_focus_to(working_um)
     forget_frames(ctx)

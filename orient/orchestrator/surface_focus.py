@@ -12,22 +12,19 @@ crossed with the tip's line y = y_centre on the tip's side, is the X–Z surface
 direction and distance from the centre cut the set of axis angles (`TurnTracker.within_surface`). Only
 from above: where the surface is steep (χ ≈ 50° at a cycle's start) the section seen is wider than the
 true one (+0.2 to +1.5 µm on seed 1's 1 4 and 9 8, once −0.66 µm on 10 1), so it tells how far out the
-zona is not (the bound the tip goes inside), within `search_surface_tol_um` (1 µm). The focus is back in
+zona is not (the bound the tip goes inside), within `zona_model.surface_tol_um` (1 µm). The focus is back in
 the working plane before the tip moves; a look costs two focus moves and a frame (~0.3 s), only at a
-cycle whose start is ambiguous (`search_ambiguity_um`).
+cycle whose start is ambiguous (`search.ambiguity_um`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
-
 from orient.model.geometry import Ellipse
 
-from .refocus import back_to_working_plane, can_refocus, focus_limits
-
-if TYPE_CHECKING:
-    from .steps import RunContext
+from .context import RunContext
+from .primitives import focus_limits, look_at_plane
+from .refocus import back_to_working_plane, can_refocus
 
 
 def x_on_line(el: Ellipse, y_um: float, side: int = 1) -> float | None:
@@ -44,12 +41,10 @@ def x_on_line(el: Ellipse, y_um: float, side: int = 1) -> float | None:
     return el.centre_x_um + (-qb + side * math.sqrt(disc)) / (2.0 * qa)
 
 
-def surface_point(ctx: "RunContext", centre_um: tuple[float, float], chi_rad: float,
+def surface_point(ctx: RunContext, centre_um: tuple[float, float], chi_rad: float,
                   r_guess_um: float) -> tuple[float, float] | None:
     """(χ, r) of the zona's surface in the X–Z plane y = centre y, seen at the height r_guess·sin χ above the
     working plane (the zona's centre); None without a focus drive, outside the focus range, or no section."""
-    from .focus_search import _look_at
-
     if not can_refocus(ctx):
         return None
     stage = ctx.rig.stage
@@ -59,7 +54,7 @@ def surface_point(ctx: "RunContext", centre_um: tuple[float, float], chi_rad: fl
     if not lo <= working_um + z_um <= hi:
         return None
     try:
-        seen = _look_at(ctx, working_um + z_um, {}, None)
+        seen = look_at_plane(ctx, working_um + z_um, {}, None)
     finally:
         back_to_working_plane(ctx, working_um)
     if seen.ellipse is None:
