@@ -18,12 +18,14 @@ from orient.vision.imageio import read_image
 from orient.vision.pipeline import VisionPipeline
 from orient.vision.reference_labels import read_labels, judge
 
-# Today (4066f80) the shipped detector claims nuclei and a granule cluster inside the cytoplasm: strict
-# xfail until the detector passes, never a weakened test.
-NOT_YET = pytest.mark.xfail(strict=True, reason="claims polar bodies inside the cytoplasm of real oocytes")
+# The detector's thresholds were tuned on emulator frames and on THREE only; FOUR is the judge, and on it
+# the detector still claims a nucleus and a granule cluster inside the cytoplasm (and at 0.3 / 0.7 um/px
+# misses the third crop's polar body): strict xfail until it passes, never a weakened test.
 DATA = Path(__file__).parent / "data" / "reference-images"
 LABELS = {im.file: im for im in read_labels(DATA / "labels.json")}
 THREE, FOUR = "three-oocytes-brightfield.png", "four-oocytes-zona-contours.png"
+IMAGES = [THREE, pytest.param(FOUR, marks=pytest.mark.xfail(
+    strict=True, reason="claims polar bodies inside the cytoplasm of FOUR (the judge image)"))]
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +54,7 @@ def _resampled(labels, image: np.ndarray, um_per_px: float):
     return img, replace(labels, um_per_px_estimate=um_per_px, oocytes=oocytes)
 
 
-@NOT_YET
-@pytest.mark.parametrize("name", [THREE, FOUR])
+@pytest.mark.parametrize("name", IMAGES)
 def test_reference_image_at_its_estimated_scale(pipe, name):
     lab = LABELS[name]
     image = read_image(DATA / name)
@@ -61,8 +62,7 @@ def test_reference_image_at_its_estimated_scale(pipe, name):
     assert j.ok, f"{name}: missed {j.missed}; false claims {j.false_claims}; found {j.found}"
 
 
-@NOT_YET
-@pytest.mark.parametrize("name", [THREE, FOUR])
+@pytest.mark.parametrize("name", IMAGES)
 @pytest.mark.parametrize("um_per_px", [0.3, 0.7])
 def test_reference_image_over_the_scale_range(pipe, name, um_per_px):
     lab, image = LABELS[name], read_image(DATA / name)

@@ -1,10 +1,11 @@
 """Zona ellipse, cytoplasm, polar body and in-plane orientation of microscope images.
 
 Each image is resampled to the vision stage's working resolution using --um-per-px (the
-rig: 0.36), so give the images' real scale. Every oocyte whose zona is found is
-analysed; the top-level fields describe the best one (wholly in view, best supported),
-`oocytes` lists them all. An unreadable file gets an `error` and the others are still
-analysed; the exit status is then 2.
+rig: 0.36); without it the scale is estimated from the zonae's size (about 120 um across,
+orient/vision/scale.py) and reported as `um_per_px_estimated`. Every oocyte whose zona is found is
+analysed; the top-level fields describe the best one (a zona with a cytoplasm inside it,
+wholly in view, best supported), `oocytes` lists them all. An unreadable file gets an
+`error` (printed on stderr) and the others are still analysed; the exit status is then 2.
 """
 
 from __future__ import annotations
@@ -18,16 +19,19 @@ from orient.errors import InputError
 EXAMPLE = "orient analyze frame.png other.tif --um-per-px 0.36 --json"
 
 
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="+", metavar="IMAGE", help="PNG, TIFF (incl. 1-bit/CCITT) or JPEG files")
-    parser.add_argument("--um-per-px", type=float, default=0.36, help="image scale in micrometres per pixel (default 0.36, the rig)")
+    parser.add_argument("--um-per-px", type=float, default=None,
+                        help="image scale in micrometres per pixel (default: estimated from the zonae, ~120 um across)")
     parser.add_argument("--model", default=None, help="polar body CNN weights (default: the shipped model)")
     parser.add_argument("--threshold", type=float, default=None, help="detection threshold (default 0.33, the paper's)")
     parser.add_argument("--json", action="store_true", help="one JSON list on stdout, one object per image")
 
 
-def _record(file: str, est, others: list, error: str | None) -> dict:
-    base = {"file": file, "zona": None, "cytoplasm": None, "polar_body": None, "orientation_deg": None,
+def _record(file: str, est, others: list, error: str | None, um_per_px: float | None = None,
+            estimated: bool = False) -> dict:
+    base = {"file": file, "um_per_px": um_per_px, "um_per_px_estimated": estimated, "zona": None, "cytoplasm": None, "polar_body": None, "orientation_deg": None,
             "orientation_oclock": None, "oocytes": [], "error": error}
     if est is not None:
         d = est.to_dict()
@@ -40,7 +44,9 @@ def _record(file: str, est, others: list, error: str | None) -> dict:
 def _human(rec: dict) -> str:
     if rec["error"]:
         return f"{rec['file']}: error: {rec['error']}"
-    lines = [f"{rec['file']}: {len(rec['oocytes'])} oocyte(s)"]
+    scale = "" if rec["um_per_px"] is None else \
+        f" at {rec['um_per_px']:.3f} um/px{' (estimated from the zonae)' if rec['um_per_px_estimated'] else ''}"
+    lines = [f"{rec['file']}: {len(rec['oocytes'])} oocyte(s){scale}"]
     for i, o in enumerate(rec["oocytes"]):
         z = o["zona"]
         s = (f"  [{i}] zona centre ({z['cx_px']:.1f}, {z['cy_px']:.1f}) px, a {z['a_px']:.1f} b {z['b_px']:.1f} px "
@@ -66,7 +72,9 @@ def run(args: argparse.Namespace) -> int:
     from orient.vision.imageio import ImageReadError, read_image
     from orient.vision.pipeline import VisionPipeline
 
-    if not (args.um_per_px > 0):
+    from orient.vision.scale import estimate_um_per_px
+
+    if args.um_per_px is not None and not (args.um_per_px > 0):
         raise InputError(f"--um-per-px must be positive, got {args.um_per_px}")
     try:
         pipe = VisionPipeline(args.model, threshold=THRESHOLD if args.threshold is None else args.threshold)
@@ -80,10 +88,14 @@ def run(args: argparse.Namespace) -> int:
             failed += 1
             records.append(_record(f, None, [], str(exc)))
         else:
-            ests = pipe.analyze_all(image, args.um_per_px)
-            records.append(_record(f, ests[0] if ests else None, ests, None))
+            if args.um_per_px is None:
+                scale, ests = estimate_um_per_px(pipe, image)
+            else:
+                scale, ests = args.um_per_px, pipe.analyze_all(image, args.um_per_px)
+            records.append(_record(f, ests[0] if ests else None, ests, None, scale, args.um_per_px is None))
         if not args.json:
-            print(_human(records[-1]), file=sys.stdout)
+            rec = records[-1]
+            print(_human(rec), file=sys.stderr if rec["error"] else sys.stdout)
     if args.json:
         json.dump(records, sys.stdout, indent=1, allow_nan=False, default=float)
         sys.stdout.write("\n")

@@ -13,6 +13,16 @@ keeps it out while the granular interior and a nucleus (which look like a polar 
 the CNN) stay in. The paper's region is a circle; the emulated and real cytoplasm is
 elliptical (a/b up to 1.25), where a circle either leaves its ends open or covers the
 perivitelline space, so ours is the ellipse (its inscribed circle is reported as well).
+
+On real oocytes the texture is patchy (a nucleus, clear patches, a granule cluster) and the
+thresholded component is a fraction of the cytoplasm (on the reference images its exclusion
+was 30-60 % of the labelled radius, and the CNN's maxima on a nucleus fell outside it). So the
+edge is also found along rays (cytoplasm_edge.py), and where that edge, shrunk by
+EDGE_MARGIN_UM, covers more than WIDEN_RATIO times the texture's exclusion (the texture
+segmentation has failed: on emulator frames, where it works, the two agree to ~1.2x) or the
+texture finds nothing, it is the exclusion (an emulated polar body's
+centre lies up to ~3 um inside the cytoplasm's edge: orbit min(r_c + 0.7 R, r_z - 0.6 R),
+bench/oocyte.py; a real one lies outside it).
 """
 
 from __future__ import annotations
@@ -24,6 +34,7 @@ import cv2
 import numpy as np
 
 from orient.vision.geometry import WORK_UM_PER_PX, Ellipse
+from orient.vision import cytoplasm_edge
 from orient.vision.zona import refit_ellipse
 
 ZONA_THICKNESS_UM = 6.0        # the zona is 6.5-9.5 um; the rest of the rim is left to the opening
@@ -31,6 +42,8 @@ BLUR_UM = 8.0
 OPEN_UM = 8.0                  # > a polar body's radius (5-7.5 um)
 EXCLUSION_MARGIN_UM = 6.0      # in-focus polar bodies sit within +-4 um of the cytoplasm's edge
 SEGMENT_BIAS_UM = 1.5          # the thresholded, smoothed std map reaches ~1.5 um past the edge
+EDGE_MARGIN_UM = 4.0           # the ray-found edge's exclusion: shrunk by this
+WIDEN_RATIO = 1.3              # ... taken when it covers this many times the texture's exclusion
 
 
 @dataclass(frozen=True)
@@ -78,6 +91,22 @@ def radial_profile(img: np.ndarray, zona: Ellipse, depths_px: np.ndarray, n_angl
 
 
 def segment_cytoplasm(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
+    """The cytoplasm inside `zona` (working pixels): the texture segmentation's, its exclusion widened to the
+    ray-found edge's where that is larger (module docstring); None if neither finds one."""
+    seg = segment_by_texture(std, zona)
+    edge = cytoplasm_edge.edge_ellipse(std, zona, ZONA_THICKNESS_UM)
+    if edge is None:
+        return seg
+    m = EDGE_MARGIN_UM / WORK_UM_PER_PX
+    excl = Ellipse(edge.cx_px, edge.cy_px, max(0.0, edge.a_px - m), max(0.0, edge.b_px - m), edge.angle_deg)
+    if seg is None:
+        return Cytoplasm(edge.cx_px, edge.cy_px, math.pi * edge.a_px * edge.b_px, excl)
+    if excl.a_px * excl.b_px <= WIDEN_RATIO * seg.exclusion.a_px * seg.exclusion.b_px:
+        return seg
+    return Cytoplasm(seg.cx_px, seg.cy_px, seg.area_px, excl)
+
+
+def segment_by_texture(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
     """Segment the cytoplasm inside `zona` (working pixels) from the local-std map; None if nothing plausible.
 
     The threshold comes from the radial profile of the (lightly smoothed) std map, going

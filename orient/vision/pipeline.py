@@ -280,7 +280,9 @@ class VisionPipeline:
                                      "zona_refined": zona_refined})
 
     def analyze_all(self, image: np.ndarray, um_per_px: float) -> list[Estimate]:
-        """Vision on every zona found in a still image (no tracking), best-supported, wholly-in-view first."""
+        """Vision on every zona found in a still image (no tracking): an oocyte is a zona with a cytoplasm
+        inside it, so those come first (a pipette's rounded tip or a ring of debris has none), then wholly
+        in view, then best supported (zona._merge's order)."""
         scale = work_scale(um_per_px)
         image = _as_u8(image)
         work = to_work(image, scale)
@@ -296,7 +298,7 @@ class VisionPipeline:
                 pb = self._refine_pb(work, pb, _zona_stats(work, zf.ellipse))
             cand = (d.x_px, d.y_px) if math.isfinite(d.x_px) else None
             out.append(self._to_estimate(um_per_px, scale, zf, cp, pb, d.p if d.found else 0.0, False, d.p, cand))
-        return out
+        return sorted(out, key=lambda e: e.cytoplasm is None)   # stable: _merge's order within each
 
     # --- helpers ------------------------------------------------------------------
 
