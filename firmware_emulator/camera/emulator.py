@@ -204,8 +204,13 @@ def render_still(seed: int, scenario: Scenario | dict | None = None, **overrides
 
     `overrides` are scenario sections merged over `scenario`
     (e.g. `polar_body={"elevation_deg": 0}`), plus `injection_tip_um=(x, y, z)`,
-    `suction_pa=...`, `stage_um=(x, y)` and `frame_index=...`.
+    `suction_pa=...`, `stage_um=(x, y)`, `frame_index=...` and `style=...` (the render style,
+    bench_style.STYLES: "schematic", the default and the closed loop's, or "bench"; the truth's
+    `render` says which, and for "bench" what was drawn).
     """
+    from firmware_emulator.camera.bench_style import make_renderer
+
+    style = str(overrides.pop("style", "schematic"))
     tip = overrides.pop("injection_tip_um", None)
     suction = overrides.pop("suction_pa", None)
     stage = overrides.pop("stage_um", (0.0, 0.0))
@@ -227,9 +232,12 @@ def render_still(seed: int, scenario: Scenario | dict | None = None, **overrides
     inputs.injection_tip = tuple(tip) if tip is not None else _still_tip(world, rng)  # type: ignore[assignment]
     world._sample = world._read_inputs()
     world.advance_to(World.SUBSTEP_S)  # one substep: contact state and forces of the placement
-    cam = CameraEmulator(world, _NullClock(), fps=sc.camera.fps)
+    renderer = make_renderer(sc, seed, style)
+    cam = CameraEmulator(world, _NullClock(), fps=sc.camera.fps, renderer=renderer)
     cam.frame_index = frame_index
     image, _, truth = cam.render_now()
+    look = getattr(renderer, "look", None)
+    truth["render"] = {"style": style, **({"look": look.to_dict()} if look is not None else {})}
     truth["seed"] = int(seed)
     truth["scenario"] = sc.name
     return image, truth

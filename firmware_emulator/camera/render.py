@@ -524,6 +524,22 @@ class Renderer:
 
         Only the boxes that change (the oocyte's ROI, the injection pipette's strip, the
         debris) are drawn and lit; the rest of the frame is the static layer, lit once."""
+        T, dirty = self.transmittance(scene)
+        noise = self.frame_noise(scene.frame_index)
+        I = cv2.add(self._static_I, noise)
+        for x0, y0, x1, y1 in dirty:  # lit as the whole frame would be: illumination × T + noise
+            I[y0:y1, x0:x1] = cv2.add(cv2.multiply(self.illum[y0:y1, x0:x1], T[y0:y1, x0:x1]),
+                                      noise[y0:y1, x0:x1])
+        return cv2.convertScaleAbs(I)
+
+    def frame_noise(self, frame_index: int) -> np.ndarray:
+        """The frame's sensor noise (H × W, DN): the pool at the frame's seeded offset."""
+        rng = np.random.default_rng([self._rng_seed, 0x401E, frame_index])
+        oy, ox = rng.integers(0, self.noise_pad, size=2)
+        return self.noise_pool[oy : oy + self.H, ox : ox + self.W]
+
+    def transmittance(self, scene: Scene) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
+        """The frame's transmittance (H × W, kept between frames) and the boxes drawn into this frame."""
         W, H = self.W, self.H
         self._static(scene)
         T = self._T
@@ -563,12 +579,4 @@ class Renderer:
                 if box is not None:
                     dirty.append(box[:4])
         self._dirty = dirty
-        k = scene.frame_index
-        rng = np.random.default_rng([self._rng_seed, 0x401E, k])
-        oy, ox = rng.integers(0, self.noise_pad, size=2)
-        noise = self.noise_pool[oy : oy + H, ox : ox + W]
-        I = cv2.add(self._static_I, noise)
-        for x0, y0, x1, y1 in dirty:  # lit as the whole frame would be: illumination × T + noise
-            I[y0:y1, x0:x1] = cv2.add(cv2.multiply(self.illum[y0:y1, x0:x1], T[y0:y1, x0:x1]),
-                                      noise[y0:y1, x0:x1])
-        return cv2.convertScaleAbs(I)
+        return T, dirty

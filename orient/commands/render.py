@@ -25,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--truth", metavar="FILE.json", help="where to write the frame's ground truth (JSON)")
     parser.add_argument("--elevation-deg", type=float, help="polar body elevation above the focal plane (overrides)")
     parser.add_argument("--azimuth-deg", type=float, help="polar body in-plane angle, 0 = 3 o'clock, 90 = 12 o'clock")
+    parser.add_argument("--style", choices=("schematic", "bench"), default="schematic",
+                        help="render style: schematic (the closed loop's, default) or bench (randomised over real benches)")
     parser.add_argument("--json", action="store_true", help="print the truth as one JSON document on stdout")
 
 
@@ -45,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
         pb["azimuth_deg"] = args.azimuth_deg
     if pb:
         overrides["polar_body"] = pb
+    overrides["style"] = args.style
     try:
         image, truth = render_frame(args.seed, raw, **overrides)
     except ScenarioError as exc:
