@@ -29,15 +29,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="one JSON list on stdout, one object per image")
 
 
+def _calibrate(d: dict, temperature: float | None) -> dict:
+    """An oocyte's dict with its polar body's p_calibrated (orient/vision/calibration.py) when the model has one."""
+    pb = d.get("polar_body")
+    if pb is not None and temperature:
+        from orient.vision.calibration import calibrated
+
+        d["polar_body"] = {**pb, "p_calibrated": calibrated(pb["p"], temperature)}
+    return d
+
+
 def _record(file: str, est, others: list, error: str | None, um_per_px: float | None = None,
-            estimated: bool = False) -> dict:
+            estimated: bool = False, temperature: float | None = None) -> dict:
     base = {"file": file, "um_per_px": um_per_px, "um_per_px_estimated": estimated, "zona": None, "cytoplasm": None, "polar_body": None, "orientation_deg": None,
             "orientation_oclock": None, "oocytes": [], "error": error}
     if est is not None:
-        d = est.to_dict()
+        d = _calibrate(est.to_dict(), temperature)
         base.update({k: d[k] for k in ("zona", "cytoplasm", "polar_body", "orientation_deg", "orientation_oclock")})
         base["best_p"] = d["best_p"]
-        base["oocytes"] = [o.to_dict() for o in others]
+        base["oocytes"] = [_calibrate(o.to_dict(), temperature) for o in others]
     return base
 
 
@@ -57,7 +67,8 @@ def _human(rec: dict) -> str:
                                if c else "not found")
         pb = o["polar_body"]
         if pb:
-            s += (f"; polar body ({pb['x_px']:.1f}, {pb['y_px']:.1f}) px, p {pb['p']:.2f}, "
+            cal = f" (calibrated {pb['p_calibrated']:.2f})" if "p_calibrated" in pb else ""
+            s += (f"; polar body ({pb['x_px']:.1f}, {pb['y_px']:.1f}) px, p {pb['p']:.2f}{cal}, "
                   f"{o['orientation_deg']:.1f} deg = {o['orientation_oclock']:.1f} o'clock")
         else:
             s += f"; polar body not found (best p {o['best_p']:.2f})"
@@ -92,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
                 scale, ests = estimate_um_per_px(pipe, image)
             else:
                 scale, ests = args.um_per_px, pipe.analyze_all(image, args.um_per_px)
-            records.append(_record(f, ests[0] if ests else None, ests, None, scale, args.um_per_px is None))
+            records.append(_record(f, ests[0] if ests else None, ests, None, scale, args.um_per_px is None,
+                                   (pipe.meta.get("calibration") or {}).get("temperature")))
         if not args.json:
             rec = records[-1]
             print(_human(rec), file=sys.stderr if rec["error"] else sys.stdout)

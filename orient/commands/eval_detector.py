@@ -38,6 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-stage2", action="store_true",
                         help="the first stage (CNN) alone: ignore the model's second stage")
     parser.add_argument("--threshold", type=float, default=0.33, help="detection threshold (default 0.33, the paper's)")
+    parser.add_argument("--style", choices=("schematic", "bench"), default="schematic",
+                        help="render style of the frames (default schematic, the closed loop's)")
     parser.add_argument("--json", action="store_true", help="one JSON document on stdout")
 
 
@@ -142,19 +144,19 @@ def run(args: argparse.Namespace) -> int:
             print(f"\r  frames {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
     print(f"orient eval-detector: seed {args.seed}, {args.images} frames from seed {seeds.start}, "
-          f"threshold {args.threshold}", file=sys.stderr)
+          f"threshold {args.threshold}, {args.style} style", file=sys.stderr)
     from orient.vision.dataset import render
 
     cache: dict = {}
 
     def renderer(seed: int):  # each frame rendered once, for both pipelines
         if seed not in cache:
-            cache[seed] = render(seed)
+            cache[seed] = render(seed, style=args.style)
         return cache[seed]
 
     res = evaluate(pipe, seeds.start, args.images, renderer=renderer, progress=progress)
     out = _summary(res, args.threshold, args.images)
-    out.update({"seed": args.seed, "stage2": pipe.fast.stage2 is not None,
+    out.update({"seed": args.seed, "style": args.style, "stage2": pipe.fast.stage2 is not None,
                 "paper": {"accuracy": 0.976, "precision": 0.983, "sensitivity": 0.978, "specificity": 0.974,
                           "f1": 0.980, "roc_auc": 0.977, "ablation": {"accuracy": 0.905, "roc_auc": 0.919}}})
     print(_row("balanced, cytoplasm excluded", out) + _counts(out), file=sys.stderr)

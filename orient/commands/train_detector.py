@@ -46,6 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mine-repeat", type=int, default=1,
                         help="count each mined patch this many times in that training (default 1)")
     parser.add_argument("--keep-stage2", action="store_true", help="with --cnn-from: keep that file's second stage")
+    parser.add_argument("--mix-bench", action="store_true",
+                        help="render half the frames (CNN and second stage) in the bench style (default: schematic only)")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     parser.add_argument("--json", action="store_true", help="print the training summary as JSON on stdout")
 
@@ -53,7 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from orient.vision.dataset import build_patch_set, training_seeds
+    import functools
+
+    from orient.vision.dataset import build_patch_set, training_render, training_seeds
     from orient.vision.detector import save_model
     from orient.vision.detector import DEFAULT_CONFIG
     from orient.vision.train import train_detector
@@ -92,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
         data = None
     else:
         data = build_patch_set(seeds, balanced=not args.no_balancing, seed=args.seed, progress=frames_progress,
-                               keep_frames=frames if not args.no_balancing else None)
+                               keep_frames=frames if not args.no_balancing else None,
+                               renderer=functools.partial(training_render, mix_bench=args.mix_bench))
         t_data = time.perf_counter() - t0
         n_pos = int(data.labels.sum())
         print(f"  {len(data.labels)} patches ({n_pos} positive, {len(data.labels) - n_pos} negative) "
@@ -108,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
             "architecture": DEFAULT_CONFIG, "val_patch_accuracy": res.val_accuracy, "val_loss": res.val_loss,
             "data_seconds": round(t_data, 1), "train_seconds": round(res.seconds, 1),
             "mining": "none (ablation)" if args.no_balancing else "3 rounds of mined hard negatives",
+            "styles": "schematic + bench (half each)" if args.mix_bench else "schematic",
         }
     if args.mine_frames:
         if data is None:
@@ -125,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     meta.update({
         "command": f"orient train-detector --images {args.images} --seed {args.seed} --epochs {args.epochs}"
-                   + (" --no-balancing" if args.no_balancing else "") + (" --no-stage2" if args.no_stage2 else "")
+                   + (" --no-balancing" if args.no_balancing else "") + (" --mix-bench" if args.mix_bench else "") + (" --no-stage2" if args.no_stage2 else "")
                    + (f" --stage2-images {args.stage2_images}" if args.stage2_images is not None else "")
                    + (f" --stage2-epochs {args.stage2_epochs}" if args.stage2_epochs != 20 else "")
                    + (f" --cnn-from {args.cnn_from}" if args.cnn_from else "")
@@ -202,7 +208,12 @@ def _train_stage2(cnn, args: argparse.Namespace, frames_progress) -> tuple:
         raise InputError(str(exc)) from None
     print(f"  second stage: candidates on {n} frames (seeds {seeds.start}..{seeds.stop - 1})", file=sys.stderr)
     t0 = time.perf_counter()
-    cands = collect_candidates(cnn, seeds, progress=frames_progress)
+    from functools import partial
+
+    from orient.vision.dataset import stage2_render
+
+    cands = collect_candidates(cnn, seeds, renderer=partial(stage2_render, mix_bench=args.mix_bench),
+                               progress=frames_progress)
     t_data = time.perf_counter() - t0
     print(f"  {len(cands.labels)} candidates ({int(cands.labels.sum())} correct) in {t_data:.0f} s", file=sys.stderr)
     net, info = train_verifier(cands, epochs=args.stage2_epochs, seed=args.seed,

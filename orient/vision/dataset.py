@@ -86,18 +86,25 @@ def truth_to_work(truth: dict) -> FrameTruth:
 LOOKALIKES_IN_TRAINING = 6    # every other training frame carries this many polar-body look-alikes
 
 
-def training_render(seed: int) -> tuple[np.ndarray, dict]:
+def style_for(seed: int, mix_bench: bool) -> str:
+    """The render style of a training frame: with mix_bench, half the seeds (seed // 2 odd) in the bench
+    style (firmware_emulator/camera/bench_style.py), so both parities of look-alike debris get both styles."""
+    return "bench" if mix_bench and (seed // 2) % 2 else "schematic"
+
+
+def training_render(seed: int, mix_bench: bool = False) -> tuple[np.ndarray, dict]:
     """A training frame: the emulator's own draw, and on odd seeds extra polar-body-sized debris
     (look-alikes), which otherwise lies over the zona in too few frames to learn from."""
+    style = style_for(seed, mix_bench)
     if seed % 2:
-        return render(seed, debris={"lookalikes": LOOKALIKES_IN_TRAINING})
-    return render(seed)
+        return render(seed, debris={"lookalikes": LOOKALIKES_IN_TRAINING}, style=style)
+    return render(seed, style=style)
 
 
 STAGE2_DEFOCUS_DEG = (6.5, 10.5)   # polar body elevation giving ~5-9 um of defocus (orbit radius ~45 um)
 
 
-def stage2_render(seed: int) -> tuple[np.ndarray, dict]:
+def stage2_render(seed: int, mix_bench: bool = False) -> tuple[np.ndarray, dict]:
     """A frame for the second stage's training: as training_render, and on every third seed the polar
     body tilted out of the focal plane by STAGE2_DEFOCUS_DEG (up or down), i.e. just past the in-focus
     limit, where the first stage's false detections of defocused polar bodies lie."""
@@ -105,7 +112,7 @@ def stage2_render(seed: int) -> tuple[np.ndarray, dict]:
     if seed % 3 == 0:
         rng = np.random.default_rng([seed, 0x5E2])
         over["polar_body"] = {"elevation_deg": float(rng.choice([-1.0, 1.0]) * rng.uniform(*STAGE2_DEFOCUS_DEG))}
-    return render(seed, **over)
+    return render(seed, style=style_for(seed, mix_bench), **over)
 
 
 def render(seed: int, **overrides) -> tuple[np.ndarray, dict]:

@@ -128,8 +128,9 @@ class VisionPipeline:
                  refine_polar_body_rim: bool = True) -> None:
         if threads:
             torch.set_num_threads(threads)
+        self.meta: dict = {}               # the weights file's provenance (its `calibration`, if any)
         if model is None or isinstance(model, (str, Path)):
-            model, _ = det.load_model(model)
+            model, self.meta = det.load_model(model)
         self.mapper = det.ProbabilityMapper(model)
         self.fast = det.CoarseToFineDetector(model)
         self.coarse_to_fine = coarse_to_fine
