@@ -20,7 +20,8 @@ was 30-60 % of the labelled radius, and the CNN's maxima on a nucleus fell outsi
 edge is also found along rays (cytoplasm_edge.py), and where that edge, shrunk by
 EDGE_MARGIN_UM, covers more than WIDEN_RATIO times the texture's exclusion (the texture
 segmentation has failed: on emulator frames, where it works, the two agree to ~1.2x) or the
-texture finds nothing, it is the exclusion (an emulated polar body's
+texture finds nothing, it is the exclusion; the edge is only looked for where the texture's
+exclusion is under TEXTURE_FAILED_BELOW of the zona's radius (an emulated polar body's
 centre lies up to ~3 um inside the cytoplasm's edge: orbit min(r_c + 0.7 R, r_z - 0.6 R),
 bench/oocyte.py; a real one lies outside it).
 """
@@ -44,6 +45,11 @@ EXCLUSION_MARGIN_UM = 6.0      # in-focus polar bodies sit within +-4 um of the 
 SEGMENT_BIAS_UM = 1.5          # the thresholded, smoothed std map reaches ~1.5 um past the edge
 EDGE_MARGIN_UM = 4.0           # the ray-found edge's exclusion: shrunk by this
 WIDEN_RATIO = 1.3              # ... taken when it covers this many times the texture's exclusion
+# A cytoplasm fills >= 0.65 of the zona's radius (emulator: 54-66 um zona, 6.5-9.5 um thick, 1.5-5 um
+# perivitelline space; its texture exclusion >= 0.59 of the zona's radius). The edge along rays is only
+# looked for where the texture's exclusion is below this fraction of the zona's (geometric mean) radius:
+# there the segmentation has failed (on the bright-field reference: 0.32-0.35).
+TEXTURE_FAILED_BELOW = 0.5
 
 
 @dataclass(frozen=True)
@@ -94,6 +100,9 @@ def segment_cytoplasm(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
     """The cytoplasm inside `zona` (working pixels): the texture segmentation's, its exclusion widened to the
     ray-found edge's where that is larger (module docstring); None if neither finds one."""
     seg = segment_by_texture(std, zona)
+    if seg is not None and math.sqrt(seg.exclusion.a_px * seg.exclusion.b_px) >= \
+            TEXTURE_FAILED_BELOW * math.sqrt(zona.a_px * zona.b_px):
+        return seg   # a whole cytoplasm: the edge along rays (~5 ms) could not widen it much
     edge = cytoplasm_edge.edge_ellipse(std, zona, ZONA_THICKNESS_UM)
     if edge is None:
         return seg
