@@ -10,13 +10,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
 from orient.vision.imageio import read_image
 from orient.vision.pipeline import VisionPipeline
-from orient.vision.reference_labels import read_labels, judge
+from orient.vision.reference_labels import judge, read_labels, resampled
 
 # The detector's thresholds were tuned on emulator frames and on THREE only; FOUR is the judge, and on it
 # the detector still claims a nucleus and a granule cluster inside the cytoplasm (and at 0.3 / 0.7 um/px
@@ -38,22 +37,6 @@ def _claims(pipe: VisionPipeline, image: np.ndarray, um_per_px: float) -> list[t
             for e in pipe.analyze_all(image, um_per_px) if e.polar_body is not None]
 
 
-def _resampled(labels, image: np.ndarray, um_per_px: float):
-    """The image and its labels as if taken at um_per_px (the labels' scale is the image's estimate)."""
-    f = labels.um_per_px_estimate / um_per_px
-    h, w = image.shape
-    img = cv2.resize(image, (round(w * f), round(h * f)), interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
-    from dataclasses import replace
-
-    def pt(p):
-        return None if p is None else ((p[0] + 0.5) * f - 0.5, (p[1] + 0.5) * f - 0.5)
-
-    oocytes = tuple(replace(o, polar_body=pt(o.polar_body), lookalike=pt(o.lookalike),
-                            cytoplasm_centre=pt(o.cytoplasm_centre), cytoplasm_radius_px=o.cytoplasm_radius_px * f)
-                    for o in labels.oocytes)
-    return img, replace(labels, um_per_px_estimate=um_per_px, oocytes=oocytes)
-
-
 @pytest.mark.parametrize("name", IMAGES)
 def test_reference_image_at_its_estimated_scale(pipe, name):
     lab = LABELS[name]
@@ -66,7 +49,7 @@ def test_reference_image_at_its_estimated_scale(pipe, name):
 @pytest.mark.parametrize("um_per_px", [0.3, 0.7])
 def test_reference_image_over_the_scale_range(pipe, name, um_per_px):
     lab, image = LABELS[name], read_image(DATA / name)
-    img, lab = _resampled(lab, image, um_per_px)
+    img, lab = resampled(lab, image, um_per_px)
     j = judge(lab, _claims(pipe, img, um_per_px))
     assert j.ok, f"{name} at {um_per_px} um/px: missed {j.missed}; false claims {j.false_claims}; found {j.found}"
 

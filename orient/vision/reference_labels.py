@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+
+import cv2
+import numpy as np
 
 FOUND_PX = 12.0
 
@@ -83,3 +86,18 @@ def judge(labels: ImageLabels, claims: list[tuple[float, float, float]]) -> Judg
             elif o.lookalike is not None and math.dist((x, y), o.lookalike) <= FOUND_PX:
                 false.append(f"claim ({x:.0f}, {y:.0f}) p {p:.2f} on {o.where}'s look-alike")
     return Judgement(tuple(found), tuple(missed), tuple(false))
+
+
+def resampled(labels: ImageLabels, image: np.ndarray, um_per_px: float) -> tuple[np.ndarray, ImageLabels]:
+    """The image and its labels as if taken at um_per_px (the labels' scale being the image's estimate)."""
+    f = labels.um_per_px_estimate / um_per_px
+    h, w = image.shape[:2]
+    img = cv2.resize(image, (round(w * f), round(h * f)), interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
+
+    def pt(p):
+        return None if p is None else ((p[0] + 0.5) * f - 0.5, (p[1] + 0.5) * f - 0.5)
+
+    oocytes = tuple(replace(o, polar_body=pt(o.polar_body), lookalike=pt(o.lookalike),
+                            cytoplasm_centre=pt(o.cytoplasm_centre), cytoplasm_radius_px=o.cytoplasm_radius_px * f)
+                    for o in labels.oocytes)
+    return img, replace(labels, um_per_px_estimate=um_per_px, oocytes=oocytes)
