@@ -51,3 +51,17 @@ def test_analyze_prints_errors_on_stderr(seed0_frame, tmp_path, capsys) -> None:
 
 def test_zona_scale_is_none_without_a_zona() -> None:
     assert zona_scale([], 0.5) is None
+
+
+def test_scale_of_the_bright_field_reference_from_its_zonae() -> None:
+    """labels.json estimates 0.45 um/px from the zonae by eye; the estimator (0.49) is within 12 % of it."""
+    from pathlib import Path
+
+    from orient.vision.imageio import read_image
+    from orient.vision.pipeline import VisionPipeline
+    from orient.vision.scale import estimate_um_per_px
+
+    img = read_image(Path(__file__).parent / "data" / "reference-images" / "three-oocytes-brightfield.png")
+    s, ests = estimate_um_per_px(VisionPipeline(), img)
+    assert s is not None and abs(s - 0.45) < 0.12 * 0.45, s
+    assert len(ests) == 2 and all(e.cytoplasm is not None for e in ests)
