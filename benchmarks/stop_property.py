@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import random
 import signal
 import subprocess
@@ -27,6 +28,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 # the child: `orient run` with a tap that logs (wall time, port messages so far) every 20 ms
 COUNTING = """
@@ -107,17 +109,47 @@ def at_the_signal(path: Path) -> str:
             f"true indentation then {'-' if depth is None else f'{depth:.2f}'} um")
 
 
-def check_signalled(proc: subprocess.Popen, path: Path, name: str) -> list[str]:
-    """What is wrong with a run stopped by SIGINT/SIGTERM (empty: all as it must be)."""
+LATE_MESSAGES = 40   # port messages a run may still send after a signal that came once it had ended (closing)
+
+
+def late_after_the_run(out: str, path: Path, name: str, went_on: int) -> list[str]:
+    """A signal that came once the run had ended and its handlers were gone (the process dies of it, as any
+    process does): fine if the run had printed its summary, the tip out of contact, and closed its recording."""
+    from rig.replay import read_recording
+
+    try:
+        summary = json.loads(out)
+    except json.JSONDecodeError:
+        return [f"{name} killed the process before the run had printed its summary"]
+    if went_on > LATE_MESSAGES:
+        return [f"{name} did not stop the run: it sent {went_on} more port messages and ended unstopped"]
+    rec = read_recording(path)
+    indentation = (summary.get("truth") or {}).get("final_indentation_um")
+    if indentation != 0.0 or not rec.closed:
+        return [f"late {name}: truth indentation {indentation}, recording closed {rec.closed}"]
+    return []
+
+
+def check_signalled(proc: subprocess.Popen, path: Path, name: str, went_on: Callable[[], int]) -> list[str]:
+    """What is wrong with a run stopped by SIGINT/SIGTERM (empty: all as it must be); `went_on()`: the port
+    messages the run sent after the signal."""
     from orient.recording import replay
     from rig.replay import read_recording
 
     out, err = proc.communicate(timeout=300)
     wrong = []
+    if proc.returncode == -getattr(signal, name):
+        return late_after_the_run(out, path, name, went_on())
     if proc.returncode != 128 + getattr(signal, name):
         return [f"exit {proc.returncode}: {err[-300:]}"]
     summary = json.loads(out)
     truth = summary.get("truth") or {}
+    if summary["fault"] is None and summary.get("interrupted") == name:   # the machine had already ended?
+        if went_on() > LATE_MESSAGES:
+            return [f"{name} did not stop the run: it sent {went_on()} more port messages and ended unstopped"]
+        if truth.get("final_indentation_um") != 0.0 or truth.get("hold") != "held":
+            wrong.append(f"late signal; truth: indentation {truth.get('final_indentation_um')}, hold {truth.get('hold')}")
+        return wrong
     if summary["fault"] != f"interrupted by {name}" or summary.get("interrupted") != name:
         wrong.append(f"summary fault {summary['fault']!r}, interrupted {summary.get('interrupted')!r}")
     if truth.get("final_indentation_um") != 0.0 or truth.get("hold") != "held":
@@ -148,16 +180,36 @@ def check_killed(proc: subprocess.Popen, path: Path, log: Path, killed_at: float
     return wrong, f"{on_disk} port messages on disk, {before} done 1 s before, {done_by(log, killed_at)} at the kill"
 
 
+def ended_within(proc: subprocess.Popen, wall_s: float) -> float | None:
+    """Wait `wall_s`; the wall time the run took if it ended first, else None (still running)."""
+    started = time.monotonic()
+    while time.monotonic() - started < wall_s:
+        if proc.poll() is not None:
+            return time.monotonic() - started
+        time.sleep(0.01)
+    return None
+
+
 def one(run_dir: Path, seed: int, name: str, after_s: float) -> tuple[list[str], str]:
-    """Start a run, send `name` `after_s` after its first port message; (what is wrong, figures)."""
-    proc, path, log = start(run_dir, seed)
-    wait_running(log)
-    time.sleep(after_s)
+    """Start a run, send `name` `after_s` after its first port message; (what is wrong, figures).
+
+    A moment past the run's end (a quick machine) is brought inside it: the run again, the signal at the same
+    moment taken modulo half the run's length, so every draw stops a run that is still going."""
+    for _ in range(3):
+        proc, path, log = start(run_dir, seed)
+        wait_running(log)
+        took_s = ended_within(proc, after_s)
+        if took_s is None:
+            break
+        proc.communicate(timeout=60)
+        after_s %= 0.5 * took_s
+    else:
+        return [f"the run ended before the signal three times (last moment {after_s:.2f} s)"], ""
     killed_at = time.time()
     proc.send_signal(getattr(signal, name))
     if name == "SIGKILL":
         return check_killed(proc, path, log, killed_at)
-    wrong = check_signalled(proc, path, name)
+    wrong = check_signalled(proc, path, name, lambda: done_by(log, math.inf) - done_by(log, killed_at))
     return wrong, f"{done_by(log, killed_at)} port messages at the signal; {at_the_signal(path)}; after it 0.00 um"
 
 

@@ -11,6 +11,7 @@ recorder. `last_exchange` keeps the last request and reply for error messages.
 
 from __future__ import annotations
 
+import errno
 import logging
 import threading
 from dataclasses import dataclass
@@ -79,6 +80,20 @@ def note_retry(transport: Any, policy: RetryPolicy, failed_attempts: int, reques
         transport.discard_input()
 
 
+def _again_if_interrupted(call: Callable[[], object], attempts: int = 10) -> None:
+    """`call()`, again when a signal's handler interrupted it (EINTR): termios' tcdrain is not retried by
+    Python itself (PEP 475 covers os and select, not termios), and a Ctrl-C's handler is not a lost port."""
+    for _ in range(attempts - 1):
+        try:
+            call()
+            return
+        except (OSError, _TermiosError) as exc:
+            code = exc.errno if isinstance(exc, OSError) else (exc.args[0] if exc.args else None)
+            if code != errno.EINTR:
+                raise
+    call()
+
+
 class SerialTransport:
     """A serial port (device path or pyserial URL) with clock-timed, never-hanging reads."""
 
@@ -142,7 +157,7 @@ class SerialTransport:
         """Send bytes; they leave at once (pyserial blocks at most `timeout_s` of wall time)."""
         try:
             n = self._serial.write(data)
-            self._serial.flush()
+            _again_if_interrupted(self._serial.flush)
         except (serial.SerialException, OSError, _TermiosError) as exc:  # flush() → tcdrain: termios.error
             raise PortLost(f"port vanished while writing: {exc}", port=self.name,
                            last_exchange=self.last_exchange) from exc

@@ -9,11 +9,15 @@ the injection tip out of contact and holds the suction, with the reason `interru
 SIGINT`; the run then returns normally, so the summary and the recording close. Exit
 status 128 + the signal's number (130, 143), as a shell reports it.
 
-It is raised at a safe point: not inside the wire's or the simulated world's own
-machinery (the emulated firmware and clock, the serial transport, pyserial, the recorder's
-taps, the state machine's transitions, locks, queues, imports), where an exception would lose an emulator's event or cut a
-command in half; the handler looks at the main thread's stack and, when it is inside
-one of those, asks again every 2 ms (SIGALRM) until the stack is clear. Before the
+It is raised at a safe point, never from the handler itself: the handler only notes the
+signal, and the stop is raised at the run's next notification to its observers (a state
+entered, an estimate, a decision, a frame; `StopSignals` is one of the observers), which
+the orchestrator sends between commands, never inside the wire's or the simulated world's
+own machinery (emulated firmware and clock, serial transport, pyserial, recorder, state
+machine), where an exception would lose an emulator's event or cut a command in half.
+(An earlier version raised from the handler when the main thread's stack looked clear and
+asked again every 2 ms with SIGALRM: on a quick machine the stack was almost never clear,
+and the timer's EINTR broke the serial transport's reads and tcdrain.) Before the
 machine's first state (the bench coming up, the model loading) the signal waits for it.
 
 A second signal is what a user means as "abort now": raised at once wherever the main
@@ -38,9 +42,6 @@ from typing import Callable
 
 from rig.errors import RunInterrupted
 
-UNSAFE_MODULES = ("firmware_emulator", "rig.transport", "rig.emulated", "rig.recorder", "rig.replay", "serial",
-                  "threading", "queue", "mcap", "statemachine", "importlib")
-RETRY_S = 0.002
 _active: list["StopSignals"] = []
 
 
@@ -52,16 +53,6 @@ def active() -> "StopSignals | None":
 def exit_status(signal_name: str) -> int:
     """128 + the signal's number: 130 for SIGINT, 143 for SIGTERM."""
     return 128 + int(getattr(signal, signal_name))
-
-
-def _unsafe(frame: FrameType | None) -> bool:
-    """The main thread is inside machinery an exception must not cut through (see module doc)."""
-    while frame is not None:
-        module = frame.f_globals.get("__name__", "")
-        if module.startswith(UNSAFE_MODULES) or frame.f_code.co_filename.startswith("<frozen importlib"):
-            return True
-        frame = frame.f_back
-    return False
 
 
 class StopSignals:
@@ -77,7 +68,6 @@ class StopSignals:
         self.over = False
         self._callbacks: list[Callable[[str, bool], None]] = []
         self._previous: dict[int, object] = {}
-        self._previous_alarm: object = None
 
     # --- the run's side ----------------------------------------------------------------
 
@@ -86,15 +76,23 @@ class StopSignals:
 
     def on_state(self, t_s: float, state: str, reason: str | None) -> None:
         """The machine entered a state: from the first on, a signal stops the run (a waiting one now)."""
-        if not self.armed:
-            self.armed = True
-            if self.first is not None and not self.raised:
-                self._raise(self.first, abort=False)
+        self.armed = True
+        self.checkpoint()
+
+    def checkpoint(self, *_: object) -> None:
+        """A safe point of the run (an observer notification): a signal noted since stops it here."""
+        if self.armed and not self.over and self.first is not None and not self.raised:
+            self._raise(self.first, abort=False)
+
+    def __getattr__(self, name: str) -> Callable[..., None]:
+        """Every other observer notification (`on_estimate`, `on_decision`, ...) is a safe point too."""
+        if name.startswith("on_") and name != "on_interrupt":
+            return self.checkpoint
+        raise AttributeError(name)
 
     def finished(self) -> None:
         """The run is over (summary, closing): signals from now on are only noted."""
         self.over = True
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
 
     @property
     def status(self) -> int | None:
@@ -109,13 +107,10 @@ class StopSignals:
         for name in self.names:
             number = getattr(signal, name)
             self._previous[number] = signal.signal(number, self._handle)
-        self._previous_alarm = signal.signal(signal.SIGALRM, self._retry)
         _active.append(self)
         return self
 
     def __exit__(self, *exc: object) -> None:
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
-        signal.signal(signal.SIGALRM, self._previous_alarm)  # type: ignore[arg-type]
         for number, previous in self._previous.items():
             signal.signal(number, previous)  # type: ignore[arg-type]
         if self in _active:
@@ -129,28 +124,14 @@ class StopSignals:
         if self.over:
             return
         if self.first is None:
-            self.first = name
-            if self.armed and not _unsafe(frame):
-                self._raise(name, abort=False)
-            elif self.armed:
-                signal.setitimer(signal.ITIMER_REAL, RETRY_S)
+            self.first = name               # raised at the run's next safe point (`checkpoint`)
             return
         if not self.raised and self.armed:   # the first is still waiting for a safe point: now, wherever it is
-            signal.setitimer(signal.ITIMER_REAL, 0.0)
             self._raise(self.first, abort=False)
         if self.aborted is None:
             self.aborted = name
             print(f"orient: second {name}: aborting at once, the safe stop is cut short", file=sys.stderr)
-            signal.setitimer(signal.ITIMER_REAL, 0.0)
             self._raise(name, abort=True)
-
-    def _retry(self, signum: int, frame: FrameType | None) -> None:
-        if self.over or self.raised or self.first is None:
-            return
-        if _unsafe(frame):
-            signal.setitimer(signal.ITIMER_REAL, RETRY_S)
-            return
-        self._raise(self.first, abort=False)
 
     def _raise(self, name: str, *, abort: bool) -> None:
         self.raised = True
