@@ -113,8 +113,9 @@ LATE_MESSAGES = 40   # port messages a run may still send after a signal that ca
 
 
 def late_after_the_run(out: str, path: Path, name: str, went_on: int) -> list[str]:
-    """A signal that came once the run had ended and its handlers were gone (the process dies of it, as any
-    process does): fine if the run had printed its summary, the tip out of contact, and closed its recording."""
+    """A signal that came once the run had ended (only noted, exit 0 or 1; or, once its handlers are gone, the
+    process dies of it as any process does): fine if the run had printed its summary, with the tip out of
+    contact, and closed its recording, and had not gone on after the signal."""
     from rig.replay import read_recording
 
     try:
@@ -138,7 +139,7 @@ def check_signalled(proc: subprocess.Popen, path: Path, name: str, went_on: Call
 
     out, err = proc.communicate(timeout=300)
     wrong = []
-    if proc.returncode == -getattr(signal, name):
+    if proc.returncode in (0, 1, -getattr(signal, name)):   # done, or died of it: the run had ended?
         return late_after_the_run(out, path, name, went_on())
     if proc.returncode != 128 + getattr(signal, name):
         return [f"exit {proc.returncode}: {err[-300:]}"]
@@ -175,7 +176,8 @@ def check_killed(proc: subprocess.Popen, path: Path, log: Path, killed_at: float
     before = done_by(log, killed_at - 1.0)
     wrong = [] if on_disk >= before else [f"{on_disk} port messages on disk < {before} done 1 s before the kill"]
     run = subprocess.run([sys.executable, "-m", "orient", "replay", str(path)], capture_output=True, text=True)
-    if run.returncode != 0 or "truncated at t = " not in run.stderr:
+    closed_before = run.returncode == 0 and "identical" in run.stdout + run.stderr   # the run had ended first
+    if not closed_before and (run.returncode != 0 or "truncated at t = " not in run.stderr):
         wrong.append(f"orient replay: exit {run.returncode}: {run.stderr[-200:]}")
     return wrong, f"{on_disk} port messages on disk, {before} done 1 s before, {done_by(log, killed_at)} at the kill"
 
@@ -196,6 +198,8 @@ def one(run_dir: Path, seed: int, name: str, after_s: float) -> tuple[list[str],
     A moment past the run's end (a quick machine) is brought inside it: the run again, the signal at the same
     moment taken modulo half the run's length, so every draw stops a run that is still going."""
     for _ in range(3):
+        for old in run_dir.glob(f"run_{seed}.*"):   # a retry's wait must see the new run's log, not the last one's
+            old.unlink()
         proc, path, log = start(run_dir, seed)
         wait_running(log)
         took_s = ended_within(proc, after_s)

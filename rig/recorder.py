@@ -98,7 +98,9 @@ _SCHEMAS: dict[str, dict] = {
         "type": "object",
         "properties": {"index": {"type": "integer"}, "t_s": {"type": "number"}, "width_px": {"type": "integer"},
                        "height_px": {"type": "integer"}, "image": {"type": "boolean"}, "scale": {"type": "number"},
-                       "format": {"type": "string"}},
+                       "format": {"type": "string"},
+                       "clock_s": {"type": "number", "description": "the rig's clock when the grab returned "
+                                   "(the frame's own t_s is the bench's time it shows; replay's clock goes here)"}},
     },
     "oocyte_orient.State": {
         "title": "orchestrator state entered",
@@ -225,7 +227,7 @@ class RecordingCamera:
 
     def grab(self) -> Frame:
         frame = self.inner.grab()
-        self.recorder.frame(frame)
+        self.recorder.frame(frame, clock_s=self.recorder.now())
         return frame
 
     def close(self) -> None:
@@ -305,13 +307,15 @@ class Recorder:
         self._put(("port", port, direction, bytes(data), float(t_s)))
         self.port_count += 1
 
-    def frame(self, frame: Frame) -> None:
-        """One camera grab: its info, its truth when it has one, its image when this is a kept frame."""
+    def frame(self, frame: Frame, clock_s: float | None = None) -> None:
+        """One camera grab: its info, its truth when it has one, its image when this is a kept frame;
+        `clock_s`, the rig's clock when the grab returned (it may be past the frame's own time)."""
         keep = self._grabs % self.frames.every == 0
         self._grabs += 1
         # the image is copied when kept (a camera may reuse its buffer before the writer gets to it)
         self._frame_t_s = frame.t_s
-        self._put(("frame", frame.image.shape, frame.t_s, frame.truth, frame.image.copy() if keep else None))
+        self._put(("frame", frame.image.shape, frame.t_s, frame.truth, frame.image.copy() if keep else None,
+                   clock_s))
 
     def annotate(self, zona: dict | None, polar_body: dict | None) -> None:
         """What vision saw on the last frame (image px at full size), drawn over it: /vision/annotations."""
@@ -512,12 +516,15 @@ class Recorder:
         payload = f'{{"port":"{port}","direction":"{direction}","seq":{seq},"t_s":{t_s!r},"data":{text}}}'
         self._add(PORT_PREFIX + port, t_s, payload.encode(), seq)
 
-    def _write_frame(self, shape: tuple, t_s: float, truth: dict | None, image: np.ndarray | None) -> None:
+    def _write_frame(self, shape: tuple, t_s: float, truth: dict | None, image: np.ndarray | None,
+                     clock_s: float | None = None) -> None:
         index = self._frame_index
         self._frame_index += 1
         h, w = shape[:2]
         info = {"index": index, "t_s": t_s, "width_px": int(w), "height_px": int(h), "image": image is not None,
                 "scale": self.frames.scale, "format": self.frames.format}
+        if clock_s is not None:
+            info["clock_s"] = float(clock_s)
         self._add(FRAME_TOPIC, t_s, to_json(info), index)
         if truth is not None:
             self._add(CAMERA_TRUTH_TOPIC, t_s, to_json(truth), index)

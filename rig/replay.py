@@ -642,7 +642,7 @@ class ReplayCamera:
         info = self.infos[self.index]
         self.index += 1
         t_s = float(info["t_s"])
-        s.clock.at(t_s)
+        s.clock.at(float(info.get("clock_s", t_s)))   # the clock as the run's grab left it (older files: t_s)
         return Frame(self._image(info), t_s, None)
 
     def close(self) -> None:

@@ -151,12 +151,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"orient run: aborted by a second {exc.signal_name} during the safe stop: the rig may not be in "
                   "its safe state (the recording says so)", file=sys.stderr)
             return stop.status or 130
-        stop.finished()
-    if stop.first is not None:
-        summary["interrupted"] = stop.first
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    _tell(summary)
+        stop.finished()   # from here a signal is only noted: the summary is still printed
+        if stop.first is not None:
+            summary["interrupted"] = stop.first
+        if args.json:
+            print(json.dumps(summary, indent=2))
+        _tell(summary)
     if stop.status is not None:
         return stop.status
     if summary["fault"] is not None:
