@@ -74,10 +74,12 @@ def test_a_changed_gain_diverges_at_the_first_step_it_changes(fresh, name: str, 
     assert d["port"] == "injection" and d["action"] == "write" and d["expected"]["direction"] == "tx"
     assert d["state"] == "in_plane_cycle" and d["last_estimate"] is not None
     assert d["expected"]["data"] != d["actual"]["data"]
-    # the first step whose lag e is not 0 is the first whose d' the gain changes
+    # the gain changes d' by the first step whose lag e is not 0, or the step just before it: the command
+    # that follows a decision leaves at the decision's own clock time (replay's clock is where the run's grab
+    # left it), and PID's first pushes already differ there (kp 0.8 on pid_seed5: `2 la -16885` for -16888)
     decisions = rec.json("/control/decision")
     k = next(i for i, (_, p) in enumerate(decisions) if p["error_rad"] not in (None, 0.0))
-    assert decisions[k - 1][0] < d["t_s"] <= decisions[k][0] + 1e-9, (d, decisions[k - 1], decisions[k])
+    assert decisions[k - 1][0] - 1e-9 <= d["t_s"] <= decisions[k][0] + 1e-9, (d, decisions[k - 1], decisions[k])
 
 
 def test_a_truncated_recording_replays_up_to_where_it_ends_and_says_so(fresh, tmp_path: Path) -> None:
