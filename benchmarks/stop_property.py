@@ -112,22 +112,19 @@ def at_the_signal(path: Path) -> str:
 LATE_MESSAGES = 40   # port messages a run may still send after a signal that came once it had ended (closing)
 
 
-def late_after_the_run(out: str, path: Path, name: str, went_on: int) -> list[str]:
-    """A signal that came once the run had ended (only noted, exit 0 or 1; or, once its handlers are gone, the
-    process dies of it as any process does): fine if the run had printed its summary, with the tip out of
-    contact, and closed its recording, and had not gone on after the signal."""
+def late_after_the_run(summary: dict, path: Path, name: str, went_on: int) -> list[str]:
+    """A signal that came once the run's machine had ended (only noted; or, once the handlers are gone, the
+    process dies of it as any process does): fine if the run had not gone on after it, its tip was out of
+    contact with the suction held, and its recording closed."""
     from rig.replay import read_recording
 
-    try:
-        summary = json.loads(out)
-    except json.JSONDecodeError:
-        return [f"{name} killed the process before the run had printed its summary"]
     if went_on > LATE_MESSAGES:
         return [f"{name} did not stop the run: it sent {went_on} more port messages and ended unstopped"]
+    truth = summary.get("truth") or {}
     rec = read_recording(path)
-    indentation = (summary.get("truth") or {}).get("final_indentation_um")
-    if indentation != 0.0 or not rec.closed:
-        return [f"late {name}: truth indentation {indentation}, recording closed {rec.closed}"]
+    if truth.get("final_indentation_um") != 0.0 or truth.get("hold") != "held" or not rec.closed:
+        return [f"late {name}: truth indentation {truth.get('final_indentation_um')}, hold {truth.get('hold')}, "
+                f"recording closed {rec.closed}"]
     return []
 
 
@@ -139,18 +136,16 @@ def check_signalled(proc: subprocess.Popen, path: Path, name: str, went_on: Call
 
     out, err = proc.communicate(timeout=300)
     wrong = []
-    if proc.returncode in (0, 1, -getattr(signal, name)):   # done, or died of it: the run had ended?
-        return late_after_the_run(out, path, name, went_on())
-    if proc.returncode != 128 + getattr(signal, name):
+    ended = proc.returncode in (0, 1, -getattr(signal, name))   # done, or died of it: the run had ended?
+    if not ended and proc.returncode != 128 + getattr(signal, name):
         return [f"exit {proc.returncode}: {err[-300:]}"]
-    summary = json.loads(out)
+    try:
+        summary = json.loads(out)
+    except json.JSONDecodeError:
+        return [f"{name}: exit {proc.returncode} before the run had printed its summary"]
+    if ended or (summary["fault"] is None and summary.get("interrupted") == name):
+        return late_after_the_run(summary, path, name, went_on())
     truth = summary.get("truth") or {}
-    if summary["fault"] is None and summary.get("interrupted") == name:   # the machine had already ended?
-        if went_on() > LATE_MESSAGES:
-            return [f"{name} did not stop the run: it sent {went_on()} more port messages and ended unstopped"]
-        if truth.get("final_indentation_um") != 0.0 or truth.get("hold") != "held":
-            wrong.append(f"late signal; truth: indentation {truth.get('final_indentation_um')}, hold {truth.get('hold')}")
-        return wrong
     if summary["fault"] != f"interrupted by {name}" or summary.get("interrupted") != name:
         wrong.append(f"summary fault {summary['fault']!r}, interrupted {summary.get('interrupted')!r}")
     if truth.get("final_indentation_um") != 0.0 or truth.get("hold") != "held":

@@ -373,9 +373,7 @@ class ServedBench:
                  device_options: dict[str, dict] | None = None, check_baud: bool = False) -> None:
         import threading
 
-        from firmware_emulator.clock import RealTimeScheduler
-
-        self.clock = RealTimeScheduler()
+        self.clock = real_time_scheduler()
         scenario = {"injection": {"axis_deg": 180.0, "start_um": list(EMULATE_INJECTION_START_UM)}}
         try:
             self.scenario, self.config, self.world, self.servers, _ = _emulated_world(

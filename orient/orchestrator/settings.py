@@ -222,15 +222,6 @@ class ZonaModelSettings(_Settings):
     surface_tol_um: float = _setting(1.0, 0.0, 100.0, why="measured: the section seen once 0.66 µm narrow (10 1)")
 
 
-SECTIONS: dict[str, type] = {
-    "aspirate": AspirateSettings, "cycle": CycleSettings, "settle": SettleSettings, "refocus": RefocusSettings,
-    "turn_check": TurnCheckSettings, "focus_sweep": FocusSweepSettings, "search": SearchSettings,
-    "search_motion": SearchMotionSettings, "search_centring": SearchCentringSettings,
-    "zona_model": ZonaModelSettings,
-}
-SECTION_OF = {cls.__name__: name for name, cls in SECTIONS.items()}
-
-
 @dataclass(frozen=True)
 class RunSettings:
     """Every setting of a run, by concern; `RunSettings()` is the shipped configuration."""
@@ -309,6 +300,11 @@ class RunSettings:
             except SettingsError as exc:
                 raise SettingsError(f"--set {text!r}: {exc}") from exc
         return out
+
+
+#: {section name: its settings class}, from RunSettings' own fields (one list of the sections)
+SECTIONS: dict[str, type] = {f.name: f.default_factory for f in fields(RunSettings)}  # type: ignore[misc]
+SECTION_OF = {cls.__name__: name for name, cls in SECTIONS.items()}
 
 
 def why(section: str, name: str) -> str:
