@@ -447,10 +447,11 @@ class SiskiyouManipulator:
             raise SafetyLimitError(f"speed SP {argument} above the ceiling {self.max_speed_sp}", port=self.name)
         acks = self.acknowledgements if acknowledged is None else acknowledged
         policy = self.retry if retry else NO_RETRY
+        request = mvp.encode_request(nodes, command, argument, terminator=self.terminator)   # for the retry log
         with self.transport.lock:
             for attempt in range(1, policy.attempts + 1):
                 try:
-                    request = self._request(nodes, command, argument)
+                    self._request(nodes, command, argument)
                     if acks:
                         for _ in (self.nodes.values() if mvp.BROADCAST in nodes else nodes):
                             reply = mvp.parse_reply(self._read_line())
@@ -460,8 +461,7 @@ class SiskiyouManipulator:
                     return
                 except (ProtocolError, DeviceTimeout, mvp.MVPCodecError) as exc:
                     if attempt < policy.attempts:
-                        note_retry(self.transport, policy, attempt,
-                                   mvp.encode_request(nodes, command, argument, terminator=self.terminator), exc)
+                        note_retry(self.transport, policy, attempt, request, exc)
                         continue
                     if not retry:
                         raise ProtocolError(f"{command!r} to node(s) {nodes} not confirmed ({exc}); not resent",
@@ -474,6 +474,7 @@ class SiskiyouManipulator:
         """A query's value (signed), retried once after a garbled or missing reply."""
         digits = mvp.value_digits(command)
         policy = self.retry
+        request = mvp.encode_request((node,), command, None, terminator=self.terminator)   # for the retry log
         with self.transport.lock:
             for attempt in range(1, policy.attempts + 1):
                 try:
@@ -485,8 +486,7 @@ class SiskiyouManipulator:
                     return reply.value
                 except (ProtocolError, DeviceTimeout, mvp.MVPCodecError) as exc:
                     if attempt < policy.attempts:
-                        note_retry(self.transport, policy, attempt,
-                                   mvp.encode_request((node,), command, None, terminator=self.terminator), exc)
+                        note_retry(self.transport, policy, attempt, request, exc)
                         continue
                     if isinstance(exc, DeviceError):
                         raise
