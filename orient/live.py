@@ -20,9 +20,14 @@ extra `live` (`pip install -e '.[live]'`).
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 DEFAULT_PORT = 8765
+# How long the server stays up after the session's last message, so that what it still holds queued for a
+# client (the run's last decisions and states, behind a backlog of frames) reaches it: stopping the server
+# drops a client's queue, and the SDK has no call that waits for it to drain.
+LINGER_S = 1.0
 LAYOUT = "docs/foxglove_layout.json"
 
 
@@ -67,4 +72,6 @@ class LiveView:
         self.published += 1
 
     def close(self) -> None:
+        if self.published:
+            time.sleep(LINGER_S)
         self.server.stop()

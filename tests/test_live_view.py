@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 pytest.importorskip("foxglove", reason="the live view needs the 'live' extra (foxglove-sdk)")
+from websockets.exceptions import ConnectionClosed  # noqa: E402
 from websockets.sync.client import connect  # noqa: E402
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage  # noqa: E402
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations  # noqa: E402
@@ -53,6 +54,8 @@ def test_a_client_receives_frames_and_decisions_live(tmp_path: Path) -> None:
                     raw = ws.recv(timeout=5)
                 except TimeoutError:
                     continue
+                except ConnectionClosed:   # the run ended: judge what arrived (below)
+                    break
                 if isinstance(raw, str):
                     msg = json.loads(raw)
                     if msg["op"] == "serverInfo":
@@ -73,7 +76,8 @@ def test_a_client_receives_frames_and_decisions_live(tmp_path: Path) -> None:
         proc.wait(timeout=300)
     assert proc.returncode in (0, 1), proc.stderr.read()
     for topic in WANTED:
-        assert len(got.get(topic, [])) >= 2, f"no live messages on {topic}: {sorted(got)}"
+        assert len(got.get(topic, [])) >= 2, f"no live messages on {topic}: " + \
+            ", ".join(f"{t} {len(v)}" for t, v in sorted(got.items()))
     image = CompressedImage()
     image.ParseFromString(got["/camera/image"][0])
     assert image.format == "jpeg" and image.data[:2] == b"\xff\xd8"
