@@ -99,6 +99,7 @@ class CameraConfig:
     backend: str = EMULATED  # emulated | opencv | basler | files
     device: str = "0"  # OpenCV index or path; Basler serial; file glob
     um_per_px: float = 0.36  # 20x objective: 10 px = 3.6 µm
+    rotation_deg: float = 0.0  # the image turned counter-clockwise on screen against the stage axes
     fps: float = 30.0
     width_px: int = 1296
     height_px: int = 966
@@ -111,6 +112,56 @@ class SafetyConfig:
     suction_pa: Range = field(default_factory=lambda: Range(0.0, 3000.0))
     # the focus drive (µm from where it was at power-on, + up): a few oocyte radii each way
     focus_range_um: Range = field(default_factory=lambda: Range(-200.0, 200.0))
+
+
+@dataclass
+class CameraCalibration:
+    """The camera against the stage as `orient calibrate camera` measured it (0 µm/px: not measured)."""
+
+    um_per_px: float = 0.0
+    rotation_deg: float = 0.0
+    um_per_px_sd: float = 0.0  # standard error of the fit
+    rotation_sd_deg: float = 0.0
+    skew_deg: float = 0.0  # the angle between the stage axes' images less 90° (a check: near 0)
+    rms_px: float = 0.0  # residual of the tracked shifts
+    measured_at: str = ""
+
+    @property
+    def measured(self) -> bool:
+        return self.um_per_px > 0.0
+
+
+@dataclass
+class PipetteCalibration:
+    """A manipulator against the bench as `orient calibrate pipettes` measured it (zero axes: not measured).
+
+    `origin_um`: where the tip is (bench frame) with the X/Y/Z axes at 0; `x_axis`, `y_axis`,
+    `z_axis`, `t_axis`: the bench directions the axes move the tip along (unit vectors);
+    `tip_px`: the tip's pixel where it was found."""
+
+    origin_um: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    x_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    y_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    z_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    t_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    tip_px: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    rms_px: float = 0.0
+    measured_at: str = ""
+
+    @property
+    def measured(self) -> bool:
+        return any(self.x_axis) and any(self.y_axis) and any(self.z_axis)
+
+
+@dataclass
+class CalibrationConfig:
+    """The rig file's [calibration] section, written by `orient calibrate`: measured geometry that wins
+    over the nominal `[camera] um_per_px` / `rotation_deg` and each manipulator's `origin_um` /
+    `approach_angle_deg`."""
+
+    camera: CameraCalibration = field(default_factory=CameraCalibration)
+    holding: PipetteCalibration = field(default_factory=PipetteCalibration)
+    injection: PipetteCalibration = field(default_factory=PipetteCalibration)
 
 
 @dataclass
@@ -130,6 +181,18 @@ class RigConfig:
     pump: PumpConfig = field(default_factory=PumpConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+
+    @property
+    def camera_um_per_px(self) -> float:
+        """The image scale the run uses: measured when calibrated, else the nominal one."""
+        cal = self.calibration.camera
+        return cal.um_per_px if cal.measured else self.camera.um_per_px
+
+    @property
+    def camera_rotation_deg(self) -> float:
+        cal = self.calibration.camera
+        return cal.rotation_deg if cal.measured else self.camera.rotation_deg
 
     @property
     def is_emulated(self) -> bool:
@@ -216,3 +279,64 @@ def load_rig_config(path: str | Path) -> RigConfig:
 
 def rig_config_from_dict(values: dict, source: str = "<dict>") -> RigConfig:
     return _build(RigConfig, values, "", source)
+
+
+# --- the calibration section, written back into a rig file ---------------------------
+
+CALIBRATION_HEADER = "# measured by `orient calibrate` (it rewrites the [calibration] tables below; edits there are lost)"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(round(value, 6))
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return str(value)
+
+
+def calibration_toml(calibration: CalibrationConfig) -> str:
+    """The [calibration.*] tables of a rig file, for the parts that were measured."""
+    lines = [CALIBRATION_HEADER]
+    for name in ("camera", "holding", "injection"):
+        part = getattr(calibration, name)
+        if not part.measured:
+            continue
+        lines.append(f"[calibration.{name}]")
+        lines.extend(f"{f.name} = {_toml_value(getattr(part, f.name))}" for f in fields(part))
+    return "\n".join(lines) + "\n"
+
+
+def _without_calibration(text: str) -> str:
+    """The rig file's text less its [calibration...] tables (and the header line `calibration_toml` writes)."""
+    out: list[str] = []
+    inside = False
+    for line in text.splitlines():
+        stripped = line.strip()
+        if stripped.startswith("["):
+            inside = stripped.startswith("[calibration")
+        if not inside and stripped != CALIBRATION_HEADER:
+            out.append(line)
+    while out and not out[-1].strip():
+        out.pop()
+    return "\n".join(out) + "\n"
+
+
+def write_calibration(path: str | Path, calibration: CalibrationConfig) -> Path:
+    """Put the measured parts of `calibration` into the rig file at `path`, merged over the calibration it
+    already holds; the old file is kept as PATH.bak. Returns the backup's path. The result is read back
+    (an unreadable file is refused before anything is written)."""
+    path = Path(path)
+    old = load_rig_config(path)
+    merged = CalibrationConfig(**{name: getattr(calibration, name) if getattr(calibration, name).measured
+                                  else getattr(old.calibration, name) for name in ("camera", "holding", "injection")})
+    text = path.read_text()
+    new_text = _without_calibration(text) + "\n" + calibration_toml(merged)
+    _build(RigConfig, tomllib.loads(new_text), "", f"{path} (as rewritten)")
+    backup = path.with_name(path.name + ".bak")
+    backup.write_text(text)
+    path.write_text(new_text)
+    return backup

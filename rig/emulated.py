@@ -177,11 +177,13 @@ class DeviceInputs:
     """
 
     def __init__(self, firmware: dict, origins_um: dict[str, tuple[float, float, float]],
-                 approach_dirs: dict[str, tuple[float, float, float]], nodes: dict[str, int]) -> None:
+                 approach_dirs: dict[str, tuple[float, float, float]], nodes: dict[str, int],
+                 axes: dict[str, tuple[tuple[float, float, float], ...]] | None = None) -> None:
         self.firmware = firmware
         self.origins_um = origins_um
         self.approach_dirs = approach_dirs
         self.nodes = nodes
+        self.axes = axes or {}  # a manipulator's X/Y/Z directions in the bench frame (hidden mounting)
         self._last: dict[str, tuple[dict, tuple[float, float, float]]] = {}
 
     def _tip(self, name: str) -> tuple[float, float, float]:
@@ -191,10 +193,11 @@ class DeviceInputs:
             return last[1]
         t_um = positions.get(self.nodes["t"], 0.0)
         origin, direction = self.origins_um[name], self.approach_dirs[name]
-        tip = tuple(  # type: ignore[assignment]
-            o + positions.get(self.nodes[axis], 0.0) + t_um * d
-            for axis, o, d in zip("xyz", origin, direction)
-        )
+        moved = [positions.get(self.nodes[axis], 0.0) for axis in "xyz"]
+        axes = self.axes.get(name)
+        if axes is not None:
+            moved = [sum(m * d[i] for m, d in zip(moved, axes)) for i in range(3)]
+        tip = tuple(o + m + t_um * d for m, o, d in zip(moved, origin, direction))  # type: ignore[assignment]
         self._last[name] = (positions, tip)  # type: ignore[assignment]
         return tip  # type: ignore[return-value]
 
@@ -265,8 +268,10 @@ def _emulated_world(seed: int, scenario, clock, config=None, *, faults: dict[str
     config = config or RigConfig()
     start = drawn.injection.start_um or (Oocyte(drawn).a_um * 2 + 60.0, 0.0, 0.0)
     axis = math.radians(drawn.injection.axis_deg)
+    # what the rig file believes: the nominal start (the true one is off by the hidden mounting's offset)
     config.injection.origin_um = [float(v) for v in start]
     config.holding.origin_um = [0.0, 0.0, 0.0]
+    mount = hidden_geometry(drawn)
     # the workspace boxes follow the calibration: around the oocyte, never behind the holder
     from .config import Range
 
@@ -286,9 +291,11 @@ def _emulated_world(seed: int, scenario, clock, config=None, *, faults: dict[str
                  "y": config.injection.node_y, "z": config.injection.node_z}
         inputs = DeviceInputs(
             {name: server.firmware for name, server in servers.items()},
-            origins_um={"injection": tuple(config.injection.origin_um), "holding": (0.0, 0.0, 0.0)},
+            origins_um={"injection": tuple(mount["injection"]["origin_um"]), "holding": (0.0, 0.0, 0.0)},
             approach_dirs={"injection": (math.cos(axis), math.sin(axis), 0.0), "holding": (1.0, 0.0, 0.0)},
             nodes=nodes,
+            axes={name: tuple(tuple(mount[name][f"{a}_axis"]) for a in "xyz") for name in ("holding", "injection")}
+            if drawn.mounting.hidden else None,
         )
         world = World(drawn, seed, clock, inputs)
     except Exception:
@@ -296,6 +303,32 @@ def _emulated_world(seed: int, scenario, clock, config=None, *, faults: dict[str
             server.close()
         raise
     return drawn, config, world, servers, inputs
+
+
+def hidden_geometry(scenario) -> dict:
+    """The bench's true geometry (what `orient calibrate` must find): the camera's scale and rotation, and
+    per manipulator the tip with its axes at 0 (bench µm) and its axes' bench directions. For evaluation
+    only: the controller never reads it. `scenario` is a drawn `Scenario`."""
+    import math
+
+    from firmware_emulator.bench.oocyte import Oocyte
+
+    m, cam = scenario.mounting, scenario.camera
+    start = scenario.injection.start_um or (Oocyte(scenario).a_um * 2 + 60.0, 0.0, 0.0)
+    offset = m.injection_offset_um if m.hidden else (0.0, 0.0)
+    axis = math.radians(scenario.injection.axis_deg)
+
+    def turned(yaw_deg: float) -> dict:
+        c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+        return {"x_axis": [c, s, 0.0], "y_axis": [-s, c, 0.0], "z_axis": [0.0, 0.0, 1.0]}
+
+    return {
+        "camera": {"um_per_px": cam.um_per_px, "rotation_deg": cam.rotation_deg,
+                   "holding_tip_px": list(cam.holding_tip_px)},
+        "holding": {"origin_um": [0.0, 0.0, 0.0], "t_axis": [1.0, 0.0, 0.0], **turned(m.holding_yaw_deg)},
+        "injection": {"origin_um": [float(start[0]) + offset[0], float(start[1]) + offset[1], float(start[2])],
+                      "t_axis": [math.cos(axis), math.sin(axis), 0.0], **turned(m.injection_yaw_deg)},
+    }
 
 
 def open_emulated_rig(
@@ -316,7 +349,7 @@ def open_emulated_rig(
     The oocyte starts held at the scenario's suction; the injection manipulator's
     calibration origin is the scenario's tip start (what a calibration would find).
     """
-    from .rig import ManipulatorFrame, Rig, build_drivers
+    from .rig import ManipulatorFrame, Rig, build_drivers, config_frames
     from .safety import SafetyLimits
 
     clock = SimClock()
@@ -335,8 +368,11 @@ def open_emulated_rig(
                                                      timeout_s=section.timeout_s)
         limits = SafetyLimits.from_config(config)
         drivers = build_drivers(config, transports, limits)
-        frames = {name: ManipulatorFrame(inputs.origins_um[name], inputs.approach_dirs[name])
-                  for name in ("holding", "injection")}
+        if drawn.mounting.hidden:  # the controller has only what the rig file says (or its calibration)
+            frames = config_frames(config)
+        else:  # the frames the bench was built with (what a calibration would find)
+            frames = {name: ManipulatorFrame(inputs.origins_um[name], inputs.approach_dirs[name])
+                      for name in ("holding", "injection")}
         rig = Rig(config=config, clock=clock, camera=EmulatedCamera(world, clock, fps=config.camera.fps),
                   limits=limits, frames=frames, transports=transports, **drivers)
     except Exception:
@@ -370,11 +406,14 @@ class ServedBench:
 
     def __init__(self, seed: int, *, link_dir: str | None = None, faults: dict[str, dict] | None = None,
                  pace_baud: dict[str, int] | None = None, world_step_s: float = 0.005,
-                 device_options: dict[str, dict] | None = None, check_baud: bool = False) -> None:
+                 device_options: dict[str, dict] | None = None, check_baud: bool = False,
+                 hidden_geometry: bool = False) -> None:
         import threading
 
         self.clock = real_time_scheduler()
         scenario = {"injection": {"axis_deg": 180.0, "start_um": list(EMULATE_INJECTION_START_UM)}}
+        if hidden_geometry:  # the camera's and manipulators' mounting drawn from the seed (`orient calibrate`)
+            scenario["mounting"] = {"hidden": True}
         try:
             self.scenario, self.config, self.world, self.servers, _ = _emulated_world(
                 seed, scenario, self.clock, faults=faults, link_dir=link_dir, pace_baud=pace_baud,

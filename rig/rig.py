@@ -14,7 +14,9 @@ from typing import Any
 
 from .camera import Camera, open_camera
 from .clock import Clock, WallClock
-from .config import EMULATED, ManipulatorConfig, RigConfig
+import numpy as np
+
+from .config import EMULATED, ManipulatorConfig, PipetteCalibration, RigConfig
 from .errors import PortLost
 from .gate import InjectionGate
 from .manipulator import SiskiyouManipulator
@@ -26,30 +28,44 @@ from .transport import SerialTransport
 
 @dataclass
 class ManipulatorFrame:
-    """Bench frame ↔ a manipulator's own axes (the calibration): X/Y/Z translate from
-    `origin_um`; the approach axis T moves the tip along `approach_dir` (a unit vector)."""
+    """Bench frame ↔ a manipulator's own axes (the calibration): X/Y/Z move the tip from
+    `origin_um` along `axes` (the bench directions of the X, Y and Z axes, unit vectors; None:
+    along the bench's own x, y, z); the approach axis T moves it along `approach_dir`."""
 
     origin_um: tuple[float, float, float]
     approach_dir: tuple[float, float, float] = (-1.0, 0.0, 0.0)
+    axes: tuple[tuple[float, float, float], ...] | None = None
 
     def to_axes(self, bench_um: tuple[float, float, float]) -> dict[str, float]:
         """X/Y/Z targets that put the tip at `bench_um` with the approach axis at 0."""
-        return {axis: float(b - o) for axis, b, o in zip("xyz", bench_um, self.origin_um)}
+        offset = [float(b - o) for b, o in zip(bench_um, self.origin_um)]
+        if self.axes is None:
+            return dict(zip("xyz", offset))
+        solved = np.linalg.solve(np.array(self.axes, dtype=float).T, np.array(offset))
+        return {axis: float(v) for axis, v in zip("xyz", solved)}
 
     def to_bench(self, axes_um: dict[str, float]) -> tuple[float, float, float]:
         t_um = axes_um.get("t", 0.0)
+        moved = [axes_um.get(axis, 0.0) for axis in "xyz"]
+        if self.axes is not None:
+            moved = [sum(axes_um.get(a, 0.0) * d[i] for a, d in zip("xyz", self.axes)) for i in range(3)]
         return tuple(  # type: ignore[return-value]
-            float(axes_um.get(axis, 0.0) + o + t_um * d)
-            for axis, o, d in zip("xyz", self.origin_um, self.approach_dir)
+            float(m + o + t_um * d) for m, o, d in zip(moved, self.origin_um, self.approach_dir)
         )
 
     @classmethod
-    def from_config(cls, config: ManipulatorConfig) -> "ManipulatorFrame":
+    def from_config(cls, config: ManipulatorConfig, calibration: "PipetteCalibration | None" = None) -> "ManipulatorFrame":
         """The approach axis points from the manipulator's side towards the bench origin,
-        tilted down into the dish by `approach_angle_deg`."""
+        tilted down into the dish by `approach_angle_deg`; a measured calibration (`orient calibrate
+        pipettes`, the rig file's [calibration.holding] / [calibration.injection]) wins over both."""
         a = math.radians(abs(config.approach_angle_deg))
         side = 1.0 if config.origin_um[0] >= 0 else -1.0
-        return cls(tuple(config.origin_um), (-side * math.cos(a), 0.0, -math.sin(a)))  # type: ignore[arg-type]
+        nominal = cls(tuple(config.origin_um), (-side * math.cos(a), 0.0, -math.sin(a)))  # type: ignore[arg-type]
+        if calibration is None or not calibration.measured:
+            return nominal
+        approach = tuple(calibration.t_axis) if any(calibration.t_axis) else nominal.approach_dir
+        return cls(tuple(calibration.origin_um), approach,  # type: ignore[arg-type]
+                   tuple(tuple(v) for v in (calibration.x_axis, calibration.y_axis, calibration.z_axis)))  # type: ignore[arg-type]
 
 
 @dataclass
@@ -88,10 +104,16 @@ class Rig:
             transport.close()
 
 
+def config_frames(config: RigConfig) -> dict[str, ManipulatorFrame]:
+    """Each manipulator's frame as the rig file gives it: measured when calibrated, else nominal."""
+    return {name: ManipulatorFrame.from_config(getattr(config, name), getattr(config.calibration, name))
+            for name in ("holding", "injection")}
+
+
 def build_manipulator(transport: SerialTransport, config: ManipulatorConfig, limits: SafetyLimits,
-                      device: str) -> SiskiyouManipulator:
+                      device: str, calibration: PipetteCalibration | None = None) -> SiskiyouManipulator:
     nodes = {"t": config.node_t, "x": config.node_x, "y": config.node_y, "z": config.node_z}
-    origin = config.origin_um
+    origin = calibration.origin_um if calibration is not None and calibration.measured else config.origin_um
     box = limits.workspaces_um.get(device)
     workspace = None
     if box is not None:
@@ -114,8 +136,10 @@ def build_drivers(config: RigConfig, transports: dict[str, SerialTransport], lim
     pump_cfg = config.pump
     return {
         "stage": PriorStage.from_config(transports["stage"], config.stage, limits=limits),
-        "holding": build_manipulator(transports["holding"], config.holding, limits, "holding"),
-        "injection": build_manipulator(transports["injection"], config.injection, limits, "injection"),
+        "holding": build_manipulator(transports["holding"], config.holding, limits, "holding",
+                                     config.calibration.holding),
+        "injection": build_manipulator(transports["injection"], config.injection, limits, "injection",
+                                       config.calibration.injection),
         "pump": NewEraPump(
             transports["pump"],
             address=pump_cfg.address,
@@ -147,6 +171,6 @@ def open_rig(config: RigConfig, clock: Clock | None = None) -> Rig:
     limits = SafetyLimits.from_config(config)
     drivers = build_drivers(config, transports, limits)
     camera = open_camera(f"{config.camera.backend}:{config.camera.device}", clock)
-    frames = {name: ManipulatorFrame.from_config(getattr(config, name)) for name in ("holding", "injection")}
+    frames = config_frames(config)
     return Rig(config=config, clock=clock, camera=camera, limits=limits, frames=frames,
                transports=transports, **drivers)

@@ -112,6 +112,44 @@ class CameraParams:
     cytoplasm_darkness: float = 0.5
     cytoplasm_granularity: float = 0.5
     halo: float = 0.5  # bright halo beside edges (phase effect)
+    rotation_deg: float = 0.0  # the image turned counter-clockwise on screen against the stage axes
+
+
+@dataclass
+class MountingParams:
+    """How the camera and the manipulators are really mounted (hidden from the controller).
+
+    `hidden = false` (the default): the camera at its nominal scale, unturned, the manipulators'
+    axes along the bench's, as every bench drew before. `hidden = true`: what is not given is drawn
+    from the seed (its own stream, so no other field moves): the camera's scale within ±5 % of
+    `camera.um_per_px` and its rotation within ±3°, each manipulator's X/Y/Z block turned about z
+    (±3°), the injection's approach axis off by ±3° and its tip start off by ±30 µm in x and y,
+    and a dish texture the camera can track. The rig file keeps what the user believes."""
+
+    hidden: bool = False
+    camera_scale: float = 1.0  # true um_per_px over the nominal camera.um_per_px
+    camera_rotation_deg: float = 0.0  # becomes camera.rotation_deg
+    holding_yaw_deg: float = 0.0  # the holding manipulator's X/Y/Z axes turned about z (ccw from above)
+    injection_yaw_deg: float = 0.0
+    injection_offset_um: tuple[float, float] = (0.0, 0.0)  # tip start off the nominal one (bench x, y)
+    injection_axis_offset_deg: float = 0.0  # the approach axis (and pipette) turned off injection.axis_deg
+    dish_texture: bool = False  # a faint texture fixed to the dish (on with `hidden`)
+    resolved: bool = False  # set once applied to the camera and injection (a written-back scenario is not turned twice)
+
+
+def draw_mounting(seed: int) -> dict[str, Any]:
+    """The hidden mounting of a bench, from its own stream of the seed."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x3047]))
+    u = rng.uniform
+    return {
+        "camera_scale": 1.0 + u(-0.05, 0.05),
+        "camera_rotation_deg": u(-3.0, 3.0),
+        "holding_yaw_deg": u(-3.0, 3.0),
+        "injection_yaw_deg": u(-3.0, 3.0),
+        "injection_offset_um": (u(-30.0, 30.0), u(-30.0, 30.0)),
+        "injection_axis_offset_deg": u(-3.0, 3.0),
+        "dish_texture": True,
+    }
 
 
 @dataclass
@@ -146,6 +184,7 @@ class Scenario:
     injection: InjectionParams = field(default_factory=InjectionParams)
     camera: CameraParams = field(default_factory=CameraParams)
     debris: DebrisParams = field(default_factory=DebrisParams)
+    mounting: MountingParams = field(default_factory=MountingParams)
     faults: list[Fault] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
@@ -161,6 +200,7 @@ SECTIONS: dict[str, type] = {
     "injection": InjectionParams,
     "camera": CameraParams,
     "debris": DebrisParams,
+    "mounting": MountingParams,
 }
 
 
@@ -255,6 +295,7 @@ def _draw_defaults(rng: np.random.Generator) -> dict[str, dict[str, Any]]:
             "halo": u(0.0, 1.0),
         },
         "debris": {"count": int(rng.integers(2, 9)), "lookalikes": int(rng.integers(0, 3))},
+        "mounting": {},  # drawn from its own stream, and only when hidden (`_apply_mounting`)
     }
     return d
 
@@ -310,8 +351,25 @@ def draw_scenario(raw: dict[str, Any] | None, seed: int) -> Scenario:
         if f["kind"] not in {"suction_drop", "focus_drift", "release"}:
             raise ScenarioError(f"[[faults]] entry {i}: unknown kind {f['kind']!r}")
         faults.append(_coerce("faults", Fault, f))
+    _apply_mounting(raw, sections, seed)
     _validate(sections)
     return Scenario(seed=int(seed), name=str(raw.get("name", "drawn")), faults=faults, **sections)
+
+
+def _apply_mounting(raw: dict[str, Any], sections: dict[str, Any], seed: int) -> None:
+    """A hidden mounting: what the file does not give drawn, and put where the world and camera read it.
+
+    Applied once, when the mounting is first resolved (`hidden` and not yet `resolved` in the camera):
+    a scenario written back with `to_dict` carries the true values and is not turned twice."""
+    given = dict(raw.get("mounting") or {})
+    if not sections["mounting"].hidden or sections["mounting"].resolved:
+        return
+    m = _coerce("mounting", MountingParams, {**draw_mounting(seed), **given, "hidden": True, "resolved": True})
+    sections["mounting"] = m
+    cam, inj = sections["camera"], sections["injection"]
+    sections["camera"] = dataclasses.replace(cam, um_per_px=cam.um_per_px * m.camera_scale,
+                                             rotation_deg=cam.rotation_deg + m.camera_rotation_deg)
+    sections["injection"] = dataclasses.replace(inj, axis_deg=inj.axis_deg + m.injection_axis_offset_deg)
 
 
 def _validate(s: dict[str, Any]) -> None:

@@ -51,16 +51,27 @@ class SceneBuilder:
         self.s = cam.um_per_px
         self.x0, self.y0 = cam.holding_tip_px
         self.W, self.H = cam.width_px, cam.height_px
+        # the one bench → image transform: scale s, and the camera turned by `rot` (ccw on screen)
+        self.rot = math.radians(cam.rotation_deg)
+        self._cos, self._sin = math.cos(self.rot), math.sin(self.rot)
+
+    def offset_px(self, x_um: float, y_um: float) -> tuple[float, float]:
+        """A bench displacement (µm) as an image displacement (px)."""
+        if self.rot == 0.0:
+            return x_um / self.s, -y_um / self.s
+        c, s = self._cos, self._sin
+        return (c * x_um - s * y_um) / self.s, -(s * x_um + c * y_um) / self.s
 
     def px(self, p_um: np.ndarray) -> tuple[float, float]:
-        return self.x0 + float(p_um[0]) / self.s, self.y0 - float(p_um[1]) / self.s
+        dx, dy = self.offset_px(float(p_um[0]), float(p_um[1]))
+        return self.x0 + dx, self.y0 + dy
 
     def _ellipse_px(self, shape: np.ndarray, centre: np.ndarray, z: float) -> EllipsePx | None:
         e = section(shape, centre, z)
         if e is None:
             return None
         cx, cy = self.px(np.array([e.cx, e.cy]))
-        return EllipsePx(cx, cy, e.a / self.s, e.b / self.s, (-e.angle_rad) % math.pi)
+        return EllipsePx(cx, cy, e.a / self.s, e.b / self.s, (-(e.angle_rad + self.rot)) % math.pi)
 
     def _solid_px(self) -> SolidPx:
         """The oocyte's zona as a solid in image terms (debris cannot lie inside it)."""
@@ -76,7 +87,7 @@ class SceneBuilder:
         inp = w._sample
         zona = self._ellipse_px(ooc.shape_matrix(), ooc.centre_um, zf)
         cyto = self._ellipse_px(ooc.shape_matrix(ooc.cyto_semi_axes_um), ooc.cytoplasm_centre_um(), zf)
-        yaw = ooc.in_plane_angle_rad()
+        yaw = ooc.in_plane_angle_rad() + self.rot
         dents: list[Dent] = []
         truth_b = w.truth()
         if w._contact_pt is not None and w._indent > 0:
@@ -106,11 +117,12 @@ class SceneBuilder:
             pb_defocus_um=pb_dz,
             pb_angle_rad=yaw,
             injection_tip_px=self.px(tip),
-            injection_axis_rad=math.atan2(float(ax[1]), float(-ax[0])),
+            injection_axis_rad=math.atan2(float(ax[1]), float(-ax[0])) - self.rot,
             injection_defocus_um=float(tip[2] - zf),
             holding_tip_px=self.px(hold),
             holding_defocus_um=float(hold[2] - zf),
-            stage_px=(float(stage[0]) / self.s, -float(stage[1]) / self.s),
+            holding_axis_rad=-self.rot,
+            stage_px=self.offset_px(float(stage[0]), float(stage[1])),
             debris_defocus_um=-zf,
             frame_index=frame_index,
             oocyte=self._solid_px(),
@@ -121,6 +133,7 @@ class SceneBuilder:
             "t_s": w.t_s,
             "frame_index": frame_index,
             "um_per_px": self.s,
+            "rotation_deg": math.degrees(self.rot),
             "polar_body_px": [pbx, pby] if visible else None,
             "polar_body_projected_px": [pbx, pby],
             "polar_body_in_focus": bool(visible and abs(pb_dz) <= World.IN_FOCUS_UM),

@@ -138,6 +138,7 @@ class Scene:
     injection_defocus_um: float = 0.0
     holding_tip_px: tuple[float, float] = (0.0, 0.0)
     holding_defocus_um: float = 0.0
+    holding_axis_rad: float = 0.0  # the holding pipette's turn in the image (from +x towards +y; 0 = level)
     stage_px: tuple[float, float] = (0.0, 0.0)  # dish shift in the image
     debris_defocus_um: float = 0.0  # extra defocus of the dish (focal plane moved)
     frame_index: int = 0
@@ -241,6 +242,59 @@ def _composite(dst: np.ndarray, ox: int, oy: int, x0: int, y0: int, alpha: np.nd
     region += p
 
 
+def _holding_box(tip: tuple[float, float], ro: float, axis_rad: float, W: int, H: int) -> tuple[int, int, int, int] | None:
+    """The frame box (x0, y0, x1, y1) the holding pipette covers: from the tip to the left edge, turned by `axis_rad`."""
+    hx, hy = tip
+    slope = abs(math.tan(axis_rad)) * max(hx, 0.0)
+    x0, x1 = 0, int(min(W, max(0, hx + 8 + ro * abs(math.sin(axis_rad)))))
+    y0 = int(max(0, hy - ro - 8 - (slope if axis_rad > 0 else 0.0)))
+    y1 = int(min(H, hy + ro + 8 + (slope if axis_rad < 0 else 0.0)))
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return x0, y0, x1, y1
+
+
+def _along_across(dx: np.ndarray, dy: np.ndarray, axis_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Distance back from the holding tip along its pipette, and from its axis, for offsets (dx, dy) from the tip."""
+    if axis_rad == 0.0:
+        return -dx, np.abs(dy)
+    c, s = F32(math.cos(axis_rad)), F32(math.sin(axis_rad))
+    return -(dx * c + dy * s), np.abs(dy * c - dx * s)
+
+
+class DishTexture:
+    """A faint texture fixed to the dish (fine grain and sparse specks on its floor), moving with the stage.
+
+    What a camera calibration tracks: it covers the whole frame, so every bench has something
+    that moves with the stage (debris alone is 2 to 8 particles). Built from its own stream of
+    the seed (the other layers are drawn as before); a canvas `margin_px` larger than the frame
+    on each side, wrapped beyond."""
+
+    def __init__(self, W: int, H: int, seed: int, margin_px: int = 256) -> None:
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xD15C]))
+        self.W, self.H, self.margin = W, H, margin_px
+        h, w = H + 2 * margin_px, W + 2 * margin_px
+        tex = 0.012 * _band_noise(rng, (h, w), 2.0) + 0.008 * _band_noise(rng, (h, w), 6.0)
+        specks = np.zeros((h, w), F32)
+        k = int(h * w / 1800)
+        xs, ys = rng.uniform(0, w, k), rng.uniform(0, h, k)
+        for x, y, r, v in zip(xs, ys, rng.uniform(1.0, 2.5, k), rng.uniform(-0.10, 0.05, k)):
+            cv2.circle(specks, (int(x), int(y)), int(round(r)), float(v), -1, lineType=cv2.LINE_AA)
+        self.canvas = (1.0 + tex + cv2.GaussianBlur(specks, (0, 0), 1.0)).astype(F32)
+        self._key: tuple | None = None
+        self._layer: np.ndarray | None = None
+
+    def layer(self, stage_px: tuple[float, float]) -> np.ndarray:
+        """The dish's transmittance over the frame with the stage at `stage_px` (the image shift of the dish)."""
+        key = (round(stage_px[0] * 64), round(stage_px[1] * 64))
+        if key != self._key:
+            m = np.array([[1.0, 0.0, self.margin - stage_px[0]], [0.0, 1.0, self.margin - stage_px[1]]])
+            self._layer = cv2.warpAffine(self.canvas, m, (self.W, self.H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                         borderMode=cv2.BORDER_WRAP)
+            self._key = key
+        return self._layer  # type: ignore[return-value]
+
+
 class Renderer:
     """Renders `Scene`s of one world. Static layers and textures come from (scenario, seed)."""
 
@@ -264,6 +318,7 @@ class Renderer:
         self.inj_tan = math.tan(math.radians(inj.half_apex_deg))
         self.hold_ri_px = scenario.holding.inner_radius_um / self.s
         self.hold_ro_px = scenario.holding.outer_radius_um / self.s
+        self.dish = DishTexture(self.W, self.H, seed) if scenario.mounting.dish_texture else None
         self._static_key: tuple | None = None
         # the frame's transmittance, kept between frames: equal to the static layer except in
         # the boxes the last frame drew into, which the next frame restores first
@@ -387,17 +442,16 @@ class Renderer:
             out.append((x, y, z + scene.debris_defocus_um, d))
         return out
 
-    def _holding_layer(self, tip: tuple[float, float], defocus_um: float) -> np.ndarray:
+    def _holding_layer(self, tip: tuple[float, float], defocus_um: float, axis_rad: float = 0.0) -> np.ndarray:
         """Transmittance of the holding pipette (a thick glass tube from the left edge)."""
         T = np.ones((self.H, self.W), F32)
         hx, hy = tip
         ro, ri = self.hold_ro_px, self.hold_ri_px
-        x0, x1 = 0, int(min(self.W, max(0, hx + 8)))
-        y0, y1 = int(max(0, hy - ro - 8)), int(min(self.H, hy + ro + 8))
-        if x1 <= x0 or y1 <= y0:
+        box = _holding_box(tip, ro, axis_rad, self.W, self.H)
+        if box is None:
             return T
-        l = hx - self._gx[y0:y1, x0:x1]  # distance back from the tip along the pipette
-        r = np.abs(self._gy[y0:y1, x0:x1] - hy)
+        x0, y0, x1, y1 = box
+        l, r = _along_across(self._gx[y0:y1, x0:x1] - F32(hx), self._gy[y0:y1, x0:x1] - F32(hy), axis_rad)
         hw, rm = (ro - ri) / 2, (ro + ri) / 2
         lc = np.minimum(l - hw, 0.0)
         d = np.sqrt(lc * lc + (r - rm) ** 2) - hw  # rounded (fire-polished) wall, < 0 in glass
@@ -412,9 +466,10 @@ class Renderer:
         return T
 
     def _static(self, scene: Scene) -> np.ndarray:
-        key = (round(scene.holding_tip_px[0] * 4), round(scene.holding_tip_px[1] * 4), round(scene.holding_defocus_um, 1))
+        key = (round(scene.holding_tip_px[0] * 4), round(scene.holding_tip_px[1] * 4), round(scene.holding_defocus_um, 1),
+               scene.holding_axis_rad)
         if key != self._static_key:
-            self._static_T = self._holding_layer(scene.holding_tip_px, scene.holding_defocus_um)
+            self._static_T = self._holding_layer(scene.holding_tip_px, scene.holding_defocus_um, scene.holding_axis_rad)
             self._static_I = cv2.multiply(self.illum, self._static_T)
             self._static_key = key
             self._T = self._static_T.copy()
@@ -526,6 +581,9 @@ class Renderer:
         debris) are drawn and lit; the rest of the frame is the static layer, lit once."""
         T, dirty = self.transmittance(scene)
         noise = self.frame_noise(scene.frame_index)
+        if self.dish is not None:  # the dish moves under everything: the whole frame is lit
+            lit = cv2.multiply(self.illum, cv2.multiply(T, self.dish.layer(scene.stage_px)))
+            return cv2.convertScaleAbs(cv2.add(lit, noise))
         I = cv2.add(self._static_I, noise)
         for x0, y0, x1, y1 in dirty:  # lit as the whole frame would be: illumination × T + noise
             I[y0:y1, x0:x1] = cv2.add(cv2.multiply(self.illum[y0:y1, x0:x1], T[y0:y1, x0:x1]),

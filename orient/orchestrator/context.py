@@ -142,7 +142,12 @@ class RunContext:
 
     @property
     def um_per_px(self) -> float:
-        return float(self.rig.config.camera.um_per_px)
+        """The image scale: the rig file's measured calibration when it has one, else its nominal value."""
+        return float(self.rig.config.camera_um_per_px)
+
+    @property
+    def camera_rotation_rad(self) -> float:
+        return math.radians(self.rig.config.camera_rotation_deg)
 
     @property
     def clock(self):

@@ -29,7 +29,7 @@ def observe(ctx: RunContext) -> Observation:
         obs = Observation(frame.t_s, None, None, None)
     else:
         if ctx.state.calibration is None:
-            ctx.state.calibration = ImageCalibration.from_held_zona(zona, ctx.um_per_px)
+            ctx.state.calibration = ImageCalibration.from_held_zona(zona, ctx.um_per_px, ctx.camera_rotation_rad)
         ellipse = ctx.state.calibration.ellipse_to_bench(zona)
         pb = getattr(est, "polar_body", None)
         p = getattr(est, "best_p", None)
