@@ -21,6 +21,7 @@ EXIT_OK, EXIT_GOAL_NOT_MET, EXIT_BAD_INPUT, EXIT_DEVICE = 0, 1, 2, 3
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "run": ("run", "orient one oocyte: emulated bench by default, --rig FILE for a real one"),
     "check": ("check", "check a rig's wiring against its rig file (identify each port; never moves)"),
+    "calibrate": ("calibrate", "calibrate the camera against the stage and the manipulators against the bench"),
     "emulate": ("emulate", "serve the emulated devices on ptys for any serial program"),
     "render": ("render", "write one emulated frame and its ground truth"),
     "analyze": ("analyze", "zona ellipse, cytoplasm, polar body and orientation of images"),

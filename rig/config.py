@@ -145,7 +145,6 @@ class PipetteCalibration:
     z_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     t_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     tip_px: list[float] = field(default_factory=lambda: [0.0, 0.0])
-    rms_px: float = 0.0
     measured_at: str = ""
 
     @property

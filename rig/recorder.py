@@ -622,7 +622,8 @@ def rig_metadata(rig: Any) -> dict[str, Any]:
     limits = rig.limits
     return {
         "config": asdict(rig.config),
-        "frames": {name: {"origin_um": list(f.origin_um), "approach_dir": list(f.approach_dir)}
+        "frames": {name: {"origin_um": list(f.origin_um), "approach_dir": list(f.approach_dir),
+                          **({} if f.axes is None else {"axes": [list(a) for a in f.axes]})}
                    for name, f in rig.frames.items()},
         "limits": {"indentation_ceiling_um": limits.indentation_ceiling_um,
                    "speed_ceiling_um_s": limits.speed_ceiling_um_s},

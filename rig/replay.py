@@ -509,10 +509,12 @@ class ReplaySession:
             setattr(limits, key, float(value))
         transports = self.transports(rig_meta.get("ports"))
         drivers = build_drivers(config, transports, limits)
-        frames = {name: ManipulatorFrame(tuple(f["origin_um"]), tuple(f["approach_dir"]))
+        frames = {name: ManipulatorFrame(tuple(f["origin_um"]), tuple(f["approach_dir"]),
+                                         None if f.get("axes") is None else tuple(tuple(a) for a in f["axes"]))
                   for name, f in rig_meta.get("frames", {}).items()}
         if not frames:
-            frames = {name: ManipulatorFrame.from_config(getattr(config, name)) for name in ("holding", "injection")}
+            frames = {name: ManipulatorFrame.from_config(getattr(config, name), getattr(config.calibration, name))
+                      for name in ("holding", "injection")}
         return Rig(config=config, clock=self.clock, camera=ReplayCamera(self), limits=limits, frames=frames,
                    transports=transports, **drivers)  # type: ignore[arg-type]
 

@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "otherwise degrees counter-clockwise from 3 o'clock ('45', '6deg'); default 12")
     parser.add_argument("--controller", choices=("lqr", "pid", "none"), default="lqr")
     parser.add_argument("--rig", metavar="FILE", help="a real bench's rig configuration (wall clock)")
+    parser.add_argument("--calibration", metavar="FILE",
+                        help="emulated bench: use this rig file's [calibration] (as `orient calibrate` wrote it), "
+                             "e.g. with --scenario hidden_mounting")
     parser.add_argument("--faults", metavar="FILE",
                         help="fault tables as for `orient emulate --faults` (a TOML table per device: latency_s, "
                              "drop_prob, corrupt_prob, error_replies, stall_moves, disconnect_at_s); recorded")
@@ -142,6 +145,8 @@ def run(args: argparse.Namespace) -> int:
     from rig.errors import RunInterrupted
 
     run_emulated, run_on_rig = recording_entry_points(args)  # recorded unless --no-record (issue 7)
+    if args.rig is not None and args.calibration is not None:
+        raise InputError(f"--calibration {args.calibration}: with --rig the rig file's own [calibration] is used")
     if args.rig is not None and args.faults is not None:
         raise InputError(f"--faults {args.faults}: faults are injected on the emulated bench only, not with --rig")
     with StopSignals() as stop:   # SIGINT/SIGTERM: safe stop, session closed as interrupted (issue 24)
@@ -181,8 +186,22 @@ def _run(args: argparse.Namespace, target: float, settings, run_emulated, run_on
         finally:
             rig.close()
     seed, faults = emulated_inputs(args)
+    extra = {} if args.calibration is None else {"config": calibrated_config(args.calibration)}
     return run_emulated(seed, scenario=args.scenario, controller=args.controller, target_rad=target,
-                        faults=faults, settings=settings, on_state=_progress(), observers=[stop])
+                        faults=faults, settings=settings, on_state=_progress(), observers=[stop], **extra)
+
+
+def calibrated_config(path: str):
+    """The emulated bench's rig configuration with the [calibration] of the rig file at `path`."""
+    from rig.config import ConfigError, RigConfig, load_rig_config
+
+    try:
+        calibration = load_rig_config(path).calibration
+    except (OSError, ConfigError, ValueError) as exc:
+        raise InputError(f"--calibration {path}: {exc}") from exc
+    config = RigConfig()
+    config.calibration = calibration
+    return config
 
 
 def _tell(s: dict) -> None:

@@ -93,16 +93,17 @@ def run_emulated(seed: int, *, scenario: Any = None, controller: str = "lqr", ta
                  faults: dict | None = None, params: Parameters | None = None, settings: RunSettings | None = None,
                  observers: Iterable = (), estimator: Any = None, on_state: Callable | None = None,
                  bench_hook: Callable | None = None, device_options: dict | None = None,
-                 estimator_factory: Callable | None = None) -> dict:
+                 estimator_factory: Callable | None = None, config: Any = None) -> dict:
     """One orientation on the emulated bench for `seed` (scenario: dict, TOML path or None); the summary.
 
     `estimator=None` uses the shipped VisionPipeline (or `estimator_factory()`: (estimator, why not)); `bench_hook(bench)` is called once the
     bench is up, before the run (tests attach taps there); `device_options` goes to the
-    emulators (e.g. `{"stage": {"focus_fitted": False}}`: a bench without a focus drive).
+    emulators (e.g. `{"stage": {"focus_fitted": False}}`: a bench without a focus drive); `config` a
+    `rig.config.RigConfig` to start from (e.g. with the [calibration] `orient calibrate` measured).
     """
     from rig.emulated import open_emulated_rig   # here: a run on a real rig never loads the emulators
 
-    with open_emulated_rig(seed, scenario, faults=faults, device_options=device_options) as bench:
+    with open_emulated_rig(seed, scenario, faults=faults, device_options=device_options, config=config) as bench:
         if bench_hook is not None:
             bench_hook(bench)
         if isinstance(estimator, type) or (callable(estimator) and not hasattr(estimator, "estimate")):

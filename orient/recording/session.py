@@ -157,7 +157,7 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
                     target_rad: float = math.pi / 2, faults: dict | None = None, params: Parameters | None = None,
                     estimator: Any = None, frames: FrameEncoding | None = None, observers: Iterable = (),
                     on_state: Any = None, bench_hook: Any = None, sinks: Iterable = (),
-                    settings: RunSettings | None = None) -> dict:
+                    settings: RunSettings | None = None, config: Any = None) -> dict:
     """One emulated run, recorded to `path`; the run's summary (with `recording`: the file).
     `sinks`: live views fed every message as it is written (orient/live.py)."""
     from orient.orchestrator import run_emulated
@@ -186,7 +186,7 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
     try:
         summary = run_emulated(seed, scenario=scenario, controller=controller, target_rad=target_rad, faults=faults,
                                params=params, observers=[recorder, *observers], on_state=on_state,
-                               bench_hook=hook, settings=settings, **kwargs)
+                               bench_hook=hook, settings=settings, config=config, **kwargs)
     finally:
         _close(recorder, summary, stop)
     return _noted(summary, recorder)
