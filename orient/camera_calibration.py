@@ -105,7 +105,31 @@ def track_patch(ref: np.ndarray, image: np.ndarray, centre: tuple[int, int], gue
     scores = cv2.matchTemplate(window, template, cv2.TM_CCOEFF_NORMED)
     _, best, _, (bx, by) = cv2.minMaxLoc(scores)
     sx, sy = _subpixel(scores, by, bx)
-    return gx - r + half + sx - cx, gy - r + half + sy - cy, float(best)
+    x0, y0 = gx - r + sx, gy - r + sy  # the template's corner found in `image`
+    refined = refine_ecc(template, image, x0, y0)
+    if refined is not None and math.hypot(refined[0] - x0, refined[1] - y0) < 1.5:
+        x0, y0 = refined
+    return x0 + half - cx, y0 + half - cy, float(best)
+
+
+def refine_ecc(template: np.ndarray, image: np.ndarray, x0: float, y0: float, margin: int = 4
+               ) -> tuple[float, float] | None:
+    """The template's corner in `image` refined from (x0, y0) by enhanced correlation (cv2.findTransformECC,
+    translation): a parabola through three correlation scores locks towards whole pixels where the
+    peak is a broad ridge (a pipette moved across itself), ECC does not. None if it does not converge."""
+    ix, iy = int(math.floor(x0)) - margin, int(math.floor(y0)) - margin
+    h, w = template.shape
+    if ix < 0 or iy < 0 or iy + h + 2 * margin + 1 > image.shape[0] or ix + w + 2 * margin + 1 > image.shape[1]:
+        return None
+    crop = np.ascontiguousarray(image[iy:iy + h + 2 * margin + 1, ix:ix + w + 2 * margin + 1], dtype=np.float32)
+    warp = np.array([[1.0, 0.0, x0 - ix], [0.0, 1.0, y0 - iy]], dtype=np.float32)
+    try:
+        _, warp = cv2.findTransformECC(np.ascontiguousarray(template, dtype=np.float32), crop, warp,
+                                       cv2.MOTION_TRANSLATION,
+                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4), None, 1)
+    except cv2.error:
+        return None
+    return ix + float(warp[0, 2]), iy + float(warp[1, 2])
 
 
 def nominal_image_shift(um_per_px: float, rotation_deg: float, dx_um: float, dy_um: float) -> tuple[float, float]:

@@ -42,6 +42,7 @@ class PipetteCalibrationSettings:
     frames_per_position: int = 4
     patch_px: int = 96
     search_px: int = 24
+    margin_px: float = 170.0  # the injection tip is brought this far inside the frame before it is stepped
     tip_radius_um: float = 1.0  # the injection pipette's tip radius: its front rim is this far ahead of its tip
 
     def steps(self) -> dict[str, float]:
@@ -76,9 +77,10 @@ def expected_shift_px(rig: Any, name: str, cam: ImageCalibration, axis: str, ste
 
 
 def axis_shifts(rig: Any, name: str, centre_px: tuple[float, float], cam: ImageCalibration,
-                settings: PipetteCalibrationSettings,
-                progress: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
-    """Each axis's image shift per µm (px), from steps of ±step about where the axes are."""
+                settings: PipetteCalibrationSettings, progress: Callable[[str], None] | None = None,
+                background: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Each axis's image shift per µm (px), from steps of ±step about where the axes are; `background` (the
+    frame without the pipette about its tip) is taken away first, so that only the pipette is tracked."""
     manipulator = getattr(rig, name)
     start = manipulator.position()
     half = settings.patch_px // 2
@@ -91,7 +93,8 @@ def axis_shifts(rig: Any, name: str, centre_px: tuple[float, float], cam: ImageC
             manipulator.move_to({**start, axis: start.get(axis, 0.0) + sign * step})
             if axis == "z" and focus is not None:  # the focus follows the tip: its image only shifts, never blurs
                 rig.stage.move_focus_to(focus + sign * step)
-            seen.append(average_frames(rig.camera, settings.frames_per_position))
+            image = average_frames(rig.camera, settings.frames_per_position)
+            seen.append(image if background is None else image - background)
         manipulator.move_to(start)
         if axis == "z" and focus is not None:
             rig.stage.move_focus_to(focus)
@@ -100,7 +103,7 @@ def axis_shifts(rig: Any, name: str, centre_px: tuple[float, float], cam: ImageC
         tries = [guess, (-guess[0], -guess[1])] if axis == "t" else [guess]
         found = max((_track_step(seen, centre, g, half, settings.search_px) for g in tries),
                     key=lambda f: -1.0 if f is None else f[2])
-        if found is None or found[2] < 0.3:  # the static background in the patch lowers the score, not the shift
+        if found is None or found[2] < 0.3:  # what stays in the patch (holding: the dish) lowers the score, not the shift
             raise CalibrationError(f"pipette calibration: the {name} pipette's tip was lost stepping its {axis.upper()} "
                                    f"axis by {step:g} µm (is its tip in view, in focus, and does the axis move?)")
         out[axis] = np.array(found[:2]) / (2.0 * step)
@@ -122,6 +125,7 @@ def bench_directions(shifts_px_per_um: dict[str, np.ndarray], cam: ImageCalibrat
     origin = cam.to_bench(cam.x0_px, cam.y0_px)
     for axis, (dx, dy) in shifts_px_per_um.items():
         bx, by = (b - o for b, o in zip(cam.to_bench(cam.x0_px + dx, cam.y0_px + dy), origin))
+        bx, by = float(bx), float(by)
         if axis == "z":
             inplane = min(math.hypot(bx, by), 1.0)
             out[axis] = [bx, by, math.sqrt(1.0 - inplane * inplane)]
@@ -131,8 +135,9 @@ def bench_directions(shifts_px_per_um: dict[str, np.ndarray], cam: ImageCalibrat
     return out
 
 
-def find_injection_tip(rig: Any, settings: PipetteCalibrationSettings) -> tuple[float, float]:
-    """The injection tip's pixel: retract it along T and find where the two frames stop differing, along the pipette."""
+def find_injection_tip(rig: Any, settings: PipetteCalibrationSettings) -> tuple[tuple[float, float], np.ndarray]:
+    """The injection tip's pixel: retract it along T and find where the two frames stop differing, along the
+    pipette; and the retracted frame (the background about the tip, for tracking the pipette alone)."""
     manipulator = rig.injection
     start = manipulator.position()
     here = average_frames(rig.camera, settings.frames_per_position)
@@ -167,7 +172,7 @@ def find_injection_tip(rig: Any, settings: PipetteCalibrationSettings) -> tuple[
     else:
         peak = along[i]
     tip = mean + tip_dir * (peak - settings.tip_radius_um / rig.config.camera_um_per_px)
-    return float(tip[0]), float(tip[1])
+    return (float(tip[0]), float(tip[1])), back
 
 
 def _pointing_direction(rig: Any, u: np.ndarray) -> np.ndarray:
@@ -187,11 +192,26 @@ def calibrate_pipettes(rig: Any, estimator: Any, settings: PipetteCalibrationSet
     settings = settings or PipetteCalibrationSettings()
     hold_px = holding_tip_px(rig, estimator, settings.frames_per_position)
     cam = camera_map(rig.config, hold_px)
-    inj_px = find_injection_tip(rig, settings)
+    starts = {name: getattr(rig, name).position() for name in ("holding", "injection")}
+    try:
+        return _calibrate_both(rig, cam, hold_px, settings, progress)
+    finally:  # where they were, whatever happened
+        for name, position in starts.items():
+            getattr(rig, name).move_to(position)
+
+
+def _calibrate_both(rig: Any, cam: ImageCalibration, hold_px: tuple[float, float],
+                    settings: PipetteCalibrationSettings, progress: Callable[[str], None] | None
+                    ) -> tuple[dict[str, PipetteCalibration], dict]:
+    bring_into_view(rig, cam, settings.margin_px)
+    inj_px, inj_background = find_injection_tip(rig, settings)
+    if bring_into_view(rig, cam, settings.margin_px, inj_px):  # the rig file's guess was off: found nearer the edge
+        inj_px, inj_background = find_injection_tip(rig, settings)
+    backgrounds = {"holding": None, "injection": inj_background}
     stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
     out, report = {}, {}
     for name, tip_px in (("holding", hold_px), ("injection", inj_px)):
-        shifts = axis_shifts(rig, name, tip_px, cam, settings, progress)
+        shifts = axis_shifts(rig, name, tip_px, cam, settings, progress, backgrounds[name])
         dirs = bench_directions(shifts, cam)
         tip_bench = (*cam.to_bench(*tip_px), 0.0)
         position = getattr(rig, name).position()
@@ -206,3 +226,22 @@ def calibrate_pipettes(rig: Any, estimator: Any, settings: PipetteCalibrationSet
             progress(f"{name}: tip at ({tip_px[0]:.1f}, {tip_px[1]:.1f}) px, origin "
                      f"({origin[0]:.1f}, {origin[1]:.1f}) µm")
     return out, report
+
+
+def bring_into_view(rig: Any, cam: ImageCalibration, margin_px: float,
+                    seen_px: tuple[float, float] | None = None) -> bool:
+    """Move the injection tip (X/Y, as the rig file believes they move it) to `margin_px` inside the frame's
+    edge when it is nearer the edge or outside (where it was seen, else where the rig file puts it): its
+    steps must stay in view. Whether it moved."""
+    width, height = rig.config.camera.width_px, rig.config.camera.height_px
+    frame = rig.frames["injection"]
+    position = rig.injection.position()
+    here = frame.to_bench(position)
+    x_px, y_px = seen_px if seen_px is not None else cam.to_image(here[0], here[1])
+    tx, ty = min(max(x_px, margin_px), width - margin_px), min(max(y_px, margin_px), height - margin_px)
+    if (tx, ty) == (x_px, y_px):
+        return False
+    (ax, ay), (bx, by) = cam.to_bench(x_px, y_px), cam.to_bench(tx, ty)
+    now, target = frame.to_axes(here), frame.to_axes((here[0] + bx - ax, here[1] + by - ay, here[2]))
+    rig.injection.move_to({**position, **{a: position.get(a, 0.0) + target[a] - now[a] for a in "xy"}})
+    return True

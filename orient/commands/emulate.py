@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-pace", dest="pace", action="store_false",
                         help="write replies at once instead of at each port's baud rate (stage 9600, "
                              "manipulators 38400, pump 19200, as a real line sends them)")
+    parser.add_argument("--hidden-geometry", action="store_true",
+                        help="mount the camera and manipulators as a real bench's are: scale, rotation, axes and "
+                             "the injection tip drawn from --seed and hidden (for `orient calibrate`)")
     parser.add_argument("--json", action="store_true", help="print one JSON line mapping device names to ports")
     parser.add_argument("--serve-s", type=float, default=None, help=argparse.SUPPRESS)  # bounded serving, for tests
 
@@ -79,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         # check_baud: a client at another speed than a device's own reads garbage, as on the bench
         bench = ServedBench(args.seed, link_dir=args.link_dir, faults=faults, pace_baud=pace,
-                            device_options=options, check_baud=True)
+                            device_options=options, check_baud=True, hidden_geometry=args.hidden_geometry)
     except (ValueError, TypeError) as exc:
         raise InputError(str(exc)) from exc
     ports = bench.ports()
