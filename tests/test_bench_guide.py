@@ -58,9 +58,10 @@ def output_matches(expected: list[str], actual: list[str]) -> bool:
     return True
 
 
-def _wait_for_links(folder: Path, timeout_s: float = 90.0) -> None:
+def _wait_for_links(folder: Path, timeout_s: float = 90.0, camera: bool = False) -> None:
     deadline = time.monotonic() + timeout_s
-    while not all((folder / name).exists() for name in ("stage", "holding", "injection", "pump")):
+    names = ("stage", "holding", "injection", "pump") + (("camera",) if camera else ())
+    while not all((folder / name).exists() for name in names):
         if time.monotonic() > deadline:
             raise AssertionError(f"orient emulate made no links in {folder} within {timeout_s} s")
         time.sleep(0.2)
@@ -84,7 +85,8 @@ def test_the_guide_runs_as_written(tmp_path) -> None:
                 background.append(subprocess.Popen(["bash", "-c", command[:-1]], cwd=ROOT, env=env,
                                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                                    start_new_session=True))
-                _wait_for_links(Path(bench))
+                link_dir = re.search(r"--link-dir (\S+)", command)  # the links of the bench it serves, and its camera
+                _wait_for_links(Path(link_dir.group(1)) if link_dir else Path(bench), camera=link_dir is not None)
                 continue
             done = subprocess.run(["bash", "-c", command], cwd=ROOT, env=env, capture_output=True, text=True,
                                   timeout=300)

@@ -116,9 +116,9 @@ def errors_against(cal: Any, truth: dict, what: str) -> dict:
     return out
 
 
-def _emulated(args: argparse.Namespace) -> tuple[Any, dict, dict | None]:
+def _emulated(args: argparse.Namespace) -> tuple[Any, dict, dict]:
     from rig.config import ConfigError, load_rig_config
-    from rig.emulated import hidden_geometry, load_scenario_file, open_emulated_rig
+    from rig.emulated import load_scenario_file
 
     if args.seed is not None and args.seed < 0:
         raise InputError(f"--seed {args.seed}: a seed is a whole number >= 0")
@@ -128,16 +128,29 @@ def _emulated(args: argparse.Namespace) -> tuple[Any, dict, dict | None]:
         scenario = load_scenario_file(args.scenario)
     except (OSError, ValueError) as exc:
         raise InputError(f"--scenario {args.scenario}: {exc}") from exc
-    with open_emulated_rig(seed, scenario) as bench:
-        if args.calibration is not None and Path(args.calibration).exists():
-            try:
-                bench.rig.config.calibration = load_rig_config(args.calibration).calibration
-            except ConfigError as exc:
-                raise InputError(f"--calibration {args.calibration}: {exc}") from exc
-        from rig.rig import config_frames
+    previous = None
+    if args.calibration is not None and Path(args.calibration).exists():
+        try:
+            previous = load_rig_config(args.calibration).calibration
+        except ConfigError as exc:
+            raise InputError(f"--calibration {args.calibration}: {exc}") from exc
+    return calibrate_emulated(seed, args.what, scenario, args.step_um, previous)
 
-        bench.rig.frames.update(config_frames(bench.rig.config))
-        cal, report = calibrate(bench.rig, args.what, args.step_um)
+
+def calibrate_emulated(seed: int, what: str, scenario: Any = HIDDEN_SCENARIO, step_um: float = 20.0,
+                       previous: Any = None) -> tuple[Any, dict, dict]:
+    """Calibrate the emulated bench of `seed` (simulated clock), starting from the `previous` calibration
+    (a `rig.config.CalibrationConfig`, e.g. the camera's before the pipettes); (calibration, report, truth)."""
+    from rig.emulated import hidden_geometry, load_scenario_file, open_emulated_rig
+    from rig.rig import config_frames
+
+    if isinstance(scenario, str):
+        scenario = load_scenario_file(scenario)
+    with open_emulated_rig(seed, scenario) as bench:
+        if previous is not None:
+            bench.rig.config.calibration = previous
+            bench.rig.frames.update(config_frames(bench.rig.config))
+        cal, report = calibrate(bench.rig, what, step_um)
         truth = hidden_geometry(bench.scenario)
     truth["holding"]["tip_px"] = truth["camera"]["holding_tip_px"]
     report["seed"] = seed

@@ -1,0 +1,103 @@
+"""`orient calibrate` against the hidden truth on emulated benches (figures printed, never asserted).
+
+Per seed: the emulated bench with its mounting hidden (scenario `hidden_mounting`: the camera's
+scale ±5 % and rotation ±3°, each manipulator's axes turned ±3°, the injection's start ±30 µm and
+its approach axis ±3°), calibrated as `orient calibrate all --seed N` does (simulated clock): the
+camera's scale and rotation errors, each tip's error (the holding's: its pixel, in µm; the
+injection's: its origin in the bench frame) and the worst axis error of each manipulator, against
+the issue's bounds (1 %, 0.5°, 2 µm, 1°).
+
+With `--closed-loop-seeds`, each of those benches is also run (`orient run`'s emulated path, LQR,
+target 12 o'clock) three ways: with the calibration measured here, with the truth written as a
+calibration, and with the rig file's nominal values only.
+
+    python -m benchmarks.bench_calibration [--seeds 1 2 ... 10] [--closed-loop-seeds 1 2 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+
+from orient.commands.calibrate import BOUNDS, calibrate_emulated, errors_against
+
+
+def truth_calibration(truth: dict):
+    """The hidden truth as a rig file's [calibration] (what a perfect calibration would write)."""
+    from rig.config import CalibrationConfig, CameraCalibration, PipetteCalibration
+
+    def pipette(t: dict) -> PipetteCalibration:
+        return PipetteCalibration(origin_um=list(t["origin_um"]), x_axis=list(t["x_axis"]), y_axis=list(t["y_axis"]),
+                                  z_axis=list(t["z_axis"]), t_axis=list(t["t_axis"]))
+
+    cam = truth["camera"]
+    return CalibrationConfig(CameraCalibration(um_per_px=cam["um_per_px"], rotation_deg=cam["rotation_deg"]),
+                             pipette(truth["holding"]), pipette(truth["injection"]))
+
+
+def table(seeds: list[int]) -> dict[int, tuple]:
+    rows = {}
+    print("| seed | scale % | rotation ° | holding tip µm | holding axes ° | injection tip µm | injection axes ° "
+          "| within | wall s |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for seed in seeds:
+        t0 = time.perf_counter()
+        cal, _, truth = calibrate_emulated(seed, "all")
+        e = errors_against(cal, truth, "all")
+        worst = {n: max(e[n][f"{a}_axis_deg"] for a in "xyzt") for n in ("holding", "injection")}
+        rows[seed] = (cal, truth, e, worst)
+        print(f"| {seed} | {e['camera']['scale_pct']:+.3f} | {e['camera']['rotation_deg']:+.3f} | "
+              f"{e['holding']['tip_um']:.2f} | {worst['holding']:.2f} | {e['injection']['tip_um']:.2f} | "
+              f"{worst['injection']:.2f} | {'yes' if e['within_bounds'] else 'NO'} | {time.perf_counter() - t0:.1f} |",
+              flush=True)
+    errs = [r[2] for r in rows.values()]
+    for label, values, bound in (
+            ("|scale| %", [abs(x["camera"]["scale_pct"]) for x in errs], BOUNDS["scale_pct"]),
+            ("|rotation| °", [abs(x["camera"]["rotation_deg"]) for x in errs], BOUNDS["rotation_deg"]),
+            ("tip µm", [x[n]["tip_um"] for x in errs for n in ("holding", "injection")], BOUNDS["tip_um"]),
+            ("axis °", [r[3][n] for r in rows.values() for n in ("holding", "injection")], BOUNDS["axis_deg"])):
+        print(f"{label}: median {statistics.median(values):.3f}, max {max(values):.3f} (bound {bound})")
+    print(f"within all bounds: {sum(x['within_bounds'] for x in errs)}/{len(errs)} benches")
+    return rows
+
+
+def closed_loop(rows: dict[int, tuple], seeds: list[int]) -> None:
+    from orient.orchestrator import run_emulated
+    from rig.config import CalibrationConfig, RigConfig
+    from rig.emulated import load_scenario_file
+
+    print("\n| seed | calibrated | truth | nominal |")
+    print("| --- | --- | --- | --- |")
+    reached = {"calibrated": 0, "truth": 0, "nominal": 0}
+    for seed in seeds:
+        cal, truth = rows[seed][0], rows[seed][1]
+        cells = []
+        for label, calibration in (("calibrated", cal), ("truth", truth_calibration(truth)),
+                                   ("nominal", CalibrationConfig())):
+            config = RigConfig()
+            config.calibration = calibration
+            s = run_emulated(seed, scenario=load_scenario_file("hidden_mounting"), controller="lqr",
+                             target_rad=math.pi / 2, config=config)
+            reached[label] += bool(s["reached"])
+            err = s.get("truth", {}).get("final_error_deg")
+            cells.append(f"{'reached' if s['reached'] else 'not'} ({s['cycles']} cycles, "
+                         f"{'–' if err is None else f'{err:.1f}°'})")
+        print(f"| {seed} | " + " | ".join(cells) + " |", flush=True)
+    print(f"reached: calibrated {reached['calibrated']}/{len(seeds)}, truth {reached['truth']}/{len(seeds)}, "
+          f"nominal {reached['nominal']}/{len(seeds)}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 11)))
+    parser.add_argument("--closed-loop-seeds", type=int, nargs="*", default=[])
+    args = parser.parse_args()
+    rows = table(sorted(set(args.seeds) | set(args.closed_loop_seeds)))
+    if args.closed_loop_seeds:
+        closed_loop(rows, args.closed_loop_seeds)
+
+
+if __name__ == "__main__":
+    main()
