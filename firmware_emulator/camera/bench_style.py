@@ -209,8 +209,8 @@ class BenchRenderer(Renderer):
             T += inside * (tex - 0.08) - 0.25 * _tri(s, 3.0) - 0.18 * _tri(s + t_px, 2.5) + 0.06 * _tri(s - 5.0, 4.0)
         return T
 
-    def _holding_layer(self, tip: tuple[float, float], defocus_um: float) -> np.ndarray:
-        T = super()._holding_layer(tip, defocus_um)
+    def _holding_layer(self, tip: tuple[float, float], defocus_um: float, axis_rad: float = 0.0) -> np.ndarray:
+        T = super()._holding_layer(tip, defocus_um, axis_rad)
         nb = getattr(self, "_neighbours", None)
         return T if nb is None else T * nb
 
