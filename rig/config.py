@@ -161,6 +161,31 @@ class CalibrationConfig:
     camera: CameraCalibration = field(default_factory=CameraCalibration)
     holding: PipetteCalibration = field(default_factory=PipetteCalibration)
     injection: PipetteCalibration = field(default_factory=PipetteCalibration)
+    required: bool = False  # `orient run --rig` refuses the rig until all three are measured
+    max_age_days: float = 0.0  # ... and (when > 0) measured within this many days
+
+    def refusal(self, rig_file: str, now: "datetime | None" = None) -> str | None:
+        """Why a run must not start on this calibration (with the command to run), or None."""
+        from datetime import datetime, timezone
+
+        if not self.required:
+            return None
+        now = now or datetime.now(timezone.utc)
+        for name, command in (("camera", "camera"), ("holding", "pipettes"), ("injection", "pipettes")):
+            part = getattr(self, name)
+            fix = f"run `orient calibrate {command} --rig {rig_file} --write`"
+            if not part.measured:
+                return f"{rig_file}: [calibration.{name}] is missing and the file requires it: {fix}"
+            if self.max_age_days > 0:
+                try:
+                    when = datetime.fromisoformat(part.measured_at)
+                except ValueError:
+                    return f"{rig_file}: [calibration.{name}] has no date (measured_at): {fix}"
+                age_days = (now - when).total_seconds() / 86400.0
+                if age_days > self.max_age_days:
+                    return (f"{rig_file}: [calibration.{name}] is {age_days:.0f} days old, the file allows "
+                            f"{self.max_age_days:g}: {fix}")
+        return None
 
 
 @dataclass
@@ -300,6 +325,9 @@ def _toml_value(value: Any) -> str:
 def calibration_toml(calibration: CalibrationConfig) -> str:
     """The [calibration.*] tables of a rig file, for the parts that were measured."""
     lines = [CALIBRATION_HEADER]
+    if calibration.required or calibration.max_age_days:
+        lines += ["[calibration]", f"required = {_toml_value(calibration.required)}",
+                  f"max_age_days = {_toml_value(float(calibration.max_age_days))}"]
     for name in ("camera", "holding", "injection"):
         part = getattr(calibration, name)
         if not part.measured:
@@ -331,7 +359,8 @@ def write_calibration(path: str | Path, calibration: CalibrationConfig) -> Path:
     path = Path(path)
     old = load_rig_config(path)
     merged = CalibrationConfig(**{name: getattr(calibration, name) if getattr(calibration, name).measured
-                                  else getattr(old.calibration, name) for name in ("camera", "holding", "injection")})
+                                  else getattr(old.calibration, name) for name in ("camera", "holding", "injection")},
+                               required=old.calibration.required, max_age_days=old.calibration.max_age_days)
     text = path.read_text()
     new_text = _without_calibration(text) + "\n" + calibration_toml(merged)
     _build(RigConfig, tomllib.loads(new_text), "", f"{path} (as rewritten)")

@@ -106,3 +106,21 @@ def test_the_held_zona_gives_the_holding_tip_on_a_turned_camera(rotation_deg: fl
     el = cal.ellipse_to_bench(zona)
     assert el.implicit(0.0, 0.0) == pytest.approx(1.0, abs=1e-9)
     assert el.centre_y_um == pytest.approx(0.0, abs=1e-9) and el.centre_x_um > 0
+
+
+def test_a_rig_file_that_requires_calibration_refuses_to_run_without(tmp_path) -> None:
+    from datetime import datetime, timedelta, timezone
+
+    rig = tmp_path / "rig.toml"
+    rig.write_text("[calibration]\nrequired = true\nmax_age_days = 30\n")
+    assert main(["run", "--rig", str(rig), "--no-record"]) == 2  # refused before any port is opened
+    config = load_rig_config(rig)
+    assert "run `orient calibrate camera --rig" in config.calibration.refusal(str(rig))
+    now = datetime.now(timezone.utc)
+    measured = {"x_axis": [1.0, 0.0, 0.0], "y_axis": [0.0, 1.0, 0.0], "z_axis": [0.0, 0.0, 1.0],
+                "measured_at": (now - timedelta(days=40)).isoformat()}
+    write_calibration(rig, CalibrationConfig(CameraCalibration(um_per_px=0.36, measured_at=now.isoformat()),
+                                             PipetteCalibration(**measured), PipetteCalibration(**measured)))
+    config = load_rig_config(rig)
+    assert config.calibration.required and "[calibration.holding] is 40 days old" in config.calibration.refusal("r")
+    assert config.calibration.refusal("r", now=now - timedelta(days=20)) is None

@@ -179,6 +179,9 @@ def _run(args: argparse.Namespace, target: float, settings, run_emulated, run_on
             config = load_rig_config(args.rig)
         except (OSError, ConfigError, ValueError) as exc:
             raise InputError(f"--rig {args.rig}: {exc}") from exc
+        refusal = config.calibration.refusal(args.rig)
+        if refusal is not None:
+            raise InputError(refusal)
         rig = open_rig(config)
         try:
             return run_on_rig(rig, controller=args.controller, target_rad=target, seed=args.seed,
