@@ -12,6 +12,10 @@ target 12 o'clock) three ways: with the calibration measured here, with the trut
 calibration, and with the rig file's nominal values only.
 
     python -m benchmarks.bench_calibration [--seeds 1 2 ... 10] [--closed-loop-seeds 1 2 3]
+
+On branch calib (2026-12-23): seeds 1-10 all within the bounds (scale max 0.021 %, rotation max
+0.012°, tips max 0.68 µm, axes max 0.22°); closed loop on seeds 1-6 reached calibrated 6/6,
+truth 5/6 (seed 2: 12 cycles, 37.6° off), nominal 0/6.
 """
 
 from __future__ import annotations
