@@ -11,8 +11,10 @@ Frames and units (µm, s, rad inside):
 
 Physics (quasi-static, fixed 2 ms substeps, deterministic):
 - Holding: aspiration force Fh = suction · π r² (see `holding`). Below the true minimum
-  (G − Fb)/μH the oocyte is lost and drifts with the dish; above the damage length the
-  zona is sucked in (latched `damaged`).
+  (G − Fb)/μH the oocyte is lost and drifts with the dish, and so it is (latched) once the
+  tip's force pulls it away from the pipette mouth harder than Fh; above the damage length the
+  zona is sucked in (latched `damaged`). The holding friction μH·(Fh + push) grows with the
+  suction (below), so less suction turns the oocyte with less indentation.
 - Contact: indentation d = penetration of the tip into the undeformed zona along the
   normal; normal force from the true law (`contact`, not Hertz). The tip grips a
   material point of the zona through a tangential spring of travel
@@ -237,7 +239,7 @@ class World:
         self._aspirated_um = aspirated_length_um(suction, h.inner_radius_um, self.E_kpa)
         state = hold_state(suction, self.min_suction_pa, self._aspirated_um, h.damage_aspiration_um)
         released = any(f.kind == "release" and self.t_s >= f.at_s for f in self.scenario.faults)
-        if released:
+        if released or getattr(self, "_pulled_off", False):
             state = HoldState.DRIFTING
         if self.hold == HoldState.DRIFTING and state != HoldState.DRIFTING:
             # recapture only when the oocyte is still at the pipette mouth
@@ -316,6 +318,8 @@ class World:
             ft_mag = mu_s * N * min(dl / c_t, 1.0)
         ft = delta * (ft_mag / dl) if dl > 1e-12 else np.zeros(3)
         f_tip = ft - N * n  # force of the tip on the oocyte
+        if float(f_tip @ X_HAT) > fh:  # the tip pulls it off the mouth harder than the suction holds it
+            self._pulled_off = True
         r = sp.point_um - ooc.centre_um
         # the tip sits in its own dent, which turns the contact force towards the tip's
         # push: only part of the undeformed ellipse's off-centre normal moment acts

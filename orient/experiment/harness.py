@@ -21,7 +21,9 @@ from .design import Design
 KEEP = ("reached", "fault", "final_error_deg", "max_deformation_um", "total_deformation_um",
         "total_deformation_to_zero_error_um", "time_to_zero_error_s", "cycles", "steps", "sim_time_s",
         "wall_time_s", "seed", "controller", "truth", "outcome", "not_reached_reason", "slipping",
-        "steps_to_zero_error")
+        "steps_to_zero_error", "estimated_young_modulus_kpa", "estimated_young_modulus_kpa_sd", "estimated_mu_injection",
+        "estimated_mu_injection_sd", "estimated_mu_holding", "estimated_mu_holding_sd", "estimated_readings",
+        "suction_lowered_by_pa")
 # a sweep's labels of a run, copied from its task into its record (an experiment's tasks have none)
 LABELS = ("point", "values")
 

@@ -29,7 +29,24 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 METRICS = ("final_error_deg", "max_deformation_um", "total_deformation_um", "time_to_zero_error_s",
-           "time_per_oocyte_s", "cycles", "total_deformation_commanded_um")
+           "time_per_oocyte_s", "cycles", "total_deformation_commanded_um", "max_deformation_from_contact_um",
+           "young_modulus_error_pct", "mu_injection_error", "mu_holding_error")
+STIFFNESS_WITHIN_PCT = 15.0   # issue 19: the stiffness estimate within this of the bench's truth
+
+
+def estimate_errors(record: dict[str, Any]) -> dict[str, float | None]:
+    """The mechanics estimate against the bench's truth: E's error in % of the truth, μI's and μH's in absolute terms
+    (against the static coefficients, where the oocyte breaks away); None where the run has no estimate."""
+    truth = record.get("truth") or {}
+
+    def err(est_key: str, true_key: str) -> float | None:
+        est, true = record.get(est_key), truth.get(true_key)
+        return None if est is None or true is None else float(est) - float(true)
+
+    e = err("estimated_young_modulus_kpa", "young_modulus_kpa")
+    return {"young_modulus_error_pct": None if e is None else abs(e) / float(truth["young_modulus_kpa"]) * 100.0,
+            "mu_injection_error": err("estimated_mu_injection", "mu_injection"),
+            "mu_holding_error": err("estimated_mu_holding", "mu_holding")}
 
 
 def describe(values: Iterable[float | None]) -> dict[str, float | int | None]:
@@ -87,6 +104,8 @@ def metric_values(record: dict[str, Any]) -> dict[str, float | None]:
         "time_to_zero_error_s": record.get("time_to_zero_error_s") if ok else None,
         "time_per_oocyte_s": record.get("sim_time_s") if ok else None,
         "cycles": record.get("cycles") if ok else None,
+        "max_deformation_from_contact_um": truth.get("max_deformation_from_contact_um") if ok else None,
+        **estimate_errors(record),
     }
 
 
@@ -107,6 +126,9 @@ def analyse(records: Sequence[dict[str, Any]], controllers: Sequence[str]) -> di
         entry["not_reached_reasons"] = dict(Counter(
             _reason(r.get("not_reached_reason") or "target not reached") for r in runs
             if r.get("fault") is None and not r.get("reached")).most_common(5))
+        errors = [v["young_modulus_error_pct"] for v in values if v["young_modulus_error_pct"] is not None]
+        entry["stiffness_within"] = {"pct": STIFFNESS_WITHIN_PCT, "n": len(errors),
+                                     "within": sum(e <= STIFFNESS_WITHIN_PCT for e in errors)}
         entry["wall_time_s"] = describe(r.get("worker_wall_s", r.get("wall_time_s")) for r in runs)
         out[name] = entry
     result: dict[str, Any] = {"controllers": out, "lqr_vs_pid_p": None, "lqr_vs_pid": None,

@@ -16,6 +16,10 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ("time_to_zero_error_s", "time until error 0 (s)", "{:.2f}"),
     ("time_per_oocyte_s", "time per oocyte, bench (s)", "{:.1f}"),
     ("cycles", "cycles", "{:.1f}"),
+    ("max_deformation_from_contact_um", "  max. deformation from the first in-plane push, true (µm)", "{:.2f}"),
+    ("young_modulus_error_pct", "stiffness estimate's error, |E − E_true|/E_true (%)", "{:.1f}"),
+    ("mu_injection_error", "μI estimate − truth (static)", "{:+.3f}"),
+    ("mu_holding_error", "μH estimate − truth (static)", "{:+.3f}"),
 )
 
 # The paper's figures (design/method.md, results table), per metric and controller.
@@ -58,6 +62,9 @@ def format_table(result: dict[str, Any], controllers: Sequence[str] | None = Non
                  *[f"{ctrl[c]['reached']} of {ctrl[c]['runs']} ({100 * (ctrl[c]['success_rate'] or 0):.0f} %)"
                    for c in names],
                  *[PAPER["success_rate"].get(c, "") for c in paper_cols]])
+    rows.append(["stiffness estimate within 15 %",
+                 *[f"{w['within']} of {w['n']}" if (w := ctrl[c].get("stiffness_within")) and w["n"] else "–"
+                   for c in names], *["" for _ in paper_cols]])
     rows.append(["faulted runs (count as failures)", *[str(ctrl[c]["faults"]) for c in names], *["" for _ in paper_cols]])
     rows.append(["wall time per run (s)", *[_stat(ctrl[c].get("wall_time_s"), "{:.1f}") for c in names],
                  *["" for _ in paper_cols]])

@@ -93,6 +93,15 @@ class SearchState:
 
 
 @dataclass
+class MechanicsState:
+    """The oocyte's mechanics as learnt, the suction as set, the hold as watched (orient/mechanics/)."""
+
+    estimator: Any = None              # MechanicsEstimator, from the first in-plane cycle
+    suction: Any = None                # SuctionControl, from the aspirate step
+    hold: Any = None                   # HoldWatch, from the aspirate step
+
+
+@dataclass
 class RunState:
     """What the run found and did: everything that changes while it runs (the settings do not)."""
 
@@ -120,6 +129,7 @@ class RunState:
     slip: SlipState = field(default_factory=SlipState)
     turn_check: TurnCheckState = field(default_factory=TurnCheckState)
     search: SearchState = field(default_factory=SearchState)
+    mechanics: MechanicsState = field(default_factory=MechanicsState)
 
 
 @dataclass

@@ -41,12 +41,13 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+from orient.mechanics.estimator import MechanicsEstimator
 from orient.model.force import friction_angle_rad
 from orient.model.geometry import Ellipse, depth_inside_um, normal_angle_rad
 from orient.parameters import Parameters
 from orient.planning.path import CyclePlan, PlanningError, choose_start, next_cycle, setpoint, tip_position_um
 
-from .context import Observation, RunContext
+from .context import Observation, OrchestratorError, RunContext
 from .primitives import command_tip, decide, lose_polar_body, observe_polar_body, remaining_rad
 from .settle import settled_verdict
 from .turn_check import axis_turn_rad, false_across_cycles, false_polar_body, reject
@@ -171,6 +172,31 @@ def place_tip(ctx: RunContext, point_um: tuple[float, float], seen: Ellipse, d_p
     return p
 
 
+def mechanics_of(ctx: RunContext, plan: CyclePlan) -> MechanicsEstimator | None:
+    """The run's estimate of the oocyte's mechanics (made at the first in-plane cycle), or None where it does not
+    apply: `mechanics.enabled` off, the `none` baseline (d' = d of the literature), an out-of-plane cycle."""
+    if not ctx.settings.mechanics.enabled or ctx.controller_kind == "none" or plan.out_of_plane:
+        return None
+    m = ctx.state.mechanics
+    if m.estimator is None:
+        m.estimator = MechanicsEstimator(ctx.params, ctx.settings.mechanics, ctx.clock.now())
+    return m.estimator
+
+
+def holding_force_un(ctx: RunContext) -> float:
+    """Fh of eq. (5) as the run believes it (the suction control's, else the model's)."""
+    suction = ctx.state.mechanics.suction
+    return suction.aspiration_force_un() if suction is not None else ctx.params.pipettes.aspiration_force_un
+
+
+def hold_lost(ctx: RunContext, o: Observation) -> None:
+    """A `lost hold` fault once the zona has left the holding pipette (orient/mechanics/suction.py: HoldWatch)."""
+    watch = ctx.state.mechanics.hold
+    reason = None if watch is None else watch.lost(o.ellipse)
+    if reason is not None:
+        raise OrchestratorError(reason)
+
+
 def note_slip(ctx: RunContext, steps_stuck: int) -> None:
     """A slipping cycle, counted and said: the oocyte did not turn for the last `steps_stuck` steps."""
     ctx.state.slip.slip_cycles += 1
@@ -202,6 +228,17 @@ class InPlaceCycle:
         self.planned = 0.0                 # the desired curve's rotation so far (θd − θ0), held while it lags
         self.increment = self.dt = 0.0
         self.d_prime = 0.0
+        self.mech = mechanics_of(ctx, plan)
+        self.alpha = 0.0                   # this step's normal angle (the estimate's reading is taken at it)
+        self.not_turned_um: float | None = None   # the last d' the oocyte did not keep up at, in this cycle
+        self.peak_um = self.peak_alpha = 0.0      # the largest d' while it has not turned, and where
+
+    def base_indentation_um(self, sp) -> float:
+        """The step's d: the estimate's least indentation that still turns, once it has a reading; else the
+        contact mechanics' d times the learnt gain (the paper's d with `none`)."""
+        if self.mech is not None and self.mech.readings:
+            return self.mech.least_indentation_um(sp.alpha_rad, holding_force_un(self.ctx))
+        return self.gain * sp.contact_indentation_um
 
     def geometry(self, obs: Observation, lead_rad: float) -> tuple[float, Ellipse, float]:
         """The contour and the tip's γ on it: the start contour turned by the polar body's measured turn, at the
@@ -215,7 +252,9 @@ class InPlaceCycle:
         ctx, plan = self.ctx, self.plan
         _, el, gamma = self.geometry(self.first, 0.0)
         sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
-        d0 = ctx.params.limits.clip(self.gain * sp.contact_indentation_um)
+        if ctx.state.mechanics.suction is not None and not plan.out_of_plane:
+            ctx.state.mechanics.suction.lower()    # the least suction that holds, before the first push
+        d0 = ctx.params.limits.clip(self.base_indentation_um(sp))
         p0 = place_tip(ctx, to_bench(tip_position_um(el, gamma, d0), self.direction), self.first.ellipse, d0)
         command_tip(ctx, p0, d0)
         ctx.state.commanded_um.append(d0)
@@ -233,6 +272,8 @@ class InPlaceCycle:
         ctx = self.ctx
         if not self.moved and self.k > 1:
             ctx.state.slip.cycles_without_turn += 1
+            if self.mech is not None:
+                self.mech.observe_no_turn(self.peak_alpha, holding_force_un(ctx), self.peak_um, ctx.clock.now())
             note_slip(ctx, max(self.stuck, 1))
             if ctx.controller_kind != "none":
                 ctx.state.slip.cycle_gain = self.peak_gain
@@ -280,8 +321,11 @@ class InPlaceCycle:
         p = place_tip(ctx, to_bench(tip_position_um(el, gamma, d_prime), self.direction), self.prev.ellipse, d_prime)
         command_tip(ctx, p, d_prime)
         ctx.state.commanded_um.append(d_prime)
+        self.alpha = sp.alpha_rad
         if not self.moved and sp.contact_indentation_um > 0:
             self.peak_gain = max(self.peak_gain, d_prime / sp.contact_indentation_um)
+            if d_prime > self.peak_um:
+                self.peak_um, self.peak_alpha = d_prime, sp.alpha_rad
         decide(ctx, self.k, self.step, measured, sp.contact_indentation_um, d_prime, p)
         if self.c.settle_s > 0:
             ctx.clock.sleep(self.c.settle_s)
@@ -290,6 +334,7 @@ class InPlaceCycle:
         """The frame after a push: "lost" (no polar body, a false one, a jump), "glitch" (turned back: the next
         frame measured from the last good one), or None (the increment is the oocyte's turn)."""
         ctx, direction = self.ctx, self.direction
+        hold_lost(ctx, o)
         if o.orientation_rad is None or o.ellipse is None:
             return lose_polar_body(ctx)
         if false_polar_body(ctx, self.first, o, direction):   # the zona turned, the reading did not (turn_check.py)
@@ -316,6 +361,10 @@ class InPlaceCycle:
         self.dt = max(o.t_s - self.prev.t_s, 1e-3)
         kept_up = self.increment >= self.c.keep_up_fraction * self.step
         self.streak = self.streak + 1 if kept_up else 0
+        if kept_up and not self.moved and self.mech is not None:   # the turn's threshold: a reading of d*
+            self.mech.observe_turn(self.alpha, holding_force_un(ctx), self.d_prime, self.not_turned_um, o.t_s)
+        if not kept_up:
+            self.not_turned_um = self.d_prime
         if kept_up:
             self.stuck = 0
             self.moved = True
@@ -346,7 +395,7 @@ class InPlaceCycle:
             if event is not None:
                 return event
             el, gamma, sp, lead = planned
-            d = self.gain * sp.contact_indentation_um
+            d = self.base_indentation_um(sp)
             self.push(el, gamma, sp, d)
             o = observe_polar_body(self.ctx)
             self.ctx.state.steps += 1

@@ -223,6 +223,35 @@ class ZonaModelSettings(_Settings):
 
 
 @dataclass(frozen=True)
+class MechanicsSettings(_Settings):
+    """The online estimate of the oocyte's E, μI, μH (orient/mechanics/estimator.py) and the first push it sets."""
+
+    enabled: bool = _setting(True, why="issue 19: a cycle's first push from the estimate once a turn was seen")
+    prior_young_modulus_log_sd: float = _setting(0.25, 0.01, 2.0, why="assumption: the paper's 10.2-17.3 kPa "
+                                                                     "around the literature 15 kPa")
+    prior_mu_injection_sd: float = _setting(0.05, 0.001, 1.0, why="assumption: μI 0.2 ± 0.05 (no source gives it)")
+    prior_mu_holding_sd: float = _setting(0.03, 0.001, 1.0, why="assumption: μH 0.15 ± 0.03 (no source gives it)")
+    threshold_log_sd: float = _setting(0.08, 0.001, 1.0, why="measured: the d' a turn is first seen at "
+                                                             "brackets the threshold by a step of the controller")
+    margin_sd: float = _setting(1.0, 0.0, 5.0, why="measured: the first push this many σ of the predicted "
+                                                    "threshold above it")
+
+
+@dataclass(frozen=True)
+class SuctionSettings(_Settings):
+    """Suction as a second input (orient/mechanics/suction.py): less while the tip turns, raised when it leaves."""
+
+    enabled: bool = _setting(True, why="issue 19: eq. (5)'s holding friction grows with the suction")
+    drop_pa: float = _setting(8.0, 0.0, 1000.0, why="measured: the line's start suction is unknown to the pump; "
+                                                   "8 Pa below it lost 0.15 % of the design's oocytes, 16 Pa 3 %")
+    floor_factor: float = _setting(2.0, 1.0, 100.0, why="assumption: never below this many times the literature "
+                                                        "minimum (G - Fb)/μH")
+    rate_ul_min: float = _setting(20.0, 0.01, 500.0, why="assumption: 0.08 µL in 0.24 s, quick beside a cycle")
+    lost_hold_um: float = _setting(6.0, 0.5, 100.0, why="assumption: the zona's back this far off the holding "
+                                                        "pipette is a lost hold (drift 2-6 µm/s)")
+
+
+@dataclass(frozen=True)
 class RunSettings:
     """Every setting of a run, by concern; `RunSettings()` is the shipped configuration."""
 
@@ -236,6 +265,8 @@ class RunSettings:
     search_motion: SearchMotionSettings = field(default_factory=SearchMotionSettings)
     search_centring: SearchCentringSettings = field(default_factory=SearchCentringSettings)
     zona_model: ZonaModelSettings = field(default_factory=ZonaModelSettings)
+    mechanics: MechanicsSettings = field(default_factory=MechanicsSettings)
+    suction: SuctionSettings = field(default_factory=SuctionSettings)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """{section: {name: value}} (tuples as lists), for recordings, reports and TOML."""

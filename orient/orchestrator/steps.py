@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from orient.model.force import net_weight_un
+from orient.mechanics.suction import HoldWatch, SuctionControl, literature_minimum_pa
 from orient.model.geometry import Ellipse
 from orient.parameters import Parameters
 from orient.planning import between_cycles_um, choose_start
@@ -26,10 +26,7 @@ from .settle import focused_rest
 
 def minimum_suction_pa(params: Parameters) -> float:
     """(G − Fb)/μH over the holding pipette's area: the least suction that holds (literature values)."""
-    o, p = params.oocyte, params.pipettes
-    weight = net_weight_un(o.radius_um, o.cell_density_kg_m3, o.medium_density_kg_m3)
-    area_um2 = math.pi * p.holding_inner_radius_um ** 2
-    return weight / params.friction.mu_holding / area_um2 * 1e6
+    return literature_minimum_pa(params)
 
 
 # --- the states' work ----------------------------------------------------------------
@@ -51,6 +48,7 @@ def step_aspirate(ctx: RunContext, rate_ul_min: float = 5.0) -> str:
     """
     pump = ctx.rig.pump
     if ctx.settings.aspirate.pressure_pa is None:
+        watch_the_hold(ctx)
         ctx.sample_truth()
         return "held"
     target = max(ctx.settings.aspirate.pressure_pa, 1.5 * minimum_suction_pa(ctx.params))
@@ -62,8 +60,16 @@ def step_aspirate(ctx: RunContext, rate_ul_min: float = 5.0) -> str:
         pump.wait_idle()
     ctx.state.suction_pa = pump.suction_estimate_pa()
     ctx.params = replace(ctx.params, pipettes=replace(ctx.params.pipettes, aspiration_pressure_pa=target))
+    watch_the_hold(ctx)
     ctx.sample_truth()
     return "held"
+
+
+def watch_the_hold(ctx: RunContext) -> None:
+    """The suction as a second input from here on, and the watch on the hold (orient/mechanics/suction.py)."""
+    m = ctx.state.mechanics
+    m.suction = SuctionControl(ctx.rig.pump, ctx.params, ctx.settings.suction, ctx.clock.now())
+    m.hold = HoldWatch(ctx.settings.suction.lost_hold_um)
 
 
 def step_detect(ctx: RunContext) -> str:
@@ -191,4 +197,6 @@ def step_reset_cycle(ctx: RunContext) -> str:
 def leave_contact(ctx: RunContext) -> None:
     """The run ends without a fault (target reached, or given up): the tip out of contact, the truth sampled."""
     retract(ctx)
+    if ctx.state.mechanics.suction is not None:
+        ctx.state.mechanics.suction.restore()     # the tip has left: the suction back up
     ctx.sample_truth()

@@ -52,6 +52,18 @@ def gains(ctx: RunContext) -> dict[str, Any]:
     return out
 
 
+def mechanics(ctx: RunContext) -> dict[str, Any]:
+    """The estimate of the oocyte's E, μI, μH with their sds (None without one: `none`, or no in-plane cycle), the
+    readings over the run (`mechanics_history`) and the suction the run lowered by (orient/mechanics/)."""
+    m = ctx.state.mechanics
+    est = m.estimator.estimate().as_summary() if m.estimator is not None else {
+        k: None for k in ("estimated_young_modulus_kpa", "estimated_young_modulus_kpa_sd", "estimated_mu_injection",
+                          "estimated_mu_injection_sd", "estimated_mu_holding", "estimated_mu_holding_sd",
+                          "estimated_readings")}
+    return {**est, "mechanics_history": list(m.estimator.history) if m.estimator is not None else [],
+            "suction_lowered_by_pa": None if m.suction is None else m.suction.dropped_pa}
+
+
 def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s: float, wall_time_s: float,
               final_truth: dict | None = None) -> dict[str, Any]:
     err = None if ctx.state.last_error_rad is None else abs(math.degrees(ctx.state.last_error_rad))
@@ -89,6 +101,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "search_resweeps": list(ctx.state.search.resweep_results),
         "search_surface_checks": list(ctx.state.search.surface_checks),
         "gains": gains(ctx),
+        **mechanics(ctx),
         "fault_cleanup": ctx.state.fault_cleanup,
         "observer_errors": ctx.state.observer_errors,
         "tip_path": ctx.state.tip_path,
@@ -102,8 +115,13 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
             "elevation_deg": final_truth.get("elevation_deg"),
             "max_deformation_um": max(float(final_truth.get("max_indentation_um", 0.0)), max(indents, default=0.0)),
             "total_deformation_um": float(sum(indents)),
+            "max_deformation_from_contact_um": max(indents[ctx.state.contact["truth_index"]:], default=0.0)
+            if ctx.state.contact is not None else None,
             "final_indentation_um": final_truth.get("indentation_um"),
             "hold": final_truth.get("hold"),
             "damaged": final_truth.get("damaged"),
+            "young_modulus_kpa": (final_truth.get("mechanics") or {}).get("young_modulus_kpa"),
+            "mu_injection": (final_truth.get("mechanics") or {}).get("mu_injection_static"),
+            "mu_holding": (final_truth.get("mechanics") or {}).get("mu_holding_static"),
         }
     return summary

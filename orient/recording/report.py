@@ -12,6 +12,8 @@ Panels (degrees and µm at this edge, as the paper plots them):
 - `indentation.png` (d) indentation per step: contact-mechanics d, commanded d', and the
   true indentation of the bench beside them
 - `states.png`     the state timeline (which state, from when to when; the fault's reason)
+- `mechanics.png`  the estimates of E, μI and μH (± 1 sd) converging over the run, reading by reading
+  (orient/mechanics/estimator.py), against the bench's truth where recorded
 
 Works on a truncated recording too (it draws what is there).
 """
@@ -195,8 +197,39 @@ def panel_states(s: dict, path: Path) -> None:
     plt.close(fig)
 
 
+MECHANICS_PANELS = (("young_modulus_kpa", "E (kPa)", "young_modulus_kpa"),
+                    ("mu_injection", "μI", "mu_injection_static"), ("mu_holding", "μH", "mu_holding_static"))
+
+
+def panel_mechanics(s: dict, path: Path) -> None:
+    """Each estimate with its ± 1 sd band after each reading (the first point: the literature prior)."""
+    history = (s["summary"] or {}).get("mechanics_history") or []
+    true = ((s["truth"][-1][1] if s["truth"] else {}) or {}).get("mechanics") or {}
+    fig, axes = plt.subplots(1, 3, figsize=(10, 3.2))
+    ts = [h.get("t_s") for h in history]
+    ts = [math.nan if t is None else float(t) for t in ts]
+    for ax, (key, label, true_key) in zip(axes, MECHANICS_PANELS):
+        mean = [h.get(f"estimated_{key}") for h in history]
+        sd = [h.get(f"estimated_{key}_sd") for h in history]
+        if mean:
+            lo = [m - d for m, d in zip(mean, sd)]
+            hi = [m + d for m, d in zip(mean, sd)]
+            ax.fill_between(ts, lo, hi, step="post", color="tab:blue", alpha=0.2, label="± 1 sd")
+            ax.step(ts, mean, where="post", color="tab:blue", marker="o", ms=3, label="estimate")
+        if true.get(true_key) is not None:
+            ax.axhline(float(true[true_key]), color="0.3", ls=":", label="truth")
+        ax.set_xlabel("time (s)")
+        ax.set_title(label)
+    axes[0].legend(fontsize=7, loc="best")
+    if not history:
+        axes[1].text(0.5, 0.5, "no estimate in this session", ha="center", transform=axes[1].transAxes)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 PANELS = {"tip_path": panel_tip_path, "orientation": panel_orientation, "error": panel_error,
-          "indentation": panel_indentation, "states": panel_states}
+          "indentation": panel_indentation, "states": panel_states, "mechanics": panel_mechanics}
 
 
 def recording_state(rec: Recording) -> str:
@@ -233,6 +266,9 @@ def summary_rows(rec: Recording) -> list[tuple[str, str]]:
         ("final error (vision / truth)", f"{f(summ.get('final_error_deg'))}° / {f(truth.get('final_error_deg'))}°"),
         ("max d' / total d'", f"{f(max(d_primes, default=None))} µm / {f(sum(d_primes) if d_primes else None)} µm"),
         ("max deformation (truth)", f"{f(truth.get('max_deformation_um'))} µm"),
+        ("estimated E / μI / μH", f"{f(summ.get('estimated_young_modulus_kpa'))} ± "
+         f"{f(summ.get('estimated_young_modulus_kpa_sd'))} kPa / {f(summ.get('estimated_mu_injection'), '{:.3f}')} / "
+         f"{f(summ.get('estimated_mu_holding'), '{:.3f}')}"),
         ("bench time", f"{s['end_s']:.2f} s"),
         ("messages", ", ".join(f"{k} {v}" for k, v in sorted(rec.topics.items()))),
         ("software", f(meta.get("software_version"))),
