@@ -16,7 +16,7 @@ from orient.planning import between_cycles_um, choose_start
 from orient.planning.path import CyclePlan, PlanningError
 
 from .context import OrchestratorError, RunContext
-from .cycle import plan_cycle, run_cycle
+from .cycle import hold_lost, plan_cycle, run_cycle
 from .focus_search import order_search_directions
 from .primitives import (command_tip, current_tip_um, lose_polar_body, observe, observe_polar_body,
                          remaining_rad, retract)
@@ -76,6 +76,7 @@ def step_detect(ctx: RunContext) -> str:
     obs = observe_polar_body(ctx)
     if obs.ellipse is None:
         raise OrchestratorError("vision: no zona in view")
+    hold_lost(ctx, obs)          # the first look is the hold's reference (orient/mechanics/suction.py)
     if obs.orientation_rad is None:
         return "search"
     rest = remaining_rad(ctx, obs.orientation_rad)
