@@ -230,6 +230,7 @@ class InPlaceCycle:
         self.d_prime = 0.0
         self.mech = mechanics_of(ctx, plan)
         self.alpha = 0.0                   # this step's normal angle (the estimate's reading is taken at it)
+        self.literature_um = 0.0           # ... and eq. (6)'s d there, from the literature values
         self.not_turned_um: float | None = None   # the last d' the oocyte did not keep up at, in this cycle
         self.peak_um = self.peak_alpha = 0.0      # the largest d' while it has not turned, and where
 
@@ -321,7 +322,7 @@ class InPlaceCycle:
         p = place_tip(ctx, to_bench(tip_position_um(el, gamma, d_prime), self.direction), self.prev.ellipse, d_prime)
         command_tip(ctx, p, d_prime)
         ctx.state.commanded_um.append(d_prime)
-        self.alpha = sp.alpha_rad
+        self.alpha, self.literature_um = sp.alpha_rad, sp.contact_indentation_um
         if not self.moved and sp.contact_indentation_um > 0:
             self.peak_gain = max(self.peak_gain, d_prime / sp.contact_indentation_um)
             if d_prime > self.peak_um:
@@ -368,8 +369,8 @@ class InPlaceCycle:
         if kept_up:
             self.stuck = 0
             self.moved = True
-            if ctx.state.slip.cycle_gain is None and d > 0:
-                ctx.state.slip.cycle_gain = self.d_prime / d * self.gain
+            if ctx.state.slip.cycle_gain is None and self.literature_um > 0:   # d'/d of eq. (6), whatever d was given
+                ctx.state.slip.cycle_gain = self.d_prime / self.literature_um
         if self.streak >= self.c.keep_up_steps and ctx.state.zero_error is None:   # one step alone can be noise
             ctx.mark_zero_error()
         elif self.increment < 0.1 * self.step:
