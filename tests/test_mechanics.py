@@ -93,3 +93,22 @@ def test_the_new_settings_sections_are_validated() -> None:
         RunSettings().with_overrides(["suction.floor_factor=0.5"])
     with pytest.raises(SettingsError, match="mechanics.threshold_log_sd"):
         RunSettings().with_overrides(["mechanics.threshold_log_sd=-1"])
+
+
+def test_the_experiment_reports_the_estimates_error_against_the_bench_s_truth() -> None:
+    from orient.experiment.stats import analyse
+    from orient.experiment.table import format_table
+
+    def record(trial: int, e_est: float | None) -> dict:
+        return {"controller": "lqr", "oocyte": 0, "trial": trial, "reached": True, "fault": None,
+                "estimated_young_modulus_kpa": e_est, "estimated_mu_injection": 0.25, "estimated_mu_holding": 0.15,
+                "truth": {"young_modulus_kpa": 10.0, "mu_injection": 0.3, "mu_holding": 0.12, "max_deformation_um": 2.0,
+                          "final_error_deg": 0.2}}
+
+    result = analyse([record(0, 11.0), record(1, 13.0), record(2, None)], ["lqr"])
+    lqr = result["controllers"]["lqr"]
+    assert lqr["young_modulus_error_pct"]["mean"] == pytest.approx(20.0) and lqr["young_modulus_error_pct"]["n"] == 2
+    assert lqr["mu_injection_error"]["mean"] == pytest.approx(-0.05)
+    assert lqr["stiffness_within"] == {"pct": 15.0, "n": 2, "within": 1}
+    table = format_table(result)
+    assert "stiffness estimate within 15 %" in table and "1 of 2" in table
