@@ -7,13 +7,16 @@ from pathlib import Path
 import tomllib
 
 from orient.orchestrator import run_emulated
+from orient.orchestrator.settings import RunSettings
 from rig.emulated import TruthVision
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "firmware_emulator" / "scenarios"
 
 
 def test_a_run_learns_the_mechanics_lowers_the_suction_and_reports_both() -> None:
-    s = run_emulated(5, scenario=str(SCENARIOS / "default.toml"), controller="lqr", estimator=TruthVision)
+    settings = RunSettings().with_overrides(["suction.enabled=true"])
+    s = run_emulated(5, scenario=str(SCENARIOS / "default.toml"), controller="lqr", estimator=TruthVision,
+                     settings=settings)
     assert s["fault"] is None and s["reached"], s["not_reached_reason"]
     assert s["suction_lowered_by_pa"] == 8.0 and s["truth"]["hold"] == "held"
     assert s["estimated_readings"] >= 1

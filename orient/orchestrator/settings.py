@@ -241,7 +241,8 @@ class MechanicsSettings(_Settings):
 class SuctionSettings(_Settings):
     """Suction as a second input (orient/mechanics/suction.py): less while the tip turns, raised when it leaves."""
 
-    enabled: bool = _setting(True, why="issue 19: eq. (5)'s holding friction grows with the suction")
+    enabled: bool = _setting(False, why="measured: seed 2, 5 x 4, LQR with the estimate and 8 Pa less: max 2.98 -> 2.77 µm but bench "
+                                           "median 10.1 -> 11.2 s (one run 8.8 -> 30 s), 18 of 20 at the bar (19)")
     drop_pa: float = _setting(8.0, 0.0, 1000.0, why="measured: the line's start suction is unknown to the pump; "
                                                    "8 Pa below it lost 0.15 % of the design's oocytes, 16 Pa 3 %")
     floor_factor: float = _setting(2.0, 1.0, 100.0, why="assumption: never below this many times the literature "
