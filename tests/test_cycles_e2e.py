@@ -28,7 +28,9 @@ def test_lqr_turns_a_hard_oocyte_within_1_degree_and_4_um(scenario: str) -> None
     assert s["truth"]["final_error_deg"] < 1.0
     assert s["truth"]["max_deformation_um"] < 4.0
     assert s["safety_refusals"] == []
-    assert s["sim_time_s"] < 15.0
+    # 16 s: with the mechanics estimate (issue 19) soft_slippery takes 15.7 s (10 cycles, true max 3.61 µm), without
+    # it 13.5 s (9 cycles, 3.78 µm): the estimate's first pushes sit under the ceiling the learnt gain pushed at
+    assert s["sim_time_s"] < 16.0
 
 
 def test_the_cycle_ends_before_the_cone_lies_flat_on_the_zona() -> None:
