@@ -204,6 +204,12 @@ def _tell(s: dict) -> None:
         z = s["total_deformation_to_zero_error_um"]
         lines.append(f"slip overcome (error first 0) after {s['time_to_zero_error_s']:.2f} s, deformation until then "
                      f"{f(z['commanded'], '{:.1f}')} µm commanded, {f(z['truth'], '{:.1f}')} µm true")
+    if s.get("estimated_young_modulus_kpa") is not None:
+        truth = s.get("truth") or {}
+        beside = f" (bench: {f(truth.get('young_modulus_kpa'), '{:.1f}')} kPa)" if truth.get("young_modulus_kpa") else ""
+        lines.append(f"mechanics estimate after {s['estimated_readings']} reading(s): E {s['estimated_young_modulus_kpa']:.1f} ± "
+                     f"{s['estimated_young_modulus_kpa_sd']:.1f} kPa{beside}, μI {s['estimated_mu_injection']:.3f} ± "
+                     f"{s['estimated_mu_injection_sd']:.3f}, μH {s['estimated_mu_holding']:.3f} ± {s['estimated_mu_holding_sd']:.3f}")
     if s.get("slipping", {}).get("slipped"):
         sl = s["slipping"]
         lines.append(f"the pipette slipped on {sl['slip_steps']} step(s) ({sl['slipping_cycles']} cycle(s) given up)")
