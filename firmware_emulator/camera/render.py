@@ -26,6 +26,13 @@ from firmware_emulator.bench.scenario import Scenario
 F32 = np.float32
 
 
+def kernels():
+    """The compiled per-pixel layers (render_kernels), imported on first use: Numba loads only with a renderer."""
+    from firmware_emulator.camera import render_kernels
+
+    return render_kernels
+
+
 @dataclass(frozen=True)
 class EllipsePx:
     """An ellipse in image pixels: centre, semi-axes a ≥ b, angle of a from +x towards +y (rad)."""
@@ -150,7 +157,7 @@ def defocus_sigma_px(dz_um: float, um_per_px: float) -> float:
 
 
 def defocus_blur(t: np.ndarray, sigma_px: float, fine_sigma_px: float = 3.0) -> np.ndarray:
-    """Gaussian blur by `sigma_px`; a wide one on a grid coarsened to keep it `fine_sigma_px` wide.
+    """Gaussian blur by `sigma_px` (of each channel); a wide one on a grid coarsened to keep it `fine_sigma_px` wide.
 
     A pipette 40–60 µm out of focus blurs by ~50 px: the full-resolution kernel cost ~20 ms a
     frame, two thirds of an out-of-plane search's rendering. Such a blur leaves nothing finer
@@ -161,7 +168,7 @@ def defocus_blur(t: np.ndarray, sigma_px: float, fine_sigma_px: float = 3.0) -> 
     if sigma_px <= 2.0 * fine_sigma_px:
         return cv2.GaussianBlur(t, (0, 0), sigma_px)
     f = int(sigma_px // fine_sigma_px)
-    h, w = t.shape
+    h, w = t.shape[:2]
     hp, wp = -(-h // f) * f, -(-w // f) * f          # padded to whole blocks, so the grids align exactly
     padded = cv2.copyMakeBorder(t, 0, hp - h, 0, wp - w, cv2.BORDER_REFLECT_101) if (hp, wp) != (h, w) else t
     small = cv2.resize(padded, (wp // f, hp // f), interpolation=cv2.INTER_AREA)
@@ -197,33 +204,49 @@ def _clip_box(x0: int, y0: int, w: int, h: int, W: int, H: int) -> tuple[int, in
 class Sprite:
     """A small object image: alpha and premultiplied transmittance (alpha × value)."""
 
+    BLUR_SIGMA_STEP_PX = 0.01   # a defocus blur is drawn at its sigma rounded to this
+    CONTRAST_STEP = 0.001
+
     def __init__(self, alpha: np.ndarray, value: np.ndarray) -> None:
         self.alpha = alpha.astype(F32)
         self.premul = (alpha * value).astype(F32)
         self._both = cv2.merge([self.alpha, self.premul])  # turned and blurred together
         self.size = alpha.shape[0]
         self.cache: dict = {}
+        self._blurred: tuple[tuple[int, int], np.ndarray] | None = None
+
+    def blurred(self, sigma_px: float, contrast: float) -> np.ndarray:
+        """The upright sprite, padded by 3σ, blurred by `sigma_px` and faded: (n, n, 2) alpha and premul.
+
+        A Gaussian blur commutes with turning and moving, so the blur is done once per defocus
+        (the last one kept) and each frame only resamples it; sigma and contrast are rounded
+        (BLUR_SIGMA_STEP_PX, CONTRAST_STEP) so the image never depends on what was drawn before."""
+        key = (round(sigma_px / self.BLUR_SIGMA_STEP_PX), round(contrast / self.CONTRAST_STEP))
+        if self._blurred is not None and self._blurred[0] == key:
+            return self._blurred[1]
+        sigma, fade = key[0] * self.BLUR_SIGMA_STEP_PX, key[1] * self.CONTRAST_STEP
+        pad = int(math.ceil(3.0 * sigma)) + 2
+        both = cv2.copyMakeBorder(self._both, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=(0.0, 0.0, 0.0, 0.0))
+        if sigma > 0.5:
+            both = defocus_blur(both, sigma)
+        if fade < 1.0:
+            both = both * F32(fade)
+        self._blurred = (key, both)
+        return both
 
     def placed(self, x: float, y: float, angle_rad: float, sigma_px: float, contrast: float) -> tuple[int, int, np.ndarray, np.ndarray]:
         """Sprite turned, blurred and faded, resampled at sub-pixel position (x, y): (x0, y0, alpha, premul)."""
-        pad = int(math.ceil(3.0 * sigma_px)) + 2
-        n = self.size + 2 * pad
+        both = self.blurred(sigma_px, contrast)
+        n = both.shape[0]
         x0, y0 = int(math.floor(x)) - n // 2, int(math.floor(y)) - n // 2
-        c = (self.size - 1) / 2.0
-        # patch pixel (u, v) shows sprite point R(-angle)·((u, v) - (x - x0, y - y0)) + c
+        c = (n - 1) / 2.0
+        # patch pixel (u, v) shows blurred-sprite point R(-angle)·((u, v) - (x - x0, y - y0)) + c
         ca, sa = math.cos(angle_rad), math.sin(angle_rad)
         ox, oy = x - x0, y - y0
         m = np.array([[ca, -sa, c - ca * ox + sa * oy], [sa, ca, c - sa * ox - ca * oy]], dtype=np.float64)
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        both = cv2.warpAffine(self._both, m, (n, n), flags=flags, borderValue=(0.0, 0.0, 0.0, 0.0))
-        a, p = both[:, :, 0].copy(), both[:, :, 1].copy()
-        if sigma_px > 0.5:
-            a = cv2.GaussianBlur(a, (0, 0), sigma_px)
-            p = cv2.GaussianBlur(p, (0, 0), sigma_px)
-        if contrast < 1.0:
-            a *= contrast
-            p *= contrast
-        return x0, y0, a, p
+        out = cv2.warpAffine(both, m, (n, n), flags=flags, borderValue=(0.0, 0.0, 0.0, 0.0))
+        return x0, y0, out[:, :, 0], out[:, :, 1]
 
 
 def _composite(dst: np.ndarray, ox: int, oy: int, x0: int, y0: int, alpha: np.ndarray, premul: np.ndarray) -> None:
@@ -427,33 +450,19 @@ class Renderer:
         z = scene.zona
         assert z is not None
         h, w = T.shape
-        X = self._gx[oy : oy + h, ox : ox + w] - F32(z.cx)
-        Y = self._gy[oy : oy + h, ox : ox + w] - F32(z.cy)
         qxx, qxy, qyy = z.quadratic()
-        rho = np.sqrt(qxx * X * X + (2 * qxy) * X * Y + qyy * Y * Y) + F32(1e-6)
-        r = np.sqrt(X * X + Y * Y)
-        s = r - r / rho  # radial signed distance to the outer contour (px), < 0 inside
-        sc = None
+        zona = np.array([z.cx, z.cy, qxx, 2 * qxy, qyy], F32)
         cy = scene.cytoplasm
         if cy is not None:
-            Xc = X - F32(cy.cx - z.cx)
-            Yc = Y - F32(cy.cy - z.cy)
             cxx, cxy, cyy = cy.quadratic()
-            rc = np.sqrt(Xc * Xc + Yc * Yc)
-            sc = rc - rc / (np.sqrt(cxx * Xc * Xc + (2 * cxy) * Xc * Yc + cyy * Yc * Yc) + F32(1e-6))
-        for dent in scene.dents:
+            cyto = np.array([cy.cx - z.cx, cy.cy - z.cy, cxx, 2 * cxy, cyy], F32)
+        else:
+            cyto = np.zeros(0, F32)
+        dents = np.zeros((len(scene.dents), 8), F32)
+        for i, dent in enumerate(scene.dents):   # each drawn in its box (frame px) of ±(3 widths + 4 px)
             wnd = int(3 * dent.width_px + 4)
-            bx0, by0 = int(dent.x_px - wnd) - ox, int(dent.y_px - wnd) - oy
-            box = _clip_box(bx0, by0, 2 * wnd, 2 * wnd, w, h)
-            if box is None:
-                continue
-            fx0, fy0, fx1, fy1, _, _ = box
-            dx = self._gx[oy + fy0 : oy + fy1, ox + fx0 : ox + fx1] - F32(dent.x_px)
-            dy = self._gy[oy + fy0 : oy + fy1, ox + fx0 : ox + fx1] - F32(dent.y_px)
-            D = F32(dent.depth_px) * np.exp((dx * dx + dy * dy) * F32(-0.5 / dent.width_px**2))
-            s[fy0:fy1, fx0:fx1] += D
-            if sc is not None and dent.depth_px > 0:
-                sc[fy0:fy1, fx0:fx1] += F32(0.6) * D
+            bx0, by0 = int(dent.x_px - wnd), int(dent.y_px - wnd)
+            dents[i] = (dent.x_px, dent.y_px, dent.depth_px, -0.5 / dent.width_px**2, bx0, by0, bx0 + 2 * wnd, by0 + 2 * wnd)
         t_px = self.zona_t_px
         # textures turn with the oocyte
         n = self.cyto_tex.shape[0]
@@ -466,19 +475,15 @@ class Renderer:
         key = (round(ang, 5), round(cx_roi, 3), round(cy_roi, 3), w, h)
         if self._tex_key != key:
             both = cv2.warpAffine(self._textures, m, (w, h), flags=flags, borderMode=cv2.BORDER_REFLECT)
-            self._tex, self._ztex = both[:, :, 0], both[:, :, 1]
+            self._tex, self._ztex = cv2.split(both)   # contiguous: the kernel's rows vectorise
             self._tex_key = key
         tex, ztex = self._tex, self._ztex
-        band = np.clip(0.5 - s, 0.0, 1.0) * np.clip(0.5 + (s + t_px), 0.0, 1.0)
-        T += band * (F32(self.k_band) + F32(0.045) * ztex)
-        T -= F32(self.k_edge_out) * _tri(s, 3.2)
-        T += F32(self.k_halo) * _tri(s - 5.0, 4.5)
-        T -= F32(self.k_edge_in) * _tri(s + t_px, 2.6)
-        T += F32(0.6 * self.k_halo) * _tri(s + t_px + 3.5, 3.0)
-        if sc is not None:
-            inside = np.clip(0.5 - sc * F32(0.6), 0.0, 1.0)
-            T += inside * (F32(self.k_cyto_grain) * tex - F32(self.k_cyto_dark))
-            T -= F32(self.k_cyto_edge) * _tri(sc, 2.5)
+        k = np.array([t_px, self.k_band, self.k_edge_out, self.k_halo, self.k_edge_in, self.k_cyto_grain,
+                      self.k_cyto_dark, self.k_cyto_edge, 0.6 * self.k_halo], F32)
+        roi = T if T.flags.c_contiguous else np.ascontiguousarray(T)
+        kernels().oocyte_roi(roi, ox, oy, zona, cyto, dents, tex, ztex, k)
+        if roi is not T:
+            T[...] = roi
 
     def _injection(self, scene: Scene, T: np.ndarray) -> tuple[int, int, int, int] | None:
         """The tapered injection pipette, from its tip to the frame edge, into the frame-sized T; its box."""
@@ -501,19 +506,9 @@ class Renderer:
         y0, y1 = int(max(0, min(ty, ey) - m)), int(min(self.H, max(ty, ey) + m))
         if x1 <= x0 or y1 <= y0:
             return None
-        X = self._gx[y0:y1, x0:x1] - F32(tx)
-        Y = self._gy[y0:y1, x0:x1] - F32(ty)
-        l = X * F32(ux) + Y * F32(uy)
-        r = np.abs(Y * F32(ux) - X * F32(uy))
-        Rl = np.minimum(F32(self.inj_tip_px) + np.maximum(l, 0.0) * F32(self.inj_tan), F32(self.inj_shaft_px))
-        d = np.where(l >= 0, r - Rl, np.sqrt(l * l + r * r) - F32(self.inj_tip_px))
-        wall = np.maximum(F32(0.28) * Rl, F32(0.45 / self.s))
-        inside = np.clip(0.5 - d, 0.0, 1.0)
-        t = np.ones_like(d)
-        t += inside * F32(0.10)
-        t -= F32(0.42) * _tri(d, 2.2)
-        lumen = np.where(l > 3 * self.inj_tip_px, _tri(d + wall, 1.6), 0.0)
-        t -= F32(0.22) * lumen
+        t = np.ones((y1 - y0, x1 - x0), F32)
+        kernels().injection(t, x0, y0, np.array([tx, ty], F32), np.array([ux, uy], F32),
+                            np.array([self.inj_tip_px, self.inj_shaft_px, self.inj_tan, 0.45 / self.s], F32))
         if sigma > 0.6:
             t = defocus_blur(t, sigma)
         T[y0:y1, x0:x1] *= t

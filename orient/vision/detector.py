@@ -36,6 +36,16 @@ DEFAULT_CONFIG = {"channels": 16, "hidden1": 32, "hidden2": 16}
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "polar_body_cnn.pt"
 
 
+def max_pool2(x: torch.Tensor) -> torch.Tensor:
+    """nn.MaxPool2d(2, 2) of an (N, C, H, W) tensor, the same values, as two elementwise maxima.
+
+    torch's CPU max_pool2d takes ~3.8 ms on the detector's 16 × 184 × 197 features, this 0.3 ms
+    (benchmarks/bench_vision.py); used for inference only (training keeps the module's gradient)."""
+    h, w = x.shape[2] // 2 * 2, x.shape[3] // 2 * 2
+    rows = torch.maximum(x[:, :, 0:h:2], x[:, :, 1:h:2])
+    return torch.maximum(rows[:, :, :, 0:w:2], rows[:, :, :, 1:w:2])
+
+
 class PolarBodyNet(nn.Module):
     """conv(6x6, C) -> ReLU -> maxpool 2 -> FC(H1) -> ReLU -> FC(H2) -> ReLU -> FC(1), FCs as convolutions."""
 
@@ -51,7 +61,8 @@ class PolarBodyNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Logits: (N,1,25,25) patches -> (N,1,1,1); (N,1,H,W) region -> (N,1,(H-23)//2,(W-23)//2)-ish map."""
-        x = self.pool(torch.relu(self.conv(x)))
+        x = torch.relu(self.conv(x))
+        x = self.pool(x) if torch.is_grad_enabled() else max_pool2(x)
         x = torch.relu(self.fc1(x))
         x = torch.relu(self.fc2(x))
         return self.fc3(x)
@@ -228,7 +239,7 @@ class CoarseToFineDetector:
             return none
         t = torch.from_numpy((work[iy0:iy1, ix0:ix1].astype(np.float32) - stats[0]) / stats[1])[None, None]
         m = self.model
-        feats = m.pool(torch.relu(m.conv(t)))                       # stride-2 features
+        feats = max_pool2(torch.relu(m.conv(t)))                    # stride-2 features
         fc1k = m.fc1.kernel_size[0]
         gh, gw = (feats.shape[2] - fc1k) // 2 + 1, (feats.shape[3] - fc1k) // 2 + 1  # the stride-4 grid
         cy, cx = np.mgrid[0:gh, 0:gw]
