@@ -131,3 +131,15 @@ def test_resume_needs_the_seed(tmp_path: Path) -> None:
     p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--resume", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "--resume: give the --seed" in p.stderr
+
+
+def test_ray_address_comes_from_the_environment_when_no_address_is_given(monkeypatch: pytest.MonkeyPatch) -> None:
+    from orient.experiment.engines import cluster_address
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert cluster_address(None) is None                       # a local Ray for the call
+    monkeypatch.setenv("RAY_ADDRESS", "")
+    assert cluster_address(None) is None
+    monkeypatch.setenv("RAY_ADDRESS", "head:6379")
+    assert cluster_address(None) == "head:6379"                # Ray's own convention, no longer ignored
+    assert cluster_address("ray://other:10001") == "ray://other:10001"   # --address wins

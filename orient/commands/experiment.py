@@ -63,7 +63,8 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
                              "--workers CPUs started for the call, or on the cluster at --address (needs "
                              "pip install 'oocyte-orient[cluster]')")
     parser.add_argument("--address", default=None, metavar="ADDR",
-                        help="with --engine ray: the cluster to run on (auto, HOST:6379, ray://HOST:10001)")
+                        help="with --engine ray: the cluster to run on (auto, HOST:6379, ray://HOST:10001); "
+                             "default: the environment's RAY_ADDRESS, else a local Ray")
     parser.add_argument("--resume", action="store_true",
                         help="go on with a stopped run in --out: the runs already in its runs.jsonl are kept and "
                              "not run again (a last line cut by the kill is dropped); the same design is needed")

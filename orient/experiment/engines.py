@@ -8,7 +8,7 @@ to `on_record` at once (the caller streams them to runs.jsonl).
   each gone when its parent is.
 - `ray`: each run a Ray task of one CPU. Without an address a local Ray is started for the call
   with `num_cpus = workers` and stopped after it; with `--address` (`auto`, `ray://host:10001`,
-  `host:6379`) the runs go to that cluster, whose nodes need oocyte-orient installed (the same
+  `host:6379`), or without it the environment's `RAY_ADDRESS` (Ray's own convention), the runs go to that cluster, whose nodes need oocyte-orient installed (the same
   version). Ray reuses its worker processes, so torch and the CNN load once per worker. At most
   twice the cluster's CPUs are in flight at once (a sweep of 10⁴ runs is not 10⁴ queued objects).
   Ray is an optional extra: `pip install 'oocyte-orient[cluster]'`.
@@ -17,6 +17,7 @@ to `on_record` at once (the caller streams them to runs.jsonl).
 from __future__ import annotations
 
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable
 
@@ -62,12 +63,18 @@ def ray_task(task: dict[str, Any]) -> dict[str, Any]:
     return run_one(task)
 
 
+def cluster_address(address: str | None) -> str | None:
+    """The cluster to run on: `--address`, else the environment's RAY_ADDRESS (unset or empty: a local Ray)."""
+    return address if address is not None else (os.environ.get("RAY_ADDRESS") or None)
+
+
 def run_ray(tasks: list[dict[str, Any]], *, workers: int, address: str | None, on_record: OnRecord) -> None:
     """The runs as Ray tasks: on a local Ray of `workers` CPUs started for the call, or on `address`."""
     try:
         import ray
     except ImportError as exc:
         raise InputError(RAY_MISSING) from exc
+    address = cluster_address(address)
     started_here = not ray.is_initialized()
     if started_here:
         options: dict[str, Any] = {"log_to_driver": False}  # a worker's prints never reach our stdout

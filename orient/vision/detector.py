@@ -225,6 +225,20 @@ class CoarseToFineDetector:
         x = torch.relu(nn.functional.conv2d(feats, m.fc1.weight, m.fc1.bias, stride=stride))
         return m.fc3(torch.relu(m.fc2(x)))
 
+    def _head_at(self, feats: torch.Tensor, ci: np.ndarray, cj: np.ndarray) -> np.ndarray:
+        """Logits of the stride-4 cells (ci, cj) only: their fc1 windows gathered, the three layers as matmuls.
+
+        The allowed centres (inside the zona's ring, outside the cytoplasm) are ~20 % of the zona's
+        box, and fc1 over the whole box was most of a detection (~3 ms of CPU): the same sums, on
+        a fifth of the cells."""
+        m = self.model
+        k = m.fc1.kernel_size[0]
+        win = np.lib.stride_tricks.sliding_window_view(feats[0].numpy(), (k, k), axis=(1, 2))  # (C, y, x, k, k)
+        cols = torch.from_numpy(np.ascontiguousarray(win[:, 2 * ci, 2 * cj].transpose(1, 0, 2, 3))).reshape(len(ci), -1)
+        x = torch.relu(torch.addmm(m.fc1.bias, cols, m.fc1.weight.reshape(m.fc1.out_channels, -1).t()))
+        x = torch.relu(torch.addmm(m.fc2.bias, x, m.fc2.weight.reshape(m.fc2.out_channels, -1).t()))
+        return torch.addmm(m.fc3.bias, x, m.fc3.weight.reshape(1, -1).t())[:, 0].numpy()
+
     @torch.inference_mode()
     def detect(self, work: np.ndarray, box: tuple[int, int, int, int], stats: tuple[float, float],
                allowed: Callable[[np.ndarray, np.ndarray], np.ndarray] | None, threshold: float) -> Detection:
@@ -249,8 +263,8 @@ class CoarseToFineDetector:
             ok &= allowed(px, py)
         if not ok.any():
             return none
-        coarse = self._head(feats, 2)[0, 0].numpy()                 # logits at stride 4
-        score = np.where(ok, coarse[:gh, :gw], -np.inf).ravel()
+        score = np.full(gh * gw, -np.inf, np.float32)               # logits at stride 4, where allowed
+        score[np.flatnonzero(ok)] = self._head_at(feats, *np.nonzero(ok))
         best = np.argsort(-score)[: self.candidates]
         best = best[np.isfinite(score[best])]
         fh = self.FINE_HALF
