@@ -222,7 +222,8 @@ class World:
             if w >= 1.0:
                 cur = end
             else:
-                cur = {k: (start[k] + (end[k] - start[k]) * w if k != "suction" else end[k]) for k in end}
+                cur = {k: (start[k] + (end[k] - start[k]) * w if k != "suction" and start[k] is not end[k] else end[k])
+                       for k in end}   # an input that has not moved (the same array) is taken as it is
             self._step(cur, dt)
         self._sample = end
 

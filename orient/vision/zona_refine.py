@@ -71,6 +71,25 @@ def _parabola_weights(hw: int) -> np.ndarray:
     return np.linalg.pinv(A)[:2]
 
 
+def _float_window(image: np.ndarray, maps: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, int, int]:
+    """The image as float32 over the box every sample (and its bilinear neighbours) falls in, and its origin.
+
+    Converting only that box, not the whole frame, samples the same values (a sample outside it is
+    outside the image too): the zona's band is a tenth of a 1296 × 966 frame."""
+    h, w = image.shape[:2]
+    xs = [m[0] for m in maps]
+    ys = [m[1] for m in maps]
+    lo_x, hi_x = min(float(np.nanmin(x)) for x in xs), max(float(np.nanmax(x)) for x in xs)
+    lo_y, hi_y = min(float(np.nanmin(y)) for y in ys), max(float(np.nanmax(y)) for y in ys)
+    if not all(map(math.isfinite, (lo_x, hi_x, lo_y, hi_y))):
+        return (image if image.dtype == np.float32 else image.astype(np.float32)), 0, 0
+    x0, y0 = max(0, int(math.floor(lo_x)) - 1), max(0, int(math.floor(lo_y)) - 1)
+    x1, y1 = min(w, int(math.ceil(hi_x)) + 2), min(h, int(math.ceil(hi_y)) + 2)
+    if x1 <= x0 or y1 <= y0:
+        x0, y0, x1, y1 = 0, 0, w, h
+    return image[y0:y1, x0:x1].astype(np.float32), x0, y0
+
+
 def edge_points(image: np.ndarray, guess: Ellipse, um_per_px: float, band_um: float,
                 n_rays: int = N_RAYS) -> np.ndarray:
     """Sub-pixel outer-line points (n_rays, 2) near guess's contour, NaN where a ray found none."""
@@ -80,12 +99,14 @@ def edge_points(image: np.ndarray, guess: Ellipse, um_per_px: float, band_um: fl
     t = np.arange(-band, band + 1e-9, STEP_PX, dtype=np.float64)
     c, s = np.cos(th)[:, None], np.sin(th)[:, None]
     r = r0[:, None] + t[None, :]
-    f = image if image.dtype == np.float32 else image.astype(np.float32)
+    offsets = (-ACROSS_UM / um_per_px, 0.0, ACROSS_UM / um_per_px)
+    maps = [((guess.cx_px + c * r - s * o).astype(np.float32), (guess.cy_px + s * r + c * o).astype(np.float32))
+            for o in offsets]
+    f, x0, y0 = _float_window(image, maps)
     prof = None
-    for o in (-ACROSS_UM / um_per_px, 0.0, ACROSS_UM / um_per_px):
-        xs = (guess.cx_px + c * r - s * o).astype(np.float32)
-        ys = (guess.cy_px + s * r + c * o).astype(np.float32)
-        p = cv2.remap(f, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
+    for xs, ys in maps:
+        p = cv2.remap(f, xs - np.float32(x0), ys - np.float32(y0), cv2.INTER_LINEAR,
+                      borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
         prof = p if prof is None else prof + p
     hw = max(1, round(PEAK_HALF_UM / um_per_px / STEP_PX))
     i = np.argmin(prof, axis=1)
