@@ -182,12 +182,15 @@ class World:
         """An input as a 3-vector; the same array again while the input is unchanged (read every substep)."""
         cache = self.__dict__.setdefault("_input_arrays", {})
         last = cache.get(key)
-        value = tuple(float(v) for v in value)
+        if last is not None and type(value) is tuple and value is last[2]:   # the very same (immutable) tuple
+            return last[1]
+        raw, value = value, tuple(float(v) for v in value)
         if last is not None and last[0] == value:
+            cache[key] = (value, last[1], raw)
             return last[1]
         arr = np.asarray(value + (0.0,), dtype=float)[:3] if key == "stage" else np.asarray(value, dtype=float)
         arr.flags.writeable = False
-        cache[key] = (value, arr)
+        cache[key] = (value, arr, raw)
         return arr
 
     def effective_suction_pa(self, suction_pa: float, t_s: float) -> float:
