@@ -9,8 +9,9 @@ another checkout. Each repeat measures both sides, one fresh process each, in al
 - vision: a whole 1296 × 966 frame in detection mode (from scratch) and in tracking mode (the
   next frame, the dish moved by a fraction of a pixel), ms, median over the frames;
 - render: one full-size camera frame of a bench whose tip moves and whose focus changes, ms;
-- run: a whole emulated orientation (`run_emulated`, the shipped CNN): simulated s per wall s
-  and per CPU s of the process (on a shared machine the wall time mostly measures waiting).
+- run: whole emulated orientations (`run_emulated`, the shipped CNN) in a warm process (the first
+  seed warms it, uncounted): simulated s per wall s and per CPU s of the process (on a shared
+  machine the wall time mostly measures waiting).
 Each figure is given as wall time and as the process's CPU time. Printed: each side's median
 (min..max) over the repeats and the ratio base / new of the repeats' pairs (median, min..max):
 > 1 means this tree is faster.
@@ -104,15 +105,18 @@ def measure_render(frames: int, seed: int) -> dict[str, float]:
 
 
 def measure_run(seeds: list[int]) -> dict[str, float]:
-    """Simulated s per wall s and per CPU s (the process's, every thread) of whole orientations."""
+    """Simulated s per wall s and per CPU s (the process's, every thread) of whole orientations in a warm
+    process, as an experiment's worker runs them: the first seed warms it (imports, the CNN, compiled
+    kernels) and is not counted."""
     import torch
 
     torch.set_num_threads(1)
     from orient.orchestrator import run_emulated
     from orient.vision.pipeline import VisionPipeline
 
+    run_emulated(seeds[0], controller="lqr", estimator=VisionPipeline())
     sim = wall = cpu = 0.0
-    for seed in seeds:
+    for seed in seeds[1:]:
         w0, c0 = time.perf_counter(), time.process_time()
         s = run_emulated(seed, controller="lqr", estimator=VisionPipeline())
         wall += time.perf_counter() - w0
@@ -198,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--frames", type=int, default=20, help="vision frames per process (render: 3x as many)")
     ap.add_argument("--seed", type=int, default=2_000_000)
-    ap.add_argument("--run-seeds", default="6,5", help="orientations per run process (default: 6,5)")
+    ap.add_argument("--run-seeds", default="5,6,0", help="orientations per run process, the first to warm it "
+                                                         "(default: 5,6,0)")
     ap.add_argument("--json", action="store_true", help="one JSON document on stdout")
     ap.add_argument("--worker", choices=KINDS, help=argparse.SUPPRESS)
     ap.add_argument("--tree", help=argparse.SUPPRESS)

@@ -21,6 +21,7 @@ at integer coordinates (the convention of cv2.remap and of the emulator's truth)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -64,11 +65,16 @@ def _ray_radius(e: Ellipse, th: np.ndarray) -> np.ndarray:
     return 1.0 / np.sqrt((du / e.a_px) ** 2 + (dv / e.b_px) ** 2)
 
 
+@functools.lru_cache(maxsize=8)
 def _parabola_weights(hw: int) -> np.ndarray:
-    """Rows giving (a, b) of a least-squares parabola a x^2 + b x + c over x = -hw..hw (unit steps)."""
+    """Rows giving (a, b) of a least-squares parabola a x^2 + b x + c over x = -hw..hw (unit steps).
+
+    Computed once per width (a pseudo-inverse was ~0.4 ms of every refinement); read-only."""
     x = np.arange(-hw, hw + 1, dtype=np.float64)
     A = np.stack([x * x, x, np.ones_like(x)], 1)
-    return np.linalg.pinv(A)[:2]
+    w = np.linalg.pinv(A)[:2]
+    w.flags.writeable = False
+    return w
 
 
 def _float_window(image: np.ndarray, maps: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, int, int]:
