@@ -92,7 +92,9 @@ def test_orient_calibrate_camera_writes_its_section(tmp_path, capsys) -> None:
     status = main(["calibrate", "camera", "--seed", "2", "--calibration", str(out), "--json"])
     doc = json.loads(capsys.readouterr().out)
     assert status == 0 and doc["errors"]["within_bounds"] and doc["seed"] == 2
-    assert load_rig_config(out).calibration.camera.um_per_px == pytest.approx(doc["calibration"]["camera"]["um_per_px"])
+    # the file holds 6 decimals (rig.config writes round(value, 6)); the JSON the full float
+    assert load_rig_config(out).calibration.camera.um_per_px == pytest.approx(doc["calibration"]["camera"]["um_per_px"],
+                                                                            abs=5e-7)
     assert main(["calibrate", "camera", "--write"]) == 2  # --write needs --rig
 
 
