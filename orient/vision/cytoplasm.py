@@ -24,6 +24,15 @@ texture finds nothing, it is the exclusion; the edge is only looked for where th
 exclusion is under TEXTURE_FAILED_BELOW of the zona's radius (an emulated polar body's
 centre lies up to ~3 um inside the cytoplasm's edge: orbit min(r_c + 0.7 R, r_z - 0.6 R),
 bench/oocyte.py; a real one lies outside it).
+
+On still images (`work` given: orient analyze, the reference images) the edge is the cytoplasm's
+dark ring (cytoplasm_ring.py), found wherever it is seen, since there the texture segmentation
+can pass its own checks and still leave a granule cluster at the cytoplasm's rim outside its
+exclusion (the judge image's fourth crop). A polar body lies in the perivitelline space, outside
+the cytoplasm and against it: its centre is outside the ring shrunk by RING_MARGIN_UM (an emulated
+one up to ~3 um inside the edge, a real one outside it) and inside the ring grown by
+PB_REACH_UM (a polar body's diameter, <= 20 um, less its overlap), which keeps the search off the
+zona ring and a neighbour's cytoplasm where a zona fit is too large.
 """
 
 from __future__ import annotations
@@ -35,7 +44,7 @@ import cv2
 import numpy as np
 
 from orient.vision.geometry import WORK_UM_PER_PX, Ellipse
-from orient.vision import cytoplasm_edge
+from orient.vision import cytoplasm_edge, cytoplasm_ring
 from orient.vision.zona import refit_ellipse
 
 ZONA_THICKNESS_UM = 6.0        # the zona is 6.5-9.5 um; the rest of the rim is left to the opening
@@ -50,6 +59,9 @@ WIDEN_RATIO = 1.3              # ... taken when it covers this many times the te
 # looked for where the texture's exclusion is below this fraction of the zona's (geometric mean) radius:
 # there the segmentation has failed (on the bright-field reference: 0.32-0.35).
 TEXTURE_FAILED_BELOW = 0.5
+RING_MARGIN_UM = 1.5           # the dark ring's exclusion: the ring shrunk by this (its line's half width)
+RING_TEXTURE_RATIO = 1.2       # the ring's interior against the medium outside the zona (granular_inside)
+PB_REACH_UM = 16.0             # a polar body's centre lies within this outside the ring
 
 
 @dataclass(frozen=True)
@@ -60,10 +72,11 @@ class Cytoplasm:
     cy_px: float
     area_px: float
     exclusion: Ellipse
+    reach: Ellipse | None = None     # a polar body's centre lies inside it (still images' ring), if given
 
     def scaled(self, s: float) -> "Cytoplasm":
         return Cytoplasm((self.cx_px + 0.5) * s - 0.5, (self.cy_px + 0.5) * s - 0.5, self.area_px * s * s,
-                         self.exclusion.scaled(s))
+                         self.exclusion.scaled(s), None if self.reach is None else self.reach.scaled(s))
 
     @property
     def radius_px(self) -> float:
@@ -71,11 +84,13 @@ class Cytoplasm:
         return math.sqrt(self.area_px / math.pi)
 
     def excludes(self, pts: np.ndarray) -> np.ndarray:
-        """True for points (N,2) inside the exclusion region."""
+        """True for points (N,2) where no polar body's centre can be: inside the exclusion region
+        (or beyond the reach, where one is given)."""
         e = self.exclusion
-        if e.a_px <= 0 or e.b_px <= 0:
-            return np.zeros(len(pts), bool)
-        return e.radial(pts) < 1.0
+        out = np.zeros(len(pts), bool) if e.a_px <= 0 or e.b_px <= 0 else e.radial(pts) < 1.0
+        if self.reach is not None:
+            out |= self.reach.radial(pts) >= 1.0
+        return out
 
     def to_dict(self) -> dict:
         return {"cx_px": self.cx_px, "cy_px": self.cy_px, "area_px": self.area_px,
@@ -96,9 +111,14 @@ def radial_profile(img: np.ndarray, zona: Ellipse, depths_px: np.ndarray, n_angl
     return np.nanmedian(vals, axis=1)
 
 
-def segment_cytoplasm(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
+def segment_cytoplasm(std: np.ndarray, zona: Ellipse, work: np.ndarray | None = None) -> Cytoplasm | None:
     """The cytoplasm inside `zona` (working pixels): the texture segmentation's, its exclusion widened to the
-    ray-found edge's where that is larger (module docstring); None if neither finds one."""
+    ray-found edge's where that is larger (module docstring); None if neither finds one. With the still
+    image `work`, its dark ring where one is seen (cytoplasm_ring)."""
+    if work is not None:
+        ring = cytoplasm_ring.ring_ellipse(work, zona)
+        if ring is not None and granular_inside(std, zona, ring):
+            return from_ring(ring)
     seg = segment_by_texture(std, zona)
     if seg is not None and math.sqrt(seg.exclusion.a_px * seg.exclusion.b_px) >= \
             TEXTURE_FAILED_BELOW * math.sqrt(zona.a_px * zona.b_px):
@@ -113,6 +133,25 @@ def segment_cytoplasm(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:
     if excl.a_px * excl.b_px <= WIDEN_RATIO * seg.exclusion.a_px * seg.exclusion.b_px:
         return seg
     return Cytoplasm(seg.cx_px, seg.cy_px, seg.area_px, excl)
+
+
+def granular_inside(std: np.ndarray, zona: Ellipse, ring: Ellipse) -> bool:
+    """A cytoplasm is granular: the median local std inside the ring is RING_TEXTURE_RATIO times the medium's
+    just outside the zona (a pipette's rounded tip has a dark ring round a smooth lumen: 1.01 on seed 0's
+    frame; oocytes 1.26-13 on the reference images and emulator frames)."""
+    inside = ring.mask(std.shape, grow_px=-RING_MARGIN_UM / WORK_UM_PER_PX)
+    band = zona.mask(std.shape, grow_px=10.0) & ~zona.mask(std.shape, grow_px=3.0)
+    if inside.sum() < 16 or band.sum() < 16:
+        return False
+    return float(np.median(std[inside])) >= RING_TEXTURE_RATIO * float(np.median(std[band]))
+
+
+def from_ring(ring: Ellipse) -> Cytoplasm:
+    """The cytoplasm inside its dark ring: exclusion the ring shrunk by RING_MARGIN_UM, reach grown by PB_REACH_UM."""
+    m, g = RING_MARGIN_UM / WORK_UM_PER_PX, PB_REACH_UM / WORK_UM_PER_PX
+    excl = Ellipse(ring.cx_px, ring.cy_px, max(0.0, ring.a_px - m), max(0.0, ring.b_px - m), ring.angle_deg)
+    reach = Ellipse(ring.cx_px, ring.cy_px, ring.a_px + g, ring.b_px + g, ring.angle_deg)
+    return Cytoplasm(ring.cx_px, ring.cy_px, math.pi * ring.a_px * ring.b_px, excl, reach)
 
 
 def segment_by_texture(std: np.ndarray, zona: Ellipse) -> Cytoplasm | None:

@@ -218,10 +218,11 @@ class VisionPipeline:
         d = det.pick_maximum(prob, x0, y0, allowed, self.threshold)
         return (self.fast.rescore(work, stats, [d], self.threshold) or [d])[0], stats  # the model's second stage
 
-    def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray) -> tuple:
-        """Cytoplasm and polar body detection for one zona (working pixels)."""
+    def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray, still: bool = False) -> tuple:
+        """Cytoplasm and polar body detection for one zona (working pixels); `still`: a still image's, whose
+        cytoplasm is also looked for as its dark ring (cytoplasm.segment_cytoplasm)."""
         t0 = time.perf_counter()
-        cp = cyto.segment_cytoplasm(std, zona_fit.ellipse)
+        cp = cyto.segment_cytoplasm(std, zona_fit.ellipse, work if still else None)
         t1 = time.perf_counter()
         d, _ = self._search(work, zona_fit.ellipse, cp)
         t2 = time.perf_counter()
@@ -293,7 +294,7 @@ class VisionPipeline:
         for zf in fits:
             if self.refine_zona:
                 zf = self._refined(image, zf, scale, um_per_px) or zf
-            cp, d, _ = self.analyze_work(work, zf, std)
+            cp, d, _ = self.analyze_work(work, zf, std, still=True)
             pb = (d.x_px, d.y_px) if d.found else None
             if pb is not None and self.refine_polar_body:
                 pb = self._refine_pb(work, pb, _zona_stats(work, zf.ellipse))

@@ -2,7 +2,7 @@
 
 A mouse oocyte's zona is about ZONA_DIAMETER_UM across (the paper's oocytes, and the emulator's:
 radius 54-66 um). The zonae are found at a provisional scale, then the scale is the one that makes the median zona
-(a + b, over the oocytes with a cytoplasm inside, else all) that wide, and the image is analysed at
+(a + b, over the oocytes with a cytoplasm inside, those wholly in view if any, else all) that wide, and the image is analysed at
 it. The provisional scale is the first of PROVISIONAL_UM_PER_PX at which a zona with a cytoplasm is
 found: the zona fit shrinks towards the cytoplasm when the scale given is too large (seed 0's frame:
 right at 0.33-0.38 um/px, 13 % small at 0.42), so the smallest comes first; a small image (crops
@@ -20,7 +20,8 @@ PROVISIONAL_UM_PER_PX = (0.3, 0.5, 0.7)
 def zona_scale(estimates: list, um_per_px: float) -> float | None:
     """um/px making the median zona of `estimates` (pipeline.Estimate, in px) ZONA_DIAMETER_UM across."""
     with_cyto = [e for e in estimates if e.zona is not None and e.cytoplasm is not None]
-    use = with_cyto or [e for e in estimates if e.zona is not None]
+    whole = [e for e in with_cyto if e.zona_in_view]   # a zona cut by the image's edge (or a vignette) fits badly
+    use = whole or with_cyto or [e for e in estimates if e.zona is not None]
     if not use:
         return None
     diameter_px = float(np.median([e.zona.a_px + e.zona.b_px for e in use]))

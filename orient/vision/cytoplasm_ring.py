@@ -1,0 +1,113 @@
+"""The cytoplasm's edge as the dark ring around it, traced all round by dynamic programming.
+
+In transmitted light the oolemma (against the perivitelline space and the zona's inner face)
+is a dark line all round the cytoplasm: in bright field and in processed crops alike (both
+reference images), where the texture inside the cytoplasm is patchy (a nucleus, clear
+patches, a bright granule cluster) and the zona itself can be as textured as the cytoplasm,
+so neither a texture threshold nor a texture step finds the edge there. The ring is traced in
+the zona's polar frame: along RAYS rays from the zona's centre, each pixel scores its
+darkness against its DARK_WINDOW_UM neighbourhood (in units of the zona box's contrast), and
+the closed path of greatest darkness that moves at most one pixel in radius from ray to ray
+(dynamic programming, the ray sequence unrolled three times so the path closes) is the
+ring. It is searched between RING_FROM of the zona's radius and just inside the zona's
+outer contour. A robust ellipse through the path's points (zona.robust_ellipse) ignores the
+stretch where the path detours round a polar body or along a granule cluster.
+
+The ring is accepted only if it is a ring: dark on average (MIN_DARKNESS), supported by
+MIN_INLIERS of the rays, centred in the zona and inside it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from orient.vision.geometry import WORK_UM_PER_PX, Ellipse
+from orient.vision.zona import MAX_AXIS_RATIO, robust_ellipse
+
+RAYS = 128
+DARK_WINDOW_UM = 15.0       # the local mean the darkness is taken against
+LINE_UM = 2.2               # the dark line's width: darkness averaged over it, along the ray
+RING_FROM = 0.3             # of the zona's radius: the ring is searched beyond this ...
+RING_TO = 1.02              # ... and inside this
+MIN_DARKNESS = 0.35         # mean darkness along the ring (zona box std units)
+MIN_INLIERS = 0.55          # fraction of rays on the fitted ellipse
+FIT_TOL_UM = 2.2
+MIN_SIZE = 0.4              # the ring's geometric-mean radius, of the zona's
+
+
+def closed_path(score: np.ndarray, max_step: int = 1) -> np.ndarray:
+    """Column per row (rays x radii) of the closed path of greatest total score, moving <= max_step a row."""
+    n, m = score.shape
+    s = np.vstack([score, score, score])
+    acc = s[0].copy()
+    back = np.zeros((3 * n, m), np.int32)
+    cols = np.arange(m)
+    for i in range(1, 3 * n):
+        best = np.full(m, -np.inf)
+        arg = cols.copy()
+        for d in range(-max_step, max_step + 1):
+            sh = np.full(m, -np.inf)
+            if d > 0:
+                sh[d:] = acc[:-d]
+            elif d < 0:
+                sh[:d] = acc[-d:]
+            else:
+                sh = acc
+            better = sh > best
+            best = np.where(better, sh, best)
+            arg = np.where(better, cols - d, arg)
+        acc = best + s[i]
+        back[i] = arg
+    j = int(np.argmax(acc))
+    path = np.zeros(3 * n, np.int64)
+    path[-1] = j
+    for i in range(3 * n - 1, 0, -1):
+        j = int(back[i, j])
+        path[i - 1] = j
+    return path[n:2 * n]
+
+
+def ring_ellipse(work: np.ndarray, zona: Ellipse) -> Ellipse | None:
+    """The cytoplasm's dark ring (working px) inside `zona`, or None where no ring is seen (module docstring)."""
+    um = 1.0 / WORK_UM_PER_PX
+    r_box = zona.a_px * RING_TO + 4
+    x0, y0 = max(0, int(zona.cx_px - r_box)), max(0, int(zona.cy_px - r_box))
+    x1, y1 = min(work.shape[1], int(zona.cx_px + r_box) + 2), min(work.shape[0], int(zona.cy_px + r_box) + 2)
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    w = work[y0:y1, x0:x1].astype(np.float32)
+    k = max(3, round(DARK_WINDOW_UM * um)) | 1
+    spread = float(w.std()) or 1.0
+    dark = (cv2.blur(w, (k, k), borderType=cv2.BORDER_REFLECT) - w) / spread
+    cx, cy = zona.cx_px - x0, zona.cy_px - y0
+    th = np.linspace(0, 2 * math.pi, RAYS, endpoint=False)
+    c, s = np.cos(th), np.sin(th)
+    t = math.radians(zona.angle_deg)
+    u, v = c * math.cos(t) + s * math.sin(t), -c * math.sin(t) + s * math.cos(t)
+    r_zona = 1.0 / np.sqrt((u / zona.a_px) ** 2 + (v / zona.b_px) ** 2)
+    rr = np.arange(0.0, float(r_zona.max()) * RING_TO + 1, 1.0)
+    xs = (cx + c[:, None] * rr[None, :]).astype(np.float32)
+    ys = (cy + s[:, None] * rr[None, :]).astype(np.float32)
+    prof = cv2.remap(dark, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+    prof = np.nan_to_num(prof, nan=-1.0)
+    lw = max(1, round(LINE_UM * um))
+    line = cv2.blur(prof, (lw, 1), borderType=cv2.BORDER_REPLICATE)   # along the ray only
+    searched = (rr[None, :] >= RING_FROM * r_zona[:, None]) & (rr[None, :] <= RING_TO * r_zona[:, None])
+    score = np.where(searched, line, -10.0)
+    path = closed_path(score)
+    if float(line[np.arange(RAYS), path].mean()) < MIN_DARKNESS:
+        return None
+    re = rr[path]
+    pts = np.stack([zona.cx_px + c * re, zona.cy_px + s * re], 1)
+    res = robust_ellipse(pts, FIT_TOL_UM * um, chunks=16, lengths=(6, 8, 10))
+    if res is None:
+        return None
+    e, inl = res
+    if inl.sum() < MIN_INLIERS * RAYS or e.a_px > MAX_AXIS_RATIO * e.b_px \
+            or zona.radial(np.array([[e.cx_px, e.cy_px]]))[0] > 0.3 \
+            or math.sqrt(e.a_px * e.b_px) < MIN_SIZE * math.sqrt(zona.a_px * zona.b_px):
+        return None
+    return e
