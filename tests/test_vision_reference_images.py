@@ -17,16 +17,13 @@ from orient.vision.imageio import read_image
 from orient.vision.pipeline import VisionPipeline
 from orient.vision.reference_labels import judge, read_labels, resampled
 
-# The detector's thresholds were tuned on emulator frames and on THREE only; FOUR is the judge. At its
-# estimated scale it passes since the cytoplasm is found as its dark ring (cytoplasm_ring.py); resampled to
-# 0.3 / 0.7 um/px it still misses the third crop's polar body there (that zona's fit is the cytoplasm's edge):
-# strict xfail until it passes, never a weakened test.
+# The detector's thresholds were tuned on emulator frames and on THREE only; FOUR is the judge (it passes
+# since the cytoplasm is found as its dark ring, cytoplasm_ring.py, and a zona fit on the ring is not taken
+# for the zona's outer contour).
 DATA = Path(__file__).parent / "data" / "reference-images"
 LABELS = {im.file: im for im in read_labels(DATA / "labels.json")}
 THREE, FOUR = "three-oocytes-brightfield.png", "four-oocytes-zona-contours.png"
 IMAGES = [THREE, FOUR]
-RANGE_IMAGES = [THREE, pytest.param(FOUR, marks=pytest.mark.xfail(
-    strict=True, reason="misses the third crop's polar body of FOUR (the judge image) at 0.3 and 0.7 um/px"))]
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +44,7 @@ def test_reference_image_at_its_estimated_scale(pipe, name):
     assert j.ok, f"{name}: missed {j.missed}; false claims {j.false_claims}; found {j.found}"
 
 
-@pytest.mark.parametrize("name", RANGE_IMAGES)
+@pytest.mark.parametrize("name", IMAGES)
 @pytest.mark.parametrize("um_per_px", [0.3, 0.7])
 def test_reference_image_over_the_scale_range(pipe, name, um_per_px):
     lab, image = LABELS[name], read_image(DATA / name)

@@ -137,10 +137,14 @@ def segment_cytoplasm(std: np.ndarray, zona: Ellipse, work: np.ndarray | None = 
 
 def granular_inside(std: np.ndarray, zona: Ellipse, ring: Ellipse) -> bool:
     """A cytoplasm is granular: the median local std inside the ring is RING_TEXTURE_RATIO times the medium's
-    just outside the zona (a pipette's rounded tip has a dark ring round a smooth lumen: 1.01 on seed 0's
+    just outside the zona (or the ring's reach) (a pipette's rounded tip has a dark ring round a smooth lumen: 1.01 on seed 0's
     frame; oocytes 1.26-13 on the reference images and emulator frames)."""
     inside = ring.mask(std.shape, grow_px=-RING_MARGIN_UM / WORK_UM_PER_PX)
-    band = zona.mask(std.shape, grow_px=10.0) & ~zona.mask(std.shape, grow_px=3.0)
+    # the medium: just outside the zona, or outside the ring's reach where the zona's fit is its inner contour
+    g = PB_REACH_UM / WORK_UM_PER_PX
+    outer = zona if math.sqrt(zona.a_px * zona.b_px) >= math.sqrt(ring.a_px * ring.b_px) + g else \
+        Ellipse(ring.cx_px, ring.cy_px, ring.a_px + g, ring.b_px + g, ring.angle_deg)
+    band = outer.mask(std.shape, grow_px=10.0) & ~outer.mask(std.shape, grow_px=3.0)
     if inside.sum() < 16 or band.sum() < 16:
         return False
     return float(np.median(std[inside])) >= RING_TEXTURE_RATIO * float(np.median(std[band]))

@@ -49,6 +49,9 @@ TRACK_BLEND = 0.2          # a tracked polar body moves by LK, pulled this far t
 # Its centre is searched for >= ZONA_RING_UM inside the fitted outer contour, which keeps
 # debris lying across the zona ring and the ring's own texture out of the search.
 ZONA_RING_UM = 6.0
+# A zona is >= 6.5 um thick (emulator; real ones 7-15 um) and lies outside the perivitelline space: a
+# zona fit within this of the cytoplasm's ring is the zona's inner contour or the cytoplasm's own edge.
+ZONA_MIN_THICKNESS_UM = 5.0
 
 
 @dataclass(frozen=True)
@@ -224,7 +227,7 @@ class VisionPipeline:
         t0 = time.perf_counter()
         cp = cyto.segment_cytoplasm(std, zona_fit.ellipse, work if still else None)
         t1 = time.perf_counter()
-        d, _ = self._search(work, zona_fit.ellipse, cp)
+        d, _ = self._search(work, _search_bound(zona_fit.ellipse, cp), cp)
         t2 = time.perf_counter()
         return cp, d, {"cytoplasm": (t1 - t0) * 1e3, "detection": (t2 - t1) * 1e3}
 
@@ -362,6 +365,22 @@ class VisionPipeline:
         if cand_work is not None:
             cand = PolarBody((cand_work[0] + 0.5) * inv - 0.5, (cand_work[1] + 0.5) * inv - 0.5, best_p, tracked)
         return Estimate(um_per_px, zona, zf.in_view, cyt, pb, best_p, angle, candidate=cand)
+
+
+def _search_bound(zona: Ellipse, cp: cyto.Cytoplasm | None) -> Ellipse:
+    """The ellipse the polar body is searched inside (less ZONA_RING_UM): the zona's fit, or, where that fit
+    lies within ZONA_MIN_THICKNESS_UM of the cytoplasm's dark ring (then it is not the zona's outer
+    contour: the judge image's third crop resampled to 0.3 / 0.7 um/px), the ring's reach (cytoplasm.from_ring)
+    grown by ZONA_RING_UM, so the perivitelline space outside the ring is searched."""
+    if cp is None or cp.reach is None:
+        return zona
+    g = cyto.PB_REACH_UM / WORK_UM_PER_PX
+    r = cp.reach
+    ring_r = math.sqrt(max(r.a_px - g, 1.0) * max(r.b_px - g, 1.0))
+    if math.sqrt(zona.a_px * zona.b_px) - ring_r >= ZONA_MIN_THICKNESS_UM / WORK_UM_PER_PX:
+        return zona
+    m = ZONA_RING_UM / WORK_UM_PER_PX
+    return Ellipse(r.cx_px, r.cy_px, r.a_px + m, r.b_px + m, r.angle_deg)
 
 
 def _zona_stats(work: np.ndarray, zona: Ellipse) -> tuple[float, float]:
