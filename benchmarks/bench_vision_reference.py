@@ -5,17 +5,35 @@
 Each image of tests/data/reference-images/labels.json at its estimated scale and resampled to 0.3 and
 0.7 um/px (as tests/test_vision_reference_images.py), judged by orient/vision/reference_labels.py.
 three-oocytes-brightfield.png was used for tuning the detector's cytoplasm edge; four-oocytes-zona-contours.png
-is the judge.
+is the judge. "other claims" are the claims the labels say nothing about (not on a labelled polar
+body, outside every labelled cytoplasm and look-alike): counted apart, not as false.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "reference-images"
+
+
+def _unjudged(labels, claims: list[tuple[float, float, float]]) -> list[str]:
+    """Claims the labels neither confirm nor refute: not near a labelled polar body, outside every labelled
+    cytoplasm and look-alike (on a zona ring, in a perivitelline space without a polar body, on a neighbour
+    cut by the image's edge). Listed so that they are seen; only a human can say what they are."""
+    from orient.vision.reference_labels import FOUND_PX
+
+    out = []
+    for x, y, p in claims:
+        near_pb = any(o.polar_body is not None and math.dist((x, y), o.polar_body) <= FOUND_PX for o in labels.oocytes)
+        judged = any(math.dist((x, y), o.cytoplasm_centre) < o.cytoplasm_radius_px
+                     or (o.lookalike is not None and math.dist((x, y), o.lookalike) <= FOUND_PX) for o in labels.oocytes)
+        if not near_pb and not judged:
+            out.append(f"other claim ({x:.0f}, {y:.0f}) p {p:.2f}")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,14 +54,17 @@ def main(argv: list[str] | None = None) -> int:
             claims = [(e.polar_body.x_px, e.polar_body.y_px, e.polar_body.p)
                       for e in pipe.analyze_all(img, s) if e.polar_body is not None]
             j = judge(lb, claims)
+            other = _unjudged(lb, claims)
             rows.append({"image": lab.file, "um_per_px": s, "found": len(j.found), "missed": len(j.missed),
-                         "false_claims": len(j.false_claims), "details": list(j.found + j.missed + j.false_claims)})
+                         "false_claims": len(j.false_claims), "other_claims": len(other),
+                         "details": list(j.found + j.missed + j.false_claims + tuple(other))})
             print(f"{lab.file} at {s} um/px: found {len(j.found)}, missed {len(j.missed)}, "
-                  f"false claims {len(j.false_claims)}", file=sys.stderr)
-            for d in j.missed + j.false_claims:
+                  f"false claims {len(j.false_claims)}, other claims {len(other)}", file=sys.stderr)
+            for d in j.missed + j.false_claims + tuple(other):
                 print(f"    {d}", file=sys.stderr)
-    tot = {k: sum(r[k] for r in rows) for k in ("found", "missed", "false_claims")}
-    print(f"total: found {tot['found']}, missed {tot['missed']}, false claims {tot['false_claims']}", file=sys.stderr)
+    tot = {k: sum(r[k] for r in rows) for k in ("found", "missed", "false_claims", "other_claims")}
+    print(f"total: found {tot['found']}, missed {tot['missed']}, false claims {tot['false_claims']}, "
+          f"other claims {tot['other_claims']}", file=sys.stderr)
     if args.json:
         print(json.dumps({"rows": rows, "total": tot}))
     return 0

@@ -201,8 +201,9 @@ class VisionPipeline:
         fits, std = self._zonae(work)
         if not fits:
             return None, std, False, False
-        refined = self._refined(frame, fits[0], scale, um_per_px) if self.refine_zona else None
-        return refined or fits[0], std, False, refined is not None
+        zf = _oocyte_first(fits, std)
+        refined = self._refined(frame, zf, scale, um_per_px) if self.refine_zona else None
+        return refined or zf, std, False, refined is not None
 
     def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
         """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
@@ -365,6 +366,17 @@ class VisionPipeline:
         if cand_work is not None:
             cand = PolarBody((cand_work[0] + 0.5) * inv - 0.5, (cand_work[1] + 0.5) * inv - 0.5, best_p, tracked)
         return Estimate(um_per_px, zona, zf.in_view, cyt, pb, best_p, angle, candidate=cand)
+
+
+def _oocyte_first(fits: list[zn.ZonaFit], std: np.ndarray) -> zn.ZonaFit:
+    """Of a frame's zona fits (zona._merge's order), the first with a cytoplasm inside: an oocyte is a zona with
+    a cytoplasm, a pipette's rounded tip or a ring of debris has none (as analyze_all ranks them); the first
+    fit if none has one."""
+    if len(fits) > 1:
+        for zf in fits:
+            if cyto.segment_cytoplasm(std, zf.ellipse) is not None:
+                return zf
+    return fits[0]
 
 
 def _search_bound(zona: Ellipse, cp: cyto.Cytoplasm | None) -> Ellipse:
