@@ -44,7 +44,7 @@ def test_ring_is_the_dark_line_round_the_cytoplasm() -> None:
     assert abs(math.sqrt(ring.a_px * ring.b_px) - 40) < 1.5, ring
     std = zn.local_std(work, 5)
     assert cyto.granular_inside(std, zona, ring)
-    cp = cyto.segment_cytoplasm(std, zona, work)
+    cp = cyto.segment_cytoplasm(std, zona, work, still=True)
     pts = np.array([[100.0, 96.0 - 35.0], [100.0, 96.0 - 44.0], [100.0, 96.0 - 70.0]])
     # inside the ring: no polar body; in the perivitelline space: allowed; beyond the reach: not
     assert list(cp.excludes(pts)) == [True, False, True]
@@ -55,3 +55,19 @@ def test_a_smooth_lumen_is_no_cytoplasm() -> None:
     ring = cr.ring_ellipse(work, zona)
     std = zn.local_std(work, 5)
     assert ring is None or not cyto.granular_inside(std, zona, ring)
+
+
+def test_a_run_frame_whose_texture_fails_gets_the_ring_inside_its_zona() -> None:
+    """The bench style's faint grain defeats the texture segmentation; the ring a zona's thickness inside the
+    refined outer contour is the cytoplasm's edge (seed 1 070 000: 0.97 of the truth's radius)."""
+    from orient.vision.dataset import render
+    from orient.vision.pipeline import VisionPipeline
+
+    frame, truth = render(1_070_000, style="bench")
+    est = VisionPipeline().estimate(frame, float(truth["um_per_px"]))
+    c, um = truth["cytoplasm"], float(truth["um_per_px"])
+    assert est.cytoplasm is not None and est.cytoplasm.reach is not None
+    x = est.cytoplasm.exclusion
+    expected_px = math.sqrt(c["a_px"] * c["b_px"]) - cyto.RUN_RING_MARGIN_UM / um
+    assert abs(math.sqrt(x.a_px * x.b_px) - expected_px) < 3.0 / um, (x, c)
+    assert math.hypot(x.cx_px - c["cx_px"], x.cy_px - c["cy_px"]) < 1.0 / um, (x, c)

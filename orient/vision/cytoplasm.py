@@ -33,6 +33,11 @@ the cytoplasm and against it: its centre is outside the ring shrunk by RING_MARG
 one up to ~3 um inside the edge, a real one outside it) and inside the ring grown by
 PB_REACH_UM (a polar body's diameter, <= 20 um, less its overlap), which keeps the search off the
 zona ring and a neighbour's cytoplasm where a zona fit is too large.
+
+On a run's frames the zona's fit is its outer contour (refined on its dark line), and where the
+texture segmentation fails (the bench render style's faint grain) the ring is looked for at least
+ZONA_MIN_THICKNESS_UM inside it (so it is not the zona's own outer line), with RUN_RING_MARGIN_UM.
+The schematic style's texture segmentation does not fail, so its frames are unchanged.
 """
 
 from __future__ import annotations
@@ -60,6 +65,11 @@ WIDEN_RATIO = 1.3              # ... taken when it covers this many times the te
 # there the segmentation has failed (on the bright-field reference: 0.32-0.35).
 TEXTURE_FAILED_BELOW = 0.5
 RING_MARGIN_UM = 1.5           # the dark ring's exclusion: the ring shrunk by this (its line's half width)
+# On a run's frames (the emulator's) a polar body's centre lies up to ~3 um inside the cytoplasm's edge
+# (bench/oocyte.py's orbit; a real one lies outside it): the ring's exclusion there is shrunk by this.
+# Chosen on the bench style's frames of seed 7 with polar_body_cnn_mixed.pt (Table I, 80 frames:
+# margin 2.5 um 0.938, 4 um 0.963, 6 um 0.938, 8 um 0.914).
+RUN_RING_MARGIN_UM = 4.0
 RING_TEXTURE_RATIO = 1.2       # the ring's interior against the medium outside the zona (granular_inside)
 PB_REACH_UM = 16.0             # a polar body's centre lies within this outside the ring
 
@@ -111,11 +121,13 @@ def radial_profile(img: np.ndarray, zona: Ellipse, depths_px: np.ndarray, n_angl
     return np.nanmedian(vals, axis=1)
 
 
-def segment_cytoplasm(std: np.ndarray, zona: Ellipse, work: np.ndarray | None = None) -> Cytoplasm | None:
+def segment_cytoplasm(std: np.ndarray, zona: Ellipse, work: np.ndarray | None = None,
+                      still: bool = False) -> Cytoplasm | None:
     """The cytoplasm inside `zona` (working pixels): the texture segmentation's, its exclusion widened to the
-    ray-found edge's where that is larger (module docstring); None if neither finds one. With the still
-    image `work`, its dark ring where one is seen (cytoplasm_ring)."""
-    if work is not None:
+    ray-found edge's where that is larger (module docstring); None if neither finds one. With the image
+    `work`: on a still image its dark ring wherever one is seen (cytoplasm_ring); on a run's frame, whose
+    zona is its outer contour, the ring at least a zona's thickness inside it where the texture fails."""
+    if work is not None and still:
         ring = cytoplasm_ring.ring_ellipse(work, zona)
         if ring is not None and granular_inside(std, zona, ring):
             return from_ring(ring)
@@ -123,6 +135,10 @@ def segment_cytoplasm(std: np.ndarray, zona: Ellipse, work: np.ndarray | None = 
     if seg is not None and math.sqrt(seg.exclusion.a_px * seg.exclusion.b_px) >= \
             TEXTURE_FAILED_BELOW * math.sqrt(zona.a_px * zona.b_px):
         return seg   # a whole cytoplasm: the edge along rays (~5 ms) could not widen it much
+    if work is not None and not still:
+        ring = cytoplasm_ring.ring_ellipse(work, zona, inside_um=cytoplasm_ring.ZONA_MIN_THICKNESS_UM)
+        if ring is not None and granular_inside(std, zona, ring):
+            return from_ring(ring, RUN_RING_MARGIN_UM)
     edge = cytoplasm_edge.edge_ellipse(std, zona, ZONA_THICKNESS_UM)
     if edge is None:
         return seg
@@ -150,9 +166,9 @@ def granular_inside(std: np.ndarray, zona: Ellipse, ring: Ellipse) -> bool:
     return float(np.median(std[inside])) >= RING_TEXTURE_RATIO * float(np.median(std[band]))
 
 
-def from_ring(ring: Ellipse) -> Cytoplasm:
-    """The cytoplasm inside its dark ring: exclusion the ring shrunk by RING_MARGIN_UM, reach grown by PB_REACH_UM."""
-    m, g = RING_MARGIN_UM / WORK_UM_PER_PX, PB_REACH_UM / WORK_UM_PER_PX
+def from_ring(ring: Ellipse, margin_um: float = RING_MARGIN_UM) -> Cytoplasm:
+    """The cytoplasm inside its dark ring: exclusion the ring shrunk by margin_um, reach grown by PB_REACH_UM."""
+    m, g = margin_um / WORK_UM_PER_PX, PB_REACH_UM / WORK_UM_PER_PX
     excl = Ellipse(ring.cx_px, ring.cy_px, max(0.0, ring.a_px - m), max(0.0, ring.b_px - m), ring.angle_deg)
     reach = Ellipse(ring.cx_px, ring.cy_px, ring.a_px + g, ring.b_px + g, ring.angle_deg)
     return Cytoplasm(ring.cx_px, ring.cy_px, math.pi * ring.a_px * ring.b_px, excl, reach)

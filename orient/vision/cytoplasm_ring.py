@@ -36,6 +36,7 @@ MIN_DARKNESS = 0.35         # mean darkness along the ring (zona box std units)
 MIN_INLIERS = 0.55          # fraction of rays on the fitted ellipse
 FIT_TOL_UM = 2.2
 MIN_SIZE = 0.4              # the ring's geometric-mean radius, of the zona's
+ZONA_MIN_THICKNESS_UM = 5.0  # a zona is >= 6.5 um thick (emulator; real 7-15 um): see ring_ellipse's inside_um
 
 
 def closed_path(score: np.ndarray, max_step: int = 1) -> np.ndarray:
@@ -70,8 +71,9 @@ def closed_path(score: np.ndarray, max_step: int = 1) -> np.ndarray:
     return path[n:2 * n]
 
 
-def ring_ellipse(work: np.ndarray, zona: Ellipse) -> Ellipse | None:
-    """The cytoplasm's dark ring (working px) inside `zona`, or None where no ring is seen (module docstring)."""
+def ring_ellipse(work: np.ndarray, zona: Ellipse, inside_um: float = 0.0) -> Ellipse | None:
+    """The cytoplasm's dark ring (working px) inside `zona`, or None where no ring is seen (module docstring);
+    `inside_um`: searched at least that far inside the zona's fit (a zona known to be its outer contour)."""
     um = 1.0 / WORK_UM_PER_PX
     r_box = zona.a_px * RING_TO + 4
     x0, y0 = max(0, int(zona.cx_px - r_box)), max(0, int(zona.cy_px - r_box))
@@ -95,7 +97,8 @@ def ring_ellipse(work: np.ndarray, zona: Ellipse) -> Ellipse | None:
     prof = np.nan_to_num(prof, nan=-1.0)
     lw = max(1, round(LINE_UM * um))
     line = cv2.blur(prof, (lw, 1), borderType=cv2.BORDER_REPLICATE)   # along the ray only
-    searched = (rr[None, :] >= RING_FROM * r_zona[:, None]) & (rr[None, :] <= RING_TO * r_zona[:, None])
+    r_to = RING_TO * r_zona if inside_um <= 0 else r_zona - inside_um * um
+    searched = (rr[None, :] >= RING_FROM * r_zona[:, None]) & (rr[None, :] <= r_to[:, None])
     score = np.where(searched, line, -10.0)
     path = closed_path(score)
     if float(line[np.arange(RAYS), path].mean()) < MIN_DARKNESS:

@@ -51,7 +51,7 @@ TRACK_BLEND = 0.2          # a tracked polar body moves by LK, pulled this far t
 ZONA_RING_UM = 6.0
 # A zona is >= 6.5 um thick (emulator; real ones 7-15 um) and lies outside the perivitelline space: a
 # zona fit within this of the cytoplasm's ring is the zona's inner contour or the cytoplasm's own edge.
-ZONA_MIN_THICKNESS_UM = 5.0
+ZONA_MIN_THICKNESS_UM = cyto.cytoplasm_ring.ZONA_MIN_THICKNESS_UM
 
 
 @dataclass(frozen=True)
@@ -201,7 +201,7 @@ class VisionPipeline:
         fits, std = self._zonae(work)
         if not fits:
             return None, std, False, False
-        zf = _oocyte_first(fits, std)
+        zf = _oocyte_first(fits, std, work)
         refined = self._refined(frame, zf, scale, um_per_px) if self.refine_zona else None
         return refined or zf, std, False, refined is not None
 
@@ -226,7 +226,7 @@ class VisionPipeline:
         """Cytoplasm and polar body detection for one zona (working pixels); `still`: a still image's, whose
         cytoplasm is also looked for as its dark ring (cytoplasm.segment_cytoplasm)."""
         t0 = time.perf_counter()
-        cp = cyto.segment_cytoplasm(std, zona_fit.ellipse, work if still else None)
+        cp = cyto.segment_cytoplasm(std, zona_fit.ellipse, work, still)
         t1 = time.perf_counter()
         d, _ = self._search(work, _search_bound(zona_fit.ellipse, cp), cp)
         t2 = time.perf_counter()
@@ -251,7 +251,7 @@ class VisionPipeline:
             self._remember(work, scale, None, None)
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Estimate(um_per_px, None, False, None, None, 0.0, None, timings)
-        cp = cyto.segment_cytoplasm(std, zf.ellipse)
+        cp = cyto.segment_cytoplasm(std, zf.ellipse, work)
         t2 = time.perf_counter()
         timings["cytoplasm"] = (t2 - t1) * 1e3
         pb_work, p, tracked = None, 0.0, False
@@ -368,13 +368,13 @@ class VisionPipeline:
         return Estimate(um_per_px, zona, zf.in_view, cyt, pb, best_p, angle, candidate=cand)
 
 
-def _oocyte_first(fits: list[zn.ZonaFit], std: np.ndarray) -> zn.ZonaFit:
+def _oocyte_first(fits: list[zn.ZonaFit], std: np.ndarray, work: np.ndarray | None = None) -> zn.ZonaFit:
     """Of a frame's zona fits (zona._merge's order), the first with a cytoplasm inside: an oocyte is a zona with
     a cytoplasm, a pipette's rounded tip or a ring of debris has none (as analyze_all ranks them); the first
     fit if none has one."""
     if len(fits) > 1:
         for zf in fits:
-            if cyto.segment_cytoplasm(std, zf.ellipse) is not None:
+            if cyto.segment_cytoplasm(std, zf.ellipse, work) is not None:
                 return zf
     return fits[0]
 
