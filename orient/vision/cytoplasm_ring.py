@@ -39,34 +39,26 @@ MIN_SIZE = 0.4              # the ring's geometric-mean radius, of the zona's
 ZONA_MIN_THICKNESS_UM = 5.0  # a zona is >= 6.5 um thick (emulator; real 7-15 um): see ring_ellipse's inside_um
 
 
-def closed_path(score: np.ndarray, max_step: int = 1) -> np.ndarray:
-    """Column per row (rays x radii) of the closed path of greatest total score, moving <= max_step a row."""
+def closed_path(score: np.ndarray) -> np.ndarray:
+    """Column per row (rays x radii) of the closed path of greatest total score, moving <= 1 column a row
+    (dynamic programming over the rows unrolled three times; the middle copy's path closes on itself)."""
     n, m = score.shape
-    s = np.vstack([score, score, score])
+    s = np.vstack([score, score, score]).astype(np.float64)
+    back = np.zeros((3 * n, m), np.int8)
     acc = s[0].copy()
-    back = np.zeros((3 * n, m), np.int32)
-    cols = np.arange(m)
+    cand = np.full((3, m), -np.inf)
     for i in range(1, 3 * n):
-        best = np.full(m, -np.inf)
-        arg = cols.copy()
-        for d in range(-max_step, max_step + 1):
-            sh = np.full(m, -np.inf)
-            if d > 0:
-                sh[d:] = acc[:-d]
-            elif d < 0:
-                sh[:d] = acc[-d:]
-            else:
-                sh = acc
-            better = sh > best
-            best = np.where(better, sh, best)
-            arg = np.where(better, cols - d, arg)
-        acc = best + s[i]
-        back[i] = arg
+        cand[0, 1:] = acc[:-1]          # from column j - 1
+        cand[1] = acc                   # from column j
+        cand[2, :-1] = acc[1:]          # from column j + 1
+        k = np.argmax(cand, axis=0)
+        acc = cand[k, np.arange(m)] + s[i]
+        back[i] = k
     j = int(np.argmax(acc))
     path = np.zeros(3 * n, np.int64)
     path[-1] = j
     for i in range(3 * n - 1, 0, -1):
-        j = int(back[i, j])
+        j += int(back[i, j]) - 1
         path[i - 1] = j
     return path[n:2 * n]
 
