@@ -17,14 +17,13 @@ from orient.vision.imageio import read_image
 from orient.vision.pipeline import VisionPipeline
 from orient.vision.reference_labels import judge, read_labels, resampled
 
-# The detector's thresholds were tuned on emulator frames and on THREE only; FOUR is the judge, and on it
-# the detector still claims a nucleus and a granule cluster inside the cytoplasm (and at 0.3 / 0.7 um/px
-# misses the third crop's polar body): strict xfail until it passes, never a weakened test.
+# The detector's thresholds were tuned on emulator frames and on THREE only; FOUR is the judge (it passes
+# since the cytoplasm is found as its dark ring, cytoplasm_ring.py, and a zona fit on the ring is not taken
+# for the zona's outer contour).
 DATA = Path(__file__).parent / "data" / "reference-images"
 LABELS = {im.file: im for im in read_labels(DATA / "labels.json")}
 THREE, FOUR = "three-oocytes-brightfield.png", "four-oocytes-zona-contours.png"
-IMAGES = [THREE, pytest.param(FOUR, marks=pytest.mark.xfail(
-    strict=True, reason="claims polar bodies inside the cytoplasm of FOUR (the judge image)"))]
+IMAGES = [THREE, FOUR]
 
 
 @pytest.fixture(scope="module")

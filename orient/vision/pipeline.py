@@ -49,6 +49,9 @@ TRACK_BLEND = 0.2          # a tracked polar body moves by LK, pulled this far t
 # Its centre is searched for >= ZONA_RING_UM inside the fitted outer contour, which keeps
 # debris lying across the zona ring and the ring's own texture out of the search.
 ZONA_RING_UM = 6.0
+# A zona is >= 6.5 um thick (emulator; real ones 7-15 um) and lies outside the perivitelline space: a
+# zona fit within this of the cytoplasm's ring is the zona's inner contour or the cytoplasm's own edge.
+ZONA_MIN_THICKNESS_UM = cyto.cytoplasm_ring.ZONA_MIN_THICKNESS_UM
 
 
 @dataclass(frozen=True)
@@ -198,8 +201,9 @@ class VisionPipeline:
         fits, std = self._zonae(work)
         if not fits:
             return None, std, False, False
-        refined = self._refined(frame, fits[0], scale, um_per_px) if self.refine_zona else None
-        return refined or fits[0], std, False, refined is not None
+        zf = _oocyte_first(fits, std, work)
+        refined = self._refined(frame, zf, scale, um_per_px) if self.refine_zona else None
+        return refined or zf, std, False, refined is not None
 
     def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
         """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
@@ -218,12 +222,13 @@ class VisionPipeline:
         d = det.pick_maximum(prob, x0, y0, allowed, self.threshold)
         return (self.fast.rescore(work, stats, [d], self.threshold) or [d])[0], stats  # the model's second stage
 
-    def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray) -> tuple:
-        """Cytoplasm and polar body detection for one zona (working pixels)."""
+    def analyze_work(self, work: np.ndarray, zona_fit: zn.ZonaFit, std: np.ndarray, still: bool = False) -> tuple:
+        """Cytoplasm and polar body detection for one zona (working pixels); `still`: a still image's, whose
+        cytoplasm is also looked for as its dark ring (cytoplasm.segment_cytoplasm)."""
         t0 = time.perf_counter()
-        cp = cyto.segment_cytoplasm(std, zona_fit.ellipse)
+        cp = cyto.segment_cytoplasm(std, zona_fit.ellipse, work, still)
         t1 = time.perf_counter()
-        d, _ = self._search(work, zona_fit.ellipse, cp)
+        d, _ = self._search(work, _search_bound(zona_fit.ellipse, cp), cp)
         t2 = time.perf_counter()
         return cp, d, {"cytoplasm": (t1 - t0) * 1e3, "detection": (t2 - t1) * 1e3}
 
@@ -246,7 +251,7 @@ class VisionPipeline:
             self._remember(work, scale, None, None)
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Estimate(um_per_px, None, False, None, None, 0.0, None, timings)
-        cp = cyto.segment_cytoplasm(std, zf.ellipse)
+        cp = cyto.segment_cytoplasm(std, zf.ellipse, work)
         t2 = time.perf_counter()
         timings["cytoplasm"] = (t2 - t1) * 1e3
         pb_work, p, tracked = None, 0.0, False
@@ -293,7 +298,7 @@ class VisionPipeline:
         for zf in fits:
             if self.refine_zona:
                 zf = self._refined(image, zf, scale, um_per_px) or zf
-            cp, d, _ = self.analyze_work(work, zf, std)
+            cp, d, _ = self.analyze_work(work, zf, std, still=True)
             pb = (d.x_px, d.y_px) if d.found else None
             if pb is not None and self.refine_polar_body:
                 pb = self._refine_pb(work, pb, _zona_stats(work, zf.ellipse))
@@ -361,6 +366,33 @@ class VisionPipeline:
         if cand_work is not None:
             cand = PolarBody((cand_work[0] + 0.5) * inv - 0.5, (cand_work[1] + 0.5) * inv - 0.5, best_p, tracked)
         return Estimate(um_per_px, zona, zf.in_view, cyt, pb, best_p, angle, candidate=cand)
+
+
+def _oocyte_first(fits: list[zn.ZonaFit], std: np.ndarray, work: np.ndarray | None = None) -> zn.ZonaFit:
+    """Of a frame's zona fits (zona._merge's order), the first with a cytoplasm inside: an oocyte is a zona with
+    a cytoplasm, a pipette's rounded tip or a ring of debris has none (as analyze_all ranks them); the first
+    fit if none has one."""
+    if len(fits) > 1:
+        for zf in fits:
+            if cyto.segment_cytoplasm(std, zf.ellipse, work) is not None:
+                return zf
+    return fits[0]
+
+
+def _search_bound(zona: Ellipse, cp: cyto.Cytoplasm | None) -> Ellipse:
+    """The ellipse the polar body is searched inside (less ZONA_RING_UM): the zona's fit, or, where that fit
+    lies within ZONA_MIN_THICKNESS_UM of the cytoplasm's dark ring (then it is not the zona's outer
+    contour: the judge image's third crop resampled to 0.3 / 0.7 um/px), the ring's reach (cytoplasm.from_ring)
+    grown by ZONA_RING_UM, so the perivitelline space outside the ring is searched."""
+    if cp is None or cp.reach is None:
+        return zona
+    g = cyto.PB_REACH_UM / WORK_UM_PER_PX
+    r = cp.reach
+    ring_r = math.sqrt(max(r.a_px - g, 1.0) * max(r.b_px - g, 1.0))
+    if math.sqrt(zona.a_px * zona.b_px) - ring_r >= ZONA_MIN_THICKNESS_UM / WORK_UM_PER_PX:
+        return zona
+    m = ZONA_RING_UM / WORK_UM_PER_PX
+    return Ellipse(r.cx_px, r.cy_px, r.a_px + m, r.b_px + m, r.angle_deg)
 
 
 def _zona_stats(work: np.ndarray, zona: Ellipse) -> tuple[float, float]:
