@@ -17,6 +17,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Mapping
 
+from rig.config import INDENTATION_CEILING_UM
+
 
 def _check_range(name: str, value: float, low: float, high: float, *, low_open: bool = False,
                  high_open: bool = False) -> None:
@@ -107,7 +109,7 @@ class StepParameters:
 class IndentationLimits:
     """Safety bounds on the commanded indentation d'; every controller clips to them."""
 
-    ceiling_um: float = 5.0   # safety choice: well under the 8 µm zona; the paper's maxima were < 4 µm
+    ceiling_um: float = INDENTATION_CEILING_UM   # the rig's safety ceiling (rig/config.py), written there once
     floor_um: float = 0.0     # no negative indentation (the tip never leaves contact mid-cycle)
 
     def __post_init__(self) -> None:

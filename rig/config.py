@@ -104,9 +104,15 @@ class CameraConfig:
     height_px: int = 966
 
 
+# The rig's indentation ceiling (µm), written once: the safety layer refuses a deeper indentation, and the
+# method's `IndentationLimits.ceiling_um` (orient/parameters.py) takes it as its default; the run's own clip
+# (orient/orchestrator/tuning.py, lower) is the controller's, and the lower of the two wins (api.clipped_to_rig).
+INDENTATION_CEILING_UM = 5.0  # well under the ~8 µm zona thickness; the paper's maxima were < 4 µm
+
+
 @dataclass
 class SafetyConfig:
-    indentation_ceiling_um: float = 5.0  # well under the ~8 µm zona thickness
+    indentation_ceiling_um: float = INDENTATION_CEILING_UM
     speed_ceiling_um_s: float = 500.0
     suction_pa: Range = field(default_factory=lambda: Range(0.0, 3000.0))
     # the focus drive (µm from where it was at power-on, + up): a few oocyte radii each way

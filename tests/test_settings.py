@@ -104,6 +104,20 @@ def test_the_controller_s_clip_comes_down_to_the_rig_s_ceiling_the_lower_wins() 
     assert clipped_to_rig(RUN_PARAMETERS, SimpleNamespace()) is RUN_PARAMETERS   # a rig without limits
 
 
+def test_the_ceilings_are_written_once_the_rig_s_safety_one_and_the_controller_s_clip_below_it() -> None:
+    from orient.orchestrator.tuning import CEILING_UM, RUN_PARAMETERS
+    from orient.parameters import DEFAULT, IndentationLimits
+    from rig.config import INDENTATION_CEILING_UM, SafetyConfig, load_rig_config
+    from rig.safety import SafetyLimits
+
+    assert SafetyConfig().indentation_ceiling_um == IndentationLimits().ceiling_um == INDENTATION_CEILING_UM
+    assert DEFAULT.limits.ceiling_um == INDENTATION_CEILING_UM
+    assert RUN_PARAMETERS.limits.ceiling_um == CEILING_UM < INDENTATION_CEILING_UM
+    for toml in ("docs/rig.emulated.toml", "docs/rig.example.toml"):   # the shipped configurations say the same
+        cfg = load_rig_config(Path(__file__).resolve().parents[1] / toml)
+        assert SafetyLimits.from_config(cfg).indentation_ceiling_um == INDENTATION_CEILING_UM
+
+
 def test_on_a_rig_with_a_low_ceiling_the_controller_asks_no_more_than_it() -> None:
     from orient.orchestrator import run_on_rig
     from rig.emulated import TruthVision, open_emulated_rig

@@ -18,7 +18,8 @@ table in the report of issue 6, `benchmarks/bench_run.py` for the figures):
 - `pid` gains × 5 (kP 2.0 µm/rad, kI 0.25 µm/(rad·s), kD 0.40 µm·s/rad), the paper's
   ratios kept: at the paper's magnitudes in rad (×1) PID added 0.007 µm per degree of
   lag and never overcame a slip; per degree (×57) it jumps to the ceiling at once.
-- `limits.ceiling_um` 5.0 → 3.5 µm: the issue's bound on the maximum true deformation is
+- `limits.ceiling_um` the rig's safety ceiling (`rig.config.INDENTATION_CEILING_UM`, 5.0) → `CEILING_UM` 3.5 µm,
+  the controller's clip (the one place it is written; the lower of it and a rig's own ceiling wins): the issue's bound on the maximum true deformation is
   4 µm (the paper's maxima were < 4 µm). With the truth stand-in for vision the true
   indentation runs ~0.2 µm under d'; with the CNN pipeline's zona fit it ran up to
   0.3 µm over (a 3.8 µm ceiling gave 4.06 µm true on seed 6). At 3.4 µm one seed in 8
@@ -33,7 +34,7 @@ from dataclasses import replace
 from orient.parameters import DEFAULT, Parameters
 
 PID_SCALE = 5.0
-CEILING_UM = 3.5
+CEILING_UM = 3.5   # the controller's clip (µm), below the rig's safety ceiling
 
 
 def run_parameters(base: Parameters = DEFAULT) -> Parameters:
