@@ -231,6 +231,57 @@ def test_run_emulated_tells_observers_everything_in_clock_order_and_a_broken_one
     json.dumps(summary)
 
 
+class Results:
+    """A RunObserver of the run's results only (the live view's and the recorder's use of them)."""
+
+    def __init__(self) -> None:
+        self.cycles: list[dict] = []
+        self.searches: list[dict] = []
+        self.results: list[tuple[float, dict]] = []
+
+    def on_cycle(self, t_s, result):
+        self.cycles.append(json.loads(json.dumps(result)))
+
+    def on_search(self, t_s, result):
+        self.searches.append(json.loads(json.dumps(result)))
+
+    def on_result(self, t_s, summary):
+        self.results.append((t_s, json.loads(json.dumps(summary))))
+
+
+def test_observers_get_each_cycle_s_result_and_the_run_s_summary_once() -> None:
+    obs = Results()
+    summary = run_emulated(SEED, controller="lqr", observers=[obs], estimator=TruthVision)
+    assert [c["cycle"] for c in obs.cycles] == list(range(1, summary["cycles"] + 1))
+    assert obs.cycles[-1]["event"] == "reached" and all(c["event"] != "reached" for c in obs.cycles[:-1])
+    assert sum(c["total_d_prime_um"] for c in obs.cycles) == pytest.approx(summary["total_deformation_um"])
+    assert max(c["max_d_prime_um"] for c in obs.cycles) == pytest.approx(summary["max_deformation_um"])
+    assert obs.searches == []                           # in focus from the start: no search
+    assert len(obs.results) == 1
+    t_s, result = obs.results[0]
+    assert t_s == pytest.approx(summary["sim_time_s"], abs=1.0) and "tip_path" not in result
+    assert {k: v for k, v in json.loads(json.dumps(summary)).items() if k != "tip_path"} == result
+
+
+def test_a_search_that_fails_tells_the_observers_and_counts_its_time(monkeypatch) -> None:
+    ctx = fake_ctx()
+    clock = SimClock()
+    ctx.rig.clock = clock
+    obs = Results()
+    ctx.observers.append(obs)
+    monkeypatch.setattr(st, "order_search_directions", lambda ctx: None)
+
+    def search(ctx, max_s):
+        clock.sleep(2.5)
+        raise OrchestratorError("polar body not found by the out-of-plane search")
+    monkeypatch.setattr(st, "search_out_of_plane", search)
+    with pytest.raises(OrchestratorError):
+        st.step_out_of_plane_search(ctx)
+    assert ctx.state.search.time_s == pytest.approx(2.5)
+    assert len(obs.searches) == 1 and obs.searches[0]["event"] is None
+    assert "not found" in obs.searches[0]["fault"] and obs.searches[0]["duration_s"] == pytest.approx(2.5)
+
+
 def test_the_cycle_budget_holds_when_the_run_comes_back_through_detect(monkeypatch) -> None:
     """A polar body lost and found again re-enters in_plane_cycle from detect, not reset_cycle: the
     budget must hold there too (it let a run go to 29 cycles, or to the transition budget)."""

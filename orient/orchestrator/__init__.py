@@ -7,6 +7,9 @@ Library API (the recorder of issue 7 and the experiment harness of issue 8 use i
         def on_estimate(self, t_s: float, estimate: dict) -> None: ...   # zona ellipse (bench µm), polar body (µm) or None, orientation_rad
         def on_decision(self, t_s: float, decision: dict) -> None: ...   # cycle, step, expected/measured increment, error e, d, d', P (tip target µm)
         def on_truth(self, t_s: float, truth: dict) -> None: ...         # emulated bench only
+        def on_cycle(self, t_s: float, result: dict) -> None: ...        # an in-plane cycle's result (summary.cycle_result)
+        def on_search(self, t_s: float, result: dict) -> None: ...       # an out-of-plane search's (summary.search_result)
+        def on_result(self, t_s: float, summary: dict) -> None: ...      # the run's summary, once, without tip_path
     RunContext.observers: list[RunObserver]   # notified by the steps/machine
     def run_emulated(seed: int, *, scenario=None, controller: str = "lqr", target_rad: float = math.pi/2,
                      faults: dict | None = None, params=None, settings: RunSettings | None = None,
@@ -20,6 +23,10 @@ Payloads. on_estimate: {"frame_t_s", "zona": {"centre_x_um", "centre_y_um", "sem
 on_decision: {"cycle", "step", "direction", "expected_increment_rad", "measured_increment_rad",
 "error_rad" (e, the controller's lag θd − θ), "error_rate_rad_s", "remaining_rad" (target − θ),
 "d_um", "d_prime_um", "P_um": [x, y, z]}. on_truth: `EmulatedBench.truth()` as JSON.
+on_cycle: {"cycle", "event", "direction", "duration_s", "steps", "max_d_prime_um", "total_d_prime_um",
+"remaining_deg", "indentation_gain", "slip_steps", "settle_checks"}. on_search: {"event" ("found" or None),
+"fault" (None or the reason), "duration_s", "searches_time_s", "found_way", "resweeps"}. on_result: the
+summary `run_emulated` returns, less "tip_path".
 An observer method that raises is dropped (noted in `RunContext.observer_errors`); the run goes on.
 
 `run_emulated` also takes `estimator` as an object with `.estimate(image, um_per_px)` or a

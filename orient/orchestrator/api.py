@@ -24,7 +24,7 @@ from .machine import run as run_machine
 from .context import RunContext
 from .primitives import safe_state
 from .settings import RunSettings
-from .summary import summarise
+from .summary import result_payload, summarise
 from .tuning import RUN_PARAMETERS
 
 
@@ -72,6 +72,7 @@ def run_on_rig(rig: Any, *, controller: str = "lqr", target_rad: float = math.pi
                         wall_time_s=time.perf_counter() - started,
                         final_truth=truth_probe() if truth_probe is not None else None)
     summary["safety_refusals"] = list(getattr(getattr(rig, "limits", None), "refusals", []) or [])
+    ctx.notify("on_result", result_payload(summary))
     return summary
 
 

@@ -1,7 +1,10 @@
 """What a run tells its observers (the recorder of issue 7, progress displays, tests).
 
-`RunObserver` is a Protocol: an observer implements the four methods (a missing one is
-skipped). Every payload is a JSON-serialisable dict and every time is on the rig clock
+`RunObserver` is a Protocol: an observer implements the methods it wants (a missing one is
+skipped). Besides the frames and decisions, the run's results: `on_cycle` after each in-plane
+cycle (summary.cycle_result), `on_search` after each out-of-plane search (summary.search_result)
+and `on_result` once, with the run's summary (summary.py, the same dict `orient run --json` prints,
+without its tip path), so that a live view or a recorder shows them without recomputing them. Every payload is a JSON-serialisable dict and every time is on the rig clock
 (simulated seconds on the emulated bench). An observer that raises does not stop the
 run: the error is noted in `RunContext.observer_errors` and the observer is dropped.
 """
@@ -24,6 +27,15 @@ class RunObserver(Protocol):
 
     def on_truth(self, t_s: float, truth: dict) -> None:
         """The hidden bench's truth (emulated bench only)."""
+
+    def on_cycle(self, t_s: float, result: dict) -> None:
+        """An in-plane cycle ended: cycle, event, direction, steps, its d' (max, sum), the remaining angle."""
+
+    def on_search(self, t_s: float, result: dict) -> None:
+        """An out-of-plane search ended: its event or fault, time, cycles, the way that found the polar body."""
+
+    def on_result(self, t_s: float, summary: dict) -> None:
+        """The run ended: its summary (outcome, final error, deformation, cycles, truth on the emulated bench)."""
 
 
 def notify(observers: list, errors: list[str], method: str, t_s: float, *args: Any) -> None:

@@ -22,6 +22,7 @@ from .primitives import (command_tip, current_tip_um, lose_polar_body, observe, 
                          remaining_rad, retract)
 from .search import search_out_of_plane
 from .settle import focused_rest
+from .summary import cycle_result, search_result
 
 
 def minimum_suction_pa(params: Parameters) -> float:
@@ -90,13 +91,18 @@ def step_out_of_plane_search(ctx: RunContext) -> str:
     started = ctx.clock.now()
     injection, search_ac = ctx.rig.injection, ctx.settings.search.acceleration_ac
     rig_ac = injection.accel_ac if search_ac is not None else None
+    event, fault = None, None
     try:
         if search_ac is not None:
             injection.set_acceleration(search_ac)
         order_search_directions(ctx)
         event = search_out_of_plane(ctx, max_s=min(ctx.settings.search.max_s, left_s))
+    except BaseException as exc:
+        fault = f"{type(exc).__name__}: {exc}"
+        raise
     finally:
         ctx.state.search.time_s += ctx.clock.now() - started
+        ctx.notify("on_search", search_result(ctx, event, started, fault))
     if rig_ac is not None:          # the in-plane steps at the rig's (they lag a faster tip)
         injection.set_acceleration(rig_ac)
     return event
@@ -152,7 +158,9 @@ def step_in_plane_cycle(ctx: RunContext) -> str:
     ctx.controller.reset()
     ctx.state.cycles += 1
     ctx.state.slip.cycle_gain = None
+    started_s, first_step = ctx.clock.now(), len(ctx.state.commanded_um)
     event = run_cycle(ctx, ctx.state.plan, obs)
+    ctx.notify("on_cycle", cycle_result(ctx, event, started_s, first_step))
     if ctx.state.slip.cycle_gain is not None:
         ctx.state.slip.indentation_gain = ctx.state.slip.cycle_gain
     if event == "cycle_used_up" and ctx.state.slip.cycles_without_turn >= ctx.settings.cycle.max_slipping_cycles:

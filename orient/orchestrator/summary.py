@@ -30,6 +30,32 @@ import math
 from typing import Any
 
 from .context import RunContext, wrap
+from .observer import jsonable
+
+
+def cycle_result(ctx: RunContext, event: str, started_s: float, first_step: int) -> dict[str, Any]:
+    """What one in-plane cycle did (`on_cycle`): its number, the event it ended with, its direction, steps and
+    commanded d' (from `first_step` in `commanded_um`), the remaining angle as last seen, the d'/d learnt."""
+    d = ctx.state.commanded_um[first_step:]
+    rest = ctx.state.last_error_rad
+    return {"cycle": ctx.state.cycles, "event": event, "direction": ctx.state.direction,
+            "duration_s": ctx.clock.now() - started_s, "steps": len(d),
+            "max_d_prime_um": max(d, default=0.0), "total_d_prime_um": float(sum(d)),
+            "remaining_deg": None if rest is None else math.degrees(rest),
+            "indentation_gain": ctx.state.slip.indentation_gain, "slip_steps": ctx.state.slip.slip_steps,
+            "settle_checks": ctx.state.slip.settle_checks}
+
+
+def search_result(ctx: RunContext, event: str | None, started_s: float, fault: str | None = None) -> dict[str, Any]:
+    """What one out-of-plane search did (`on_search`): "found" or its fault, its time, the run's searches' time."""
+    return {"event": event, "fault": fault, "duration_s": ctx.clock.now() - started_s,
+            "searches_time_s": ctx.state.search.time_s, "found_way": ctx.state.search.found_way,
+            "resweeps": len(ctx.state.search.resweep_results)}
+
+
+def result_payload(summary: dict[str, Any]) -> dict[str, Any]:
+    """The run's summary for `on_result`: JSON types, without the tip path (the decisions carry it)."""
+    return jsonable({k: v for k, v in summary.items() if k != "tip_path"})
 
 
 def slipping(ctx: RunContext) -> dict[str, Any]:
