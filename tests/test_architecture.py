@@ -180,7 +180,7 @@ def test_no_import_circle_in_the_four_packages() -> None:
 # orient/orchestrator drawn as floors, bottom first: a module imports only from its own floor or below.
 ORCHESTRATOR_FLOORS = [
     ("ground: the context, its settings, the observers", {"context", "observer", "settings", "tuning"}),
-    ("models: judgments and shapes on the context alone", {"pose_filter", "turn_check", "zona3d", "zona_model"}),
+    ("models: judgments and shapes on the context alone", {"turn_check", "zona3d", "zona_model"}),
     ("primitives: observe, command the tip, retract, the safe state", {"primitives"}),
     ("the states' work", {"refocus", "focus_search", "surface_focus", "settle", "cycle",
                           "search"}),

@@ -115,8 +115,6 @@ class RunState:
     last_error_rad: float | None = None
     observer_errors: list[str] = field(default_factory=list)
     refocus_offsets_um: list[float] = field(default_factory=list)  # where each final check found it sharpest
-    carried: Any = None                # the polar body's angle carried by the zona's turn (pose_filter.CarriedAngle)
-    pose_checks: list[dict] = field(default_factory=list)  # each final check: the settled frames' and the carried angle
     contact: dict | None = None        # first push of the first cycle: t_s, commanded/truth sample index
     zero_error: dict | None = None     # first step that kept up: t_s, cumulative deformation since contact
     slip: SlipState = field(default_factory=SlipState)

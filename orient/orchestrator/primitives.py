@@ -16,12 +16,10 @@ from orient.calibration import ImageCalibration
 
 from .context import Observation, OrchestratorError, RunContext, wrap
 from .observer import jsonable
-from .pose_filter import take_frame
 from .turn_check import rejected
 
-def observe(ctx: RunContext, carry: bool = True) -> Observation:
-    """Grab a frame and run vision on it; the result in the bench frame. `carry`: a frame of the working plane,
-    told to the polar body's carried angle while the oocyte turns in the plane (pose_filter.py)."""
+def observe(ctx: RunContext) -> Observation:
+    """Grab a frame and run vision on it; the result in the bench frame."""
     if ctx.rig.camera is None:
         raise OrchestratorError("no camera on this rig")
     frame = ctx.rig.camera.grab()
@@ -46,8 +44,6 @@ def observe(ctx: RunContext, carry: bool = True) -> Observation:
     ctx.state.observation = obs
     if obs.orientation_rad is not None:
         ctx.state.last_error_rad = wrap(ctx.target_rad - obs.orientation_rad)
-        if carry:
-            take_frame(ctx, obs)
     if ctx.observers:
         ctx.notify("on_estimate", estimate_payload(obs))
     return obs

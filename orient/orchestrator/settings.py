@@ -130,16 +130,6 @@ class RefocusSettings(_Settings):
 
 
 @dataclass(frozen=True)
-class PoseSettings(_Settings):
-    """The polar body's angle carried by the zona's turn (pose_filter.py), where the final check decides."""
-
-    min_ellipticity: float = _setting(0.08, 0.0, 1.0, why="measured: the axis angle is measurable from here")
-    min_frames: int = _setting(20, 1, 100000, why="assumption: a cycle's worth of frames before it decides")
-    gate_rad: float = _setting(math.radians(3.0), 0.0, math.pi / 2,
-                               why="assumption: readings this far off the frames' median are another object")
-
-
-@dataclass(frozen=True)
 class TurnCheckSettings(_Settings):
     """The turn check (turn_check.py): the polar body reading must turn with the zona's long axis."""
 
@@ -240,7 +230,6 @@ class RunSettings:
     cycle: CycleSettings = field(default_factory=CycleSettings)
     settle: SettleSettings = field(default_factory=SettleSettings)
     refocus: RefocusSettings = field(default_factory=RefocusSettings)
-    pose: PoseSettings = field(default_factory=PoseSettings)
     turn_check: TurnCheckSettings = field(default_factory=TurnCheckSettings)
     focus_sweep: FocusSweepSettings = field(default_factory=FocusSweepSettings)
     search: SearchSettings = field(default_factory=SearchSettings)

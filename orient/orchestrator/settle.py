@@ -21,10 +21,6 @@ focus is back in the working plane before the verdict is acted on (refocus.py). 
 one the working plane's frames decide. A reading within tolerance outside a cycle
 (detect, a cycle's start) is checked the same way on such a rig (`focused_rest`).
 
-The rest decided on is the polar body's angle carried by the zona's turn over the run's in-plane
-frames where the zona is elliptical enough (pose_filter.py: vision's error on the polar body's centre
-stays with a pose, so the few settled frames keep it); else those frames' median.
-
 Cost: the settle time plus a few frames (~0.2 s simulated, ~0.1 s of vision) each time a
 cycle's estimate first comes within tolerance; the cycle's step budget still bounds a run.
 """
@@ -35,20 +31,18 @@ import math
 import statistics
 from dataclasses import replace
 from .context import Observation, RunContext, wrap
-from .pose_filter import carried_orientation
 from .primitives import forget_frames, lose_polar_body, observe, remaining_rad
 from .refocus import back_to_working_plane, can_refocus, focus_on
 
 
 def _frames(ctx: RunContext, n: int | None = None, fresh: bool = False) -> list[Observation]:
     """`n` (default `ctx.settings.settle.frames`) observations, those with a zona and a polar body;
-    `fresh`: each detected afresh (not tracked from the one before, whose error it would carry), in another
-    focal plane (not told to the carried angle: the section's axis and centre there are not the working plane's)."""
+    `fresh`: each detected afresh (not tracked from the one before, whose error it would carry)."""
     seen = []
     for _ in range(max(1, ctx.settings.settle.frames if n is None else n)):
         if fresh:
             forget_frames(ctx)
-        obs = observe(ctx, carry=not fresh)
+        obs = observe(ctx)
         if obs.orientation_rad is not None and obs.ellipse is not None:
             seen.append(obs)
     return seen
@@ -94,21 +88,7 @@ def settled_reading(ctx: RunContext) -> tuple[Observation | None, float]:
     if not frames:
         return None, float("nan")
     last = frames[-1]
-    return last, _decided_rest(ctx, frames)
-
-
-def _decided_rest(ctx: RunContext, frames: list[Observation]) -> float:
-    """The remaining angle the check decides on: the polar body's angle carried by the zona's turn over the run's
-    in-plane frames (pose_filter.py), else the deciding frames' median; both kept in `pose_checks`."""
-    direct = statistics.median(remaining_rad(ctx, o.orientation_rad) for o in frames)
-    theta = frames[-1].ellipse.theta_rad
-    phi = carried_orientation(ctx, theta, wrap(ctx.target_rad - direct))
-    rest = direct if phi is None else remaining_rad(ctx, phi)
-    ctx.state.pose_checks.append({"t_s": round(ctx.clock.now(), 3), "direct_deg": round(math.degrees(direct), 3),
-                                  "carried_deg": None if phi is None else round(math.degrees(rest), 3)})
-    if phi is not None:
-        ctx.state.last_error_rad = rest
-    return rest
+    return last, statistics.median(remaining_rad(ctx, o.orientation_rad) for o in frames)
 
 
 def settled_verdict(ctx: RunContext, direction: int) -> tuple[str | None, Observation | None, float]:

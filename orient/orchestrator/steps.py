@@ -20,7 +20,6 @@ from .cycle import plan_cycle, run_cycle
 from .focus_search import order_search_directions
 from .primitives import (command_tip, current_tip_um, lose_polar_body, observe, observe_polar_body,
                          remaining_rad, retract)
-from .pose_filter import carried
 from .search import search_out_of_plane
 from .settle import focused_rest
 from .summary import cycle_result, search_result
@@ -90,7 +89,6 @@ def step_out_of_plane_search(ctx: RunContext) -> str:
         raise OrchestratorError(f"polar body lost again: the run's out-of-plane searches used their "
                                 f"{ctx.settings.search.total_max_s:.0f} s")
     started = ctx.clock.now()
-    carried(ctx).clear()          # the out-of-plane turn moves the section's axis apart from the polar body's angle
     injection, search_ac = ctx.rig.injection, ctx.settings.search.acceleration_ac
     rig_ac = injection.accel_ac if search_ac is not None else None
     event, fault = None, None
