@@ -139,6 +139,8 @@ class FaultPlan:
     - error_replies: the next N commands get the device's own error reply.
     - stall_moves: moves start but never finish.
     - disconnect_at_s: the port vanishes at this clock time.
+    - silent_at_s: from this clock time on the device answers nothing, the port stays (a
+      controller powered off, or its cable pulled, behind a USB adapter that stays plugged in).
     - alarm_at_s / alarm / alarm_repeats (a pump's): at this clock time the device raises its
       alarm `alarm` (the New Era letter: S stalled, R reset, T safe-mode timeout, E, O), stops
       any run, and answers the next `alarm_repeats` requests with it (1: an alarm that clears
@@ -151,6 +153,7 @@ class FaultPlan:
     error_replies: int = 0
     stall_moves: bool = False
     disconnect_at_s: float | None = None
+    silent_at_s: float | None = None
     alarm_at_s: float | None = None
     alarm: str = "S"
     alarm_repeats: int = 1
@@ -212,6 +215,8 @@ class Firmware:
 
     def _send_now(self, data: bytes) -> None:
         faults = self.faults
+        if faults.silent_at_s is not None and self.clock.now() >= faults.silent_at_s:
+            return
         if faults.drop_prob and faults.rng.random() < faults.drop_prob:
             return
         if faults.corrupt_prob and data and faults.rng.random() < faults.corrupt_prob:

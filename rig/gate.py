@@ -7,7 +7,7 @@ withdraw along the approach axis), passes it before a byte leaves:
 - the safety limits on the whole tip in the bench frame (X/Y/Z and the approach axis
   together, through the manipulator's calibration), and the limits' speed ceiling;
 - the holding line: the pump's status is polled at most every `watch_interval_s` of
-  bench time. A lost pump, or an alarm that comes back when asked again (or any alarm
+  bench time, each reply awaited at most `watch_timeout_s`. A lost or silent pump, or an alarm that comes back when asked again (or any alarm
   while the pump was meant to be pumping), raises `HoldingLineFault` naming the pump;
   the orchestrator's fault path then retracts the tip (the gate no longer polls a pump
   it has given up on, so the retract is not refused). An alarm that clears on the next
@@ -39,6 +39,12 @@ class InjectionGate:
 
     rig: Any      # the rig.rig.Rig it guards (its injection manipulator, pump, frames, limits and clock)
     watch_interval_s: float = 0.5
+    # Each watch poll waits at most this long for the pump's reply (the port's own timeout, 1 s, is
+    # for commands): 4 attempts (rig/transport.py RetryPolicy) and their back-off give a silent pump
+    # up in 4 x 0.2 + 0.07 = 0.87 s of bench time instead of ~4 s. A reply takes ~5 ms at 19200 baud,
+    # and the recoverable faults' latency is at most 50 ms (benchmarks/fault_campaign.py), so a live
+    # pump is never taken for a lost one.
+    watch_timeout_s: float = 0.2
     polls: int = 0
     recovered: list[str] = field(default_factory=list)
     tripped: HoldingLineFault | None = None
@@ -88,7 +94,7 @@ class InjectionGate:
         self._last_poll_s = now
         self.polls += 1
         try:
-            self.rig.pump.status()
+            self.rig.pump.status(timeout_s=self.watch_timeout_s)
         except PumpAlarm as alarm:
             self._settle_alarm(alarm)
         except _LOST as exc:
@@ -100,7 +106,7 @@ class InjectionGate:
         if pump.flowing(self.rig.clock.now()):
             raise self._trip(f"pump alarm {alarm.code} ({alarm.text}) while it drove the holding line") from alarm
         try:
-            pump.status()
+            pump.status(timeout_s=self.watch_timeout_s)
         except PumpAlarm as again:
             raise self._trip(f"pump alarm {again.code} ({again.text}) does not clear") from again
         except _LOST as exc:

@@ -224,8 +224,12 @@ class NewEraPump:
                             reply.status.value)
         raise AssertionError("unreachable")  # pragma: no cover
 
-    def status(self) -> PumpState:
-        reply = self._exchange("", retry=True)
+    def status(self, timeout_s: float | None = None) -> PumpState:
+        """The pump's prompt (stopped, infusing, withdrawing, paused, ...); retried as `retry` says.
+
+        `timeout_s` bounds the wait for each attempt's reply (default: the port's own): the rig's
+        holding-line watch asks with a short one, so a silent pump is given up on in under a second."""
+        reply = self._exchange("", retry=True, timeout_s=timeout_s)
         assert reply.status is not None
         if not reply.status.pumping:
             self._close_flow(self.clock.now())
@@ -316,8 +320,8 @@ class NewEraPump:
         except ne.NewEraCodecError as exc:
             raise ProtocolError(str(exc), port=self.name, last_exchange=self.transport.last_exchange) from exc
 
-    def _read_reply(self) -> ne.Reply:
-        frame = self.transport.read_until(_ETX)
+    def _read_reply(self, timeout_s: float | None = None) -> ne.Reply:
+        frame = self.transport.read_until(_ETX, timeout_s)
         start = frame.rfind(_STX)
         if start < 0:
             raise ProtocolError(f"reply without STX: {frame!r}", port=self.name,
@@ -333,8 +337,9 @@ class NewEraPump:
                                 last_exchange=self.transport.last_exchange)
         return reply
 
-    def _exchange(self, command: str, data: str = "", *, retry: bool) -> ne.Reply:
-        """One request and its reply; errors and alarms raised as typed exceptions."""
+    def _exchange(self, command: str, data: str = "", *, retry: bool, timeout_s: float | None = None) -> ne.Reply:
+        """One request and its reply (each attempt waiting at most `timeout_s`, default the port's);
+        errors and alarms raised as typed exceptions."""
         request = ne.encode_request(command, data, self.address)
         resent_com = False
         policy = self.retry if retry else NO_RETRY
@@ -346,7 +351,7 @@ class NewEraPump:
                     log.warning("%s: discarded %r before %r", self.name, stale, request)
                 self.transport.write(request)
                 try:
-                    reply = self._read_reply()
+                    reply = self._read_reply(timeout_s)
                 except (ProtocolError, DeviceTimeout) as exc:
                     attempt += 1
                     if attempt < policy.attempts:

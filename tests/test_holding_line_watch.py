@@ -36,8 +36,9 @@ def test_an_alarm_that_clears_while_the_pump_stands_still_is_noted_and_the_run_g
         assert 4 <= rig.gate.polls <= 8                    # at most one poll per 0.5 s
 
 
-@pytest.mark.parametrize("faults", [{"alarm_at_s": 1.0, "alarm_repeats": 3}, {"disconnect_at_s": 1.0}],
-                         ids=["alarm-stays", "pump-lost"])
+@pytest.mark.parametrize("faults", [{"alarm_at_s": 1.0, "alarm_repeats": 3}, {"disconnect_at_s": 1.0},
+                                    {"silent_at_s": 1.0}],
+                         ids=["alarm-stays", "pump-lost", "pump-silent"])
 def test_a_lost_pump_or_an_alarm_that_stays_is_a_fault_naming_the_pump(faults) -> None:
     with open_emulated_rig(3, faults={"pump": faults}) as bench:
         rig = bench.rig
@@ -45,7 +46,9 @@ def test_a_lost_pump_or_an_alarm_that_stays_is_a_fault_naming_the_pump(faults) -
         with pytest.raises(HoldingLineFault, match="pump") as info:
             _jog_until(bench, 5.0)
         assert info.value.port == "pump"
-        assert rig.clock.now() < 2.0                      # noticed within a second of bench time
+        # noticed within a second of bench time; a silent pump within the next poll (0.5 s) and the
+        # watch's 4 attempts of 0.2 s each with their back-off (0.87 s)
+        assert rig.clock.now() < (2.4 if "silent_at_s" in faults else 2.0)
         here = rig.injection.position()
         rig.injection.move_to({"x": here["x"] + 30.0})    # the retract is not refused afterwards
 
@@ -57,3 +60,25 @@ def test_a_run_whose_pump_is_lost_retracts_and_ends_in_a_fault_naming_the_pump()
     assert not summary["reached"] and "HoldingLineFault" in summary["fault"] and "pump" in summary["fault"]
     assert "retract injection: ok" in summary["fault_cleanup"]
     assert summary["truth"]["final_indentation_um"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_silent_pump_is_given_up_on_within_a_second_and_the_run_ends_retracted() -> None:
+    """The pump stops answering (its port stays): the watch's short reply timeout (0.2 s x 4 attempts)
+    names the pump within a second of the poll, not the port's 4 x 1 s; the cleanup's own pump
+    commands then take the port's timeout, but the tip is out first."""
+    from orient.orchestrator.api import run_emulated
+
+    summary = run_emulated(1, faults={"pump": {"silent_at_s": 2.0}})
+    assert not summary["reached"] and "HoldingLineFault" in summary["fault"] and "pump" in summary["fault"]
+    assert "no reply" in summary["fault"]
+    assert "retract injection: ok" in summary["fault_cleanup"]
+    assert summary["truth"]["final_indentation_um"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_watch_keeps_a_live_pump_under_the_worst_recoverable_latency() -> None:
+    """50 ms on every reply (the recoverable faults' worst) and 3 % dropped: no false alarm."""
+    with open_emulated_rig(3, faults={"pump": {"latency_s": 0.05, "drop_prob": 0.03}}) as bench:
+        rig = bench.rig
+        rig.initialise()
+        _jog_until(bench, 20.0, step_s=0.2)
+        assert rig.gate.tripped is None and rig.gate.polls >= 30
