@@ -18,7 +18,8 @@ each retry counted in `transport.retries` and logged to `rig.retry`); `m` (start
 is never resent blindly: if its echo does not come back the driver asks every axis's
 status and position and sends `m` once more only when all are idle short of their
 targets. A fault bit in a status word is read twice before it counts (one garbled word
-never ends a run), and the `pos` a relative move starts from is read until two agree.
+never ends a run), and the `pos` a relative move starts from is read until two agree (or once,
+when it agrees with where the driver saw the axis come to rest).
 A node that trips (following error, drive disabled) or stops at a limit during
 `wait_idle` raises DeviceReportedError with the status word; a move that does not end
 in time is aborted (`ab`) and raises DeviceTimeout.
@@ -288,7 +289,7 @@ class SiskiyouManipulator:
                 timeout_s: float | None = None, **deltas: float) -> None:
         """Move the named axes by relative distances (µm) from where they are now."""
         steps = dict(axes_um or {}, **deltas)
-        here = {axis: self._steady_position_counts(self._node(axis)) / self.counts_per_um for axis in steps}
+        here = {axis: self._steady_position_counts(axis) / self.counts_per_um for axis in steps}
         self.move_to({axis: here[axis] + d for axis, d in steps.items()}, wait=wait, timeout_s=timeout_s)
 
     def withdraw(self, distance_um: float, *, wait: bool = True, timeout_s: float | None = None) -> None:
@@ -327,10 +328,16 @@ class SiskiyouManipulator:
         counts = self._rest_counts.get(axis)
         return None if counts is None else counts / self.counts_per_um
 
-    def _steady_position_counts(self, node: int) -> int:
-        """`pos` read twice (three times, median, when they differ): one garbled digit never
-        becomes the start of a relative move."""
-        first, second = self._query(node, "pos"), self._query(node, "pos")
+    def _steady_position_counts(self, axis: str) -> int:
+        """Where a relative move starts: one garbled digit never becomes its start. Once when the
+        axis is known to rest (after a move the driver saw end) and `pos` agrees with that rest
+        within `arrival_counts`; else `pos` read twice (three times, median, when they differ)."""
+        node = self._node(axis)
+        first = self._query(node, "pos")
+        rest = self._rest_counts.get(axis)
+        if rest is not None and abs(first - rest) <= self.arrival_counts:
+            return first
+        second = self._query(node, "pos")
         if first == second:
             return first
         return sorted((first, second, self._query(node, "pos")))[1]

@@ -52,6 +52,25 @@ def test_initialise_move_and_read_back(bench) -> None:
     assert server.errors == []
 
 
+def test_a_relative_move_reads_pos_once_where_the_axis_is_known_to_rest_twice_otherwise(bench) -> None:
+    clock, fw, server, m = bench()
+    m.initialise()
+    m.move_to(x=100.0)
+    sent: list[bytes] = []
+    m.transport.taps.append(lambda port, direction, data, t: sent.append(data) if direction == "tx" else None)
+
+    def pos_reads() -> int:
+        return sum(data.strip() == b"2 pos" for data in sent)
+
+    m.move_by(x=-20.0)                # x rests at 100 µm (the driver saw the move end): one read
+    assert pos_reads() == 1
+    m.stop(["x"])                     # an abort: where x rests is no longer known
+    sent.clear()
+    m.move_by(x=-20.0)
+    assert pos_reads() == 2
+    assert fw.positions_um()[2] == pytest.approx(60.0, abs=0.01)
+
+
 @pytest.mark.parametrize("echo,leading", [(True, True), (True, False), (False, True), (False, False)])
 def test_framing_switches(bench, echo: bool, leading: bool) -> None:
     clock, fw, server, m = bench(echo=echo, leading_terminator=leading)
@@ -201,7 +220,8 @@ def test_a_refusing_target_check_stops_the_move_before_the_wire(bench) -> None:
     before = m.transport.bytes_written
     with pytest.raises(SafetyLimitError, match="refused"):
         m.withdraw(50.0)
-    assert m.transport.bytes_written - before == 2 * len(b"1 pos\r\n")  # the position, read until two agree, only
+    # only the position the withdraw starts from: once, as it agrees with where t came to rest at start-up
+    assert m.transport.bytes_written - before == len(b"1 pos\r\n")
 
 
 def _requests(m: SiskiyouManipulator) -> list[bytes]:

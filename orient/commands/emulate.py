@@ -15,9 +15,7 @@ import json
 import signal
 import sys
 import threading
-import tomllib
-from pathlib import Path
-
+from orient.commands.fault_file import load_faults, read_tables
 from orient.errors import InputError
 
 EXAMPLE = ("orient emulate --link-dir /tmp/bench --json   # then e.g. python -m serial.tools.miniterm /tmp/bench/stage 9600,"
@@ -42,24 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--serve-s", type=float, default=None, help=argparse.SUPPRESS)  # bounded serving, for tests
 
 
-def _faults(path: str | None, what: str = "fault file") -> dict:
-    if path is None:
-        return {}
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read {what}: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from exc
-
-
 def _device_options(path: str | None) -> dict[str, dict]:
     """The emulated bench's own device settings (those of the default rig file), with the file's over them."""
     from rig.config import RigConfig
     from rig.emulated import bench_device_options
 
     options = bench_device_options(RigConfig())
-    for name, table in _faults(path, "options file").items():
+    for name, table in (read_tables(path, "--options", "options file") if path else {}).items():
         if not isinstance(table, dict):
             raise InputError(f"{path}: [{name}] must be a table of emulator options")
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
@@ -71,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from rig.config import RigConfig
     from rig.emulated import ServedBench
 
-    faults = _faults(args.faults)
+    faults = load_faults(args.faults) if args.faults is not None else {}
     options = _device_options(args.options)
     config = RigConfig()
     pace = {name: getattr(config, name).baudrate for name in ("stage", "holding", "injection", "pump")} \

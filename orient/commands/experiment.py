@@ -20,6 +20,13 @@ same whichever engine ran them.
 A fault (device, refused command, vision) is a failed run: it lowers the success rate
 and is listed, never hidden. Exit status: 0 every run ran without a fault; 1 some runs
 faulted; 2 bad input; 3 every run faulted (nothing measured, e.g. no vision model).
+
+`--faults FILE` runs every run under the file's fault tables, `--fault-campaign` every trial
+under its own drawn one (orient/experiment/campaign.py); a run that does not end within
+`--run-timeout-s` of wall time is recorded as a hang. Both print the campaign's table (hangs,
+unhandled exceptions, safety breaches, faults by reason, the share at the bar under the
+recoverable faults) and exit 0 when it meets its goal, 1 when not. `--resume` and
+`--engine ray` work as without faults (a run's table is drawn from the seed and its trial).
 """
 
 from __future__ import annotations
@@ -51,6 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="folder for plots and run records (default: experiment-SEED in the working directory)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON document")
     add_engine_arguments(parser)
+    add_fault_arguments(parser)
     parser.add_argument("--analyse", metavar="RUNS", default=None,
                         help="run nothing: the table, JSON and plots of an earlier experiment's runs.jsonl "
                              "(also of one that was stopped part way)")
@@ -67,6 +75,35 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true",
                         help="go on with a stopped run in --out: the runs already in its runs.jsonl are kept and "
                              "not run again (a last line cut by the kill is dropped); the same design is needed")
+
+
+def add_fault_arguments(parser: argparse.ArgumentParser) -> None:
+    """--faults FILE / --fault-campaign and --run-timeout-s: the experiment's runs under faults."""
+    faults = parser.add_mutually_exclusive_group()
+    faults.add_argument("--faults", metavar="FILE",
+                        help="every run under these fault tables (those of `orient run --faults`); prints the "
+                             "fault campaign's table beside the paper's")
+    faults.add_argument("--fault-campaign", action="store_true",
+                        help="every trial under its own fault table drawn from --seed (orient/experiment/"
+                             "campaign.py: latency <= 50 ms, <= 3 %% dropped, <= 2 %% corrupted per port; clearing "
+                             "pump alarms on some trials, the pump lost, silent or stuck on a few); prints the "
+                             "campaign's table; exit 0 when it meets its goal, 1 when not")
+    parser.add_argument("--run-timeout-s", type=float, default=300.0, metavar="S",
+                        help="with --faults or --fault-campaign: wall time after which a run is counted as a "
+                             "hang (default 300)")
+
+
+def fault_tasks(args: argparse.Namespace, tasks: list[dict], seed: int) -> list[dict]:
+    """The tasks under `--faults FILE` or `--fault-campaign` (each with its table); as they are without either."""
+    from orient.commands.fault_file import load_faults
+    from orient.experiment.campaign import with_campaign_faults
+
+    if args.faults is None and not args.fault_campaign:
+        return tasks
+    if not args.run_timeout_s > 0:
+        raise InputError(f"--run-timeout-s {args.run_timeout_s}: must be above 0 s")
+    file_faults = load_faults(args.faults) if args.faults is not None else None
+    return with_campaign_faults(tasks, seed, file_faults=file_faults, timeout_s=args.run_timeout_s)
 
 
 def _controllers(text: str) -> list[str]:
@@ -130,6 +167,16 @@ def comparison_note(result: dict) -> str:
             f"{pi['mean']:.2f} µm (n = {pi['n']}) on {trials} ({ptext}).")
 
 
+def _campaign(records: list[dict]) -> dict | None:
+    """The fault campaign's table when the runs ran under faults (their records carry their tables), else None."""
+    if not any("faults" in r for r in records):
+        return None
+    from orient.experiment.campaign import campaign_table
+    from rig.config import RigConfig
+
+    return campaign_table(records, RigConfig().safety.indentation_ceiling_um)
+
+
 def _p2(p: float | None) -> str:
     return "not computable" if p is None else f"{p:.2g}"
 
@@ -149,11 +196,13 @@ def run(args: argparse.Namespace) -> int:
     seed, out = seed_and_out(args, "experiment")
     design = draw_design(seed, args.oocytes, args.trials)
     baseline = min(args.baseline_oocytes or args.oocytes, args.oocytes)
-    tasks = tasks_of(design, controllers, baseline)
+    tasks = fault_tasks(args, tasks_of(design, controllers, baseline), seed)
     others = [c for c in controllers if c != "lqr"]
     scope = (f"; {', '.join(others)} on the first {baseline}" if others and baseline < args.oocytes else "")
+    under = (f", under the faults of {args.faults}" if args.faults else
+             ", each trial under its own fault table (fault campaign)" if args.fault_campaign else "")
     print(f"{args.oocytes} oocytes × {args.trials} trials, controllers {', '.join(controllers)}{scope}: "
-          f"{len(tasks)} runs on {workers} worker(s), engine {args.engine}", file=sys.stderr)
+          f"{len(tasks)} runs on {workers} worker(s), engine {args.engine}{under}", file=sys.stderr)
     started = time.perf_counter()
     records = run_logged(args, tasks, out, controllers, workers)
     wall_s = time.perf_counter() - started
@@ -250,6 +299,9 @@ def _report(args: argparse.Namespace, records: list[dict], controllers: list[str
         "plots": [str(p) for p in plots],
         "runs_file": str(out / "runs.json"),
     }
+    campaign = _campaign(records)
+    if campaign is not None:
+        doc["campaign"] = campaign
     (out / ("experiment.json" if args.analyse is None else "experiment-analysed.json")).write_text(json.dumps(doc, indent=2))
     if args.json:
         print(json.dumps(doc, indent=2))
@@ -257,7 +309,13 @@ def _report(args: argparse.Namespace, records: list[dict], controllers: list[str
              (f"{total} runs in {wall_s:.1f} s wall on {workers} worker(s) ({machine_description()}); "
               f"seed {seed}; plots and runs in {out}/" if args.analyse is None else
               f"{total} runs analysed from {args.analyse}; plots in {out}/")]
+    if campaign is not None:
+        from orient.experiment.campaign import format_campaign
+
+        lines += ["", "fault campaign:", format_campaign(campaign)]
     print("\n".join(lines), file=sys.stderr)
+    if campaign is not None:   # faults are what was run: the campaign's goal decides
+        return 0 if campaign["met"] else 1
     faults = sum(c["faults"] for c in result["controllers"].values())
     if faults == total:
         return 3

@@ -19,6 +19,7 @@ import random
 import re
 import sys
 
+from orient.commands.fault_file import load_faults
 from orient.errors import InputError
 
 EXAMPLE = "orient run --seed 7 --target 12 --controller lqr --json"
@@ -80,26 +81,6 @@ def _progress():
                       f"error={err}")
 
     return on_state
-
-
-def load_faults(path: str) -> dict:
-    """`--faults FILE`: the fault tables of `orient emulate --faults` (a TOML table per device), checked."""
-    import tomllib
-    from pathlib import Path
-
-    from rig.emulated import check_faults
-
-    try:
-        faults = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise InputError(f"--faults {path}: cannot read the fault file: {exc.strerror or exc}") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"--faults {path}: not valid TOML: {exc}") from exc
-    try:
-        check_faults(faults)
-    except ValueError as exc:
-        raise InputError(f"--faults {path}: {exc}") from exc
-    return faults
 
 
 def check_scenario(path: str, seed: int) -> None:

@@ -10,20 +10,24 @@ run with the exception as its reason: it counts as a failure, never disappears.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import logging
 import os
 import time
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 from .design import Design
+from .watchdog import HANG_PREFIX, RunHung, wall_time_limit
 
 # summary keys kept per run (the tip path and state log stay in the worker)
 KEEP = ("reached", "fault", "final_error_deg", "max_deformation_um", "total_deformation_um",
         "total_deformation_to_zero_error_um", "time_to_zero_error_s", "cycles", "steps", "sim_time_s",
         "wall_time_s", "seed", "controller", "truth", "outcome", "not_reached_reason", "slipping",
         "steps_to_zero_error")
-# a sweep's labels of a run, copied from its task into its record (an experiment's tasks have none)
-LABELS = ("point", "values")
+# a sweep's labels of a run, and a fault campaign's (the run's fault table and whether every fault in it is
+# recoverable), copied from its task into its record (a plain experiment's tasks have none)
+LABELS = ("point", "values", "faults", "recoverable")
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -119,14 +123,32 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     try:
         from orient.orchestrator import run_emulated
 
-        summary = run_emulated(task["seed"], **run_arguments(task))
+        with wall_time_limit(task.get("timeout_s")), _quiet_retries(bool(task.get("faults"))):
+            summary = run_emulated(task["seed"], **run_arguments(task))
         record.update({k: summary.get(k) for k in KEEP if k in summary})
+    except RunHung as exc:
+        record.update(reached=False, fault=f"{HANG_PREFIX} {exc}", truth=None,
+                      wall_time_s=time.perf_counter() - started)
     except Exception as exc:  # noqa: BLE001 - a run that raises is a failed run, said so
         record.update(reached=False, fault=f"harness: {type(exc).__name__}: {exc}", truth=None,
                       wall_time_s=time.perf_counter() - started)
     record["controller"] = task["controller"]
     record["worker_wall_s"] = time.perf_counter() - started
     return record
+
+
+@contextlib.contextmanager
+def _quiet_retries(quiet: bool) -> Iterator[None]:
+    """Under injected faults the drivers' retries and recoveries are expected (WARNING on `rig.*`): keep
+    them off the campaign's stderr; the run's errors and its fault still show."""
+    rig_log = logging.getLogger("rig")
+    level = rig_log.level
+    if quiet:
+        rig_log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        rig_log.setLevel(level)
 
 
 def died(task: dict[str, Any], exc: BaseException) -> dict[str, Any]:
