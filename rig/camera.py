@@ -220,6 +220,10 @@ class SocketCamera:
         self._sock.close()
 
 
+CAMERA_KINDS = ("opencv", "files", "basler", "socket")
+"""The camera backends `open_camera` opens (a rig file's `[camera] backend`; `emulated` is the emulated bench's)."""
+
+
 def open_camera(spec: str, clock: Clock | None = None) -> Any:
     """A camera from a short spec: `opencv:0`, `opencv:video.avi`, `files:a.png,b.png`, `basler[:serial]`,
     `socket:PATH` (a frame server, e.g. `orient emulate`'s LINK_DIR/camera)."""

@@ -12,9 +12,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from .camera import Camera, open_camera
+from .camera import CAMERA_KINDS, Camera, open_camera
 from .clock import Clock, WallClock
-from .config import EMULATED, ManipulatorConfig, RigConfig
+from .config import EMULATED, ConfigError, ManipulatorConfig, RigConfig
 from .errors import PortLost
 from .gate import InjectionGate
 from .manipulator import SiskiyouManipulator
@@ -135,6 +135,9 @@ def open_rig(config: RigConfig, clock: Clock | None = None) -> Rig:
     if emulated:
         raise ValueError(f"rig configuration {config.name!r}: port of {', '.join(emulated)} is 'emulated'; "
                          "use rig.emulated.open_emulated_rig for the emulated bench")
+    if config.camera.backend not in CAMERA_KINDS:   # bad input: said before any port is opened
+        raise ConfigError(f"rig configuration {config.name!r}: [camera] backend {config.camera.backend!r} is not "
+                          f"one of {', '.join(CAMERA_KINDS)}")
     transports: dict[str, SerialTransport] = {}
     try:
         for name, section in sections.items():
@@ -144,9 +147,17 @@ def open_rig(config: RigConfig, clock: Clock | None = None) -> Rig:
         for t in transports.values():
             t.close()
         raise
-    limits = SafetyLimits.from_config(config)
-    drivers = build_drivers(config, transports, limits)
-    camera = open_camera(f"{config.camera.backend}:{config.camera.device}", clock)
+    try:
+        limits = SafetyLimits.from_config(config)
+        drivers = build_drivers(config, transports, limits)
+        camera = open_camera(f"{config.camera.backend}:{config.camera.device}", clock)
+    except BaseException as exc:
+        for t in transports.values():   # no port left open behind a camera that did not open
+            t.close()
+        if isinstance(exc, ValueError) and not isinstance(exc, ConfigError):
+            raise ConfigError(f"rig configuration {config.name!r}: [camera] backend {config.camera.backend!r} "
+                              f"device {config.camera.device!r}: {exc}") from exc
+        raise
     frames = {name: ManipulatorFrame.from_config(getattr(config, name)) for name in ("holding", "injection")}
     return Rig(config=config, clock=clock, camera=camera, limits=limits, frames=frames,
                transports=transports, **drivers)

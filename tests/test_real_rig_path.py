@@ -57,3 +57,25 @@ def test_the_socket_camera_grabs_the_served_worlds_frames(tmp_path: Path) -> Non
         bench.close()
     with pytest.raises(PortLost, match="frame server"):  # the server is gone: a clear error naming it
         open_camera(f"socket:{tmp_path / 'camera'}")
+
+
+def test_an_unknown_camera_backend_is_bad_input_naming_it_and_leaves_no_port_open(tmp_path: Path) -> None:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    link = tmp_path / "bench"
+    emulate = subprocess.Popen([sys.executable, "-m", "orient", "emulate", "--json", "--link-dir", str(link),
+                                "--seed", "0", "--serve-s", "60"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        json.loads(emulate.stdout.readline())
+        rig_file = tmp_path / "rig.toml"
+        text = (ROOT / "docs" / "rig.emulated.toml").read_text().replace("/tmp/bench", str(link))
+        rig_file.write_text(text.replace('backend = "socket"', 'backend = "webcam"'))
+        assert 'backend = "webcam"' in rig_file.read_text()
+        run = subprocess.run([sys.executable, "-m", "orient", "run", "--rig", str(rig_file), "--json", "--no-record"],
+                             capture_output=True, text=True, env=env, timeout=60)
+        assert run.returncode == 2, run.stderr[-3000:]
+        assert "Traceback" not in run.stderr and run.stdout == ""
+        assert "[camera] backend 'webcam'" in run.stderr and str(rig_file) in run.stderr
+    finally:
+        emulate.terminate()
+        emulate.wait(timeout=10)

@@ -155,7 +155,10 @@ def _run(args: argparse.Namespace, target: float, settings, run_emulated, run_on
             config = load_rig_config(args.rig)
         except (OSError, ConfigError, ValueError) as exc:
             raise InputError(f"--rig {args.rig}: {exc}") from exc
-        rig = open_rig(config)
+        try:
+            rig = open_rig(config)
+        except (ConfigError, ValueError) as exc:   # an unknown camera backend, a port left 'emulated'
+            raise InputError(f"--rig {args.rig}: {exc}") from exc
         try:
             return run_on_rig(rig, controller=args.controller, target_rad=target, seed=args.seed,
                               settings=settings, on_state=_progress(), observers=[stop])
