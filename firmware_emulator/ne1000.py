@@ -16,6 +16,13 @@ Behaviour where the manual is silent [INFERRED]:
   get `?OOR`; text that is not a number where one is needed gets `?`.
 - `VOL UL` / `VOL ML` change the units and keep the number.
 - Reply numbers always carry 4 digits and a point (`14.43`, `0.210`, `5.000`).
+- The syringe diameter a bare emulator starts with is 14.43 mm, the value of the manual's
+  and the clients' literal `DIA` exchange (design/protocols.md §3): a client test sees what
+  they show. The emulated bench is not a bare pump: `rig.emulated.bench_device_options`
+  starts it with the rig file's `[pump] syringe_diameter_mm` (4.61 mm by default, the
+  holding line's syringe), as the bench's engineer set the pump; the driver also sends
+  `DIA` at start-up, and `orient check` reads it back against the rig file
+  (tests/test_check.py: 4.61 on the served bench, a wrong file value found).
 - Rate limits follow the plunger speed range of the NE-1000 spec sheet, roughly
   7e-4 to 45.9 mm/min over the syringe's cross-section (constructor options).
 - A safe-mode packet is accepted in Basic mode; the reply is framed in the mode in

@@ -24,6 +24,16 @@ A node that trips (following error, drive disabled) or stops at a limit during
 `wait_idle` raises DeviceReportedError with the status word; a move that does not end
 in time is aborted (`ab`) and raises DeviceTimeout.
 
+After a following-error trip the driver does not re-enable the axis by itself: the
+protocol documents `EN` and the clients' recovery (`AB`, 33 ms, `EN`: EN is refused
+while the latch is set; design/protocols.md §2.3–2.4, what `initialise` sends), but not
+where an enabled drive servos to after it: if `AB` leaves the commanded position where
+the profile was (up to the following-error limit `FD` ahead of the tip, in the push's
+direction) the servo would close that gap at once, into the cell. So a retract on the
+tripped axis fails and the orchestrator's fallback withdraws along the approach axis;
+re-enabling waits for the manual's answer (or a bench measurement of `POS` before and
+after `AB`+`EN` on a tripped node).
+
 Waiting for a move: the driver knows where each axis came to rest and its own profile
 (SP, AC/DC), so it sleeps through the polls that could only answer "moving" (the first
 poll is the first `poll_s` tick at or after the move's expected end, of its trapezoidal
