@@ -5,6 +5,7 @@ wall clock. The run reaches the target."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -59,16 +60,25 @@ def test_the_socket_camera_grabs_the_served_worlds_frames(tmp_path: Path) -> Non
         open_camera(f"socket:{tmp_path / 'camera'}")
 
 
-def test_an_unknown_camera_backend_is_bad_input_naming_it_and_leaves_no_port_open(tmp_path: Path) -> None:
+@contextlib.contextmanager
+def _served(tmp_path: Path, serve_s: str):
+    """`orient emulate --link-dir` serving in its own process; the environment and the rig file's text."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     link = tmp_path / "bench"
     emulate = subprocess.Popen([sys.executable, "-m", "orient", "emulate", "--json", "--link-dir", str(link),
-                                "--seed", "0", "--serve-s", "60"],
+                                "--seed", "0", "--serve-s", serve_s],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         json.loads(emulate.stdout.readline())
+        yield env, (ROOT / "docs" / "rig.emulated.toml").read_text().replace("/tmp/bench", str(link))
+    finally:
+        emulate.terminate()
+        emulate.wait(timeout=10)
+
+
+def test_an_unknown_camera_backend_is_bad_input_naming_it_and_leaves_no_port_open(tmp_path: Path) -> None:
+    with _served(tmp_path, "60") as (env, text):
         rig_file = tmp_path / "rig.toml"
-        text = (ROOT / "docs" / "rig.emulated.toml").read_text().replace("/tmp/bench", str(link))
         rig_file.write_text(text.replace('backend = "socket"', 'backend = "webcam"'))
         assert 'backend = "webcam"' in rig_file.read_text()
         run = subprocess.run([sys.executable, "-m", "orient", "run", "--rig", str(rig_file), "--json", "--no-record"],
@@ -76,6 +86,3 @@ def test_an_unknown_camera_backend_is_bad_input_naming_it_and_leaves_no_port_ope
         assert run.returncode == 2, run.stderr[-3000:]
         assert "Traceback" not in run.stderr and run.stdout == ""
         assert "[camera] backend 'webcam'" in run.stderr and str(rig_file) in run.stderr
-    finally:
-        emulate.terminate()
-        emulate.wait(timeout=10)

@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--link-dir", help="also make stable symlinks DIR/stage, DIR/holding, DIR/injection, DIR/pump")
     parser.add_argument("--faults", metavar="FILE",
                         help="TOML with a table per device of fault settings (latency_s, drop_prob, corrupt_prob, "
-                             "error_replies, stall_moves, disconnect_at_s; the pump's alarm_at_s, alarm, "
+                             "error_replies, stall_moves, disconnect_at_s, silent_at_s; the pump's alarm_at_s, alarm, "
                              "alarm_repeats)")
     parser.add_argument("--options", metavar="FILE",
                         help="TOML with a table per device of emulator options over the bench's own, e.g. "

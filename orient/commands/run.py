@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", metavar="FILE", help="a real bench's rig configuration (wall clock)")
     parser.add_argument("--faults", metavar="FILE",
                         help="fault tables as for `orient emulate --faults` (a TOML table per device: latency_s, "
-                             "drop_prob, corrupt_prob, error_replies, stall_moves, disconnect_at_s); recorded")
+                             "drop_prob, corrupt_prob, error_replies, stall_moves, disconnect_at_s, silent_at_s); recorded")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON document")
     parser.add_argument("--settings", metavar="FILE", help="the run's settings from a TOML file of [section] tables "
                                                           "(orient/orchestrator/settings.py)")
