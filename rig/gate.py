@@ -98,7 +98,7 @@ class InjectionGate:
         except PumpAlarm as alarm:
             self._settle_alarm(alarm)
         except _LOST as exc:
-            raise self._trip(f"the holding line's pump is lost ({exc})") from exc
+            raise self._trip(f"the holding line's pump is lost ({exc})", lost=True) from exc
 
     def _settle_alarm(self, alarm: Any) -> None:
         """An alarm (acknowledged by its own reply): recover if the pump stood still and it clears."""
@@ -110,14 +110,17 @@ class InjectionGate:
         except PumpAlarm as again:
             raise self._trip(f"pump alarm {again.code} ({again.text}) does not clear") from again
         except _LOST as exc:
-            raise self._trip(f"the holding line's pump is lost after alarm {alarm.code} ({exc})") from exc
+            raise self._trip(f"the holding line's pump is lost after alarm {alarm.code} ({exc})", lost=True) from exc
         note = f"t = {self.rig.clock.now():.3f} s: pump alarm {alarm.code} ({alarm.text}) cleared; the pump stood still"
         log.warning("%s", note)
         self.recovered.append(note)
 
-    def _trip(self, message: str) -> HoldingLineFault:
+    def _trip(self, message: str, *, lost: bool = False) -> HoldingLineFault:
+        """The fault to raise; a pump given up as lost is asked with the watch's short timeout from now on."""
         fault = HoldingLineFault(message, port=self.rig.pump.name,
                                  last_exchange=self.rig.pump.transport.last_exchange)
+        if lost:
+            self.rig.pump.reply_timeout_s = self.watch_timeout_s
         log.error("%s", fault)
         self.tripped = fault
         return fault

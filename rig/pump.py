@@ -150,6 +150,11 @@ class NewEraPump:
         self.device = device or transport.name
         self.version: ne.Version | None = None
         self.history: list[FlowSegment] = []
+        # How long each request waits for its reply when not told (None: the port's own timeout). The
+        # rig's holding-line watch shortens it once it has given the pump up as lost, so the fault
+        # path's `stop` is still sent (a pump whose replies alone are lost still stops) without ~5 s
+        # of waiting on a silent line.
+        self.reply_timeout_s: float | None = None
 
     @classmethod
     def from_config(cls, transport: SerialTransport, config: "PumpConfig", *, limits: "SafetyLimits | None" = None,
@@ -341,6 +346,7 @@ class NewEraPump:
         """One request and its reply (each attempt waiting at most `timeout_s`, default the port's);
         errors and alarms raised as typed exceptions."""
         request = ne.encode_request(command, data, self.address)
+        timeout_s = timeout_s if timeout_s is not None else self.reply_timeout_s
         resent_com = False
         policy = self.retry if retry else NO_RETRY
         attempt = 0

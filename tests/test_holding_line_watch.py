@@ -64,14 +64,17 @@ def test_a_run_whose_pump_is_lost_retracts_and_ends_in_a_fault_naming_the_pump()
 
 def test_a_silent_pump_is_given_up_on_within_a_second_and_the_run_ends_retracted() -> None:
     """The pump stops answering (its port stays): the watch's short reply timeout (0.2 s x 4 attempts)
-    names the pump within a second of the poll, not the port's 4 x 1 s; the cleanup's own pump
-    commands then take the port's timeout, but the tip is out first."""
+    names the pump within a second of the poll, not the port's 4 x 1 s; the tip is retracted, and
+    the cleanup's pump stop is still sent, with the watch's timeout."""
     from orient.orchestrator.api import run_emulated
 
     summary = run_emulated(1, faults={"pump": {"silent_at_s": 2.0}})
     assert not summary["reached"] and "HoldingLineFault" in summary["fault"] and "pump" in summary["fault"]
     assert "no reply" in summary["fault"]
     assert "retract injection: ok" in summary["fault_cleanup"]
+    # given up within the next poll and 0.87 s; the cleanup's pump stop asked with the same short
+    # timeout (the STP, then the status: ~1.1 s), not the port's 1 s x 5
+    assert summary["sim_time_s"] < 5.0
     assert summary["truth"]["final_indentation_um"] == pytest.approx(0.0, abs=1e-9)
 
 
