@@ -252,8 +252,11 @@ class SiskiyouManipulator:
         self._command(all_nodes, "dc", accel_ac, retry=True)
 
     def position(self) -> dict[str, float]:
-        """Every axis's position in µm."""
-        return {axis: self._query(node, "pos") / self.counts_per_um for axis, node in self.nodes.items()}
+        """Every axis's position in µm, each read as a relative move's start is (`_steady_position_counts`):
+        the MVP's hex reply has no checksum, and one flipped bit can still be a hex digit (a tip read
+        337 mm away), so a value is taken once when it agrees with where the axis was seen to rest, else
+        when two reads agree."""
+        return {axis: self._steady_position_counts(axis) / self.counts_per_um for axis in self.nodes}
 
     def status(self, axis: str) -> AxisStatus:
         return AxisStatus(axis, Status(self._query(self._node(axis), "st") & 0xFFFF))

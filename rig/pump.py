@@ -179,7 +179,7 @@ class NewEraPump:
             except PumpAlarm as alarm:
                 if alarm.alarm != Alarm.RESET:
                     log.warning("%s: alarm at start-up acknowledged: %s", self.name, alarm)
-        self.version = self._parse(ne.parse_version, self._exchange("VER", retry=True))
+        self.version = self._query("VER", ne.parse_version)
         self.stop()
         if self.diameter_mm is not None:
             self._exchange("DIA", ne.format_number(self.diameter_mm), retry=True)
@@ -242,7 +242,7 @@ class NewEraPump:
 
     def dispensed(self) -> DispensedVolumes:
         """Volumes infused and withdrawn (µL) since the counters were cleared."""
-        d = self._parse(ne.parse_dispensed, self._exchange("DIS", retry=True))
+        d = self._query("DIS", ne.parse_dispensed)
         return DispensedVolumes(d.infused_ul(), d.withdrawn_ul())
 
     def clear_dispensed(self) -> None:
@@ -317,6 +317,19 @@ class NewEraPump:
             self.history[-1] = FlowSegment(last.t_start_s, last.q_ul_s, max(t_s, last.t_start_s))
 
     # -- wire --------------------------------------------------------------------------------
+
+    def _query(self, command: str, parser):  # type: ignore[no-untyped-def]
+        """A query's typed data; a reply whose frame held but whose data does not parse (a flipped bit
+        inside it: `NE1 00V3.928`) is asked again as a garbled reply is (`retry`)."""
+        for attempt in range(1, self.retry.attempts + 1):
+            reply = self._exchange(command, retry=True)   # its own retries for a lost or broken frame
+            try:
+                return self._parse(parser, reply)
+            except ProtocolError as exc:
+                if attempt == self.retry.attempts:
+                    raise
+                note_retry(self.transport, self.retry, attempt, command.encode(), exc)
+        raise AssertionError("unreachable")  # pragma: no cover
 
     def _parse(self, parser, reply: ne.Reply):  # type: ignore[no-untyped-def]
         """Typed reply data, or ProtocolError naming what did not parse."""

@@ -69,6 +69,13 @@ def test_a_relative_move_reads_pos_once_where_the_axis_is_known_to_rest_twice_ot
     m.move_by(x=-20.0)
     assert pos_reads() == 2
     assert fw.positions_um()[2] == pytest.approx(60.0, abs=0.01)
+    sent.clear()
+    assert m.position()["x"] == pytest.approx(60.0, abs=0.01)   # position() reads as a move's start does
+    assert pos_reads() == 1
+    m.stop(["x"])
+    sent.clear()
+    m.position()
+    assert pos_reads() == 2
 
 
 @pytest.mark.parametrize("echo,leading", [(True, True), (True, False), (False, True), (False, False)])

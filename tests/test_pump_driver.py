@@ -185,9 +185,28 @@ def test_bad_configuration_and_garbled_data_are_clean_errors(bench) -> None:
     with pytest.raises(ValueError, match="diameter"):
         NewEraPump(pump.transport, diameter_mm=100.0)
     pump.initialise()
-    fw.version = "SOMETHING ELSE"  # a reply whose data does not parse
+    fw.version = "SOMETHING ELSE"  # a reply whose data does not parse, every time: asked 4 times, then an error
+    retries = pump.transport.retries
     with pytest.raises(ProtocolError, match="NE<model>"):
         pump.initialise()
+    assert pump.transport.retries - retries == 3
+
+
+def test_a_version_reply_with_a_flipped_bit_inside_its_frame_is_asked_again(bench) -> None:
+    """`NE1 00V3.928`: STX, address, prompt and ETX held, the data did not (campaign seed 1, oocyte 4 trial 2)."""
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    good = fw.version
+    fw.version = "NE1 00V3.928"
+
+    def restore(port, direction, data, t) -> None:
+        if direction == "rx" and b"NE1 00" in data:
+            fw.version = good         # the next VER is answered whole
+
+    pump.transport.taps.append(restore)
+    retries = pump.transport.retries
+    assert pump.initialise().text() == good
+    assert pump.transport.retries - retries == 1
 
 
 def test_from_config_with_safety_limits(bench) -> None:
