@@ -232,9 +232,9 @@ class SiskiyouManipulator:
                     f"axis {axis} did not come up: {', '.join(status.faults())} (status 0x{int(status.status):04X})",
                     code=status.faults()[0], text=f"0x{int(status.status):04X}", port=self.name,
                     last_exchange=self.transport.last_exchange)
-        for axis, node in self.nodes.items():  # where each axis rests: the first move's start
-            if not statuses[axis].moving:
-                self._rest_counts[axis] = self._query(node, "pos")
+        for axis in self.nodes:  # where each axis rests: the first move's start, read until two reads agree
+            if not statuses[axis].moving:  # (a rest misread here would be trusted by every move after it)
+                self._rest_counts[axis] = self._steady_position_counts(axis)
 
     def set_acceleration(self, accel_ac: int) -> None:
         """The profile acceleration AC and deceleration DC of every axis, for the moves that follow.
