@@ -238,15 +238,27 @@ class PriorStage:
     def focus_um(self) -> float:
         """Focus drive position (µm, + up), from `PZ`."""
         self._require_focus()
-        self._known_focus = self._query(P.encode_command("PZ"), P.parse_int)
+        self._known_focus = self._steady_focus_units()
         return self._known_focus * self.focus_resolution_um
+
+    def _steady_focus_units(self) -> int:
+        """`PZ`, once when it agrees with where our last focus move left the drive, else until two reads
+        agree (three, median, when they differ): a flipped digit in a reply with no checksum would
+        otherwise become the base of the next relative `U`/`D`."""
+        first = self._query(P.encode_command("PZ"), P.parse_int)
+        if self._known_focus is not None and first == self._known_focus:
+            return first
+        second = self._query(P.encode_command("PZ"), P.parse_int)
+        if first == second:
+            return first
+        return sorted((first, second, self._query(P.encode_command("PZ"), P.parse_int)))[1]
 
     def move_focus_to(self, z_um: float) -> None:
         """Absolute focus move (µm): checked against the focus limit, sent as `U`/`D` from where
         the focus is (known after our last move, else read with `PZ`), waited for."""
         self._require_focus()
         self._check_focus(z_um)
-        here = self._known_focus if self._known_focus is not None else self._query(P.encode_command("PZ"), P.parse_int)
+        here = self._known_focus if self._known_focus is not None else self._steady_focus_units()
         target = self._focus_units(z_um)
         if target != here:
             self._known_focus = None

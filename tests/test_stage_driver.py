@@ -363,12 +363,13 @@ def test_focus_moves_in_um_on_the_wire_in_tenths_with_U_and_D(rig) -> None:
     rig.stage.move_focus_to(3.25)
     # 3.25 µm → 32 units of 0.1 µm (nearest, half to even); the move took its time on the clock
     assert rig.commands[rig.commands.index(b"U,32") - 1] == b"PZ" and rig.commands[-1] == b"$"
-    assert rig.commands.count(b"PZ") == 1     # the next move starts from the known position
+    assert rig.commands.count(b"PZ") == 2     # not known yet: read until two agree; the next move starts
+    #                                           from the known position
     assert rig.clock.now() - t0 >= 2 * (3.2 / 3000.0) ** 0.5 - 1e-9
     assert rig.stage.focus_um() == pytest.approx(3.2) and rig.fw.focus_um() == pytest.approx(3.2)
     assert not rig.fw.is_moving() and rig.fw.position_um()[2] == pytest.approx(3.2)
     rig.stage.move_focus_to(4.0)
-    assert rig.commands.count(b"PZ") == 2 and b"U,8" in rig.commands
+    assert rig.commands.count(b"PZ") == 3 and b"U,8" in rig.commands   # focus_um(): once, it agreed
     rig.stage.move_focus_by(-5.8)
     assert b"D,58" in rig.commands and rig.stage.focus_um() == pytest.approx(-1.8)
     n = len(rig.commands)
