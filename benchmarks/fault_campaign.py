@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=20)
     parser.add_argument("--seed", type=int, default=1, help="campaign seed (fault tables and oocytes)")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--timeout-s", type=float, default=300.0, help="wall time after which a run is a hang")
+    parser.add_argument("--timeout-s", type=float, default=900.0, help="wall time after which a run is a hang")
     parser.add_argument("--out", default=None, help="folder of runs.jsonl (default fault-campaign-SEED)")
     parser.add_argument("--resume", action="store_true", help="go on with a stopped campaign in --out")
     parser.add_argument("--json", action="store_true", help="print the experiment's JSON (campaign included)")

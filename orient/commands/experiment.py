@@ -88,9 +88,9 @@ def add_fault_arguments(parser: argparse.ArgumentParser) -> None:
                              "campaign.py: latency <= 50 ms, <= 3 %% dropped, <= 2 %% corrupted per port; clearing "
                              "pump alarms on some trials, the pump lost, silent or stuck on a few); prints the "
                              "campaign's table; exit 0 when it meets its goal, 1 when not")
-    parser.add_argument("--run-timeout-s", type=float, default=300.0, metavar="S",
+    parser.add_argument("--run-timeout-s", type=float, default=900.0, metavar="S",
                         help="with --faults or --fault-campaign: wall time after which a run is counted as a "
-                             "hang (default 300)")
+                             "hang (default 900: a long faulted run took 349 s on a machine at load 18, 64 s of CPU)")
 
 
 def fault_tasks(args: argparse.Namespace, tasks: list[dict], seed: int) -> list[dict]:
