@@ -136,7 +136,7 @@ class PriorStage:
         """Standard mode (`COMP,0`), firmware version, resolution (`RES,s`), speed (`SMS`), `SAS`."""
         self._ack(P.encode_command("COMP", 0))
         version = self._query(P.encode_command("VERSION"), P.parse_version)
-        resolution = self._query(P.encode_command("RES", "s"), P.parse_float)
+        resolution = self._steady_query(P.encode_command("RES", "s"), P.parse_float)
         wanted = self._wanted_resolution_um
         if wanted is not None and not math.isclose(resolution, wanted, rel_tol=1e-9):
             self._ack(P.encode_set_resolution(wanted))
@@ -159,12 +159,21 @@ class PriorStage:
         self.acceleration_percent = self._query(P.encode_command("SAS"), P.parse_int)
         self.has_focus = self._detect_focus()
         if self.has_focus:
-            self.focus_resolution_um = self._query(P.encode_command("RES", "z"), P.parse_float)
+            self.focus_resolution_um = self._steady_query(P.encode_command("RES", "z"), P.parse_float)
             if not self.focus_resolution_um > 0:
                 raise ProtocolError(f"controller reports focus resolution {self.focus_resolution_um} µm",
                                     port=self.transport.name, last_exchange=self.transport.last_exchange)
         return StageState(version.text, self.resolution_um, self.speed_percent, self.acceleration_percent,
                           self.has_focus, self.focus_resolution_um if self.has_focus else None)
+
+    def _steady_query(self, request: bytes, parser):  # type: ignore[no-untyped-def]
+        """A setting read at start-up until two reads agree (three, median, when they differ): a reply has no
+        checksum, and one flipped bit (`0.1` → `0.0`, campaign seed 1 oocyte 11 trial 4) would scale every
+        move after it."""
+        first, second = self._query(request, parser), self._query(request, parser)
+        if first == second:
+            return first
+        return sorted((first, second, self._query(request, parser)))[1]
 
     def _detect_focus(self) -> bool:
         """`FOCUS`: a drive named (fitted) or `FOCUS = NONE`; a controller that refuses it has none."""
