@@ -18,10 +18,21 @@ each retry counted in `transport.retries` and logged to `rig.retry`); `m` (start
 is never resent blindly: if its echo does not come back the driver asks every axis's
 status and position and sends `m` once more only when all are idle short of their
 targets. A fault bit in a status word is read twice before it counts (one garbled word
-never ends a run), and the `pos` a relative move starts from is read until two agree.
+never ends a run), and the `pos` a relative move starts from is read until two agree (or once,
+when it agrees with where the driver saw the axis come to rest).
 A node that trips (following error, drive disabled) or stops at a limit during
 `wait_idle` raises DeviceReportedError with the status word; a move that does not end
 in time is aborted (`ab`) and raises DeviceTimeout.
+
+After a following-error trip the driver does not re-enable the axis by itself: the
+protocol documents `EN` and the clients' recovery (`AB`, 33 ms, `EN`: EN is refused
+while the latch is set; design/protocols.md §2.3–2.4, what `initialise` sends), but not
+where an enabled drive servos to after it: if `AB` leaves the commanded position where
+the profile was (up to the following-error limit `FD` ahead of the tip, in the push's
+direction) the servo would close that gap at once, into the cell. So a retract on the
+tripped axis fails and the orchestrator's fallback withdraws along the approach axis;
+re-enabling waits for the manual's answer (or a bench measurement of `POS` before and
+after `AB`+`EN` on a tripped node).
 
 Waiting for a move: the driver knows where each axis came to rest and its own profile
 (SP, AC/DC), so it sleeps through the polls that could only answer "moving" (the first
@@ -221,9 +232,9 @@ class SiskiyouManipulator:
                     f"axis {axis} did not come up: {', '.join(status.faults())} (status 0x{int(status.status):04X})",
                     code=status.faults()[0], text=f"0x{int(status.status):04X}", port=self.name,
                     last_exchange=self.transport.last_exchange)
-        for axis, node in self.nodes.items():  # where each axis rests: the first move's start
-            if not statuses[axis].moving:
-                self._rest_counts[axis] = self._query(node, "pos")
+        for axis in self.nodes:  # where each axis rests: the first move's start, read until two reads agree
+            if not statuses[axis].moving:  # (a rest misread here would be trusted by every move after it)
+                self._rest_counts[axis] = self._steady_position_counts(axis)
 
     def set_acceleration(self, accel_ac: int) -> None:
         """The profile acceleration AC and deceleration DC of every axis, for the moves that follow.
@@ -241,8 +252,11 @@ class SiskiyouManipulator:
         self._command(all_nodes, "dc", accel_ac, retry=True)
 
     def position(self) -> dict[str, float]:
-        """Every axis's position in µm."""
-        return {axis: self._query(node, "pos") / self.counts_per_um for axis, node in self.nodes.items()}
+        """Every axis's position in µm, each read as a relative move's start is (`_steady_position_counts`):
+        the MVP's hex reply has no checksum, and one flipped bit can still be a hex digit (a tip read
+        337 mm away), so a value is taken once when it agrees with where the axis was seen to rest, else
+        when two reads agree."""
+        return {axis: self._steady_position_counts(axis) / self.counts_per_um for axis in self.nodes}
 
     def status(self, axis: str) -> AxisStatus:
         return AxisStatus(axis, Status(self._query(self._node(axis), "st") & 0xFFFF))
@@ -288,7 +302,7 @@ class SiskiyouManipulator:
                 timeout_s: float | None = None, **deltas: float) -> None:
         """Move the named axes by relative distances (µm) from where they are now."""
         steps = dict(axes_um or {}, **deltas)
-        here = {axis: self._steady_position_counts(self._node(axis)) / self.counts_per_um for axis in steps}
+        here = {axis: self._steady_position_counts(axis) / self.counts_per_um for axis in steps}
         self.move_to({axis: here[axis] + d for axis, d in steps.items()}, wait=wait, timeout_s=timeout_s)
 
     def withdraw(self, distance_um: float, *, wait: bool = True, timeout_s: float | None = None) -> None:
@@ -327,10 +341,16 @@ class SiskiyouManipulator:
         counts = self._rest_counts.get(axis)
         return None if counts is None else counts / self.counts_per_um
 
-    def _steady_position_counts(self, node: int) -> int:
-        """`pos` read twice (three times, median, when they differ): one garbled digit never
-        becomes the start of a relative move."""
-        first, second = self._query(node, "pos"), self._query(node, "pos")
+    def _steady_position_counts(self, axis: str) -> int:
+        """Where a relative move starts: one garbled digit never becomes its start. Once when the
+        axis is known to rest (after a move the driver saw end) and `pos` agrees with that rest
+        within `arrival_counts`; else `pos` read twice (three times, median, when they differ)."""
+        node = self._node(axis)
+        first = self._query(node, "pos")
+        rest = self._rest_counts.get(axis)
+        if rest is not None and abs(first - rest) <= self.arrival_counts:
+            return first
+        second = self._query(node, "pos")
         if first == second:
             return first
         return sorted((first, second, self._query(node, "pos")))[1]

@@ -150,6 +150,11 @@ class NewEraPump:
         self.device = device or transport.name
         self.version: ne.Version | None = None
         self.history: list[FlowSegment] = []
+        # How long each request waits for its reply when not told (None: the port's own timeout). The
+        # rig's holding-line watch shortens it once it has given the pump up as lost, so the fault
+        # path's `stop` is still sent (a pump whose replies alone are lost still stops) without ~5 s
+        # of waiting on a silent line.
+        self.reply_timeout_s: float | None = None
 
     @classmethod
     def from_config(cls, transport: SerialTransport, config: "PumpConfig", *, limits: "SafetyLimits | None" = None,
@@ -174,7 +179,7 @@ class NewEraPump:
             except PumpAlarm as alarm:
                 if alarm.alarm != Alarm.RESET:
                     log.warning("%s: alarm at start-up acknowledged: %s", self.name, alarm)
-        self.version = self._parse(ne.parse_version, self._exchange("VER", retry=True))
+        self.version = self._query("VER", ne.parse_version)
         self.stop()
         if self.diameter_mm is not None:
             self._exchange("DIA", ne.format_number(self.diameter_mm), retry=True)
@@ -224,8 +229,12 @@ class NewEraPump:
                             reply.status.value)
         raise AssertionError("unreachable")  # pragma: no cover
 
-    def status(self) -> PumpState:
-        reply = self._exchange("", retry=True)
+    def status(self, timeout_s: float | None = None) -> PumpState:
+        """The pump's prompt (stopped, infusing, withdrawing, paused, ...); retried as `retry` says.
+
+        `timeout_s` bounds the wait for each attempt's reply (default: the port's own): the rig's
+        holding-line watch asks with a short one, so a silent pump is given up on in under a second."""
+        reply = self._exchange("", retry=True, timeout_s=timeout_s)
         assert reply.status is not None
         if not reply.status.pumping:
             self._close_flow(self.clock.now())
@@ -233,7 +242,7 @@ class NewEraPump:
 
     def dispensed(self) -> DispensedVolumes:
         """Volumes infused and withdrawn (µL) since the counters were cleared."""
-        d = self._parse(ne.parse_dispensed, self._exchange("DIS", retry=True))
+        d = self._query("DIS", ne.parse_dispensed)
         return DispensedVolumes(d.infused_ul(), d.withdrawn_ul())
 
     def clear_dispensed(self) -> None:
@@ -309,6 +318,19 @@ class NewEraPump:
 
     # -- wire --------------------------------------------------------------------------------
 
+    def _query(self, command: str, parser):  # type: ignore[no-untyped-def]
+        """A query's typed data; a reply whose frame held but whose data does not parse (a flipped bit
+        inside it: `NE1 00V3.928`) is asked again as a garbled reply is (`retry`)."""
+        for attempt in range(1, self.retry.attempts + 1):
+            reply = self._exchange(command, retry=True)   # its own retries for a lost or broken frame
+            try:
+                return self._parse(parser, reply)
+            except ProtocolError as exc:
+                if attempt == self.retry.attempts:
+                    raise
+                note_retry(self.transport, self.retry, attempt, command.encode(), exc)
+        raise AssertionError("unreachable")  # pragma: no cover
+
     def _parse(self, parser, reply: ne.Reply):  # type: ignore[no-untyped-def]
         """Typed reply data, or ProtocolError naming what did not parse."""
         try:
@@ -316,8 +338,8 @@ class NewEraPump:
         except ne.NewEraCodecError as exc:
             raise ProtocolError(str(exc), port=self.name, last_exchange=self.transport.last_exchange) from exc
 
-    def _read_reply(self) -> ne.Reply:
-        frame = self.transport.read_until(_ETX)
+    def _read_reply(self, timeout_s: float | None = None) -> ne.Reply:
+        frame = self.transport.read_until(_ETX, timeout_s)
         start = frame.rfind(_STX)
         if start < 0:
             raise ProtocolError(f"reply without STX: {frame!r}", port=self.name,
@@ -333,9 +355,11 @@ class NewEraPump:
                                 last_exchange=self.transport.last_exchange)
         return reply
 
-    def _exchange(self, command: str, data: str = "", *, retry: bool) -> ne.Reply:
-        """One request and its reply; errors and alarms raised as typed exceptions."""
+    def _exchange(self, command: str, data: str = "", *, retry: bool, timeout_s: float | None = None) -> ne.Reply:
+        """One request and its reply (each attempt waiting at most `timeout_s`, default the port's);
+        errors and alarms raised as typed exceptions."""
         request = ne.encode_request(command, data, self.address)
+        timeout_s = timeout_s if timeout_s is not None else self.reply_timeout_s
         resent_com = False
         policy = self.retry if retry else NO_RETRY
         attempt = 0
@@ -346,7 +370,7 @@ class NewEraPump:
                     log.warning("%s: discarded %r before %r", self.name, stale, request)
                 self.transport.write(request)
                 try:
-                    reply = self._read_reply()
+                    reply = self._read_reply(timeout_s)
                 except (ProtocolError, DeviceTimeout) as exc:
                     attempt += 1
                     if attempt < policy.attempts:

@@ -19,6 +19,7 @@ import random
 import re
 import sys
 
+from orient.commands.fault_file import load_faults
 from orient.errors import InputError
 
 EXAMPLE = "orient run --seed 7 --target 12 --controller lqr --json"
@@ -37,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "e.g. with --scenario hidden_mounting")
     parser.add_argument("--faults", metavar="FILE",
                         help="fault tables as for `orient emulate --faults` (a TOML table per device: latency_s, "
-                             "drop_prob, corrupt_prob, error_replies, stall_moves, disconnect_at_s); recorded")
+                             "drop_prob, corrupt_prob, error_replies, stall_moves, disconnect_at_s, silent_at_s); recorded")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON document")
     parser.add_argument("--settings", metavar="FILE", help="the run's settings from a TOML file of [section] tables "
                                                           "(orient/orchestrator/settings.py)")
@@ -83,26 +84,6 @@ def _progress():
                       f"error={err}")
 
     return on_state
-
-
-def load_faults(path: str) -> dict:
-    """`--faults FILE`: the fault tables of `orient emulate --faults` (a TOML table per device), checked."""
-    import tomllib
-    from pathlib import Path
-
-    from rig.emulated import check_faults
-
-    try:
-        faults = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise InputError(f"--faults {path}: cannot read the fault file: {exc.strerror or exc}") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"--faults {path}: not valid TOML: {exc}") from exc
-    try:
-        check_faults(faults)
-    except ValueError as exc:
-        raise InputError(f"--faults {path}: {exc}") from exc
-    return faults
 
 
 def check_scenario(path: str, seed: int) -> None:
@@ -182,7 +163,10 @@ def _run(args: argparse.Namespace, target: float, settings, run_emulated, run_on
         refusal = config.calibration.refusal(args.rig)
         if refusal is not None:
             raise InputError(refusal)
-        rig = open_rig(config)
+        try:
+            rig = open_rig(config)
+        except (ConfigError, ValueError) as exc:   # an unknown camera backend, a port left 'emulated'
+            raise InputError(f"--rig {args.rig}: {exc}") from exc
         try:
             return run_on_rig(rig, controller=args.controller, target_rad=target, seed=args.seed,
                               settings=settings, on_state=_progress(), observers=[stop])
