@@ -80,16 +80,11 @@ class SceneBuilder:
         rot = tuple(tuple(float(v) for v in row) for row in ooc.rot)
         return SolidPx(cx, cy, float(ooc.centre_um[2]), rot, tuple(float(v) for v in ooc.semi_axes_um))  # type: ignore[arg-type]
 
-    def build(self, frame_index: int) -> tuple[Scene, dict[str, Any]]:
+    def _dents(self, zf: float) -> list[Dent]:
+        """The zona's visible dents: the injection tip's indentation (fading out of focus) and the aspiration."""
         w = self.world
         ooc = w.oocyte
-        zf = w.focal_plane_z_um()
-        inp = w._sample
-        zona = self._ellipse_px(ooc.shape_matrix(), ooc.centre_um, zf)
-        cyto = self._ellipse_px(ooc.shape_matrix(ooc.cyto_semi_axes_um), ooc.cytoplasm_centre_um(), zf)
-        yaw = ooc.in_plane_angle_rad() + self.rot
         dents: list[Dent] = []
-        truth_b = w.truth()
         if w._contact_pt is not None and w._indent > 0:
             cp = w._contact_pt
             fade = math.exp(-(((cp[2] - zf) / 6.0) ** 2))
@@ -101,6 +96,18 @@ class SceneBuilder:
             hp = ooc.centre_um - np.array([ooc.extent_along_um(np.array([-1.0, 0, 0])), 0, 0])
             x, y = self.px(hp)
             dents.append(Dent(x, y, -w._aspirated_um / self.s, 0.6 * w.scenario.holding.inner_radius_um / self.s))
+        return dents
+
+    def build(self, frame_index: int) -> tuple[Scene, dict[str, Any]]:
+        w = self.world
+        ooc = w.oocyte
+        zf = w.focal_plane_z_um()
+        inp = w._sample
+        zona = self._ellipse_px(ooc.shape_matrix(), ooc.centre_um, zf)
+        cyto = self._ellipse_px(ooc.shape_matrix(ooc.cyto_semi_axes_um), ooc.cytoplasm_centre_um(), zf)
+        yaw = ooc.in_plane_angle_rad() + self.rot
+        dents = self._dents(zf)
+        truth_b = w.truth()
         pb = ooc.polar_body_um()
         pb_dz = float(pb[2] - zf)
         pbx, pby = self.px(pb)
