@@ -75,6 +75,7 @@ def closed_loop(rows: dict[int, tuple], seeds: list[int]) -> None:
     print("\n| seed | calibrated | truth | nominal |")
     print("| --- | --- | --- | --- |")
     reached = {"calibrated": 0, "truth": 0, "nominal": 0}
+    at_bar = dict.fromkeys(reached, 0)   # the orchestrator issue's bar: reached, true error < 1°, true max < 4 µm
     for seed in seeds:
         cal, truth = rows[seed][0], rows[seed][1]
         cells = []
@@ -86,11 +87,16 @@ def closed_loop(rows: dict[int, tuple], seeds: list[int]) -> None:
                              target_rad=math.pi / 2, config=config)
             reached[label] += bool(s["reached"])
             err = s.get("truth", {}).get("final_error_deg")
+            worst_um = s.get("truth", {}).get("max_deformation_um")
+            at_bar[label] += bool(s["reached"] and err is not None and err < 1.0
+                                  and worst_um is not None and worst_um < 4.0)
             cells.append(f"{'reached' if s['reached'] else 'not'} ({s['cycles']} cycles, "
                          f"{'–' if err is None else f'{err:.1f}°'})")
         print(f"| {seed} | " + " | ".join(cells) + " |", flush=True)
     print(f"reached: calibrated {reached['calibrated']}/{len(seeds)}, truth {reached['truth']}/{len(seeds)}, "
           f"nominal {reached['nominal']}/{len(seeds)}")
+    print(f"at the bar: calibrated {at_bar['calibrated']}/{len(seeds)}, truth {at_bar['truth']}/{len(seeds)}, "
+          f"nominal {at_bar['nominal']}/{len(seeds)}")
 
 
 def main() -> None:
