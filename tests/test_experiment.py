@@ -169,3 +169,16 @@ def test_the_lqr_vs_pid_verdict_compares_the_trials_both_finished() -> None:
     note = comparison_note(result)
     assert "is lower than PID's 12.50 µm (n = 3) on the 3 trials both reached zero error on" in note
     assert "LQR 107.88 µm (n = 4)" in note
+
+
+def test_an_experiments_settings_reach_every_run_and_a_bad_one_is_exit_2() -> None:
+    from orient.experiment.harness import run_arguments, tasks_of
+    from orient.orchestrator.settings import RunSettings
+
+    changed = RunSettings().with_overrides(["mechanics.enabled=false"])
+    task = {**tasks_of(draw_design(3, 1, 1), ["lqr"])[0], "settings": changed.to_dict()}
+    assert run_arguments(task)["settings"] == changed != RunSettings()
+    assert "settings" not in run_arguments(tasks_of(draw_design(3, 1, 1), ["lqr"])[0])   # shipped: none passed
+    p = subprocess.run([sys.executable, "-m", "orient", "experiment", "--set", "mechanics.nonesuch=1", "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "--set" in p.stderr and "nonesuch" in p.stderr and p.stdout == ""

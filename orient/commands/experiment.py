@@ -27,6 +27,10 @@ under its own drawn one (orient/experiment/campaign.py); a run that does not end
 unhandled exceptions, safety breaches, faults by reason, the share at the bar under the
 recoverable faults) and exit 0 when it meets its goal, 1 when not. `--resume` and
 `--engine ray` work as without faults (a run's table is drawn from the seed and its trial).
+
+`--settings FILE` / `--set SECTION.NAME=VALUE` (as for `orient run`) run every run under those
+settings, written whole into experiment.json (`settings`, null for the shipped ones): a study
+compares settings on the same design without changing code (e.g. `--set mechanics.enabled=false`).
 """
 
 from __future__ import annotations
@@ -57,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="folder for plots and run records (default: experiment-SEED in the working directory)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON document")
+    from orient.commands.run import add_settings_arguments
+
+    add_settings_arguments(parser)   # every run of the experiment under these settings (in experiment.json)
     add_engine_arguments(parser)
     add_fault_arguments(parser)
     parser.add_argument("--analyse", metavar="RUNS", default=None,
@@ -198,6 +205,10 @@ def run(args: argparse.Namespace) -> int:
     design = draw_design(seed, args.oocytes, args.trials)
     baseline = min(args.baseline_oocytes or args.oocytes, args.oocytes)
     tasks = fault_tasks(args, tasks_of(design, controllers, baseline), seed)
+    settings = changed_settings(args)
+    if settings is not None:
+        for task in tasks:
+            task["settings"] = settings
     others = [c for c in controllers if c != "lqr"]
     scope = (f"; {', '.join(others)} on the first {baseline}" if others and baseline < args.oocytes else "")
     under = (f", under the faults of {args.faults}" if args.faults else
@@ -208,7 +219,20 @@ def run(args: argparse.Namespace) -> int:
     records = run_logged(args, tasks, out, controllers, workers)
     wall_s = time.perf_counter() - started
     return _report(args, records, controllers, seed=seed, out=out, planned=len(tasks), wall_s=wall_s,
-                   workers=workers, baseline=baseline, design=design.to_dict())
+                   workers=workers, baseline=baseline, design=design.to_dict(), settings=settings)
+
+
+def changed_settings(args: argparse.Namespace) -> dict | None:
+    """The runs' settings from --settings/--set, whole (as RunSettings.to_dict), or None for the shipped ones."""
+    from orient.commands.run import run_settings
+    from orient.orchestrator.settings import RunSettings
+
+    settings = run_settings(args)
+    if settings == RunSettings():
+        return None
+    print(f"settings changed: {' '.join(args.set_values)}{' from ' + args.settings if args.settings else ''}",
+          file=sys.stderr)
+    return settings.to_dict()
 
 
 def workers_of(args: argparse.Namespace) -> int:
@@ -260,7 +284,8 @@ def _load_runs(path: str, controllers: list[str]) -> tuple[list[dict], list[str]
 
 def _report(args: argparse.Namespace, records: list[dict], controllers: list[str], *, seed: int | None = None,
             out: Path | None = None, planned: int | None = None, wall_s: float | None = None,
-            workers: int | None = None, baseline: int | None = None, design: dict | None = None) -> int:
+            workers: int | None = None, baseline: int | None = None, design: dict | None = None,
+            settings: dict | None = None) -> int:
     from orient.experiment import analyse
     from orient.experiment.plots import write_plots
     from orient.experiment.table import PAPER, fault_lines, format_table
@@ -296,6 +321,7 @@ def _report(args: argparse.Namespace, records: list[dict], controllers: list[str
         "note": note,
         "paper": PAPER,
         "design": design,
+        "settings": settings,   # None: the shipped RunSettings
         "analysed_from": args.analyse,
         "plots": [str(p) for p in plots],
         "runs_file": str(out / "runs.json"),

@@ -40,10 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fault tables as for `orient emulate --faults` (a TOML table per device: latency_s, "
                              "drop_prob, corrupt_prob, error_replies, stall_moves, disconnect_at_s, silent_at_s); recorded")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON document")
-    parser.add_argument("--settings", metavar="FILE", help="the run's settings from a TOML file of [section] tables "
-                                                          "(orient/orchestrator/settings.py)")
-    parser.add_argument("--set", metavar="SECTION.NAME=VALUE", action="append", default=[], dest="set_values",
-                        help="one setting, e.g. --set search.gain=2.0 (after --settings; repeatable)")
+    add_settings_arguments(parser)
     from orient.recording.cli import add_record_arguments  # --record FILE / --no-record (issue 7)
 
     add_record_arguments(parser)
@@ -105,6 +102,14 @@ def emulated_inputs(args: argparse.Namespace) -> tuple[int, dict | None]:
     if args.scenario is not None:
         check_scenario(args.scenario, seed)
     return seed, (load_faults(args.faults) if args.faults is not None else None)
+
+
+def add_settings_arguments(parser: argparse.ArgumentParser) -> None:
+    """--settings FILE and --set SECTION.NAME=VALUE: a run's settings as data (orient run, orient experiment)."""
+    parser.add_argument("--settings", metavar="FILE", help="the run's settings from a TOML file of [section] tables "
+                                                          "(orient/orchestrator/settings.py)")
+    parser.add_argument("--set", metavar="SECTION.NAME=VALUE", action="append", default=[], dest="set_values",
+                        help="one setting, e.g. --set search.gain=2.0 (after --settings; repeatable)")
 
 
 def run_settings(args: argparse.Namespace):

@@ -87,14 +87,19 @@ def _estimator() -> Any:
 def run_arguments(task: dict[str, Any]) -> dict[str, Any]:
     """The keyword arguments of `run_emulated` for a task: the one place tasks meet the orchestrator's API.
 
-    A task may carry `faults` ({device: fault plan}) and `params` ({section: {field: value}} over
-    the run's default parameters: controller settings, limits); an experiment's tasks carry neither."""
+    A task may carry `faults` ({device: fault plan}), `params` ({section: {field: value}} over
+    the run's default parameters: controller settings, limits) and `settings` (RunSettings.to_dict(),
+    from `orient experiment --settings/--set`); an experiment's tasks with the shipped settings carry none."""
     kwargs: dict[str, Any] = {"scenario": task["scenario"], "controller": task["controller"],
                               "target_rad": task["target_rad"], "estimator": _estimator()}
     if task.get("faults"):
         kwargs["faults"] = task["faults"]
     if task.get("params"):
         kwargs["params"] = run_parameters_with(task["params"])
+    if task.get("settings"):
+        from orient.orchestrator.settings import RunSettings
+
+        kwargs["settings"] = RunSettings.from_dict(task["settings"])
     return kwargs
 
 
