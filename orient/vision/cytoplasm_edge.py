@@ -19,7 +19,7 @@ import math
 import cv2
 import numpy as np
 
-from orient.vision.geometry import WORK_UM_PER_PX, Ellipse
+from orient.vision.geometry import WORK_UM_PER_PX, Ellipse, zona_rays
 from orient.vision.zona import MAX_AXIS_RATIO, robust_ellipse
 
 RAYS = 96
@@ -38,19 +38,13 @@ def edge_ellipse(std: np.ndarray, zona: Ellipse, zona_thickness_um: float) -> El
     """The cytoplasm's edge (working px) inside `zona`, or None where no clear edge is seen on enough rays."""
     um = 1.0 / WORK_UM_PER_PX
     k = max(3, round(SMOOTH_UM * um)) | 1
-    r_box = zona.a_px + 4
-    x0, y0 = max(0, int(zona.cx_px - r_box)), max(0, int(zona.cy_px - r_box))
-    x1, y1 = min(std.shape[1], int(zona.cx_px + r_box) + 2), min(std.shape[0], int(zona.cy_px + r_box) + 2)
-    if x1 - x0 < 16 or y1 - y0 < 16:
+    frame = zona_rays(zona, std.shape, RAYS)
+    if frame is None:
         return None
-    sm = cv2.blur(std[y0:y1, x0:x1], (k, k))
-    cx, cy = zona.cx_px - x0, zona.cy_px - y0
-    th = np.linspace(0, 2 * math.pi, RAYS, endpoint=False)
-    c, s = np.cos(th), np.sin(th)
+    x0, y0 = frame.x0, frame.y0
+    sm = cv2.blur(std[y0:frame.y1, x0:frame.x1], (k, k))
+    cx, cy, c, s, r_zona = frame.cx, frame.cy, frame.cos, frame.sin, frame.r_zona
     # the zona's inner contour along each ray (the zona's radius there, less its thickness)
-    t = math.radians(zona.angle_deg)
-    u, v = c * math.cos(t) + s * math.sin(t), -c * math.sin(t) + s * math.cos(t)
-    r_zona = 1.0 / np.sqrt((u / zona.a_px) ** 2 + (v / zona.b_px) ** 2)
     r_inner = r_zona - zona_thickness_um * um
     rr = np.arange(0.0, float(r_zona.max()), 1.0)
     xs = (cx + c[:, None] * rr[None, :]).astype(np.float32)

@@ -24,7 +24,7 @@ import math
 import cv2
 import numpy as np
 
-from orient.vision.geometry import WORK_UM_PER_PX, Ellipse
+from orient.vision.geometry import WORK_UM_PER_PX, Ellipse, zona_rays
 from orient.vision.zona import MAX_AXIS_RATIO, robust_ellipse
 
 RAYS = 128
@@ -67,21 +67,15 @@ def ring_ellipse(work: np.ndarray, zona: Ellipse, inside_um: float = 0.0) -> Ell
     """The cytoplasm's dark ring (working px) inside `zona`, or None where no ring is seen (module docstring);
     `inside_um`: searched at least that far inside the zona's fit (a zona known to be its outer contour)."""
     um = 1.0 / WORK_UM_PER_PX
-    r_box = zona.a_px * RING_TO + 4
-    x0, y0 = max(0, int(zona.cx_px - r_box)), max(0, int(zona.cy_px - r_box))
-    x1, y1 = min(work.shape[1], int(zona.cx_px + r_box) + 2), min(work.shape[0], int(zona.cy_px + r_box) + 2)
-    if x1 - x0 < 16 or y1 - y0 < 16:
+    frame = zona_rays(zona, work.shape, RAYS, RING_TO)
+    if frame is None:
         return None
+    x0, y0, x1, y1 = frame.x0, frame.y0, frame.x1, frame.y1
     w = work[y0:y1, x0:x1].astype(np.float32)
     k = max(3, round(DARK_WINDOW_UM * um)) | 1
     spread = float(w.std()) or 1.0
     dark = (cv2.blur(w, (k, k), borderType=cv2.BORDER_REFLECT) - w) / spread
-    cx, cy = zona.cx_px - x0, zona.cy_px - y0
-    th = np.linspace(0, 2 * math.pi, RAYS, endpoint=False)
-    c, s = np.cos(th), np.sin(th)
-    t = math.radians(zona.angle_deg)
-    u, v = c * math.cos(t) + s * math.sin(t), -c * math.sin(t) + s * math.cos(t)
-    r_zona = 1.0 / np.sqrt((u / zona.a_px) ** 2 + (v / zona.b_px) ** 2)
+    cx, cy, c, s, r_zona = frame.cx, frame.cy, frame.cos, frame.sin, frame.r_zona
     rr = np.arange(0.0, float(r_zona.max()) * RING_TO + 1, 1.0)
     xs = (cx + c[:, None] * rr[None, :]).astype(np.float32)
     ys = (cy + s[:, None] * rr[None, :]).astype(np.float32)

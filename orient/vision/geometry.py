@@ -126,3 +126,35 @@ class Circle:
 
     def to_dict(self) -> dict:
         return {"cx_px": self.cx_px, "cy_px": self.cy_px, "r_px": self.r_px}
+
+
+@dataclass(frozen=True)
+class ZonaRays:
+    """Rays from a zona's centre in a box cut around it: the box's corner, the centre in the box, each ray's
+    unit vector and the zona's outer radius along it (working px); for profiles taken in the zona's polar frame."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+    cx: float
+    cy: float
+    cos: np.ndarray
+    sin: np.ndarray
+    r_zona: np.ndarray
+
+
+def zona_rays(zona: Ellipse, shape: tuple[int, ...], rays: int, reach: float = 1.0) -> ZonaRays | None:
+    """`rays` rays round `zona`, in the box out to `reach` × its semi-major axis (+4 px) clipped to an image of
+    `shape`; None when that box is under 16 px a side (the zona mostly out of the frame)."""
+    r_box = zona.a_px * reach + 4
+    x0, y0 = max(0, int(zona.cx_px - r_box)), max(0, int(zona.cy_px - r_box))
+    x1, y1 = min(shape[1], int(zona.cx_px + r_box) + 2), min(shape[0], int(zona.cy_px + r_box) + 2)
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    th = np.linspace(0, 2 * math.pi, rays, endpoint=False)
+    c, s = np.cos(th), np.sin(th)
+    t = math.radians(zona.angle_deg)
+    u, v = c * math.cos(t) + s * math.sin(t), -c * math.sin(t) + s * math.cos(t)
+    r_zona = 1.0 / np.sqrt((u / zona.a_px) ** 2 + (v / zona.b_px) ** 2)
+    return ZonaRays(x0, y0, x1, y1, zona.cx_px - x0, zona.cy_px - y0, c, s, r_zona)
