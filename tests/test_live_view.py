@@ -36,6 +36,22 @@ def _url(proc: subprocess.Popen) -> str:
     raise AssertionError("orient run never said where the live view is")
 
 
+def resubscribe_the_quiet(ws, quiet: dict[int, tuple[int, int]], subscribed: dict[int, str]) -> None:
+    """Subscribe again to a channel that has sent nothing while 50 messages of the others came, as a robust
+    client does: foxglove-sdk 0.30.3 loses a subscription now and then when it races the channel's
+    registration (about 1 run in 5 under load here: one topic gets none at all; the SDK's PR #533 is of
+    the same kind)."""
+    for sub, (channel, since) in list(quiet.items()):
+        if since < 50:
+            quiet[sub] = (channel, since + 1)
+            continue
+        del quiet[sub]
+        subscribed[len(subscribed) + 1] = subscribed[sub]
+        ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [sub]}))
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": len(subscribed), "channelId": channel}]}))
+        quiet[len(subscribed)] = (channel, 0)
+
+
 @pytest.mark.slow
 def test_a_client_receives_frames_and_decisions_live(tmp_path: Path) -> None:
     path = tmp_path / "live.mcap"
@@ -47,6 +63,8 @@ def test_a_client_receives_frames_and_decisions_live(tmp_path: Path) -> None:
         got: dict[str, list[bytes]] = {}
         advertised: dict[int, dict] = {}
         subscribed: dict[int, str] = {}
+        said: list[dict] = []   # the server's other messages (status), for the failure's message
+        quiet: dict[int, tuple[int, int]] = {}   # subscription id -> (channel id, data messages since)
         with connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:
             deadline = time.monotonic() + 240
             while time.monotonic() < deadline and not all(len(got.get(t, [])) >= 2 for t in WANTED):
@@ -60,24 +78,30 @@ def test_a_client_receives_frames_and_decisions_live(tmp_path: Path) -> None:
                     msg = json.loads(raw)
                     if msg["op"] == "serverInfo":
                         assert msg["capabilities"] == [], "the live view must be read-only"
-                    elif msg["op"] == "advertise":
+                    elif msg["op"] != "advertise":
+                        said.append(msg)
+                    else:
                         subs = []
                         for ch in msg["channels"]:
                             advertised[ch["id"]] = ch
                             if ch["topic"] in WANTED:
                                 subscribed[len(subscribed) + 1] = ch["topic"]
                                 subs.append({"id": len(subscribed), "channelId": ch["id"]})
+                                quiet[len(subscribed)] = (ch["id"], 0)
                         if subs:
                             ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
                 elif raw[0] == 0x01:   # message data: subscription id, log time, payload
                     sub, _log_ns = struct.unpack_from("<IQ", raw, 1)
                     got.setdefault(subscribed[sub], []).append(raw[13:])
+                    quiet.pop(sub, None)
+                    resubscribe_the_quiet(ws, quiet, subscribed)
     finally:
         proc.wait(timeout=300)
     assert proc.returncode in (0, 1), proc.stderr.read()
     for topic in WANTED:
         assert len(got.get(topic, [])) >= 2, f"no live messages on {topic}: " + \
-            ", ".join(f"{t} {len(v)}" for t, v in sorted(got.items()))
+            ", ".join(f"{t} {len(v)}" for t, v in sorted(got.items())) + \
+            f"; subscribed {subscribed}; server said {said}; advertised {sorted(c['topic'] for c in advertised.values())}"
     image = CompressedImage()
     image.ParseFromString(got["/camera/image"][0])
     assert image.format == "jpeg" and image.data[:2] == b"\xff\xd8"
