@@ -13,9 +13,10 @@ calibration, and with the rig file's nominal values only.
 
     python -m benchmarks.bench_calibration [--seeds 1 2 ... 10] [--closed-loop-seeds 1 2 3]
 
-On branch calib (2026-12-23): seeds 1-10 all within the bounds (scale max 0.021 %, rotation max
-0.012°, tips max 0.68 µm, axes max 0.22°); closed loop on seeds 1-6 reached calibrated 6/6,
-truth 5/6 (seed 2: 12 cycles, 37.6° off), nominal 0/6.
+On main at e39b73c (2026-12-23, `--closed-loop-seeds 1 2 3 4 5 6`): seeds 1-10 all within the
+bounds (scale max 0.022 %, rotation max 0.012°, tips max 0.68 µm, axes max 0.22°); closed loop at
+the bar: calibrated 5/6 (seed 2: 12 cycles, 65.8° off), truth 6/6, nominal 0/6. On branch calib
+seed 2 went the other way (calibrated reached, truth 37.6° off): six runs cannot tell the two apart.
 """
 
 from __future__ import annotations
