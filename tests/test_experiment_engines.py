@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from orient.errors import InputError
+from orient.experiment.harness import labelled
 from orient.experiment.runlog import RunLog, pending, read_records, run_key
 
 # one oocyte, two trials, LQR: the smallest design with a run to lose and a run to keep
@@ -124,6 +125,19 @@ def test_damage_before_the_last_line_and_runs_of_another_design_are_refused(tmp_
     log = RunLog.open(path, resume=True)
     with pytest.raises(InputError, match="not in this design"):
         pending([{"oocyte": 0, "trial": 0, "controller": "lqr", "seed": 2}], log)
+    log.close()
+
+
+def test_a_resume_under_other_faults_or_settings_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "runs.jsonl"
+    faulted = {"oocyte": 0, "trial": 0, "controller": "lqr", "seed": 1, "faults": {"pump": {"drop_rate": 0.02}}}
+    path.write_text(json.dumps({**labelled(faulted), "reached": True}) + "\n")
+    log = RunLog.open(path, resume=True)
+    assert pending([faulted, {**faulted, "trial": 1, "seed": 2}], log) == [{**faulted, "trial": 1, "seed": 2}]
+    for other in ({**faulted, "faults": {"pump": {"drop_rate": 0.03}}}, {**faulted, "settings": {"search": {}}},
+                  {k: v for k, v in faulted.items() if k != "faults"}):
+        with pytest.raises(InputError, match="made under other conditions.*oocyte 0 trial 0 lqr"):
+            pending([other], log)
     log.close()
 
 

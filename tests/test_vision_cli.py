@@ -77,16 +77,22 @@ def test_train_detector_mines_lookalikes_and_keeps_stage2(tiny_model, tmp_path, 
 
     from orient.vision.detector import load_model
 
+    calibrated = tmp_path / "calibrated.pt"           # the tiny model with a temperature fitted to its scores
+    blob = torch.load(tiny_model, map_location="cpu", weights_only=False)
+    blob.setdefault("meta", {})["calibration"] = {"temperature": 0.5}
+    torch.save(blob, calibrated)
     out = tmp_path / "mined.pt"
     assert main(["train-detector", "--images", "6", "--seed", "5", "--epochs", "1", "--threads", "1",
-                 "--cnn-from", tiny_model, "--mine-frames", "3", "--mine-epochs", "1", "--mine-repeat", "2", "--keep-stage2",
+                 "--cnn-from", str(calibrated), "--mine-frames", "3", "--mine-epochs", "1", "--mine-repeat", "2", "--keep-stage2",
                  "--out", str(out), "--json"]) == 0
-    meta = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    meta = json.loads(captured.out)
+    assert "calibration" not in meta and "temperature is not carried over" in captured.err   # mined: new scores
     lm = meta["lookalike_mining"]
     assert lm["frame_seeds"] == [51_000, 51_002] and lm["patches"] % 8 == 0 and lm["patch_frames"] == 6
     assert "--mine-frames 3" in meta["command"] and "--mine-repeat 2" in meta["command"] and "--keep-stage2" in meta["command"]
     old, new = load_model(tiny_model)[0], load_model(out)[0]
-    assert new.stage2 is not None and meta["stage2"]["kept_from"] == tiny_model
+    assert new.stage2 is not None and meta["stage2"]["kept_from"] == str(calibrated)
     for a, b in zip(old.stage2.net.state_dict().values(), new.stage2.net.state_dict().values()):
         assert torch.equal(a, b)                       # the second stage as it was
     assert any(not torch.equal(a, b) for a, b in zip(old.state_dict().values(), new.state_dict().values()))

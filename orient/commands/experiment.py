@@ -13,7 +13,8 @@ t-test of total deformation LQR against PID (Welch; paired too). `--json` prints
 same as one document; `--out DIR` receives the plots (Fig. 9(a), Fig. 8(f)), every
 run's record (runs.jsonl as each run ends, runs.json sorted at the end) and experiment.json.
 `--resume` goes on with a stopped experiment in the same --out (same --seed and design): the
-runs already in runs.jsonl are kept, only the others run. `--engine ray` runs the same runs as
+runs already in runs.jsonl are kept, only the others run (runs of another design or made under other
+--faults/--settings/--set are refused). `--engine ray` runs the same runs as
 Ray tasks (a local Ray of --workers CPUs, or the cluster at --address); the records are the
 same whichever engine ran them.
 
@@ -82,7 +83,8 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
                              "default: the environment's RAY_ADDRESS, else a local Ray")
     parser.add_argument("--resume", action="store_true",
                         help="go on with a stopped run in --out: the runs already in its runs.jsonl are kept and "
-                             "not run again (a last line cut by the kill is dropped); the same design is needed")
+                             "not run again (a last line cut by the kill is dropped); the same design, faults and "
+                             "settings are needed")
 
 
 def add_fault_arguments(parser: argparse.ArgumentParser) -> None:

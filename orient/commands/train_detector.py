@@ -128,6 +128,9 @@ def run(args: argparse.Namespace) -> int:
         meta["stage2"] = info
     elif kept_stage2 is None:
         meta["stage2"] = None
+    if args.cnn_from and (stage2 or args.mine_frames or kept_stage2 is None) and meta.pop("calibration", None):
+        print(f"  {args.cnn_from}'s temperature is not carried over (its scores are not this model's): "
+              f"fit one again with benchmarks/bench_vision_calibration.py --write-into", file=sys.stderr)
     wall = time.perf_counter() - t0
     meta.update({
         "command": f"orient train-detector --images {args.images} --seed {args.seed} --epochs {args.epochs}"

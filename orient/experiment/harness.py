@@ -18,6 +18,7 @@ import time
 from typing import Any, Iterator, Sequence
 
 from .design import Design
+from .runlog import conditions_of
 from .watchdog import HANG_PREFIX, RunHung, wall_time_limit
 
 # summary keys kept per run (the tip path and state log stay in the worker)
@@ -125,22 +126,26 @@ def run_parameters_with(overrides: dict[str, dict[str, float]]) -> Any:
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
     """One run of one controller on one trial (worker side); a slim record of its summary."""
     started = time.perf_counter()
-    record: dict[str, Any] = {k: task[k] for k in ("oocyte", "trial", "controller", "seed")}
-    record.update({k: task[k] for k in LABELS if k in task})
+    record = labelled(task)
     try:
         from orient.orchestrator import run_emulated
 
         with wall_time_limit(task.get("timeout_s")), _quiet_retries(bool(task.get("faults"))):
             summary = run_emulated(task["seed"], **run_arguments(task))
         record.update({k: summary.get(k) for k in KEEP if k in summary})
-    except RunHung as exc:
-        record.update(reached=False, fault=f"{HANG_PREFIX} {exc}", truth=None,
-                      wall_time_s=time.perf_counter() - started)
-    except Exception as exc:  # noqa: BLE001 - a run that raises is a failed run, said so
-        record.update(reached=False, fault=f"harness: {type(exc).__name__}: {exc}", truth=None,
-                      wall_time_s=time.perf_counter() - started)
+    except (RunHung, Exception) as exc:  # noqa: BLE001 - a run that raises or hangs is a failed run, said so
+        fault = f"{HANG_PREFIX} {exc}" if isinstance(exc, RunHung) else f"harness: {type(exc).__name__}: {exc}"
+        record.update(reached=False, fault=fault, truth=None, wall_time_s=time.perf_counter() - started)
     record["controller"] = task["controller"]
     record["worker_wall_s"] = time.perf_counter() - started
+    return record
+
+
+def labelled(task: dict[str, Any]) -> dict[str, Any]:
+    """A run's record before it runs: its key, its task's labels and the digest of its conditions."""
+    record: dict[str, Any] = {k: task[k] for k in ("oocyte", "trial", "controller", "seed")}
+    record.update({k: task[k] for k in LABELS if k in task})
+    record["conditions"] = conditions_of(task)
     return record
 
 
@@ -160,8 +165,7 @@ def _quiet_retries(quiet: bool) -> Iterator[None]:
 
 def died(task: dict[str, Any], exc: BaseException) -> dict[str, Any]:
     """The record of a run whose worker died under it: a failed run, never a missing one."""
-    record = {k: task[k] for k in ("oocyte", "trial", "controller", "seed")}
-    record.update({k: task[k] for k in LABELS if k in task})
+    record = labelled(task)
     record.update(reached=False, fault=f"harness: worker died: {type(exc).__name__}: {exc}", truth=None,
                   wall_time_s=None)
     return record

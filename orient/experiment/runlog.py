@@ -4,11 +4,14 @@ A killed experiment or sweep keeps every record it had written; `RunLog.open(pat
 reads them back, drops a last line the kill cut in half (the file is cut back to the last whole
 line, so the next record starts on a line of its own), and tells which runs are done, so that
 only the others run again. Runs are told apart by `run_key`: the sweep point (None in an
-experiment), oocyte, trial, controller and run seed.
+experiment), oocyte, trial, controller and run seed. What a run ran under beyond its key (its fault
+table, parameter overrides and settings) is its `conditions`, a digest kept in its record: a resume
+under other `--faults`, `--settings` or `--set` than the records' is refused, not mixed in.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +23,15 @@ from orient.errors import InputError
 def run_key(run: dict[str, Any]) -> tuple[Hashable, ...]:
     """What tells one run apart from every other (a task and its record give the same key)."""
     return (run.get("point"), run["oocyte"], run["trial"], run["controller"], run["seed"])
+
+
+CONDITIONS = ("faults", "params", "settings")
+
+
+def conditions_of(task: dict[str, Any]) -> str:
+    """A digest of what a run runs under beyond its key: its fault table, parameter overrides and settings."""
+    given = {k: task[k] for k in CONDITIONS if task.get(k)}
+    return hashlib.sha256(json.dumps(given, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def read_records(path: Path) -> tuple[list[dict[str, Any]], int]:
@@ -112,5 +124,13 @@ def pending(tasks: list[dict[str, Any]], log: RunLog) -> list[dict[str, Any]]:
         raise InputError(f"--resume: {log.path} holds {len(foreign)} run(s) not in this design (first: oocyte "
                          f"{r.get('oocyte')} trial {r.get('trial')} {r.get('controller')} seed {r.get('seed')}); "
                          f"give the same seed and design as the run that wrote it, or another --out")
+    by_key = {run_key(t): t for t in tasks}
+    other = [r for r in log.done if "conditions" in r and r["conditions"] != conditions_of(by_key[run_key(r)])]
+    if other:
+        r = other[0]
+        raise InputError(f"--resume: {log.path} holds {len(other)} run(s) made under other conditions than these "
+                         f"(first: oocyte {r.get('oocyte')} trial {r.get('trial')} {r.get('controller')}: its "
+                         f"{', '.join(CONDITIONS)} differ); give the same --faults, --settings and --set as the run "
+                         f"that wrote it, or another --out")
     done = log.done_keys()
     return [t for t in tasks if run_key(t) not in done]
