@@ -12,6 +12,7 @@ target 12 o'clock) three ways: with the calibration measured here, with the trut
 calibration, and with the rig file's nominal values only.
 
     python -m benchmarks.bench_calibration [--seeds 1 2 ... 10] [--closed-loop-seeds 1 2 3]
+        [--arms calibrated truth nominal]
 
 On main at e39b73c (2026-12-23, `--closed-loop-seeds 1 2 3 4 5 6`): seeds 1-10 all within the
 bounds (scale max 0.022 %, rotation max 0.012°, tips max 0.68 µm, axes max 0.22°); closed loop at
@@ -68,20 +69,24 @@ def table(seeds: list[int]) -> dict[int, tuple]:
     return rows
 
 
-def closed_loop(rows: dict[int, tuple], seeds: list[int]) -> None:
+ARMS = ("calibrated", "truth", "nominal")
+
+
+def closed_loop(rows: dict[int, tuple], seeds: list[int], arms: tuple[str, ...] = ARMS) -> None:
     from orient.orchestrator import run_emulated
     from rig.config import CalibrationConfig, RigConfig
     from rig.emulated import load_scenario_file
 
-    print("\n| seed | calibrated | truth | nominal |")
-    print("| --- | --- | --- | --- |")
-    reached = {"calibrated": 0, "truth": 0, "nominal": 0}
-    at_bar = dict.fromkeys(reached, 0)   # the orchestrator issue's bar: reached, true error < 1°, true max < 4 µm
+    print(f"\n| seed | {' | '.join(arms)} |")
+    print("| --- |" + " --- |" * len(arms))
+    reached = dict.fromkeys(arms, 0)
+    at_bar = dict.fromkeys(arms, 0)   # the orchestrator issue's bar: reached, true error < 1°, true max < 4 µm
     for seed in seeds:
         cal, truth = rows[seed][0], rows[seed][1]
+        calibrations = {"calibrated": cal, "truth": truth_calibration(truth), "nominal": CalibrationConfig()}
         cells = []
-        for label, calibration in (("calibrated", cal), ("truth", truth_calibration(truth)),
-                                   ("nominal", CalibrationConfig())):
+        for label in arms:
+            calibration = calibrations[label]
             config = RigConfig()
             config.calibration = calibration
             s = run_emulated(seed, scenario=load_scenario_file("hidden_mounting"), controller="lqr",
@@ -94,20 +99,20 @@ def closed_loop(rows: dict[int, tuple], seeds: list[int]) -> None:
             cells.append(f"{'reached' if s['reached'] else 'not'} ({s['cycles']} cycles, "
                          f"{'–' if err is None else f'{err:.1f}°'})")
         print(f"| {seed} | " + " | ".join(cells) + " |", flush=True)
-    print(f"reached: calibrated {reached['calibrated']}/{len(seeds)}, truth {reached['truth']}/{len(seeds)}, "
-          f"nominal {reached['nominal']}/{len(seeds)}")
-    print(f"at the bar: calibrated {at_bar['calibrated']}/{len(seeds)}, truth {at_bar['truth']}/{len(seeds)}, "
-          f"nominal {at_bar['nominal']}/{len(seeds)}")
+    print("reached: " + ", ".join(f"{a} {reached[a]}/{len(seeds)}" for a in arms))
+    print("at the bar: " + ", ".join(f"{a} {at_bar[a]}/{len(seeds)}" for a in arms))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 11)))
     parser.add_argument("--closed-loop-seeds", type=int, nargs="*", default=[])
+    parser.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS),
+                        help="the closed loop's calibrations to run (default: all three)")
     args = parser.parse_args()
     rows = table(sorted(set(args.seeds) | set(args.closed_loop_seeds)))
     if args.closed_loop_seeds:
-        closed_loop(rows, args.closed_loop_seeds)
+        closed_loop(rows, args.closed_loop_seeds, tuple(args.arms))
 
 
 if __name__ == "__main__":
