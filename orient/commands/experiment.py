@@ -51,7 +51,8 @@ EXAMPLE = "orient experiment --oocytes 3 --trials 2 --controllers lqr,pid --seed
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--oocytes", type=int, default=15, help="oocytes drawn (paper: 15)")
+    parser.add_argument("--oocytes", type=int, default=15, help="oocytes drawn (paper: 15); their stiffness and friction are "
+                        "spread over this many, so the first 5 of 15 are not the oocytes of --oocytes 5")
     parser.add_argument("--trials", type=int, default=10, help="random starts per oocyte (paper: 10)")
     parser.add_argument("--controllers", default="lqr,pid,none", help="comma-separated: lqr, pid, none")
     parser.add_argument("--baseline-oocytes", type=int, default=5, metavar="K",

@@ -114,7 +114,10 @@ def _base_scenario(oocyte_seed: int) -> dict[str, Any]:
 
 
 def draw_design(seed: int, n_oocytes: int = 15, n_trials: int = 10, *, target_rad: float = TARGET_RAD) -> Design:
-    """The oocytes and every trial's start, from the seed alone (deterministic)."""
+    """The oocytes and every trial's start, from the seed and the design's size (deterministic).
+
+    The stiffness and holding friction are stratified over `n_oocytes`: a design of 5 oocytes is not the first
+    5 of a design of 15 drawn from the same seed."""
     if n_oocytes < 1 or n_trials < 1:
         raise ValueError(f"need at least one oocyte and one trial, got {n_oocytes} × {n_trials}")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xE8]))
