@@ -8,11 +8,12 @@ injection's: its origin in the bench frame) and the worst axis error of each man
 the issue's bounds (1 %, 0.5°, 2 µm, 1°).
 
 With `--closed-loop-seeds`, each of those benches is also run (`orient run`'s emulated path, LQR,
-target 12 o'clock) three ways: with the calibration measured here, with the truth written as a
-calibration, and with the rig file's nominal values only.
+target 12 o'clock, or each of `--targets-deg`: more runs on the same benches) three ways (`--arms`):
+with the calibration measured here, with the truth written as a calibration, and with the rig
+file's nominal values only.
 
     python -m benchmarks.bench_calibration [--seeds 1 2 ... 10] [--closed-loop-seeds 1 2 3]
-        [--arms calibrated truth nominal]
+        [--arms calibrated truth nominal] [--targets-deg 90 0 180 270]
 
 On main at e39b73c (2026-12-23, `--closed-loop-seeds 1 2 3 4 5 6`): seeds 1-10 all within the
 bounds (scale max 0.022 %, rotation max 0.012°, tips max 0.68 µm, axes max 0.22°); closed loop at
@@ -72,16 +73,19 @@ def table(seeds: list[int]) -> dict[int, tuple]:
 ARMS = ("calibrated", "truth", "nominal")
 
 
-def closed_loop(rows: dict[int, tuple], seeds: list[int], arms: tuple[str, ...] = ARMS) -> None:
+def closed_loop(rows: dict[int, tuple], seeds: list[int], arms: tuple[str, ...] = ARMS,
+                targets_deg: tuple[float, ...] = (90.0,)) -> None:
     from orient.orchestrator import run_emulated
     from rig.config import CalibrationConfig, RigConfig
     from rig.emulated import load_scenario_file
 
-    print(f"\n| seed | {' | '.join(arms)} |")
-    print("| --- |" + " --- |" * len(arms))
+    print(f"\n| seed | target ° | {' | '.join(arms)} |")
+    print("| --- | --- |" + " --- |" * len(arms))
     reached = dict.fromkeys(arms, 0)
     at_bar = dict.fromkeys(arms, 0)   # the orchestrator issue's bar: reached, true error < 1°, true max < 4 µm
-    for seed in seeds:
+    cycles: dict[str, list[int]] = {a: [] for a in arms}
+    runs = [(seed, target) for seed in seeds for target in targets_deg]
+    for seed, target in runs:
         cal, truth = rows[seed][0], rows[seed][1]
         calibrations = {"calibrated": cal, "truth": truth_calibration(truth), "nominal": CalibrationConfig()}
         cells = []
@@ -90,7 +94,8 @@ def closed_loop(rows: dict[int, tuple], seeds: list[int], arms: tuple[str, ...] 
             config = RigConfig()
             config.calibration = calibration
             s = run_emulated(seed, scenario=load_scenario_file("hidden_mounting"), controller="lqr",
-                             target_rad=math.pi / 2, config=config)
+                             target_rad=math.radians(target), config=config)
+            cycles[label].append(int(s["cycles"]))
             reached[label] += bool(s["reached"])
             err = s.get("truth", {}).get("final_error_deg")
             worst_um = s.get("truth", {}).get("max_deformation_um")
@@ -98,9 +103,11 @@ def closed_loop(rows: dict[int, tuple], seeds: list[int], arms: tuple[str, ...] 
                                   and worst_um is not None and worst_um < 4.0)
             cells.append(f"{'reached' if s['reached'] else 'not'} ({s['cycles']} cycles, "
                          f"{'–' if err is None else f'{err:.1f}°'})")
-        print(f"| {seed} | " + " | ".join(cells) + " |", flush=True)
-    print("reached: " + ", ".join(f"{a} {reached[a]}/{len(seeds)}" for a in arms))
-    print("at the bar: " + ", ".join(f"{a} {at_bar[a]}/{len(seeds)}" for a in arms))
+        print(f"| {seed} | {target:g} | " + " | ".join(cells) + " |", flush=True)
+    print("reached: " + ", ".join(f"{a} {reached[a]}/{len(runs)}" for a in arms))
+    print("at the bar: " + ", ".join(f"{a} {at_bar[a]}/{len(runs)}" for a in arms))
+    print("cycles: " + ", ".join(f"{a} mean {statistics.mean(cycles[a]):.2f}, median {statistics.median(cycles[a]):g}"
+                                  for a in arms))
 
 
 def main() -> None:
@@ -109,10 +116,12 @@ def main() -> None:
     parser.add_argument("--closed-loop-seeds", type=int, nargs="*", default=[])
     parser.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS),
                         help="the closed loop's calibrations to run (default: all three)")
+    parser.add_argument("--targets-deg", type=float, nargs="+", default=[90.0],
+                        help="the closed loop's target orientations, each run on every bench (default 90: 12 o'clock)")
     args = parser.parse_args()
     rows = table(sorted(set(args.seeds) | set(args.closed_loop_seeds)))
     if args.closed_loop_seeds:
-        closed_loop(rows, args.closed_loop_seeds, tuple(args.arms))
+        closed_loop(rows, args.closed_loop_seeds, tuple(args.arms), tuple(args.targets_deg))
 
 
 if __name__ == "__main__":
