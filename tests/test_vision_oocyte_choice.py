@@ -25,5 +25,6 @@ def test_the_oocyte_wins_over_the_pipette_tip_put_first() -> None:
     others = [f for f in fits if not is_oocyte(f)]
     oocyte = [f for f in fits if is_oocyte(f)]
     assert oocyte and others, [f.ellipse for f in fits]
-    assert is_oocyte(_oocyte_first(others + oocyte, std))
-    assert _oocyte_first(others, std) is others[0]     # none has a cytoplasm: the first, as before
+    chosen, is_outer = _oocyte_first(others + oocyte, std)
+    assert is_oocyte(chosen) and not is_outer
+    assert _oocyte_first(others, std) == (others[0], False)   # none has a cytoplasm: the first, as before

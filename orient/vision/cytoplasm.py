@@ -70,6 +70,10 @@ RING_MARGIN_UM = 1.5           # the dark ring's exclusion: the ring shrunk by t
 # Chosen on the bench style's frames of seed 7 with polar_body_cnn_mixed.pt (Table I, 80 frames:
 # margin 2.5 um 0.938, 4 um 0.963, 6 um 0.938, 8 um 0.914).
 RUN_RING_MARGIN_UM = 4.0
+# ... and searched at most this far inside the zona's outer contour (a zona <= 15 um thick and a perivitelline
+# space <= 10 um, with a margin): deeper, the bench style's nucleus or granule cluster is the darker ring
+# (seed 7's bench frames 1070004/078/244/333: a ring at 0.52-0.65 of the cytoplasm's radius).
+RUN_RING_WITHIN_UM = 28.0
 RING_TEXTURE_RATIO = 1.2       # the ring's interior against the medium outside the zona (granular_inside)
 PB_REACH_UM = 16.0             # a polar body's centre lies within this outside the ring
 
@@ -138,7 +142,8 @@ def segment_cytoplasm(std: np.ndarray, zona: Ellipse, work: np.ndarray | None = 
             TEXTURE_FAILED_BELOW * math.sqrt(zona.a_px * zona.b_px):
         return seg   # a whole cytoplasm: the edge along rays (~5 ms) could not widen it much
     if work is not None and not still:
-        ring = cytoplasm_ring.ring_ellipse(work, zona, inside_um=cytoplasm_ring.ZONA_MIN_THICKNESS_UM)
+        ring = cytoplasm_ring.ring_ellipse(work, zona, inside_um=cytoplasm_ring.ZONA_MIN_THICKNESS_UM,
+                                           within_um=RUN_RING_WITHIN_UM)
         if ring is not None and granular_inside(std, zona, ring):
             return from_ring(ring, RUN_RING_MARGIN_UM)
     edge = cytoplasm_edge.edge_ellipse(std, zona, ZONA_THICKNESS_UM)

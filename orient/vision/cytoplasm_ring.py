@@ -63,9 +63,11 @@ def closed_path(score: np.ndarray) -> np.ndarray:
     return path[n:2 * n]
 
 
-def ring_ellipse(work: np.ndarray, zona: Ellipse, inside_um: float = 0.0) -> Ellipse | None:
+def ring_ellipse(work: np.ndarray, zona: Ellipse, inside_um: float = 0.0,
+                 within_um: float | None = None) -> Ellipse | None:
     """The cytoplasm's dark ring (working px) inside `zona`, or None where no ring is seen (module docstring);
-    `inside_um`: searched at least that far inside the zona's fit (a zona known to be its outer contour)."""
+    `inside_um`: searched at least that far inside the zona's fit (a zona known to be its outer contour);
+    `within_um`: and at most that far inside it (deeper lies a nucleus's ring, not the oolemma)."""
     um = 1.0 / WORK_UM_PER_PX
     frame = zona_rays(zona, work.shape, RAYS, RING_TO)
     if frame is None:
@@ -84,7 +86,8 @@ def ring_ellipse(work: np.ndarray, zona: Ellipse, inside_um: float = 0.0) -> Ell
     lw = max(1, round(LINE_UM * um))
     line = cv2.blur(prof, (lw, 1), borderType=cv2.BORDER_REPLICATE)   # along the ray only
     r_to = RING_TO * r_zona if inside_um <= 0 else r_zona - inside_um * um
-    searched = (rr[None, :] >= RING_FROM * r_zona[:, None]) & (rr[None, :] <= r_to[:, None])
+    r_from = RING_FROM * r_zona if within_um is None else np.maximum(RING_FROM * r_zona, r_zona - within_um * um)
+    searched = (rr[None, :] >= r_from[:, None]) & (rr[None, :] <= r_to[:, None])
     score = np.where(searched, line, -10.0)
     path = closed_path(score)
     if float(line[np.arange(RAYS), path].mean()) < MIN_DARKNESS:

@@ -25,6 +25,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -52,6 +53,11 @@ ZONA_RING_UM = 6.0
 # A zona is >= 6.5 um thick (emulator; real ones 7-15 um) and lies outside the perivitelline space: a
 # zona fit within this of the cytoplasm's ring is the zona's inner contour or the cytoplasm's own edge.
 ZONA_MIN_THICKNESS_UM = cyto.cytoplasm_ring.ZONA_MIN_THICKNESS_UM
+# Where the zona's band is smooth (the bench style; a real zona in bright field) the local-std ring ends at the
+# cytoplasm's own edge and the fit has no cytoplasm inside: the outer contour is then looked for this far
+# outside it (perivitelline space 1.5-5 um + zona 6.5-9.5 um in the emulator), within +-OUTER_BAND_UM.
+OUTER_FROM_EDGE_UM = 11.0
+OUTER_BAND_UM = 5.0
 
 
 @dataclass(frozen=True)
@@ -201,9 +207,34 @@ class VisionPipeline:
         fits, std = self._zonae(work)
         if not fits:
             return None, std, False, False
-        zf = _oocyte_first(fits, std, work)
+        def outer(f: zn.ZonaFit) -> zn.ZonaFit | None:
+            return self._outer_contour(frame, f, std, work, scale, um_per_px)
+
+        zf, is_outer = _oocyte_first(fits, std, work, outer)
+        if is_outer:
+            return zf, std, False, True
         refined = self._refined(frame, zf, scale, um_per_px) if self.refine_zona else None
+        if len(fits) == 1 and cyto.segment_cytoplasm(std, (refined or zf).ellipse, work) is None:
+            found = outer(refined or zf)
+            if found is not None:
+                return found, std, False, True
         return refined or zf, std, False, refined is not None
+
+    def _outer_contour(self, frame: np.ndarray, zf: zn.ZonaFit, std: np.ndarray, work: np.ndarray, scale: float,
+                       um_per_px: float) -> zn.ZonaFit | None:
+        """The zona's outer contour for a fit `zf` with no cytoplasm inside, which may be the cytoplasm's own
+        edge: a dark line OUTER_FROM_EDGE_UM outside it with a cytoplasm inside; None if there is none (or
+        without zona refinement)."""
+        if not self.refine_zona:
+            return None
+        g = OUTER_FROM_EDGE_UM / WORK_UM_PER_PX
+        e = zf.ellipse
+        guess = zn.ZonaFit(Ellipse(e.cx_px, e.cy_px, e.a_px + g, e.b_px + g, e.angle_deg), zf.inliers,
+                           zf.inlier_fraction, zf.coverage, zf.in_view)
+        outer = self._refined(frame, guess, scale, um_per_px, OUTER_BAND_UM)
+        if outer is None or cyto.segment_cytoplasm(std, outer.ellipse, work) is None:
+            return None
+        return outer
 
     def _search(self, work: np.ndarray, zona: Ellipse, cp: cyto.Cytoplasm | None) -> tuple[det.Detection, tuple]:
         """Probability map over the zona's box, maximum inside the zona and outside the exclusion region."""
@@ -368,15 +399,19 @@ class VisionPipeline:
         return Estimate(um_per_px, zona, zf.in_view, cyt, pb, best_p, angle, candidate=cand)
 
 
-def _oocyte_first(fits: list[zn.ZonaFit], std: np.ndarray, work: np.ndarray | None = None) -> zn.ZonaFit:
-    """Of a frame's zona fits (zona._merge's order), the first with a cytoplasm inside: an oocyte is a zona with
-    a cytoplasm, a pipette's rounded tip or a ring of debris has none (as analyze_all ranks them); the first
-    fit if none has one."""
+def _oocyte_first(fits: list[zn.ZonaFit], std: np.ndarray, work: np.ndarray | None = None,
+                  outer: Callable[[zn.ZonaFit], zn.ZonaFit | None] | None = None) -> tuple[zn.ZonaFit, bool]:
+    """Of a frame's zona fits (zona._merge's order), the first with a cytoplasm inside, or whose `outer` contour
+    has one (then True: the fit was the cytoplasm's own edge): an oocyte is a zona with a cytoplasm, a pipette's
+    rounded tip or a ring of debris has none (as analyze_all ranks them); the first fit if none has one."""
     if len(fits) > 1:
         for zf in fits:
             if cyto.segment_cytoplasm(std, zf.ellipse, work) is not None:
-                return zf
-    return fits[0]
+                return zf, False
+            found = outer(zf) if outer is not None else None
+            if found is not None:
+                return found, True
+    return fits[0], False
 
 
 def _search_bound(zona: Ellipse, cp: cyto.Cytoplasm | None) -> Ellipse:
