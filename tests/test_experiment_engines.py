@@ -53,7 +53,7 @@ def resumed(tmp_path_factory: pytest.TempPathFactory) -> dict:
     with open(log, "a") as f:
         f.write('{"oocyte": 0, "trial": 1, "contr')     # what a kill in the middle of a write leaves
     again = _orient("experiment", *DESIGN, "--workers", "1", "--out", str(out), "--resume", "--json")
-    stdout, stderr = again.communicate(timeout=300)
+    stdout, stderr = again.communicate(timeout=900)
     return {"out": out, "kept": kept, "rc": again.returncode, "doc": json.loads(stdout) if stdout else None,
             "stderr": stderr}
 
@@ -77,7 +77,8 @@ def test_ray_gives_the_records_of_the_local_pool(resumed: dict, tmp_path: Path) 
     byte but the wall times, as the local pool's (here: the resumed one's, so also as an unbroken run's)."""
     pytest.importorskip("ray")
     p = _orient("experiment", *DESIGN, "--workers", "2", "--engine", "ray", "--out", str(tmp_path), "--json")
-    stdout, stderr = p.communicate(timeout=400)
+    # a hang guard, not a time check: at a load average of 8 on the 2-core machine it took more than 400 s
+    stdout, stderr = p.communicate(timeout=900)
     assert p.returncode == 0, stderr[-2000:]
     json.loads(stdout)                                       # stdout is the JSON document only, Ray or not
     ray_records = json.loads((tmp_path / "runs.json").read_text())
