@@ -95,6 +95,21 @@ def test_a_run_past_its_wall_time_is_recorded_as_a_hang_in_the_worker() -> None:
     assert classify(record, CEILING_UM)["kind"] == "hang"
 
 
+def test_a_worker_goes_on_after_a_hang_in_a_fresh_process() -> None:
+    """A hang recorded on a fresh worker's first run leaves no half-made import behind: the limit is armed after
+    the model's load (a RunHung inside torch's first import crashed the worker's next run, SIGSEGV)."""
+    code = ("from orient.experiment.design import draw_design\n"
+            "from orient.experiment.harness import _estimator, run_one, tasks_of\n"
+            "task = tasks_of(draw_design(1, 1, 1), ['lqr'])[0]\n"
+            "record = run_one({**task, 'timeout_s': 0.5})\n"
+            "assert record['fault'].startswith('harness: hang:'), record['fault']\n"
+            "import torch\n"
+            "assert _estimator() is not None and float(torch.ones(3).sum()) == 3.0\n"
+            "print('went on')\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and "went on" in p.stdout, (p.returncode, p.stderr[-2000:])
+
+
 def _experiment(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "orient", "experiment", "--controllers", "lqr", "--workers", "1",
                            *args], capture_output=True, text=True, timeout=900)

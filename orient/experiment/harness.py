@@ -130,8 +130,11 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     try:
         from orient.orchestrator import run_emulated
 
+        # the model's load (torch's first import in a fresh process) before the limit is armed: a RunHung raised
+        # inside a C extension's import leaves it half made, and the worker's next run crashed on it
+        kwargs = run_arguments(task)
         with wall_time_limit(task.get("timeout_s")), _quiet_retries(bool(task.get("faults"))):
-            summary = run_emulated(task["seed"], **run_arguments(task))
+            summary = run_emulated(task["seed"], **kwargs)
         record.update({k: summary.get(k) for k in KEEP if k in summary})
     except (RunHung, Exception) as exc:  # noqa: BLE001 - a run that raises or hangs is a failed run, said so
         fault = f"{HANG_PREFIX} {exc}" if isinstance(exc, RunHung) else f"harness: {type(exc).__name__}: {exc}"

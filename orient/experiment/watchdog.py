@@ -6,7 +6,9 @@ in the run's own thread wherever it waits (a Python-level wait: a read loop, a s
 lock taken with a timeout). `RunHung` is a BaseException, so the orchestrator's fault path
 (which takes `Exception`) does not take it for a device fault; `harness.run_one` records
 it as `harness: hang: ...`. Only in a process's main thread (a pool worker's, a Ray
-worker's); elsewhere, or with no limit, nothing is armed.
+worker's); elsewhere, or with no limit, nothing is armed. Arm it after the worker's one-time loads
+(`harness.run_one` loads the model first): a RunHung raised inside a C extension's first import
+(torch's) leaves the module half made, and the next run in that process crashed on it.
 """
 
 from __future__ import annotations
