@@ -176,6 +176,7 @@ class VisionPipeline:
         self._prev_pb: tuple[float, float] | None = None
         self._prev_scale: float | None = None
         self._prev_zona: Ellipse | None = None     # refined, in the caller's pixels
+        self._cytoplasm_seen: tuple | None = None  # (std map, zona, its cytoplasm) of the last segmentation
 
     # --- stages in working pixels -------------------------------------------------
 
@@ -207,6 +208,7 @@ class VisionPipeline:
         fits, std = self._zonae(work)
         if not fits:
             return None, std, False, False
+
         def outer(f: zn.ZonaFit) -> zn.ZonaFit | None:
             return self._outer_contour(frame, f, std, work, scale, um_per_px)
 
@@ -214,11 +216,21 @@ class VisionPipeline:
         if is_outer:
             return zf, std, False, True
         refined = self._refined(frame, zf, scale, um_per_px) if self.refine_zona else None
-        if len(fits) == 1 and cyto.segment_cytoplasm(std, (refined or zf).ellipse, work) is None:
+        if len(fits) == 1 and self._cytoplasm(std, (refined or zf).ellipse, work) is None:
             found = outer(refined or zf)
             if found is not None:
                 return found, std, False, True
         return refined or zf, std, False, refined is not None
+
+    def _cytoplasm(self, std: np.ndarray, zona: Ellipse, work: np.ndarray) -> cyto.Cytoplasm | None:
+        """cytoplasm.segment_cytoplasm of a run's frame, once per frame and zona (the zona's choice may have
+        segmented it already)."""
+        seen = self._cytoplasm_seen
+        if seen is not None and seen[0] is std and seen[1] == zona:
+            return seen[2]
+        cp = cyto.segment_cytoplasm(std, zona, work)
+        self._cytoplasm_seen = (std, zona, cp)
+        return cp
 
     def _outer_contour(self, frame: np.ndarray, zf: zn.ZonaFit, std: np.ndarray, work: np.ndarray, scale: float,
                        um_per_px: float) -> zn.ZonaFit | None:
@@ -282,7 +294,7 @@ class VisionPipeline:
             self._remember(work, scale, None, None)
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Estimate(um_per_px, None, False, None, None, 0.0, None, timings)
-        cp = cyto.segment_cytoplasm(std, zf.ellipse, work)
+        cp = self._cytoplasm(std, zf.ellipse, work)
         t2 = time.perf_counter()
         timings["cytoplasm"] = (t2 - t1) * 1e3
         pb_work, p, tracked = None, 0.0, False
