@@ -15,10 +15,17 @@ file's nominal values only.
     python -m benchmarks.bench_calibration [--seeds 1 2 ... 10] [--closed-loop-seeds 1 2 3]
         [--arms calibrated truth nominal] [--targets-deg 90 0 180 270]
 
-On main at e39b73c (2026-12-23, `--closed-loop-seeds 1 2 3 4 5 6`): seeds 1-10 all within the
-bounds (scale max 0.022 %, rotation max 0.012°, tips max 0.68 µm, axes max 0.22°); closed loop at
-the bar: calibrated 5/6 (seed 2: 12 cycles, 65.8° off), truth 6/6, nominal 0/6. On branch calib
-seed 2 went the other way (calibrated reached, truth 37.6° off): six runs cannot tell the two apart.
+On main at aedb351 (2026-12-23, `--seeds 1 ... 30 --closed-loop-seeds 1 ... 30 --arms calibrated truth`,
+then the same with `--targets-deg 0 180 270`): seeds 1-30 all within the bounds (scale max 0.029 %,
+rotation max 0.014°, tips max 0.80 µm, axes max 0.52°). Closed loop at the bar, 120 runs a side
+(30 benches × 4 targets): calibrated 110, truth 112 (reached 115 and 118; mean cycles 4.68 and 4.57
+on the three other targets); of the runs within 1° one way only, 1 calibrated and 4 truth (McNemar
+p 0.38): bench 2 fails calibrated at 0° and 90° where the truth reaches. Its injection tip is the
+worst along the approach axis: the calibrated tip lies behind the true one along T on 9 of benches
+1-10 (mean -0.28 µm, bench 2 -0.68 µm) and on 15 of benches 11-30 (mean -0.21 µm, worst -0.80 µm),
+and on benches 1-10 the error follows the emulated tip radius (0.7-1.5 µm, drawn per bench; the
+calibration takes 1.0 µm), roughly 1.2 × (r - 1 µm) - 0.25 µm (read off those ten, not checked on
+others). At e39b73c, seeds 1-6: calibrated 5/6, truth 6/6, nominal 0/6.
 """
 
 from __future__ import annotations
