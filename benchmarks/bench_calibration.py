@@ -15,7 +15,7 @@ file's nominal values only.
     python -m benchmarks.bench_calibration [--seeds 1 2 ... 10] [--closed-loop-seeds 1 2 3]
         [--arms calibrated truth nominal] [--targets-deg 90 0 180 270]
 
-On main at aedb351 (2026-12-23, `--seeds 1 ... 30 --closed-loop-seeds 1 ... 30 --arms calibrated truth`,
+On main at aedb351 and 92c6b04 (2026-12-23, `--seeds 1 ... 30 --closed-loop-seeds 1 ... 30 --arms calibrated truth`,
 then the same with `--targets-deg 0 180 270`): seeds 1-30 all within the bounds (scale max 0.029 %,
 rotation max 0.014°, tips max 0.80 µm, axes max 0.52°). Closed loop at the bar, 120 runs a side
 (30 benches × 4 targets): calibrated 110, truth 112 (reached 115 and 118; mean cycles 4.68 and 4.57
