@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from orient.experiment.campaign import (campaign_faults, campaign_table, classify, is_recoverable,
-                                        with_campaign_faults)
+from orient.experiment.campaign import (campaign_faults, campaign_table, classify, format_campaign,
+                                        is_recoverable, with_campaign_faults)
 from orient.experiment.watchdog import RunHung, wall_time_limit
 
 CEILING_UM = 5.0
@@ -69,6 +69,8 @@ def test_the_table_counts_hangs_exceptions_breaches_and_the_share_at_the_bar() -
     assert t["all"]["faults_by_reason"] == {"HoldingLineFault (pump)": 1, "DeviceTimeout (stage)": 1}
     assert t["recoverable"]["runs"] == 21 and t["recoverable"]["at_bar"] == 19   # 18 + the 5.2 µm commanded one
     assert not t["met"] and len(t["problems"]) == 4
+    text = format_campaign(t)
+    assert "  breach    oocyte" in text and "  hang      oocyte" in text and "  ok " not in text   # each listed as what it is
     clean = campaign_table([_record() for _ in range(19)] + [faulted], CEILING_UM)
     assert clean["met"] and clean["recoverable"]["at_bar_share"] == 1.0
     assert classify(_record(truth={"final_error_deg": 0.1, "max_deformation_um": 4.0}), CEILING_UM)["breaches"]

@@ -180,7 +180,8 @@ def format_campaign(t: dict[str, Any]) -> str:
                   f"  safety breaches       {c['safety_breaches']:5d}", ""]
     for p in t["problems"][:20]:
         what = "; ".join(p["breaches"]) or str(p["fault"])[:200]
-        lines.append(f"  {p['kind']:9s} oocyte {p['oocyte']} trial {p['trial']} {p['controller']} seed {p['seed']}: "
+        kind = "breach" if p["kind"] == "ok" else p["kind"]   # a run that ended as it should but for a breach
+        lines.append(f"  {kind:9s} oocyte {p['oocyte']} trial {p['trial']} {p['controller']} seed {p['seed']}: "
                      f"{what}")
     share = t["recoverable"]["at_bar_share"]
     lines.append(f"campaign goal (0 hangs, 0 unhandled exceptions, 0 breaches, every fault with its reason, "
