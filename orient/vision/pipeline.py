@@ -244,7 +244,7 @@ class VisionPipeline:
         guess = zn.ZonaFit(Ellipse(e.cx_px, e.cy_px, e.a_px + g, e.b_px + g, e.angle_deg), zf.inliers,
                            zf.inlier_fraction, zf.coverage, zf.in_view)
         outer = self._refined(frame, guess, scale, um_per_px, OUTER_BAND_UM)
-        if outer is None or cyto.segment_cytoplasm(std, outer.ellipse, work) is None:
+        if outer is None or self._cytoplasm(std, outer.ellipse, work) is None:
             return None
         return outer
 
