@@ -24,6 +24,7 @@ from typing import Any
 
 from .errors import DeviceReportedError, DeviceTimeout, HoldingLineFault, PortLost, ProtocolError
 from .pump import PumpAlarm
+from .transport import NO_RETRY
 
 # What a lost pump looks like on its port (a replay's divergence, also a DeviceError, is not one)
 _LOST = (PortLost, DeviceTimeout, ProtocolError, DeviceReportedError)
@@ -40,8 +41,8 @@ class InjectionGate:
     rig: Any      # the rig.rig.Rig it guards (its injection manipulator, pump, frames, limits and clock)
     watch_interval_s: float = 0.5
     # Each watch poll waits at most this long for the pump's reply (the port's own timeout, 1 s, is
-    # for commands): 4 attempts (rig/transport.py RetryPolicy) and their back-off give a silent pump
-    # up in 4 x 0.2 + 0.07 = 0.87 s of bench time instead of ~4 s. A reply takes ~5 ms at 19200 baud,
+    # for commands): 6 attempts (rig/transport.py RetryPolicy) and their back-off give a silent pump
+    # up in 6 x 0.2 + 0.31 = 1.51 s of bench time instead of ~6 s. A reply takes ~5 ms at 19200 baud,
     # and the recoverable faults' latency is at most 50 ms (benchmarks/fault_campaign.py), so a live
     # pump is never taken for a lost one.
     watch_timeout_s: float = 0.2
@@ -116,11 +117,13 @@ class InjectionGate:
         self.recovered.append(note)
 
     def _trip(self, message: str, *, lost: bool = False) -> HoldingLineFault:
-        """The fault to raise; a pump given up as lost is asked with the watch's short timeout from now on."""
+        """The fault to raise; a pump given up as lost is asked once, with the watch's short timeout, from now on
+        (the cleanup's stop is best effort: it should not wait out every retry of a pump that is gone)."""
         fault = HoldingLineFault(message, port=self.rig.pump.name,
                                  last_exchange=self.rig.pump.transport.last_exchange)
         if lost:
             self.rig.pump.reply_timeout_s = self.watch_timeout_s
+            self.rig.pump.retry = NO_RETRY
         log.error("%s", fault)
         self.tripped = fault
         return fault

@@ -170,10 +170,7 @@ class PriorStage:
         """A setting read at start-up until two reads agree (three, median, when they differ): a reply has no
         checksum, and one flipped bit (`0.1` → `0.0`, campaign seed 1 oocyte 11 trial 4) would scale every
         move after it."""
-        first, second = self._query(request, parser), self._query(request, parser)
-        if first == second:
-            return first
-        return sorted((first, second, self._query(request, parser)))[1]
+        return _agreed(lambda: self._query(request, parser))
 
     def _detect_focus(self) -> bool:
         """`FOCUS`: a drive named (fitted) or `FOCUS = NONE`; a controller that refuses it has none."""
@@ -320,7 +317,7 @@ class PriorStage:
                 try:
                     reply = self._move_reply(deadline)
                 except (DeviceTimeout, ProtocolError) as exc:
-                    where = self._settle_lost_move(request, exc, lambda: (self._query_pz(),), (target,), (here,),
+                    where = self._settle_lost_move(request, exc, lambda: (_agreed(self._query_pz),), (target,), (here,),
                                                    busy=lambda st: st.focus_busy, may_resend=sent == 0)
                     if where == "resend":
                         continue
@@ -438,7 +435,7 @@ class PriorStage:
                         raise
                     goal = (self._units(target[0]), self._units(target[1]))
                     begin = None if start is None else (self._units(start[0]), self._units(start[1]))
-                    decided = self._settle_lost_move(request, exc, self._query_ps, goal, begin,
+                    decided = self._settle_lost_move(request, exc, lambda: _agreed(self._query_ps), goal, begin,
                                                      busy=lambda st: st.stage_busy, may_resend=sent == 0)
                     if decided == "resend":
                         request = P.encode_move_to(*goal)  # absolute, from a known rest: safe to send again
@@ -581,3 +578,16 @@ class PriorStage:
     def _device_error(self, reply: P.ErrorReply, context: str = "the controller refused") -> DeviceReportedError:
         return DeviceReportedError(f"{context}: E,{reply.code} {reply.text}", code=reply.code, text=reply.text,
                                    port=self.transport.name, last_exchange=self.transport.last_exchange)
+
+
+def _agreed(read: Callable[[], T]) -> T:
+    """A reading taken until two agree (three, the median of each part, when they differ): a reply has no checksum,
+    and one flipped bit becomes a setting (`0.1` → `0.0`, campaign 11 4) or where a lost move's stage is believed to
+    rest (`PZ` 10 read as 12: a run ended, campaign 62 0 at ff70b43)."""
+    first, second = read(), read()
+    if first == second:
+        return first
+    third = read()
+    if isinstance(first, tuple):
+        return tuple(sorted(parts)[1] for parts in zip(first, second, third))  # type: ignore[return-value]
+    return sorted((first, second, third))[1]  # type: ignore[type-var]

@@ -42,9 +42,15 @@ class RetryPolicy:
     `attempts` in all (the first included); before attempt k+1 the driver waits
     `backoff_s * factor**(k-1)` (at most `max_backoff_s`) on the rig's clock, then drains
     whatever arrived meanwhile, so a late or broken reply is not taken for the next one.
+
+    An attempt fails when its echo or its reply is lost or garbled: at the worst recoverable line
+    (3 % of writes dropped, 2 % garbled) ~10 % of attempts, ~5 % on the campaign's average line. A
+    1,000-run campaign sends ~10⁶ queries: with 4 attempts ~6 of them fail for good at 5 % (two ended
+    runs at ff70b43, campaign 0 8 and 34 7), with 6 ~0.02. A device that is gone is declared lost
+    after `attempts` timeouts.
     """
 
-    attempts: int = 4
+    attempts: int = 6
     backoff_s: float = 0.01
     factor: float = 2.0
     max_backoff_s: float = 0.2

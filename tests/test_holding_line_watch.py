@@ -47,8 +47,8 @@ def test_a_lost_pump_or_an_alarm_that_stays_is_a_fault_naming_the_pump(faults) -
             _jog_until(bench, 5.0)
         assert info.value.port == "pump"
         # noticed within a second of bench time; a silent pump within the next poll (0.5 s) and the
-        # watch's 4 attempts of 0.2 s each with their back-off (0.87 s)
-        assert rig.clock.now() < (2.4 if "silent_at_s" in faults else 2.0)
+        # watch's 6 attempts of 0.2 s each with their back-off (1.51 s)
+        assert rig.clock.now() < (3.1 if "silent_at_s" in faults else 2.0)
         here = rig.injection.position()
         rig.injection.move_to({"x": here["x"] + 30.0})    # the retract is not refused afterwards
 
@@ -63,8 +63,8 @@ def test_a_run_whose_pump_is_lost_retracts_and_ends_in_a_fault_naming_the_pump()
 
 
 def test_a_silent_pump_is_given_up_on_within_a_second_and_the_run_ends_retracted() -> None:
-    """The pump stops answering (its port stays): the watch's short reply timeout (0.2 s x 4 attempts)
-    names the pump within a second of the poll, not the port's 4 x 1 s; the tip is retracted, and
+    """The pump stops answering (its port stays): the watch's short reply timeout (0.2 s x 6 attempts)
+    names the pump within 1.6 s of the poll, not the port's 6 x 1 s; the tip is retracted, and
     the cleanup's pump stop is still sent, with the watch's timeout."""
     from orient.orchestrator.api import run_emulated
 
@@ -72,8 +72,8 @@ def test_a_silent_pump_is_given_up_on_within_a_second_and_the_run_ends_retracted
     assert not summary["reached"] and "HoldingLineFault" in summary["fault"] and "pump" in summary["fault"]
     assert "no reply" in summary["fault"]
     assert "retract injection: ok" in summary["fault_cleanup"]
-    # given up within the next poll and 0.87 s; the cleanup's pump stop asked with the same short
-    # timeout (the STP, then the status: ~1.1 s), not the port's 1 s x 5
+    # given up within the next poll and 1.51 s; the cleanup's pump stop asked once with the same short
+    # timeout, not the port's 1 s x 6
     assert summary["sim_time_s"] < 5.0
     assert summary["truth"]["final_indentation_um"] == pytest.approx(0.0, abs=1e-9)
 

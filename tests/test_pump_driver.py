@@ -189,7 +189,7 @@ def test_bad_configuration_and_garbled_data_are_clean_errors(bench) -> None:
     retries = pump.transport.retries
     with pytest.raises(ProtocolError, match="NE<model>"):
         pump.initialise()
-    assert pump.transport.retries - retries == 3
+    assert pump.transport.retries - retries == pump.retry.attempts - 1
 
 
 def test_a_version_reply_with_a_flipped_bit_inside_its_frame_is_asked_again(bench) -> None:
@@ -245,3 +245,31 @@ def test_an_alarm_raised_mid_run_stops_the_plunger_and_answers_the_next_requests
         with pytest.raises(PumpAlarm, match="stalled"):
             pump.status()
     assert not pump.status().pumping
+
+
+def test_the_suction_control_tops_the_line_up_against_its_leak(bench) -> None:
+    """A long run's holding line leaks (campaign 9 3: 33 -> 6 Pa over 230 s, the oocyte drifted off): once the leak
+    took `top_up_fraction` of the start's suction, the control withdraws it back; not before, not when off."""
+    from dataclasses import replace
+
+    from orient.mechanics.suction import SuctionControl
+    from orient.orchestrator.settings import SuctionSettings
+    from orient.parameters import Parameters
+
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    pump.withdraw(0.3, rate_ul_min=60.0)
+    pump.wait_idle(timeout_s=30.0)
+    start_pa = line.suction_pa()
+    params = Parameters()
+    params = replace(params, pipettes=replace(params.pipettes, aspiration_pressure_pa=start_pa))
+    control = SuctionControl(pump, params, SuctionSettings(), clock.now())
+    off = SuctionControl(pump, params, SuctionSettings(top_up_fraction=None), clock.now())
+    clock.sleep(10.0)                        # tau 60 s: 15 % gone, under the 25 % that calls for a top-up
+    assert control.top_up() == 0.0
+    clock.sleep(20.0)                        # 39 % gone
+    assert off.top_up() == 0.0
+    withdrawn_pa = control.top_up()
+    assert withdrawn_pa == pytest.approx(start_pa * (1.0 - math.exp(-30.0 / TAU_S)), rel=0.05)
+    assert line.suction_pa() == pytest.approx(start_pa, rel=0.05)
+    assert control.topped_up_pa == withdrawn_pa

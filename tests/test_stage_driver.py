@@ -407,3 +407,16 @@ def test_a_silent_focus_move_is_stopped_and_reported(make_rig) -> None:
     r.fw.faults = FaultPlan()
     assert r.commands.count(b"U,100") == 1 and r.commands[-1] == b"K"   # never resent; stopped
     assert not r.fw.is_moving() and r.stage.focus_um() == pytest.approx(10.0)  # it moved; only its R was lost
+
+
+def test_a_reading_is_taken_until_two_agree_and_a_flipped_digit_is_outvoted() -> None:
+    """Where a lost move's stage rests is read so (campaign 62 0 at ff70b43: `PZ` 10 read as 12 ended the run)."""
+    from rig.stage import _agreed
+
+    def reads(*values):
+        it = iter(values)
+        return lambda: next(it)
+
+    assert _agreed(reads(10, 10)) == 10
+    assert _agreed(reads(12, 10, 10)) == 10
+    assert _agreed(reads((5, 12), (5, 10), (7, 10))) == (5, 10)     # per axis
