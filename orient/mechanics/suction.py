@@ -41,12 +41,14 @@ class SuctionControl:
         self.pump_base_pa = pump.suction_estimate_pa()           # what the pump has pumped before
         self.lowered_by_pa = 0.0        # infused now, to be withdrawn when the tip has left
         self.dropped_pa = 0.0           # the most the run lowered it by (for the summary)
+        self.topped_up_pa = 0.0         # withdrawn against the line's leak (for the summary)
 
     def believed_pa(self) -> float:
         """The suction as the run believes it: the start's, relaxed through the leak, plus what was pumped since."""
         tau = self.pump.calibration.leak_tau_s
-        relaxed = self.start_pa * (1.0 if math.isinf(tau) else math.exp(-(self.pump.clock.now() - self.start_s) / tau))
-        return relaxed + self.pump.suction_estimate_pa() - self.pump_base_pa
+        decay = 1.0 if math.isinf(tau) else math.exp(-(self.pump.clock.now() - self.start_s) / tau)
+        # what the pump had pumped before relaxes through the leak in its estimate too: only the rest is new
+        return self.start_pa * decay + self.pump.suction_estimate_pa() - self.pump_base_pa * decay
 
     def aspiration_force_un(self) -> float:
         """Fh of eq. (5) at the believed suction (µN)."""
@@ -65,6 +67,20 @@ class SuctionControl:
         self.lowered_by_pa = drop
         self.dropped_pa = max(self.dropped_pa, drop)
         return drop
+
+    def top_up(self) -> float:
+        """Withdraw what the line's leak took, once it is `top_up_fraction` of the start's suction (a run slowed to
+        230 s by lost replies let the line leak from 33 to 6 Pa and the oocyte drift off: campaign 9 3); the Pa
+        withdrawn (0: not needed, or off)."""
+        fraction = self.settings.top_up_fraction
+        if fraction is None:
+            return 0.0
+        missing = self.start_pa - self.lowered_by_pa - self.believed_pa()
+        if missing < fraction * self.start_pa:
+            return 0.0
+        self._pump("withdraw", missing)
+        self.topped_up_pa += missing
+        return missing
 
     def restore(self) -> None:
         """Withdraw again what `lower` infused (the tip has left the oocyte)."""

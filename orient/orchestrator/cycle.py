@@ -48,7 +48,7 @@ from orient.parameters import Parameters
 from orient.planning.path import CyclePlan, PlanningError, choose_start, next_cycle, setpoint, tip_position_um
 
 from .context import Observation, OrchestratorError, RunContext
-from .primitives import command_tip, decide, lose_polar_body, observe_polar_body, remaining_rad
+from .primitives import command_tip, decide, keep_suction, lose_polar_body, observe_polar_body, remaining_rad
 from .settle import settled_verdict
 from .turn_check import axis_turn_rad, false_across_cycles, false_polar_body, reject
 
@@ -253,6 +253,7 @@ class InPlaceCycle:
         ctx, plan = self.ctx, self.plan
         _, el, gamma = self.geometry(self.first, 0.0)
         sp = setpoint(el, gamma, plan.params, plan.out_of_plane)
+        keep_suction(ctx)
         if ctx.state.mechanics.suction is not None and not plan.out_of_plane:
             ctx.state.mechanics.suction.lower()    # the least suction that holds, before the first push
         d0 = ctx.params.limits.clip(self.base_indentation_um(sp))

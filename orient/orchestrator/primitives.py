@@ -120,6 +120,13 @@ def decide(ctx: RunContext, step: int, expected_rad: float | None, measured_rad:
         "d_um": d_um, "d_prime_um": d_prime_um, "P_um": list(tip_um)}))
 
 
+def keep_suction(ctx: RunContext) -> None:
+    """Before a cycle's first contact: the holding line topped up against its leak (orient/mechanics/suction.py)."""
+    suction = ctx.state.mechanics.suction
+    if suction is not None:
+        suction.top_up()
+
+
 def current_tip_um(ctx: RunContext) -> tuple[float, float, float]:
     if ctx.state.tip_um is None:
         ctx.state.tip_um = ctx.rig.frames["injection"].to_bench(ctx.rig.injection.position())

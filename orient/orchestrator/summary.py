@@ -87,7 +87,8 @@ def mechanics(ctx: RunContext) -> dict[str, Any]:
                           "estimated_mu_injection_sd", "estimated_mu_holding", "estimated_mu_holding_sd",
                           "estimated_readings")}
     return {**est, "mechanics_history": list(m.estimator.history) if m.estimator is not None else [],
-            "suction_lowered_by_pa": None if m.suction is None else m.suction.dropped_pa}
+            "suction_lowered_by_pa": None if m.suction is None else m.suction.dropped_pa,
+            "suction_topped_up_pa": None if m.suction is None else m.suction.topped_up_pa}
 
 
 def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s: float, wall_time_s: float,
