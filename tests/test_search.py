@@ -173,9 +173,8 @@ def test_out_of_focus_polar_body_found_and_reached_safely_with_the_vision_pipeli
     # the zona model is observable through the observers (no patching): every frame of the search
     assert watch.models and all(m["a_lo_um"] <= m["a_hi_um"] and m["psi_count"] > 0 for m in watch.models)
     assert all(m["bounds_um"][0] <= m["bounds_um"][1] for m in watch.models)
-    # the safety guard: never deeper than worst_case_um inside the largest radius any axis allows
-    worst = RunSettings().search.worst_case_um
-    assert all(m["worst_um"] - m["r_tip_um"] <= worst + 1e-9 for m in watch.models)
+    # the largest radius any axis allows bounds the tracker's (studies/search_worst_case.py reads it)
+    assert all(m["worst_um"] >= m["bounds_um"][0] - 1e-9 for m in watch.models)
 
 
 def test_the_tip_s_paths_are_pure_waypoints_that_keep_clear_of_the_zona() -> None:

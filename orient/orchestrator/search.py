@@ -38,9 +38,8 @@ from −χ0 towards −90°), for +1 above the equator and moves up. Closed loop
    (surface_focus.py, `zona_model.surface_by_focus`): the angles whose least radius there lies beyond
    the section seen + `zona_model.surface_tol_um` are not the truth (`TurnTracker.within_surface`; 1 4
    of seed 1, a later search whose way down stalled short of the zona, 42 s and a fault → 32 s).
-   Whatever the set says, the tip never goes more than `search.worst_case_um` inside the largest radius
-   any axis allows with the section seen (`guarded_radius_um`, the bound of step 1 without the sign):
-   the set can lose the truth where a turn goes unseen (campaign 9 3 at ff70b43: 6.68 µm true).
+   The set can lose the truth where a turn goes unseen (campaign 9 3 at ff70b43: 6.68 µm true); a guard
+   at the largest radius any axis allows cost 7 of 150 runs (docs/notes/search_overindentation.md).
 3. Contact evidence: the in-plane section (a', its centre) changes once the oocyte turns.
    The depth starts at eq. (6)'s d for an out-of-plane turn (net weight included) times
    `search.gain` (later cycles: where the oocyte first turned) and deepens by
@@ -285,7 +284,7 @@ class SearchCycle:
     probes: list = field(default_factory=list)   # (χ, r_tip) at the ceiling without the oocyte turning
     r_lo_um: float = 0.0
     r_hi_um: float = 0.0
-    r_any_um: float = 0.0             # the largest radius any axis allows (the safety guard's bound)
+    r_any_um: float = 0.0             # the largest radius any axis allows (told to studies: `worst_um`)
     aborted: bool = False
     k_frame: int = -1                 # the step of the last frame
     last_p: float = 0.0               # the CNN's p on it
@@ -472,8 +471,7 @@ class OutOfPlaneSearch:
         d_um = self.search_s.gain * sp.contact_indentation_um
         start = d_um if self.learnt_depth_um is None else self.learnt_depth_um
         depth = min(start + cyc.extra_um, self.ceiling_um)
-        r_tip = self.guarded_radius_um(cyc, chi, cyc.r_hi_um - depth)
-        depth = cyc.r_hi_um - r_tip
+        r_tip = cyc.r_hi_um - depth
         path = press_path(cyc.el_now.centre_um, current_tip_um(ctx), chi, r_tip, self.r_out())
         self.go(path[:-1])
         command_tip(ctx, path[-1], depth)
@@ -489,15 +487,6 @@ class OutOfPlaneSearch:
             cyc.k_done = k
             return None
         return self.frame(cyc, k, chi, r_tip, depth, d_um)
-
-    def guarded_radius_um(self, cyc: SearchCycle, chi_rad: float, r_tip_um: float) -> float:
-        """The tip's radius along χ, never more than `search.worst_case_um` inside the largest zona radius any
-        long axis allows with the section seen (`surface_bounds`, sign unknown): a bound that does not rest on
-        the turn tracker's set, which can lose the truth where a turn goes unseen (campaign 9 3 at ff70b43: the
-        set pinned to its edge, 6.68 µm true at 2.1 µm commanded)."""
-        cyc.r_any_um = surface_bounds(cyc.el_now, self.shape, chi_rad, None)[1]
-        worst = self.search_s.worst_case_um
-        return r_tip_um if worst is None else max(r_tip_um, cyc.r_any_um - worst)
 
     def frame(self, cyc: SearchCycle, k: int, chi: float, r_tip: float, depth: float, d_um: float) -> str | None:
         """A step's frame: a find centred and handed over ("found"), the model told what the section shows, the
@@ -525,6 +514,7 @@ class OutOfPlaneSearch:
         self.tracker.update(cyc.el_now, self.shape, direction, self.model.turn_slack * step_rad * since, (chi, r_tip))
         self.signs.update(cyc.el_now, self.shape, direction, cyc.turning)
         if ctx.observers:       # the zona model after each frame, for studies (the recorder does not take it)
+            cyc.r_any_um = surface_bounds(cyc.el_now, self.shape, chi, None)[1]
             ctx.notify("on_search_frame", self.model_payload(cyc, k, chi, r_tip))
         cyc.k_done = k
         if cyc.turning:

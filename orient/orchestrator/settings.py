@@ -177,8 +177,6 @@ class SearchSettings(_Settings):
     rule_outs: int = _setting(3, 0, 1000, why="measured: seed 27's 25 idle cycles")
     rule_out_gap_um: float = _setting(0.4, 0.0, 10.0, why="measured: radii ruled out this short of the ceiling")
     rule_out_turned: bool = _setting(True, why="measured: safety, 2 6 at settle 0.06 went 6.4 µm deep without")
-    worst_case_um: float | None = _setting(3.5, 0.0, 8.0, why="safety: never deeper than this inside the largest "
-                                           "radius any axis allows (campaign 9 3: 6.68 µm true); None: off")
     lost_turn_rad: float = _setting(math.radians(30.0), 0.0, 2 * math.pi, why="a lost body is near the plane")
     zona_retries: int = _setting(2, 0, 100, why="assumption: frames without a zona before the search faults")
     resweeps: int = _setting(2, 0, 100, why="measured: 9 8 faulted so in every experiment before")
