@@ -39,13 +39,14 @@ def _unjudged(labels, claims: list[tuple[float, float, float]]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=None)
+    ap.add_argument("--no-centre", action="store_true", help="without the centre regressor (polar_body_centre)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     from orient.vision.imageio import read_image
     from orient.vision.pipeline import VisionPipeline
     from orient.vision.reference_labels import judge, read_labels, resampled
 
-    pipe = VisionPipeline(args.model)
+    pipe = VisionPipeline(args.model, refine_polar_body_centre=not args.no_centre)
     rows = []
     for lab in read_labels(DATA / "labels.json"):
         image = read_image(DATA / lab.file)

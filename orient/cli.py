@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "render": ("render", "write one emulated frame and its ground truth"),
     "analyze": ("analyze", "zona ellipse, cytoplasm, polar body and orientation of images"),
     "train-detector": ("train_detector", "train the polar body CNN from emulator frames"),
+    "train-centre": ("train_centre", "train the polar body centre regressor from emulator frames"),
     "eval-detector": ("eval_detector", "the paper's Table I on fresh emulator frames"),
     "gains": ("gains", "the LQR gains for given weights"),
     "replay": ("replay", "re-drive a recording, report identical or the first divergence"),

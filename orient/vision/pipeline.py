@@ -13,9 +13,9 @@ does not drift); a lost track falls back to detection.
 
 Geometry the controller uses is refined on the frame itself: the zona's contour to sub-pixel
 on its dark outer line (zona_refine; between frames from the previous contour, without the
-coarse search), the polar body's centre from a rotation-averaged CNN map (polar_body_refine) and,
-for a sharp body too large for the CNN's patch, from its traced outline on the full-resolution
-frame (polar_body_rim). benchmarks/bench_vision_accuracy.py and bench_pb_centre.py measure them
+coarse search), the polar body's centre from a rotation-averaged CNN map (polar_body_refine), then
+on the full-resolution frame regressed from a crop that holds a large body whole (polar_body_centre)
+or, where the regressor is unsure, from a sharp body's traced outline (polar_body_rim). benchmarks/bench_vision_accuracy.py and bench_pb_centre.py measure them
 against the emulator's truth.
 """
 
@@ -32,6 +32,7 @@ import torch
 
 from orient.vision import cytoplasm as cyto
 from orient.vision import detector as det
+from orient.vision import polar_body_centre as pbc
 from orient.vision import polar_body_refine as pbr
 from orient.vision import polar_body_rim as rim
 from orient.vision import zona as zn
@@ -134,7 +135,7 @@ class VisionPipeline:
     def __init__(self, model: det.PolarBodyNet | str | Path | None = None, threshold: float = det.THRESHOLD,
                  exclude_cytoplasm: bool = True, track: bool = True, threads: int | None = 1,
                  coarse_to_fine: bool = True, refine_zona: bool = True, refine_polar_body: bool = True,
-                 refine_polar_body_rim: bool = True) -> None:
+                 refine_polar_body_rim: bool = True, refine_polar_body_centre: bool | str | Path = True) -> None:
         if threads:
             torch.set_num_threads(threads)
         self.meta: dict = {}               # the weights file's provenance (its `calibration`, if any)
@@ -149,6 +150,9 @@ class VisionPipeline:
         self.refine_zona = refine_zona
         self.refine_polar_body = refine_polar_body
         self.refine_polar_body_rim = refine_polar_body_rim
+        # the centre regressor (polar_body_centre): True the shipped weights, a path others, False none
+        self.centre_model = (None if refine_polar_body_centre is False else
+                             pbc.load(None if refine_polar_body_centre is True else refine_polar_body_centre))
         self._frame: tuple[np.ndarray, float, float] | None = None   # (frame u8, um_per_px, scale) being analysed
         self.excluded_px: list[tuple[float, float, float]] = []   # (x, y, radius): not the polar body (`exclude`)
         self._excluded_work: list[tuple[float, float, float]] = []
@@ -380,12 +384,20 @@ class VisionPipeline:
 
     def _refine_pb(self, work: np.ndarray, pb: tuple[float, float], stats: tuple[float, float]) -> tuple[float, float]:
         """The polar body's centre refined from the CNN's peak (polar_body_refine), in the frame's zona normalisation,
-        then to its outline's centre on the full-resolution frame when that outline is clear (polar_body_rim)."""
+        then on the full-resolution frame: regressed from a crop that holds a large body whole (polar_body_centre)
+        when the regressor is sure, else its outline's centre when that outline is clear (polar_body_rim)."""
         x, y = pbr.refine_centre(self.mapper.model, work, pb[0], pb[1], stats)
-        if not self.refine_polar_body_rim or self._frame is None:
+        if self._frame is None or not (self.centre_model is not None or self.refine_polar_body_rim):
             return x, y
         frame, um_per_px, scale = self._frame
-        fx, fy = rim.refine_centre(frame, (x + 0.5) / scale - 0.5, (y + 0.5) / scale - 0.5, um_per_px)
+        fx, fy = (x + 0.5) / scale - 0.5, (y + 0.5) / scale - 0.5
+        fit = None if self.centre_model is None else pbc.regress(self.centre_model, frame, fx, fy, um_per_px)
+        if fit is not None and fit.accept(fx, fy, um_per_px):
+            fx, fy = fit.x_px, fit.y_px
+        elif self.refine_polar_body_rim:
+            fx, fy = rim.refine_centre(frame, fx, fy, um_per_px)
+        else:
+            return x, y
         return (fx + 0.5) * scale - 0.5, (fy + 0.5) * scale - 0.5
 
     def _remember(self, work: np.ndarray, scale: float, pb: tuple[float, float] | None,

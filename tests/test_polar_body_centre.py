@@ -1,0 +1,91 @@
+"""The polar body centre regressor (orient/vision/polar_body_centre.py): views, training, the shipped weights."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from orient.vision import polar_body_centre as pc
+
+
+@pytest.mark.parametrize("k, flip", pc._VIEWS)
+def test_an_offset_turns_with_its_view_and_back(k: int, flip: bool) -> None:
+    c = (pc.CROP_PX - 1) / 2
+    img = np.zeros((pc.CROP_PX, pc.CROP_PX), np.float32)
+    x, y = 30, 10
+    img[y, x] = 1.0
+    view = pc._view(torch.from_numpy(img)[None, None], k, flip)[0, 0].numpy()
+    vy, vx = np.unravel_index(view.argmax(), view.shape)
+    seen = pc._rotate_target(np.float64(x - c), np.float64(y - c), k, flip)
+    assert (vx - c, vy - c) == pytest.approx(seen)
+    assert pc._offset_of_view(*seen, k, flip) == pytest.approx((x - c, y - c))
+
+
+def test_a_crop_off_the_frame_is_none_and_a_crop_is_normalised() -> None:
+    frame = (np.random.default_rng(0).random((200, 300)) * 255).astype(np.uint8)
+    assert pc.crop_at(frame, 5.0, 100.0, 0.36) is None
+    crop = pc.crop_at(frame, 150.0, 100.0, 0.36)
+    assert crop.shape == (pc.CROP_PX, pc.CROP_PX)
+    assert abs(float(crop.mean())) < 1e-3 and abs(float(crop.std()) - 1.0) < 1e-2
+
+
+def test_training_learns_from_crops_and_the_weights_round_trip(tmp_path) -> None:
+    from rig.emulated import render_frame
+
+    frames = [render_frame(s, polar_body={"elevation_deg": 0.0}) for s in (11, 12)]
+    crops, targets = pc.training_samples(frames, 8, np.random.default_rng(0))
+    assert len(crops) == 16 and np.all(np.hypot(targets[:, 0], targets[:, 1]) <= pc.START_OFF_UM + 1e-6)
+    model = pc.train(crops, targets, epochs=1, seed=0)
+    path = tmp_path / "centre.pt"
+    pc.save(model, path, {"test": True})
+    again = pc.load(path)
+    x = torch.from_numpy(crops[:2])[:, None]
+    assert torch.allclose(model(x), again(x))
+    (tmp_path / "junk.pt").write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="junk.pt: not a polar body centre model"):
+        pc.load(tmp_path / "junk.pt")
+
+
+def test_the_shipped_regressor_finds_the_centre_better_than_the_cnn_on_fresh_frames() -> None:
+    """Evaluation seeds (never trained on), large bodies in focus: the regressed centre's tangential error is below
+    the CNN's refined centre's (the orientation's error is the tangential one)."""
+    from orient.vision.pipeline import VisionPipeline
+    from rig.emulated import render_frame
+
+    cnn = VisionPipeline(refine_polar_body_rim=False, refine_polar_body_centre=False)
+    model = pc.load()
+    errs: dict[str, list[float]] = {"cnn": [], "regressed": []}
+    for seed in range(1_900_000, 1_900_024):
+        rng = np.random.default_rng(seed)
+        frame, truth = render_frame(seed, polar_body={"elevation_deg": 0.0, "radius_um": 7.2, "aspect": 1.33,
+                                                      "azimuth_deg": float(rng.uniform(-180, 180))})
+        cnn.reset()
+        est = cnn.estimate(frame, truth["um_per_px"])
+        if est.polar_body is None or truth["polar_body_px"] is None:
+            continue
+        (tx, ty), z = truth["polar_body_px"], truth["zona"]
+        ux, uy = tx - z["cx_px"], ty - z["cy_px"]
+        n = math.hypot(ux, uy)
+
+        def tangential(x: float, y: float) -> float:
+            return abs(((y - ty) * ux - (x - tx) * uy) / n)
+
+        x, y = est.polar_body.x_px, est.polar_body.y_px
+        fx, fy = pc.refine_centre(model, frame, x, y, truth["um_per_px"])
+        errs["cnn"].append(tangential(x, y))
+        errs["regressed"].append(tangential(fx, fy))
+    assert len(errs["cnn"]) >= 18
+    assert np.median(errs["regressed"]) < 0.8 * np.median(errs["cnn"])
+    assert np.percentile(errs["regressed"], 90) < np.percentile(errs["cnn"], 90)
+
+
+def test_train_centre_refuses_impossible_settings_with_a_clear_error(tmp_path, capsys) -> None:
+    from orient.cli import main
+
+    assert main(["train-centre", "--images", "1", "--out", str(tmp_path / "x.pt")]) == 2
+    assert "--images must be >= 2" in capsys.readouterr().err
+    assert main(["train-centre", "--seed", "99", "--images", "20000", "--out", str(tmp_path / "x.pt")]) == 2
+    assert "training seeds must stay" in capsys.readouterr().err
