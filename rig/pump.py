@@ -171,7 +171,8 @@ class NewEraPump:
     # -- public API ------------------------------------------------------------------
 
     def initialise(self) -> ne.Version:
-        """Acknowledge the power-up reset alarm, read the model, stop, set the syringe diameter."""
+        """Acknowledge the power-up reset alarm, read the model, stop, set the syringe diameter; an alarm that clears
+        once reported (a stall during `DIA` ended campaign 27 8 at start-up) is acknowledged and the steps sent again."""
         for _ in range(2):
             try:
                 self._exchange("", retry=True)
@@ -179,11 +180,18 @@ class NewEraPump:
             except PumpAlarm as alarm:
                 if alarm.alarm != Alarm.RESET:
                     log.warning("%s: alarm at start-up acknowledged: %s", self.name, alarm)
-        self.version = self._query("VER", ne.parse_version)
-        self.stop()
-        if self.diameter_mm is not None:
-            self._exchange("DIA", ne.format_number(self.diameter_mm), retry=True)
-        return self.version
+        for attempt in range(2):     # an alarm met here was not acted on: the steps are idempotent, once more
+            try:
+                self.version = self._query("VER", ne.parse_version)
+                self.stop()
+                if self.diameter_mm is not None:
+                    self._exchange("DIA", ne.format_number(self.diameter_mm), retry=True)
+                return self.version
+            except PumpAlarm as alarm:
+                if attempt:
+                    raise                # it came back: an alarm that stays
+                log.warning("%s: alarm during start-up acknowledged, start-up once more: %s", self.name, alarm)
+        raise AssertionError("unreachable")
 
     def withdraw(self, volume_ul: float, rate_ul_min: float) -> None:
         """Withdraw `volume_ul` (0: until stopped) at `rate_ul_min`: suction on the holding line."""

@@ -273,3 +273,25 @@ def test_the_suction_control_tops_the_line_up_against_its_leak(bench) -> None:
     assert withdrawn_pa == pytest.approx(start_pa * (1.0 - math.exp(-30.0 / TAU_S)), rel=0.05)
     assert line.suction_pa() == pytest.approx(start_pa, rel=0.05)
     assert control.topped_up_pa == withdrawn_pa
+
+
+def test_an_alarm_during_start_up_is_acknowledged_and_the_start_up_sent_again(bench) -> None:
+    """Campaign 27 8 at ff70b43: a stall alarm (reported once) met `DIA` and ended the run at start-up."""
+    clock, fw, line, server, pump = bench()
+    stop = pump.stop
+
+    def stop_then_stall() -> None:         # the firmware's own alarm, raised between two start-up steps
+        stop()
+        if not getattr(stop_then_stall, "done", False):
+            stop_then_stall.done = True
+            fw.raise_alarm("S", 1)
+
+    pump.stop = stop_then_stall
+    pump.initialise()
+    assert fw.diameter_mm == pytest.approx(4.699) and fw.alarm is None
+    pump.stop = stop
+    fw.raise_alarm("S", 5)                 # an alarm that stays (past the first status and one retry): an error
+    pump.stop = stop_then_stall
+    stop_then_stall.done = True
+    with pytest.raises(PumpAlarm):
+        pump.initialise()
