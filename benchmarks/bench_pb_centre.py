@@ -6,9 +6,9 @@ Frames: rig.emulated.render_frame(seed, scenario=oocyte o's scenario of the defa
 (draw_design(1), o = frame index mod 15), the polar body at a random azimuth and at a random
 elevation within +-`--elevation-deg` of the equator) - the experiment's bodies (5-7.5 um,
 aspect 1-1.35), mostly in focus. Each frame is a fresh detection (no tracking), by
-VisionPipeline with refine_polar_body_rim False ("cnn": the CNN's rotation-averaged centre,
-polar_body_refine) and True ("rim": polar_body_rim on top). Reported per bucket (|defocus|
-0-1.5, 1.5-3, 3-4 um in focus, 4-8 um visible but not in focus; the experiment's oocyte 4
+VisionPipeline without the outline and the regressor ("cnn": the CNN's rotation-averaged centre,
+polar_body_refine), with the outline ("rim": polar_body_rim on top) and as shipped ("centre":
+polar_body_centre first). Reported per bucket (|defocus| 0-1.5, 1.5-3, 3-4 um in focus, 4-8 um visible but not in focus; the experiment's oocyte 4
 alone), in full-resolution (0.36 um) px: the error along the zona's radius and tangent
 (median |.|, 90th percentile |.|, mean), the total (median, p90), the fraction of frames where
 the outline was accepted, and the pipeline's time per frame (median ms).
@@ -84,7 +84,8 @@ def main() -> None:
     args = ap.parse_args()
     from orient.vision.pipeline import VisionPipeline
 
-    pipes = {"cnn": VisionPipeline(refine_polar_body_rim=False), "rim": VisionPipeline()}
+    pipes = {"cnn": VisionPipeline(refine_polar_body_rim=False, refine_polar_body_centre=False),
+             "rim": VisionPipeline(refine_polar_body_centre=False), "centre": VisionPipeline()}
     errs: dict[str, dict[str, list]] = {k: {} for k in pipes}
     ms: dict[str, list[float]] = {k: [] for k in pipes}
     moved: dict[str, list[int]] = {}

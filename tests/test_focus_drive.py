@@ -74,7 +74,7 @@ def test_static_inputs_carry_a_focus_position_and_others_read_as_none() -> None:
 def test_a_faint_polar_body_above_the_focal_plane_now_ends_within_1_degree() -> None:
     """Experiment seed 1, oocyte 4 trial 7 (LQR): the polar body 4.1° below the equator, ~3.5 µm
     out of the working plane. Without a focus drive the run ended "reached" 1.22° off (true);
-    with one each settled check refocuses on it (offsets ~ −4 µm) and the run ends under 1°."""
+    with one each settled check refocuses on it and the run ends under 1°."""
     from orient.experiment.design import draw_design
     from orient.orchestrator import run_emulated
 
@@ -88,5 +88,7 @@ def test_a_faint_polar_body_above_the_focal_plane_now_ends_within_1_degree() -> 
     trial = next(t for t in design.trials if (t.oocyte, t.trial) == (4, 7))
     s = run_emulated(trial.seed, scenario=trial.scenario, controller="lqr", target_rad=design.target_rad)
     assert s["reached"] and s["fault"] is None
-    assert s["refocus_offsets_um"] and all(-5.0 < z < -2.5 for z in s["refocus_offsets_um"])
+    # the settled checks refocus (before the centre regressor at ~ -4 µm; with it the run turns the body to the
+    # target by another path: its one settled check refocuses at +0.25 µm and it ends 0.03° off)
+    assert s["refocus_offsets_um"] and all(-5.0 < z < 5.0 for z in s["refocus_offsets_um"])
     assert s["truth"]["final_error_deg"] < 1.0 and s["truth"]["max_deformation_um"] < 4.0

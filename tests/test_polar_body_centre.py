@@ -75,6 +75,7 @@ def test_the_shipped_regressor_finds_the_centre_better_than_the_cnn_on_fresh_fra
 
         x, y = est.polar_body.x_px, est.polar_body.y_px
         fx, fy = pc.refine_centre(model, frame, x, y, truth["um_per_px"])
+        assert type(fx) is float and type(fy) is float        # plain floats: summaries and recordings are JSON
         errs["cnn"].append(tangential(x, y))
         errs["regressed"].append(tangential(fx, fy))
     assert len(errs["cnn"]) >= 18

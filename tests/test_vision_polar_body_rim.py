@@ -34,7 +34,8 @@ def _tangential_px(x: float, y: float, truth: dict) -> float:
 def test_in_focus_elongated_body_centre_is_closer_than_the_cnn(oocyte4: dict) -> None:
     from rig.emulated import render_frame
 
-    cnn, full = VisionPipeline(refine_polar_body_rim=False), VisionPipeline()
+    cnn = VisionPipeline(refine_polar_body_rim=False, refine_polar_body_centre=False)
+    full = VisionPipeline(refine_polar_body_centre=False)     # the outline on its own (the regressor: its own tests)
     err_cnn, err_rim, accepted = [], [], 0
     for az in (30, 60, 90, 120, 150, -30, -60, -120):
         frame, truth = render_frame(5100 + az, scenario=oocyte4,

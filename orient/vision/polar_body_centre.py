@@ -122,7 +122,7 @@ def regress(model: CentreNet, frame: np.ndarray, x_px: float, y_px: float, um_pe
     back = np.array([_offset_of_view(out[i, 0], out[i, 1], k, f) for i, (k, f) in enumerate(_VIEWS)])
     mean = back.mean(0)
     spread = float(np.sqrt(((back - mean) ** 2).sum(1).mean()))
-    return CentreFit(x_px + mean[0] / um_per_px, y_px + mean[1] / um_per_px, spread)
+    return CentreFit(float(x_px + mean[0] / um_per_px), float(y_px + mean[1] / um_per_px), spread)
 
 
 def refine_centre(model: CentreNet | None, frame: np.ndarray, x_px: float, y_px: float,
