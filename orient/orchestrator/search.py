@@ -284,7 +284,6 @@ class SearchCycle:
     probes: list = field(default_factory=list)   # (χ, r_tip) at the ceiling without the oocyte turning
     r_lo_um: float = 0.0
     r_hi_um: float = 0.0
-    r_any_um: float = 0.0             # the largest radius any axis allows (told to studies: `worst_um`)
     aborted: bool = False
     k_frame: int = -1                 # the step of the last frame
     last_p: float = 0.0               # the CNN's p on it
@@ -370,7 +369,7 @@ class OutOfPlaneSearch:
                 "b_um": float(self.shape.b_um), "sign": self.signs.sign, "turning": cyc.turning,
                 "psi_min_rad": float(psi.min()), "psi_max_rad": float(psi.max()), "psi_count": int(psi.size),
                 "turned_rad": float(self.tracker.turned_rad), "bounds_um": [cyc.r_lo_um, cyc.r_hi_um],
-                "worst_um": cyc.r_any_um}
+                "worst_um": surface_bounds(cyc.el_now, self.shape, chi_rad, None)[1]}   # any axis: studies
 
     # looking -----------------------------------------------------------------------------------------------------
 
@@ -514,7 +513,6 @@ class OutOfPlaneSearch:
         self.tracker.update(cyc.el_now, self.shape, direction, self.model.turn_slack * step_rad * since, (chi, r_tip))
         self.signs.update(cyc.el_now, self.shape, direction, cyc.turning)
         if ctx.observers:       # the zona model after each frame, for studies (the recorder does not take it)
-            cyc.r_any_um = surface_bounds(cyc.el_now, self.shape, chi, None)[1]
             ctx.notify("on_search_frame", self.model_payload(cyc, k, chi, r_tip))
         cyc.k_done = k
         if cyc.turning:

@@ -15,8 +15,8 @@ Geometry the controller uses is refined on the frame itself: the zona's contour 
 on its dark outer line (zona_refine; between frames from the previous contour, without the
 coarse search), the polar body's centre from a rotation-averaged CNN map (polar_body_refine), then
 on the full-resolution frame regressed from a crop that holds a large body whole (polar_body_centre)
-or, where the regressor is unsure, from a sharp body's traced outline (polar_body_rim). benchmarks/bench_vision_accuracy.py and bench_pb_centre.py measure them
-against the emulator's truth.
+or, where the regressor is unsure, from a sharp body's traced outline (polar_body_rim).
+benchmarks/bench_vision_accuracy.py and bench_pb_centre.py measure them against the emulator's truth.
 """
 
 from __future__ import annotations
@@ -152,7 +152,7 @@ class VisionPipeline:
         self.refine_polar_body_rim = refine_polar_body_rim
         # the centre regressor (polar_body_centre): True the shipped weights, a path others, False none
         self.centre_model = (None if refine_polar_body_centre is False else
-                             pbc.load(None if refine_polar_body_centre is True else refine_polar_body_centre))
+                             pbc.shipped() if refine_polar_body_centre is True else pbc.load(refine_polar_body_centre))
         self._frame: tuple[np.ndarray, float, float] | None = None   # (frame u8, um_per_px, scale) being analysed
         self.excluded_px: list[tuple[float, float, float]] = []   # (x, y, radius): not the polar body (`exclude`)
         self._excluded_work: list[tuple[float, float, float]] = []

@@ -19,6 +19,7 @@ from a start as far off as the CNN's.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -203,7 +204,7 @@ def load(path: str | Path | None = None) -> CentreNet:
     """A trained CentreNet (the shipped one by default); a clear error for a file that is not one."""
     path = DEFAULT_MODEL if path is None else path
     try:
-        blob = torch.load(str(path), map_location="cpu", weights_only=False)
+        blob = torch.load(str(path), map_location="cpu", weights_only=True)
         if blob.get("crop_px") != CROP_PX or blob.get("crop_um_per_px") != CROP_UM_PER_PX:
             raise ValueError(f"crop {blob.get('crop_px')} px at {blob.get('crop_um_per_px')} µm/px, "
                              f"this code wants {CROP_PX} px at {CROP_UM_PER_PX}")
@@ -213,3 +214,10 @@ def load(path: str | Path | None = None) -> CentreNet:
         raise ValueError(f"{path}: not a polar body centre model ({exc})") from exc
     model.eval()
     return model
+
+
+@functools.lru_cache(maxsize=1)
+def shipped() -> CentreNet:
+    """The shipped weights, loaded once per process: every pipeline shares them (inference only, eval mode), as the
+    experiment's workers share the detector, instead of reading 0.9 MB again for each run."""
+    return load(None)
