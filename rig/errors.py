@@ -5,10 +5,12 @@ from __future__ import annotations
 
 class DeviceError(Exception):
     """A device ended or refused what the controller asked. `port` names it; `last_exchange`
-    holds the last request and reply seen on that port."""
+    holds the last request and reply seen on that port; `reason` is the message without either,
+    for an error that wraps this one and names them itself."""
 
     def __init__(self, message: str, *, port: str = "?", last_exchange: str = "") -> None:
         self.port = port
+        self.reason = message
         self.last_exchange = last_exchange
         detail = f" (last exchange: {last_exchange})" if last_exchange else ""
         super().__init__(f"{port}: {message}{detail}")

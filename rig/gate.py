@@ -99,7 +99,7 @@ class InjectionGate:
         except PumpAlarm as alarm:
             self._settle_alarm(alarm)
         except _LOST as exc:
-            raise self._trip(f"the holding line's pump is lost ({exc})", lost=True) from exc
+            raise self._trip(f"the holding line's pump is lost ({_reason(exc)})", lost=True) from exc
 
     def _settle_alarm(self, alarm: Any) -> None:
         """An alarm (acknowledged by its own reply): recover if the pump stood still and it clears."""
@@ -111,7 +111,8 @@ class InjectionGate:
         except PumpAlarm as again:
             raise self._trip(f"pump alarm {again.code} ({again.text}) does not clear") from again
         except _LOST as exc:
-            raise self._trip(f"the holding line's pump is lost after alarm {alarm.code} ({exc})", lost=True) from exc
+            raise self._trip(f"the holding line's pump is lost after alarm {alarm.code} ({_reason(exc)})",
+                             lost=True) from exc
         note = f"t = {self.rig.clock.now():.3f} s: pump alarm {alarm.code} ({alarm.text}) cleared; the pump stood still"
         log.warning("%s", note)
         self.recovered.append(note)
@@ -127,3 +128,8 @@ class InjectionGate:
         log.error("%s", fault)
         self.tripped = fault
         return fault
+
+
+def _reason(exc: BaseException) -> str:
+    """What went wrong, without the port and last exchange the wrapping fault names itself."""
+    return getattr(exc, "reason", None) or str(exc)

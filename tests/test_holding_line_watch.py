@@ -46,6 +46,9 @@ def test_a_lost_pump_or_an_alarm_that_stays_is_a_fault_naming_the_pump(faults) -
         with pytest.raises(HoldingLineFault, match="pump") as info:
             _jog_until(bench, 5.0)
         assert info.value.port == "pump"
+        message = str(info.value)                           # the port and the last exchange said once each
+        assert message.startswith("pump: ") and message.count("pump:") == 1
+        assert message.count("last exchange") <= 1
         # noticed within a second of bench time; a silent pump within the next poll (0.5 s) and the
         # watch's 6 attempts of 0.2 s each with their back-off (1.51 s)
         assert rig.clock.now() < (3.1 if "silent_at_s" in faults else 2.0)
