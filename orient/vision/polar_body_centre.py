@@ -30,6 +30,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from orient.vision.detector import max_pool2
+
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "polar_body_centre.pt"
 CROP_UM_PER_PX = 0.6
 CROP_PX = 48                 # 28.8 µm a side: a 20 µm body and a start 4 µm off
@@ -55,6 +57,13 @@ class CentreNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(x))
 
+    def infer(self, x: torch.Tensor) -> torch.Tensor:
+        """`forward` for inference, the same values: the pools as two elementwise maxima (detector.max_pool2),
+        which torch's CPU max_pool2d takes several times longer over."""
+        for layer in self.features:
+            x = max_pool2(x) if isinstance(layer, nn.MaxPool2d) else layer(x)
+        return self.head(x)
+
 
 def crop_at(frame: np.ndarray, x_px: float, y_px: float, um_per_px: float) -> np.ndarray | None:
     """The normalised CROP_PX² crop at CROP_UM_PER_PX centred on (x, y) of a mono frame; None off the frame."""
@@ -64,9 +73,16 @@ def crop_at(frame: np.ndarray, x_px: float, y_px: float, um_per_px: float) -> np
     if x_px - half_frame_px < 0 or y_px - half_frame_px < 0 or x_px + half_frame_px > w or y_px + half_frame_px > h:
         return None
     c = (CROP_PX - 1) / 2.0
-    m = np.array([[k, 0.0, x_px - c * k], [0.0, k, y_px - c * k]], np.float64)   # crop px -> frame px
-    img = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-    blur = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 0.5 * k) if k > 1.2 else img.astype(np.float32)
+    # only the crop's window of the frame is smoothed (the blur's reach and a pixel more on each side: the
+    # same values as the whole frame smoothed, at a fraction of the work)
+    sigma = 0.5 * k if k > 1.2 else 0.0
+    reach = int(math.ceil(4.0 * sigma)) + 2
+    x0, y0 = max(int(x_px - half_frame_px) - reach, 0), max(int(y_px - half_frame_px) - reach, 0)
+    x1, y1 = min(int(x_px + half_frame_px) + reach + 2, w), min(int(y_px + half_frame_px) + reach + 2, h)
+    window = frame[y0:y1, x0:x1]
+    img = window if window.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(window), cv2.COLOR_BGR2GRAY)
+    blur = cv2.GaussianBlur(img.astype(np.float32), (0, 0), sigma) if sigma else img.astype(np.float32)
+    m = np.array([[k, 0.0, x_px - x0 - c * k], [0.0, k, y_px - y0 - c * k]], np.float64)   # crop px -> window px
     out = cv2.warpAffine(blur, m, (CROP_PX, CROP_PX), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                          borderMode=cv2.BORDER_REFLECT)
     return ((out - out.mean()) / (out.std() + 1e-3)).astype(np.float32)
@@ -119,7 +135,7 @@ def regress(model: CentreNet, frame: np.ndarray, x_px: float, y_px: float, um_pe
     if crop is None:
         return None
     t = torch.from_numpy(crop)[None, None]
-    out = model(torch.cat([_view(t, k, f) for k, f in _VIEWS])).numpy()
+    out = model.infer(torch.cat([_view(t, k, f) for k, f in _VIEWS])).numpy()
     back = np.array([_offset_of_view(out[i, 0], out[i, 1], k, f) for i, (k, f) in enumerate(_VIEWS)])
     mean = back.mean(0)
     spread = float(np.sqrt(((back - mean) ** 2).sum(1).mean()))
