@@ -14,8 +14,9 @@ DeviceReportedError with its own code (`?OOR`, `?NA`, `?`, `?COM`, `?IGN`); alar
 for queries and idempotent settings as `retry` (a `RetryPolicy`) says (back-off on the
 clock, counted in `transport.retries`, logged to `rig.retry`), and a `?COM` (the pump saw
 a bad packet and did nothing) is resent once for any command; `RUN` and `STP` are never
-resent blindly after a missing reply: the driver asks the status first and resends only
-when the command plainly did not act.
+resent blindly after a missing reply: the driver asks the status first (and, for a `RUN` found
+stopped, the dispensed counters read before it: a short run may have acted and ended) and resends
+only when the command plainly did not act.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 from protocols import newera as ne
 from protocols.newera import Alarm, PumpStatus, ReplyError
@@ -203,35 +204,45 @@ class NewEraPump:
 
     def stop(self) -> None:
         """Stop the plunger (a pause `P` is stopped once more, so the next run starts afresh)."""
-        reply = self._motion_command("STP", pumping=False)
+        reply, _ = self._motion_command("STP", pumping=False)
         if reply.status == PumpStatus.PAUSED:
-            reply = self._motion_command("STP", pumping=False)
+            reply, _ = self._motion_command("STP", pumping=False)
         self._close_flow(self.clock.now())
 
     def flowing(self, t_s: float) -> bool:
         """Whether a commanded run is still under way at `t_s` (from the driver's own log)."""
         return bool(self.history) and self.history[-1].t_end_s > t_s
 
-    def _motion_command(self, command: str, *, pumping: bool) -> ne.Reply:
-        """`RUN` or `STP`, never resent blindly: after a lost or garbled reply the driver asks
-        the status. Pumping as wanted (or, for STP, stopped or paused): done. Otherwise the
-        command did not act and is sent once more."""
-        for sent in range(2):
+    def _motion_command(self, command: str, *, pumping: bool,
+                        ran: Callable[[], bool] | None = None) -> tuple[ne.Reply, float | None]:
+        """`RUN` or `STP`, never resent blindly: after a lost or garbled reply the driver asks the status.
+        Pumping as wanted (or, for STP, stopped or paused): done. Stopped after a `RUN`, the run may have
+        acted and already ended (a top-up of 0.1 µL lasts about a second: campaign 4 5 at 75d5d8e withdrew it
+        twice and then faulted): `ran` asks the pump's counters whether it did. Otherwise the command did not
+        act and is sent again, at most as often as `retry` allows. The reply, and when the command that acted
+        was sent (None: its own reply came back, or it did not act)."""
+        attempts = max(2, self.retry.attempts)
+        for sent in range(attempts):
+            sent_at_s = self.clock.now()
             try:
-                return self._exchange(command, retry=False)
+                return self._exchange(command, retry=False), None
             except PumpAlarm as alarm:
-                if alarm.alarm != Alarm.RESET or sent == 1:
+                if alarm.alarm != Alarm.RESET or sent == attempts - 1:
                     raise
                 # the power-up alarm took the command's place (and is acknowledged): send it again
                 log.warning("%s: %s answered with the power-up alarm; acknowledged, sending it again",
                             self.name, command)
             except (ProtocolError, DeviceTimeout) as exc:
-                note_retry(self.transport, self.retry, 1, command.encode(), f"{exc}; asking the pump's status")
+                note_retry(self.transport, self.retry, sent + 1, command.encode(), f"{exc}; asking the pump's status")
                 reply = self._exchange("", retry=True)
                 assert reply.status is not None
                 if reply.status.pumping == pumping:
-                    return reply
-                if sent == 1:
+                    return reply, sent_at_s
+                if ran is not None and ran():
+                    log.warning("%s: %s acted and has already ended (the counters moved); not sent again",
+                                self.name, command)
+                    return reply, sent_at_s
+                if sent == attempts - 1:
                     raise
                 log.warning("%s: %s did not act (status %s); sending it once more", self.name, command,
                             reply.status.value)
@@ -291,14 +302,24 @@ class NewEraPump:
         self._exchange("RAT", rate_text + rate_units, retry=True)
         self._exchange("VOL", volume_units, retry=True)
         self._exchange("VOL", volume_text, retry=True)
-        reply = self._motion_command("RUN", pumping=True)
-        now = self.clock.now()
+        counted = self._counted(direction) if volume_ul > 0 else None
+        ran = None if counted is None else (lambda: self._counted(direction) > counted)
+        reply, sent_at_s = self._motion_command("RUN", pumping=True, ran=ran)
         q = float(rate_text) * ne.RATE_UNITS_UL_MIN[rate_units] / 60.0
         q = q if direction == "WDR" else -q
         volume = float(volume_text) * ne.VOLUME_UNITS_UL[volume_units]
+        if sent_at_s is not None:            # its reply was lost: the run started when the RUN that acted was sent
+            self.history.append(FlowSegment(sent_at_s, q, sent_at_s + volume / abs(q) if volume > 0 else math.inf))
+            return
+        now = self.clock.now()
         end = now + volume / abs(q) if volume > 0 else math.inf
         if reply.status is not None and reply.status.pumping:
             self.history.append(FlowSegment(now, q, end))
+
+    def _counted(self, direction: str) -> float:
+        """The pump's own count of what it has moved in `direction` (µL): `DIS`, idempotent."""
+        d = self.dispensed()
+        return d.withdrawn_ul if direction == "WDR" else d.infused_ul
 
     def _check_suction(self, direction: str, volume_ul: float, rate_ul_min: float) -> None:
         """Refuse a run whose estimated suction at its end would pass `max_suction_pa` (either sign)

@@ -147,15 +147,15 @@ def test_queries_retried_run_checked_not_resent(bench) -> None:
     with pytest.raises(DeviceTimeout):
         pump.status()
     assert pump.transport.bytes_written - before == pump.retry.attempts * len(b"\r")
-    # STP, DIR, RAT, VOL, VOL answered; the RUN reply lost; the rest answered
+    # STP, DIR, RAT, VOL, VOL, DIS answered; the RUN reply lost; the rest answered
     seed = next(s for s in range(20000)
-                if (lambda r: all(r.random() >= 0.5 for _ in range(5)) and r.random() < 0.5
+                if (lambda r: all(r.random() >= 0.5 for _ in range(6)) and r.random() < 0.5
                     and all(r.random() >= 0.5 for _ in range(4)))(random.Random(s)))
     server.set_faults(FaultPlan(drop_prob=0.5, seed=seed))
     before = pump.transport.bytes_written
     pump.withdraw(2.0, rate_ul_min=60.0)
     sent = pump.transport.bytes_written - before
-    assert sent == len(b"STP\rDIRWDR\rRAT60UM\rVOLUL\rVOL2\rRUN\r\r")  # RUN once, then a status poll
+    assert sent == len(b"STP\rDIRWDR\rRAT60UM\rVOLUL\rVOL2\rDIS\rRUN\r\r")  # RUN once, then a status poll
     server.set_faults(FaultPlan())
     assert pump.status().pumping  # the one RUN did arrive
 
@@ -295,3 +295,27 @@ def test_an_alarm_during_start_up_is_acknowledged_and_the_start_up_sent_again(be
     stop_then_stall.done = True
     with pytest.raises(PumpAlarm):
         pump.initialise()
+
+
+def test_a_short_run_whose_reply_is_lost_is_not_run_twice(bench) -> None:
+    """A top-up of 0.1 µL at 5 µL/min ends in ~1.2 s; its RUN's reply lost, the pump is stopped again by the
+    time the driver asks: the counters read before the RUN tell it ran, so it is not sent again (campaign
+    4 5 at 75d5d8e withdrew twice, then faulted on the second RUN's lost reply)."""
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    pump.clear_dispensed()
+    # STP, DIR, RAT, VOL, VOL, DIS answered; the RUN reply lost; everything after answered
+    seed = next(s for s in range(20000)
+                if (lambda r: all(r.random() >= 0.5 for _ in range(6)) and r.random() < 0.5
+                    and all(r.random() >= 0.5 for _ in range(6)))(random.Random(s)))
+    server.set_faults(FaultPlan(drop_prob=0.5, seed=seed, latency_s=0.0))
+    pump.reply_timeout_s = 2.0           # the run ends before the driver gives the reply up
+    before = pump.transport.bytes_written
+    pump.withdraw(0.1, rate_ul_min=5.0)
+    server.set_faults(FaultPlan())
+    sent = pump.transport.bytes_written - before
+    assert sent == len(b"STP\rDIRWDR\rRAT5UM\rVOLUL\rVOL0.1\rDIS\rRUN\r\rDIS\r"), sent   # RUN once
+    assert pump.dispensed().withdrawn_ul == pytest.approx(0.1)
+    assert not pump.status().pumping
+    # the driver's own log holds the run from when it was sent, so its estimate follows the line
+    assert pump.suction_estimate_pa() == pytest.approx(line.suction_pa(), rel=0.02)
