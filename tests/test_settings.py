@@ -127,3 +127,25 @@ def test_on_a_rig_with_a_low_ceiling_the_controller_asks_no_more_than_it() -> No
         s = run_on_rig(bench.rig, estimator=TruthVision(bench), truth_probe=bench.truth)
     assert s["gains"]["ceiling_um"] == 2.5 and s["max_deformation_um"] <= 2.5
     assert not any("ceiling" in str(r) for r in s["safety_refusals"])
+
+
+def test_the_vision_models_are_settings_shared_per_process_and_a_missing_one_is_named() -> None:
+    """`vision.detector_model` / `vision.centre_model` choose the run's models (a file of orient/models or a path);
+    each is loaded once per process and shared; a run on a file that is not there ends in a fault naming it."""
+    import torch
+
+    from orient.experiment.harness import _estimator
+    from orient.orchestrator import run_emulated
+    from orient.vision.detector import load_model
+    from orient.vision.models import model_path
+
+    shipped, again = _estimator(), _estimator()
+    assert shipped is not again and shipped.mapper.model is again.mapper.model       # fresh pipelines, one model
+    assert shipped.centre_model is not None
+    mixed = _estimator(RunSettings().with_overrides(["vision.detector_model=polar_body_cnn_mixed.pt",
+                                                      "vision.centre_model=none"]))
+    want = load_model(model_path("polar_body_cnn_mixed.pt"))[0].state_dict()
+    got = mixed.mapper.model.state_dict()
+    assert all(torch.equal(got[k], want[k]) for k in want) and mixed.centre_model is None
+    summary = run_emulated(6, settings=RunSettings().with_overrides(["vision.detector_model=no_such_model.pt"]))
+    assert not summary["reached"] and "no_such_model.pt" in summary["fault"] and "vision" in summary["fault"]

@@ -11,7 +11,6 @@ run with the exception as its reason: it counts as a failure, never disappears.
 from __future__ import annotations
 
 import contextlib
-import functools
 import logging
 import os
 import time
@@ -67,20 +66,16 @@ def init_pool_worker() -> None:
     init_threads()
 
 
-@functools.lru_cache(maxsize=1)
-def _shipped_model() -> Any:
-    """The shipped polar body CNN, loaded once per worker process (every run gets a fresh pipeline on it)."""
-    from orient.vision.detector import load_model
+def _estimator(settings: Any = None) -> Any:
+    """A fresh vision pipeline on the models the run's settings name (None: the shipped), loaded once per worker
+    (orient/vision/models.py); None (the run's own load, and its fault) if they cannot load."""
+    from orient.orchestrator.settings import RunSettings
 
-    return load_model(None)[0]
-
-
-def _estimator() -> Any:
-    """A fresh vision pipeline on the worker's model; None (the run's own load, and its fault) if it cannot load."""
+    vision = (settings or RunSettings()).vision
     try:
-        from orient.vision.pipeline import VisionPipeline
+        from orient.vision.models import pipeline
 
-        return VisionPipeline(_shipped_model())
+        return pipeline(vision.detector_model, vision.centre_model)
     except Exception:  # noqa: BLE001 - the run itself loads again and records why it cannot
         return None
 
@@ -92,7 +87,7 @@ def run_arguments(task: dict[str, Any]) -> dict[str, Any]:
     the run's default parameters: controller settings, limits) and `settings` (RunSettings.to_dict(),
     from `orient experiment --settings/--set`); an experiment's tasks with the shipped settings carry none."""
     kwargs: dict[str, Any] = {"scenario": task["scenario"], "controller": task["controller"],
-                              "target_rad": task["target_rad"], "estimator": _estimator()}
+                              "target_rad": task["target_rad"]}
     if task.get("faults"):
         kwargs["faults"] = task["faults"]
     if task.get("params"):
@@ -101,6 +96,7 @@ def run_arguments(task: dict[str, Any]) -> dict[str, Any]:
         from orient.orchestrator.settings import RunSettings
 
         kwargs["settings"] = RunSettings.from_dict(task["settings"])
+    kwargs["estimator"] = _estimator(kwargs.get("settings"))
     return kwargs
 
 

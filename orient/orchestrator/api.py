@@ -28,12 +28,16 @@ from .summary import result_payload, summarise
 from .tuning import RUN_PARAMETERS
 
 
-def default_estimator() -> tuple[Any, str | None]:
-    """The vision pipeline with the shipped CNN, or None and the reason it cannot be loaded."""
-    try:
-        from orient.vision.pipeline import VisionPipeline
+def default_estimator(vision: Any = None) -> tuple[Any, str | None]:
+    """The vision pipeline on the models `vision` (settings' `[vision]`; None: the shipped ones) names, or None and
+    the reason it cannot be loaded."""
+    from .settings import VisionSettings
 
-        return VisionPipeline(), None
+    vision = vision or VisionSettings()
+    try:
+        from orient.vision.models import pipeline
+
+        return pipeline(vision.detector_model, vision.centre_model), None
     except Exception as exc:  # noqa: BLE001 - a missing/corrupt model is a fault of this run, said so
         return None, f"vision: cannot load the polar body model ({type(exc).__name__}: {exc})"
 
@@ -58,7 +62,7 @@ def run_on_rig(rig: Any, *, controller: str = "lqr", target_rad: float = math.pi
     sim_started = rig.clock.now()
     why = None
     if estimator is None:
-        estimator, why = (estimator_factory or default_estimator)()
+        estimator, why = estimator_factory() if estimator_factory is not None else default_estimator(settings.vision)
     ctx = RunContext(rig, estimator, make_controller(controller, params), target_rad, params=params,
                      settings=settings, truth_probe=truth_probe, observers=list(observers),
                      controller_kind=controller)

@@ -255,6 +255,16 @@ class SuctionSettings(_Settings):
 
 
 @dataclass(frozen=True)
+class VisionSettings(_Settings):
+    """The trained models the run's vision loads (orient/vision/models.py): a file of orient/models, or a path."""
+
+    detector_model: str = _setting("polar_body_cnn.pt", why="measured: Table I 0.993 / AUC 0.993 on the closed "
+                                   "loop's frames; polar_body_cnn_mixed.pt also passes the bench style (issue 23)")
+    centre_model: str | None = _setting("polar_body_centre.pt", why="measured: tangential p90 1.77 -> 1.01 px on "
+                                        "the tuning designs; None: the CNN's and the outline's centre only")
+
+
+@dataclass(frozen=True)
 class RunSettings:
     """Every setting of a run, by concern; `RunSettings()` is the shipped configuration."""
 
@@ -270,6 +280,7 @@ class RunSettings:
     zona_model: ZonaModelSettings = field(default_factory=ZonaModelSettings)
     mechanics: MechanicsSettings = field(default_factory=MechanicsSettings)
     suction: SuctionSettings = field(default_factory=SuctionSettings)
+    vision: VisionSettings = field(default_factory=VisionSettings)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """{section: {name: value}} (tuples as lists), for recordings, reports and TOML."""

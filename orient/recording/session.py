@@ -180,7 +180,7 @@ def record_emulated(path: str | Path, seed: int, *, scenario: Any = None, contro
         if bench_hook is not None:
             bench_hook(bench)
 
-    kwargs = _estimator_kwargs(estimator, recorder)
+    kwargs = _estimator_kwargs(estimator, recorder, settings)
     stop = _listen(recorder)
     summary: dict | None = None
     try:
@@ -213,19 +213,20 @@ def record_on_rig(path: str | Path, rig: Any, *, controller: str = "lqr", target
     try:
         summary = run_on_rig(rig, controller=controller, target_rad=target_rad, params=params, seed=seed,
                              observers=[recorder, *observers], on_state=on_state,
-                             settings=settings, **_estimator_kwargs(estimator, recorder))
+                             settings=settings, **_estimator_kwargs(estimator, recorder, settings))
     finally:
         _close(recorder, summary, stop)
     return _noted(summary, recorder)
 
 
-def _estimator_kwargs(estimator: Any, recorder: Recorder) -> dict[str, Any]:
-    """Vision for the run, wrapped so that each estimate is recorded (a load failure is noted)."""
+def _estimator_kwargs(estimator: Any, recorder: Recorder, settings: RunSettings | None) -> dict[str, Any]:
+    """Vision for the run (None: the models `settings` names), wrapped so that each estimate is recorded (a load
+    failure is noted)."""
     from orient.orchestrator.api import default_estimator
 
     if estimator is None:
         def factory() -> tuple[Any, str | None]:
-            est, why = default_estimator()
+            est, why = default_estimator((settings or RunSettings()).vision)
             if why is not None:
                 recorder.add_metadata("estimator", {"error": why})
                 return None, why

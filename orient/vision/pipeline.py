@@ -135,7 +135,8 @@ class VisionPipeline:
     def __init__(self, model: det.PolarBodyNet | str | Path | None = None, threshold: float = det.THRESHOLD,
                  exclude_cytoplasm: bool = True, track: bool = True, threads: int | None = 1,
                  coarse_to_fine: bool = True, refine_zona: bool = True, refine_polar_body: bool = True,
-                 refine_polar_body_rim: bool = True, refine_polar_body_centre: bool | str | Path = True) -> None:
+                 refine_polar_body_rim: bool = True,
+                 refine_polar_body_centre: "bool | str | Path | pbc.CentreNet" = True) -> None:
         if threads:
             torch.set_num_threads(threads)
         self.meta: dict = {}               # the weights file's provenance (its `calibration`, if any)
@@ -150,9 +151,11 @@ class VisionPipeline:
         self.refine_zona = refine_zona
         self.refine_polar_body = refine_polar_body
         self.refine_polar_body_rim = refine_polar_body_rim
-        # the centre regressor (polar_body_centre): True the shipped weights, a path others, False none
+        # the centre regressor (polar_body_centre): True the shipped weights, a path or a loaded net others, False none
         self.centre_model = (None if refine_polar_body_centre is False else
-                             pbc.shipped() if refine_polar_body_centre is True else pbc.load(refine_polar_body_centre))
+                             pbc.shipped() if refine_polar_body_centre is True else
+                             refine_polar_body_centre if isinstance(refine_polar_body_centre, pbc.CentreNet) else
+                             pbc.load(refine_polar_body_centre))
         self._frame: tuple[np.ndarray, float, float] | None = None   # (frame u8, um_per_px, scale) being analysed
         self.excluded_px: list[tuple[float, float, float]] = []   # (x, y, radius): not the polar body (`exclude`)
         self._excluded_work: list[tuple[float, float, float]] = []
