@@ -43,7 +43,8 @@ class PipetteCalibrationSettings:
     patch_px: int = 96
     search_px: int = 24
     margin_px: float = 170.0  # the injection tip is brought this far inside the frame before it is stepped
-    tip_radius_um: float = 1.0  # the injection pipette's tip radius: its front rim is this far ahead of its tip
+    rim_blur_px: float = 0.8  # the frames' difference smoothed this much before its front rim is found: wider pulls
+    # the rim's peak back round the tip's curve (1.5 px: 0.28 µm behind the glass front on benches 1-10, 0.8: 0.07)
 
     def steps(self) -> dict[str, float]:
         return {"x": 15.0, "y": 15.0, "z": 10.0, "t": 15.0, **(self.step_um or {})}
@@ -144,7 +145,7 @@ def find_injection_tip(rig: Any, settings: PipetteCalibrationSettings) -> tuple[
     manipulator.move_to({**start, "t": start.get("t", 0.0) - settings.retract_um})
     back = average_frames(rig.camera, settings.frames_per_position)
     manipulator.move_to(start)
-    diff = cv2.GaussianBlur(np.abs(back - here), (0, 0), 1.5)
+    diff = cv2.GaussianBlur(np.abs(back - here), (0, 0), settings.rim_blur_px)
     level = 0.5 * float(np.percentile(diff, 99.9))
     labels, n = ndimage.label(diff > level)
     if n == 0:
@@ -156,7 +157,7 @@ def find_injection_tip(rig: Any, settings: PipetteCalibrationSettings) -> tuple[
     _, _, vt = np.linalg.svd(pts - mean, full_matrices=False)
     u = vt[0]
     # the tip moved back along −u_image; the tip itself is where the blob ends in the direction it points:
-    # the difference peaks on the glass's dark front rim, the pipette's tip radius ahead of its tip
+    # the difference peaks on the glass's dark front rim, which is what touches the zona
     tip_dir = _pointing_direction(rig, u)
     along = np.arange(0.0, float(np.max((pts - mean) @ tip_dir)) + 12.0, 0.25)
     across = np.array([-1.0, 0.0, 1.0])
@@ -171,7 +172,7 @@ def find_injection_tip(rig: Any, settings: PipetteCalibrationSettings) -> tuple[
         peak = along[i] + (0.0 if abs(den) < 1e-12 else 0.5 * (a - c) / den * (along[1] - along[0]))
     else:
         peak = along[i]
-    tip = mean + tip_dir * (peak - settings.tip_radius_um / rig.config.camera_um_per_px)
+    tip = mean + tip_dir * peak
     return (float(tip[0]), float(tip[1])), back
 
 

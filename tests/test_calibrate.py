@@ -31,6 +31,23 @@ def test_a_hidden_mounting_is_drawn_apart_from_everything_else() -> None:
     assert again.camera == hidden.camera and again.injection == hidden.injection
 
 
+@pytest.mark.parametrize("tip_radius_um", [0.7, 1.5])
+def test_the_injection_glass_front_is_drawn_at_the_worlds_tip_point(tip_radius_um) -> None:
+    """What touches the zona in the world is what the camera shows as the glass's front, whatever the tip's
+    radius (drawn once as a rounded tip centred on the touching point, its front a radius ahead: the
+    calibration then put the tip 1.2 x (r - 1 µm) off)."""
+    from scipy import ndimage
+
+    scenario = {"injection": {"tip_radius_um": tip_radius_um}}
+    here, truth = render_frame(5, scenario, injection_tip_um=(200.0, 10.0, 0.0))
+    away, _ = render_frame(5, scenario, injection_tip_um=(260.0, 10.0, 0.0))   # the glass 60 µm back
+    tx, ty = truth["injection_tip_px"]
+    xs = np.arange(tx - 12.0, tx + 12.0, 0.1)          # along the pipette, which points to −x here
+    change = ndimage.map_coordinates(np.abs(away.astype(float) - here.astype(float)), [np.full_like(xs, ty), xs],
+                                     order=1)
+    assert abs(xs[int(np.argmax(change))] - tx) <= 0.5   # the dark front rim on the touching point
+
+
 def test_the_frame_truth_follows_the_hidden_transform() -> None:
     """The rendered truth (zona, tips) agrees with the turned, scaled map from the bench frame."""
     scenario = load_scenario_file("hidden_mounting")

@@ -545,8 +545,10 @@ class Renderer:
         tip = scene.injection_tip_px
         if tip is None:
             return None
-        tx, ty = tip
         ux, uy = math.cos(scene.injection_axis_rad), math.sin(scene.injection_axis_rad)
+        # the glass's front is the world's tip point (what touches the zona): the rounded tip's centre is its
+        # radius behind it, towards the shaft
+        tx, ty = tip[0] + ux * self.inj_tip_px, tip[1] + uy * self.inj_tip_px
         # length of the ray from the tip to the frame's edge (the strip to draw)
         L = 0.0
         for t_edge in ((-tx) / ux if ux < -1e-9 else (self.W - tx) / ux if ux > 1e-9 else math.inf,
