@@ -37,7 +37,9 @@ AXES = ("x", "y", "z", "t")
 class PipetteCalibrationSettings:
     """How far each axis is stepped and how the tip is tracked."""
 
-    step_um: dict | None = None  # per axis; default x, y, t 15 µm, z 10 µm (the focus follows Z where a drive is fitted)
+    step_um: dict | None = None  # per axis; default x, t 15 µm, y 30 µm, z 10 µm (the focus follows Z where a drive
+    # is fitted). Y runs across the pipette, whose along-axis part only the tip's front shows: at 15 µm its angle
+    # was 0.99° off on bench 29 (a 0.7 px misreading), at 30 µm it is at most 0.26° on benches 1-30
     retract_um: float = 40.0  # T back along the pipette, to find the injection tip
     frames_per_position: int = 4
     patch_px: int = 96
@@ -47,7 +49,7 @@ class PipetteCalibrationSettings:
     # the rim's peak back round the tip's curve (1.5 px: 0.28 µm behind the glass front on benches 1-10, 0.8: 0.07)
 
     def steps(self) -> dict[str, float]:
-        return {"x": 15.0, "y": 15.0, "z": 10.0, "t": 15.0, **(self.step_um or {})}
+        return {"x": 15.0, "y": 30.0, "z": 10.0, "t": 15.0, **(self.step_um or {})}
 
 
 def camera_map(config: Any, holding_tip_px: tuple[float, float]) -> ImageCalibration:
