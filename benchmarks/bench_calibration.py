@@ -26,6 +26,16 @@ worst along the approach axis: the calibrated tip lies behind the true one along
 and on benches 1-10 the error follows the emulated tip radius (0.7-1.5 µm, drawn per bench; the
 calibration takes 1.0 µm), roughly 1.2 × (r - 1 µm) - 0.25 µm (read off those ten, not checked on
 others). At e39b73c, seeds 1-6: calibrated 5/6, truth 6/6, nominal 0/6.
+
+Since 1c93940 the emulator draws the glass's front on the world's touching point (the rounded tip
+was centred on it, its front a radius ahead) and the calibration takes the front's rim itself (no
+assumed radius; the rim found with 0.8 px of smoothing: 1.5 px pulled it 0.28 µm back round the
+tip's curve on benches 1-10, 0.8 px: 0.07), and since 6dc3fb9 Y is stepped ±30 µm (15 µm read bench
+29's Y 0.99° off). Injection tip along T, benches 11-30 (not tuned on): mean -0.09 µm, worst 0.34
+(was -0.21, worst 0.80). `--seeds 1 ... 30 --closed-loop-seeds 1 ... 30` (2026-12-24): 30/30 within
+the bounds (scale max 0.029 %, rotation max 0.014°, tips max 0.36 µm, axes max 0.26°); closed loop
+at 12 o'clock, at the bar: calibrated 29/30 (bench 11 reached 1.2° off with a 0.23 µm, 0.04°
+calibration; 0.7° with Y at 15 µm), truth 30/30 (at 1c93940).
 """
 
 from __future__ import annotations
