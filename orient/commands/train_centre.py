@@ -9,7 +9,6 @@ true centre; trains for --epochs; writes the weights with their provenance to --
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -32,17 +31,13 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
+    from orient.commands.train_detector import training_end, training_start
     from orient.vision import polar_body_centre as pc
-    from orient.vision.dataset import training_seeds
     from rig.emulated import render_frame
 
     if args.images < 2 or args.epochs < 1 or args.per_frame < 1:
         raise InputError("--images must be >= 2, --epochs and --per-frame >= 1")
-    try:
-        seeds = training_seeds(args.seed, args.images)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-    torch.set_num_threads(max(1, args.threads))
+    seeds = training_start(args)
     print(f"orient train-centre: seed {args.seed}, {args.images} frames (seeds {seeds.start}..{seeds.stop - 1}), "
           f"{args.per_frame} crops a body, {args.epochs} epochs", file=sys.stderr)
     t0 = time.perf_counter()
@@ -72,11 +67,4 @@ def run(args: argparse.Namespace) -> int:
             "wall_seconds": round(wall, 1), "threads": args.threads, "torch": str(torch.__version__),
             "command": f"orient train-centre --images {args.images} --seed {args.seed} --per-frame {args.per_frame} "
                        f"--epochs {args.epochs} --out {args.out}"}
-    try:
-        pc.save(model, args.out, meta)
-    except OSError as exc:
-        raise InputError(f"cannot write {args.out}: {exc}") from None
-    print(f"  wrote {args.out} ({wall:.0f} s in all)", file=sys.stderr)
-    if args.json:
-        print(json.dumps(meta))
-    return 0
+    return training_end(args, meta, wall, lambda: pc.save(model, args.out, meta))

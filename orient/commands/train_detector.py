@@ -21,6 +21,7 @@ import argparse
 import json
 import sys
 import time
+from typing import Callable
 
 from orient.errors import InputError
 
@@ -52,12 +53,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the training summary as JSON on stdout")
 
 
+def training_start(args: argparse.Namespace) -> range:
+    """The frame seeds of `--seed` / `--images` (a pair outside the training block is bad input, named) and torch
+    on `--threads`: how every training command starts."""
+    import torch
+
+    from orient.vision.dataset import training_seeds
+
+    try:
+        seeds = training_seeds(args.seed, args.images)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    torch.set_num_threads(max(1, args.threads))
+    return seeds
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
     import functools
 
-    from orient.vision.dataset import build_patch_set, training_render, training_seeds
+    from orient.vision.dataset import build_patch_set, training_render
     from orient.vision.detector import save_model
     from orient.vision.detector import DEFAULT_CONFIG
     from orient.vision.train import train_detector
@@ -68,11 +84,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--mine-frames must be >= 0, --mine-epochs and --mine-repeat >= 1; mining needs balancing")
     if args.keep_stage2 and not args.cnn_from:
         raise InputError("--keep-stage2 needs --cnn-from")
-    try:
-        seeds = training_seeds(args.seed, args.images)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-    torch.set_num_threads(max(1, args.threads))
+    seeds = training_start(args)
     tty = sys.stderr.isatty()
     print(f"orient train-detector: seed {args.seed}, {args.images} frames (seeds {seeds.start}..{seeds.stop - 1}), "
           f"{args.epochs} epochs, balancing {'off' if args.no_balancing else 'on'}", file=sys.stderr)
@@ -142,11 +154,17 @@ def run(args: argparse.Namespace) -> int:
                    + f" --out {args.out}",
         "wall_seconds": round(wall, 1), "threads": args.threads, "torch": str(torch.__version__),
     })
+    return training_end(args, meta, wall, lambda: save_model(cnn, args.out, meta, stage2=verifier))
+
+
+def training_end(args: argparse.Namespace, meta: dict, wall_s: float, save: Callable[[], None]) -> int:
+    """Write the weights (`save`; a file that cannot be written is bad input, named), say so, and print `meta` as
+    JSON with `--json`: how every training command ends."""
     try:
-        save_model(cnn, args.out, meta, stage2=verifier)
+        save()
     except OSError as exc:
         raise InputError(f"cannot write {args.out}: {exc}") from None
-    print(f"  wrote {args.out} ({wall:.0f} s in all)", file=sys.stderr)
+    print(f"  wrote {args.out} ({wall_s:.0f} s in all)", file=sys.stderr)
     if args.json:
         print(json.dumps(meta))
     return 0
