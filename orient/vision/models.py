@@ -31,12 +31,12 @@ def detector(name: str) -> tuple[Any, dict]:
     return load_model(model_path(name))
 
 
-@functools.lru_cache(maxsize=8)
 def centre(name: str) -> Any:
-    """The polar body centre regressor named, loaded once per process (inference only)."""
+    """The polar body centre regressor named, loaded once per process (inference only; `polar_body_centre.shared`,
+    the cache the pipeline's default uses too)."""
     from orient.vision import polar_body_centre as pbc
 
-    return pbc.load(model_path(name))
+    return pbc.shared(model_path(name))
 
 
 def pipeline(detector_model: str, centre_model: str | None) -> Any:

@@ -151,9 +151,10 @@ class VisionPipeline:
         self.refine_zona = refine_zona
         self.refine_polar_body = refine_polar_body
         self.refine_polar_body_rim = refine_polar_body_rim
-        # the centre regressor (polar_body_centre): True the shipped weights, a path or a loaded net others, False none
+        # the centre regressor (polar_body_centre): True the shipped weights (`pbc.shared`), a path or a
+        # loaded net others, False none
         self.centre_model = (None if refine_polar_body_centre is False else
-                             pbc.shipped() if refine_polar_body_centre is True else
+                             pbc.shared(pbc.DEFAULT_MODEL) if refine_polar_body_centre is True else
                              refine_polar_body_centre if isinstance(refine_polar_body_centre, pbc.CentreNet) else
                              pbc.load(refine_polar_body_centre))
         self._frame: tuple[np.ndarray, float, float] | None = None   # (frame u8, um_per_px, scale) being analysed

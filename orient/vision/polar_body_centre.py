@@ -232,8 +232,12 @@ def load(path: str | Path | None = None) -> CentreNet:
     return model
 
 
-@functools.lru_cache(maxsize=1)
-def shipped() -> CentreNet:
-    """The shipped weights, loaded once per process: every pipeline shares them (inference only, eval mode), as the
-    experiment's workers share the detector, instead of reading 0.9 MB again for each run."""
-    return load(None)
+@functools.lru_cache(maxsize=8)
+def _shared(path: str) -> CentreNet:
+    return load(path)
+
+
+def shared(path: str | Path) -> CentreNet:
+    """The weights at `path`, loaded once per process: every pipeline on them shares them (inference only, eval
+    mode), as the experiment's workers share the detector, instead of reading 0.9 MB again for each run."""
+    return _shared(str(Path(path).resolve()))
