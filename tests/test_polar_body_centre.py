@@ -90,3 +90,6 @@ def test_train_centre_refuses_impossible_settings_with_a_clear_error(tmp_path, c
     assert "--images must be >= 2" in capsys.readouterr().err
     assert main(["train-centre", "--seed", "99", "--images", "20000", "--out", str(tmp_path / "x.pt")]) == 2
     assert "training seeds must stay" in capsys.readouterr().err
+    assert main(["train-centre", "--images", "4", "--out", str(tmp_path / "no" / "such" / "x.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "does not exist" in err and "no/such" in err

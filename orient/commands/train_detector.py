@@ -21,6 +21,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Callable
 
 from orient.errors import InputError
@@ -55,7 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def training_start(args: argparse.Namespace) -> range:
     """The frame seeds of `--seed` / `--images` (a pair outside the training block is bad input, named) and torch
-    on `--threads`: how every training command starts."""
+    on `--threads`: how every training command starts. An `--out` whose folder does not exist is refused here,
+    before minutes of training are spent on weights that could not be written."""
     import torch
 
     from orient.vision.dataset import training_seeds
@@ -64,6 +66,9 @@ def training_start(args: argparse.Namespace) -> range:
         seeds = training_seeds(args.seed, args.images)
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    folder = Path(args.out).resolve().parent
+    if not folder.is_dir():
+        raise InputError(f"--out {args.out}: folder {folder} does not exist (create it first)")
     torch.set_num_threads(max(1, args.threads))
     return seeds
 
@@ -162,7 +167,7 @@ def training_end(args: argparse.Namespace, meta: dict, wall_s: float, save: Call
     JSON with `--json`: how every training command ends."""
     try:
         save()
-    except OSError as exc:
+    except (OSError, RuntimeError) as exc:  # torch.save raises RuntimeError for some unwritable paths
         raise InputError(f"cannot write {args.out}: {exc}") from None
     print(f"  wrote {args.out} ({wall_s:.0f} s in all)", file=sys.stderr)
     if args.json:
