@@ -10,6 +10,7 @@ ending in `&` are started in the background (`orient emulate`) and stopped at th
 
 from __future__ import annotations
 
+import ctypes
 import os
 import re
 import signal
@@ -58,6 +59,15 @@ def output_matches(expected: list[str], actual: list[str]) -> bool:
     return True
 
 
+def _die_with_the_test() -> None:
+    """In the background command's process (before exec): SIGTERM when the test's process goes, so that a
+    killed pytest leaves no `orient emulate` serving ptys behind (Linux prctl PR_SET_PDEATHSIG; a no-op elsewhere)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
 def _wait_for_links(folder: Path, timeout_s: float = 90.0, camera: bool = False) -> None:
     deadline = time.monotonic() + timeout_s
     names = ("stage", "holding", "injection", "pump") + (("camera",) if camera else ())
@@ -82,9 +92,9 @@ def test_the_guide_runs_as_written(tmp_path) -> None:
                 continue
             command = what.replace("/tmp/bench", bench)
             if command.endswith("&"):
-                background.append(subprocess.Popen(["bash", "-c", command[:-1]], cwd=ROOT, env=env,
+                background.append(subprocess.Popen(["bash", "-c", "exec " + command[:-1]], cwd=ROOT, env=env,
                                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                                   start_new_session=True))
+                                                   start_new_session=True, preexec_fn=_die_with_the_test))
                 link_dir = re.search(r"--link-dir (\S+)", command)  # the links of the bench it serves, and its camera
                 _wait_for_links(Path(link_dir.group(1)) if link_dir else Path(bench), camera=link_dir is not None)
                 continue
