@@ -35,7 +35,13 @@ tip's curve on benches 1-10, 0.8 px: 0.07), and since 6dc3fb9 Y is stepped ±30 
 (was -0.21, worst 0.80). `--seeds 1 ... 30 --closed-loop-seeds 1 ... 30` (2026-12-24): 30/30 within
 the bounds (scale max 0.029 %, rotation max 0.014°, tips max 0.36 µm, axes max 0.26°); closed loop
 at 12 o'clock, at the bar: calibrated 29/30 (bench 11 reached 1.2° off with a 0.23 µm, 0.04°
-calibration; 0.7° with Y at 15 µm), truth 30/30 (at 1c93940).
+calibration; 0.7° with Y at 15 µm), truth 30/30 (at 1c93940). The same at 1ad21b1 with `--targets-deg 0 180 270`
+(2026-12-24, one process per arm): reached 88/90 a side, at the bar calibrated 85, truth 88; with 12 o'clock, 120 runs
+a side: reached 118 and 118, at the bar 114 and 118 (McNemar, 4 discordant, all calibrated-worse: p 0.125). Bench 2
+fails at 180° and 270° both ways (12 cycles, 55-150° off); three of the four calibrated misses are bench 11 (1.2-1.4°
+off; truth 0.68-0.78° on the same targets), whose in-focus reading of the polar body (refocus.py, which decides the
+verdict) sits ~1.2° from the truth in both arms while the working plane's reads ~0.3° off: both arms stop within
+tolerance of a biased reading, on either side of the 1° line; the fourth is past 4 µm. Cells show the true max.
 """
 
 from __future__ import annotations
@@ -119,7 +125,7 @@ def closed_loop(rows: dict[int, tuple], seeds: list[int], arms: tuple[str, ...] 
             at_bar[label] += bool(s["reached"] and err is not None and err < 1.0
                                   and worst_um is not None and worst_um < 4.0)
             cells.append(f"{'reached' if s['reached'] else 'not'} ({s['cycles']} cycles, "
-                         f"{'–' if err is None else f'{err:.1f}°'})")
+                         f"{'–' if err is None else f'{err:.1f}°'}, {'–' if worst_um is None else f'{worst_um:.2f} µm'})")
         print(f"| {seed} | {target:g} | " + " | ".join(cells) + " |", flush=True)
     print("reached: " + ", ".join(f"{a} {reached[a]}/{len(runs)}" for a in arms))
     print("at the bar: " + ", ".join(f"{a} {at_bar[a]}/{len(runs)}" for a in arms))
