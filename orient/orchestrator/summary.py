@@ -18,7 +18,8 @@ grabbed again, `steps.observe_polar_body`), glitch_frames (in-plane frames whose
 more than `cycle.glitch_back_rad` behind the last one: not given to the controller, cycle.py), false_polar_bodies {count, note} (readings rejected because
 they did not turn with the zona's axis, turn_check.py), refocus_offsets_um (where each settled
 final check found the polar body sharpest, µm from the working plane; empty without a focus drive,
-refocus.py), focus_search (what the focus sweep before the first out-of-plane search found: its
+refocus.py), searches {count, time_s, resweeps} (the run's out-of-plane searches, their simulated time and
+second sweeps: kept in each experiment record), focus_search (what the focus sweep before the first out-of-plane search found: its
 z_pb/x_pb and the way it put first; None when none ran, focus_search.py), search_surface_checks (each
 search cycle's look at the zona's surface at the tip's height: where, the bounds before and after,
 surface_focus.py).
@@ -124,6 +125,8 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "glitch_frames": ctx.state.slip.glitch_frames,
         "false_polar_bodies": {"count": ctx.state.turn_check.false_polar_bodies, "note": ctx.state.turn_check.note},
         "refocus_offsets_um": list(ctx.state.refocus_offsets_um),
+        "searches": {"count": ctx.state.states.count("out_of_plane_search"), "time_s": ctx.state.search.time_s,
+                     "resweeps": len(ctx.state.search.resweep_results)},
         "focus_search": ctx.state.search.focus_sweep_result,
         "search_resweeps": list(ctx.state.search.resweep_results),
         "search_surface_checks": list(ctx.state.search.surface_checks),
