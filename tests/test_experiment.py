@@ -48,10 +48,11 @@ def test_an_oocyte_keeps_its_body_between_trials_and_only_its_start_changes() ->
     assert len(azimuths) == 4
 
 
-def test_describe_is_mean_sample_sd_and_n_of_the_values_present() -> None:
+def test_describe_is_mean_sample_sd_median_and_n_of_the_values_present() -> None:
     m = describe([1.0, 2.0, None, 3.0, float("nan")])
-    assert m == {"mean": 2.0, "sd": pytest.approx(1.0), "n": 3}
-    assert describe([]) == {"mean": None, "sd": None, "n": 0}
+    assert m == {"mean": 2.0, "sd": pytest.approx(1.0), "median": 2.0, "n": 3}
+    assert describe([1.0, 2.0, 30.0])["median"] == 2.0      # a long run moves the mean, not the median
+    assert describe([]) == {"mean": None, "sd": None, "median": None, "n": 0}
     assert describe([4.0])["sd"] is None
 
 
@@ -106,13 +107,13 @@ def test_a_small_experiment_runs_counts_faults_and_writes_json_and_plots(tmp_pat
     for c in doc["controllers"].values():
         assert c["runs"] == 6
         for m in METRICS:
-            assert set(c[m]) == {"mean", "sd", "n"}
+            assert set(c[m]) == {"mean", "sd", "median", "n"}
         assert c["reached"] + c["faults"] <= c["runs"]
         assert math.isclose(c["success_rate"], c["reached"] / c["runs"])
     faults = sum(c["faults"] for c in doc["controllers"].values())
     assert p.returncode == (3 if faults == 18 else 1 if faults else 0)
     assert "lqr_vs_pid_p" in doc and "note" in doc
-    assert "| metric" in p.stderr and "20.61 ± 5.16" in p.stderr
+    assert "| metric" in p.stderr and "20.61 ± 5.16" in p.stderr and "same, median (µm)" in p.stderr
     runs = json.loads((out / "runs.json").read_text())
     assert len(runs) == 18 and {(r["oocyte"], r["trial"], r["controller"]) for r in runs} == {
         (o, t, c) for o in range(3) for t in range(2) for c in ("lqr", "pid", "none")}

@@ -50,12 +50,14 @@ def estimate_errors(record: dict[str, Any]) -> dict[str, float | None]:
 
 
 def describe(values: Iterable[float | None]) -> dict[str, float | int | None]:
-    """Mean, sample standard deviation (ddof = 1) and n of the non-missing values."""
+    """Mean, sample standard deviation (ddof = 1), median and n of the non-missing values (the median because a
+    few long searches carry the total deformation's mean: 29.5 µm mean, 11.9 median on judging design 22)."""
     v = np.array([float(x) for x in values if x is not None and math.isfinite(float(x))], dtype=float)
     n = int(v.size)
     return {
         "mean": float(v.mean()) if n else None,
         "sd": float(v.std(ddof=1)) if n >= 2 else None,
+        "median": float(np.median(v)) if n else None,
         "n": n,
     }
 

@@ -22,6 +22,9 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ("mu_holding_error", "μH estimate − truth (static)", "{:+.3f}"),
 )
 
+# metrics whose median gets a row of its own under them (a few long runs carry their means)
+MEDIAN_ROWS = {"total_deformation_um": "  same, median (µm)"}
+
 # The paper's figures (design/method.md, results table), per metric and controller.
 PAPER: dict[str, dict[str, str]] = {
     "final_error_deg": {"lqr": "0.7 ± 0.3 (n = 150)"},
@@ -42,6 +45,12 @@ def _stat(m: dict[str, Any] | None, fmt: str) -> str:
     return f"{mean} ± {sd} (n = {m['n']})"
 
 
+def _median(m: dict[str, Any] | None, fmt: str) -> str:
+    if not m or not m.get("n") or m.get("median") is None:
+        return "–"
+    return f"{fmt.format(m['median'])} (n = {m['n']})"
+
+
 def _p(p: float | None) -> str:
     if p is None:
         return "–"
@@ -58,6 +67,8 @@ def format_table(result: dict[str, Any], controllers: Sequence[str] | None = Non
     for key, label, fmt in ROWS:
         rows.append([label, *[_stat(ctrl[c].get(key), fmt) for c in names],
                      *[PAPER.get(key, {}).get(c, "") for c in paper_cols]])
+        if key in MEDIAN_ROWS:
+            rows.append([MEDIAN_ROWS[key], *[_median(ctrl[c].get(key), fmt) for c in names], *["" for _ in paper_cols]])
     rows.append(["success rate (reached, no fault)",
                  *[f"{ctrl[c]['reached']} of {ctrl[c]['runs']} ({100 * (ctrl[c]['success_rate'] or 0):.0f} %)"
                    for c in names],
