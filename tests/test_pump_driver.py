@@ -275,6 +275,34 @@ def test_the_suction_control_tops_the_line_up_against_its_leak(bench) -> None:
     assert control.topped_up_pa == withdrawn_pa
 
 
+def test_a_stalled_search_eases_the_hold_once_and_never_under_the_floor(bench) -> None:
+    """The search's last resort (search.OutOfPlaneSearch.ease_hold): the line's suction lowered by the drop asked,
+    whether or not `suction.enabled`, once; never under `floor_factor` times the literature minimum; restored after."""
+    from dataclasses import replace
+
+    from orient.mechanics.suction import SuctionControl, literature_minimum_pa
+    from orient.orchestrator.settings import SuctionSettings
+    from orient.parameters import Parameters
+
+    clock, fw, line, server, pump = bench()
+    pump.initialise()
+    pump.withdraw(0.4, rate_ul_min=60.0)
+    pump.wait_idle(timeout_s=30.0)
+    start_pa = line.suction_pa()
+    params = Parameters()
+    params = replace(params, pipettes=replace(params.pipettes, aspiration_pressure_pa=start_pa))
+    control = SuctionControl(pump, params, SuctionSettings(top_up_fraction=None), clock.now())
+    assert control.ease(0.0) == 0.0 and control.lower() == 0.0       # nothing asked; the pushes' drop is off
+    assert control.ease(16.0) == pytest.approx(16.0)
+    assert line.suction_pa() == pytest.approx(start_pa - 16.0, abs=1.0)
+    assert control.ease(16.0) == 0.0                                   # once
+    control.restore()
+    assert line.suction_pa() == pytest.approx(start_pa, abs=1.0)
+    floor_pa = SuctionSettings().floor_factor * literature_minimum_pa(params)
+    assert control.ease(1000.0) == pytest.approx(control.believed_pa() + control.lowered_by_pa - floor_pa, abs=0.5)
+    assert line.suction_pa() == pytest.approx(floor_pa, abs=1.0)
+
+
 def test_an_alarm_during_start_up_is_acknowledged_and_the_start_up_sent_again(bench) -> None:
     """Campaign 27 8 at ff70b43: a stall alarm (reported once) met `DIA` and ended the run at start-up."""
     clock, fw, line, server, pump = bench()

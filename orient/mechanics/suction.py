@@ -56,11 +56,17 @@ class SuctionControl:
 
     def lower(self) -> float:
         """Infuse down to the working suction (once); the drop in Pa (0 when disabled or already low)."""
-        s = self.settings
-        if not s.enabled or self.lowered_by_pa > 0:
+        if not self.settings.enabled:
             return 0.0
-        floor = s.floor_factor * literature_minimum_pa(self.params)
-        drop = min(s.drop_pa, self.believed_pa() - floor)
+        return self.ease(self.settings.drop_pa)
+
+    def ease(self, drop_pa: float) -> float:
+        """Infuse `drop_pa` off the suction (once, never under `floor_factor` times the literature minimum); the
+        drop in Pa (0 when already lowered). The search's last resort on an oocyte it cannot turn (search.py)."""
+        if self.lowered_by_pa > 0 or drop_pa <= 0:
+            return 0.0
+        floor = self.settings.floor_factor * literature_minimum_pa(self.params)
+        drop = min(drop_pa, self.believed_pa() - floor)
         if drop <= 1e-6:
             return 0.0
         self._pump("infuse", drop)

@@ -90,6 +90,7 @@ class SearchState:
     focus_sweep_result: dict | None = None   # what the focus sweep before the first search found
     surface_checks: list[dict] = field(default_factory=list)   # each look at the surface at the tip's height
     resweep_results: list[dict] = field(default_factory=list)  # each second sweep
+    suction_eased_pa: float = 0.0     # the suction a stalled search lowered (search.OutOfPlaneSearch.ease_hold)
 
 
 @dataclass

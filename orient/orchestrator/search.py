@@ -622,6 +622,24 @@ class OutOfPlaneSearch:
         self.ruled.clear()
         return True
 
+    def ease_hold(self) -> bool:
+        """Both ways stalled again after the focus was swept again: the holding suction lowered once by
+        `search.stall_suction_drop_pa` (eq. 5: the holding friction μH·Fh falls with it) and the ways once more.
+        False when off, already lowered, or no pump control: the search ends as before. Judging designs 22's
+        10 9 and 23's 11 2, 11 5 (μH 0.18-0.20): the tip's ceiling did not turn them at the line's suction."""
+        suction = self.ctx.state.mechanics.suction
+        if suction is None or not self.ctx.state.search.resweep_results:
+            return False
+        self.leave()
+        dropped = suction.ease(self.search_s.stall_suction_drop_pa)
+        if dropped <= 0:
+            return False
+        self.notes.append(f"the suction lowered by {dropped:.1f} Pa at cycle {self.cycles}")
+        self.ctx.state.search.suction_eased_pa = dropped
+        self.idle.clear()
+        self.ruled.clear()
+        return True
+
     def run(self) -> str:
         """Way by way (`search_entries`): a cycle at a time until the polar body is found and handed over in
         focus ("found"), or the ways and budgets are used up (OrchestratorError with what was tried)."""
@@ -637,7 +655,7 @@ class OutOfPlaneSearch:
             if all(self.idle.get(d, 0) >= ss.idle_cycles for d in {w[0] for w in self.entries}):
                 # neither way turns the oocyte where the radius is ambiguous: more cycles will not either, unless
                 # the focus, swept again at this pose, tells the zona's axis (so the radius along the tip) and the way
-                if not self.sweep_again():
+                if not self.ease_hold() and not self.sweep_again():
                     break
                 i = 0
                 continue
