@@ -122,7 +122,7 @@ def test_a_small_experiment_runs_counts_faults_and_writes_json_and_plots(tmp_pat
         seeds.setdefault((r["oocyte"], r["trial"]), set()).add(r["seed"])
     assert all(len(v) == 1 for v in seeds.values())  # the same start for every controller
     for r in runs:   # which runs searched out of the plane, and how long, is in each record
-        assert r.get("fault") or (set(r["searches"]) == {"count", "time_s", "resweeps"}
+        assert r.get("fault") or (set(r["searches"]) == {"count", "time_s", "resweeps", "suction_eased_pa"}
                                   and (r["searches"]["count"] > 0) == (r["searches"]["time_s"] > 0))
     for name in ("fig9a_deformation_per_oocyte.png", "fig8f_total_deformation.png"):
         assert (out / name).stat().st_size > 1000
