@@ -247,22 +247,29 @@ def test_an_alarm_raised_mid_run_stops_the_plunger_and_answers_the_next_requests
     assert not pump.status().pumping
 
 
-def test_the_suction_control_tops_the_line_up_against_its_leak(bench) -> None:
-    """A long run's holding line leaks (campaign 9 3: 33 -> 6 Pa over 230 s, the oocyte drifted off): once the leak
-    took `top_up_fraction` of the start's suction, the control withdraws it back; not before, not when off."""
+def held_line(bench, withdrawn_ul: float):
+    """A pump that has withdrawn `withdrawn_ul` into its line, and the run's parameters believing that suction."""
     from dataclasses import replace
 
-    from orient.mechanics.suction import SuctionControl
-    from orient.orchestrator.settings import SuctionSettings
     from orient.parameters import Parameters
 
     clock, fw, line, server, pump = bench()
     pump.initialise()
-    pump.withdraw(0.3, rate_ul_min=60.0)
+    pump.withdraw(withdrawn_ul, rate_ul_min=60.0)
     pump.wait_idle(timeout_s=30.0)
     start_pa = line.suction_pa()
     params = Parameters()
     params = replace(params, pipettes=replace(params.pipettes, aspiration_pressure_pa=start_pa))
+    return clock, line, pump, params, start_pa
+
+
+def test_the_suction_control_tops_the_line_up_against_its_leak(bench) -> None:
+    """A long run's holding line leaks (campaign 9 3: 33 -> 6 Pa over 230 s, the oocyte drifted off): once the leak
+    took `top_up_fraction` of the start's suction, the control withdraws it back; not before, not when off."""
+    from orient.mechanics.suction import SuctionControl
+    from orient.orchestrator.settings import SuctionSettings
+
+    clock, line, pump, params, start_pa = held_line(bench, 0.3)
     control = SuctionControl(pump, params, SuctionSettings(), clock.now())
     off = SuctionControl(pump, params, SuctionSettings(top_up_fraction=None), clock.now())
     clock.sleep(10.0)                        # tau 60 s: 15 % gone, under the 25 % that calls for a top-up
@@ -278,19 +285,10 @@ def test_the_suction_control_tops_the_line_up_against_its_leak(bench) -> None:
 def test_a_stalled_search_eases_the_hold_once_and_never_under_the_floor(bench) -> None:
     """The search's last resort (search.OutOfPlaneSearch.ease_hold): the line's suction lowered by the drop asked,
     whether or not `suction.enabled`, once; never under `floor_factor` times the literature minimum; restored after."""
-    from dataclasses import replace
-
     from orient.mechanics.suction import SuctionControl, literature_minimum_pa
     from orient.orchestrator.settings import SuctionSettings
-    from orient.parameters import Parameters
 
-    clock, fw, line, server, pump = bench()
-    pump.initialise()
-    pump.withdraw(0.4, rate_ul_min=60.0)
-    pump.wait_idle(timeout_s=30.0)
-    start_pa = line.suction_pa()
-    params = Parameters()
-    params = replace(params, pipettes=replace(params.pipettes, aspiration_pressure_pa=start_pa))
+    clock, line, pump, params, start_pa = held_line(bench, 0.4)
     control = SuctionControl(pump, params, SuctionSettings(top_up_fraction=None), clock.now())
     assert control.ease(0.0) == 0.0 and control.lower() == 0.0       # nothing asked; the pushes' drop is off
     assert control.ease(16.0) == pytest.approx(16.0)
