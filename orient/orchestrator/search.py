@@ -625,8 +625,9 @@ class OutOfPlaneSearch:
     def ease_hold(self) -> bool:
         """Both ways stalled again after the focus was swept again: the holding suction lowered once by
         `search.stall_suction_drop_pa` (eq. 5: the holding friction μH·Fh falls with it) and the ways once more.
-        False when off, already lowered, or no pump control: the search ends as before. Judging designs 22's
-        10 9 and 23's 11 2, 11 5 (μH 0.18-0.20): the tip's ceiling did not turn them at the line's suction."""
+        False when off, already lowered, or no pump control: the search ends as before. Tuning design 3's 4 2,
+        judging 22's 10 9, 23's 11 2 and 11 5 (elongated zonae, ellipticity 0.18-0.20; μH 0.14-0.20): the tip's ceiling did not turn them at the line's
+        suction. It stays lowered for the cycles after the find (their Fh is the control's belief) until the end."""
         suction = self.ctx.state.mechanics.suction
         if suction is None or not self.ctx.state.search.resweep_results:
             return False
@@ -654,7 +655,8 @@ class OutOfPlaneSearch:
                 break
             if all(self.idle.get(d, 0) >= ss.idle_cycles for d in {w[0] for w in self.entries}):
                 # neither way turns the oocyte where the radius is ambiguous: more cycles will not either, unless
-                # the focus, swept again at this pose, tells the zona's axis (so the radius along the tip) and the way
+                # the focus, swept again at this pose, tells the zona's axis (so the radius along the tip) and the way;
+                # stalled again after that, less holding suction (ease_hold)
                 if not self.ease_hold() and not self.sweep_again():
                     break
                 i = 0

@@ -181,8 +181,8 @@ class SearchSettings(_Settings):
     zona_retries: int = _setting(2, 0, 100, why="assumption: frames without a zona before the search faults")
     resweeps: int = _setting(2, 0, 100, why="measured: 9 8 faulted so in every experiment before")
     stall_suction_drop_pa: float = _setting(16.0, 0.0, 1000.0, why="derived: the design's least line suction "
-                                            "(25 Pa) less this leaves 9 Pa, above the true minimum from μH 0.135 (a "
-                                            "stalled oocyte's is high); 8 Pa did not turn 23 11 2, 16 did; 0: off")
+                                            "(25 Pa) less this leaves 9 Pa, above the true minimum from μH 0.135; 8 "
+                                            "Pa did not turn 23 11 2, 16 did; 0: off")
     acceleration_ac: int | None = _setting(50, 1, 10_000, why="measured: 16.0 -> 15.2 s median (79 trials)")
 
 
