@@ -626,8 +626,9 @@ class OutOfPlaneSearch:
         """Both ways stalled again after the focus was swept again: the holding suction lowered once by
         `search.stall_suction_drop_pa` (eq. 5: the holding friction μH·Fh falls with it) and the ways once more.
         False when off, already lowered, or no pump control: the search ends as before. Tuning design 3's 4 2,
-        judging 22's 10 9, 23's 11 2 and 11 5 (elongated zonae, ellipticity 0.18-0.20; μH 0.14-0.20): the tip's ceiling did not turn them at the line's
-        suction. It stays lowered for the cycles after the find (their Fh is the control's belief) until the end."""
+        judging 22's 10 9, 23's 11 2 and 11 5 (elongated zonae, ellipticity 0.18-0.20; μH 0.14-0.20): the tip's
+        ceiling did not turn them at the line's suction. It stays lowered for the cycles after the find (their Fh
+        is the control's belief) until the end. Not every stall: 27's 13 2 did not turn 16 Pa lower either."""
         suction = self.ctx.state.mechanics.suction
         if suction is None or not self.ctx.state.search.resweep_results:
             return False
