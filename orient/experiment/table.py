@@ -46,7 +46,7 @@ def _stat(m: dict[str, Any] | None, fmt: str) -> str:
 
 
 def _median(m: dict[str, Any] | None, fmt: str) -> str:
-    if not m or not m.get("n") or m.get("median") is None:
+    if not m or m.get("median") is None:          # None exactly when no value is present (stats.describe)
         return "–"
     return f"{fmt.format(m['median'])} (n = {m['n']})"
 

@@ -60,14 +60,20 @@ class SuctionControl:
             return 0.0
         return self.ease(self.settings.drop_pa)
 
-    def ease(self, drop_pa: float) -> float:
-        """Infuse `drop_pa` off the suction (once, never under `floor_factor` times the literature minimum); the
-        drop in Pa (0 when already lowered). The search's last resort on an oocyte it cannot turn (search.py)."""
+    def drop_for(self, drop_pa: float) -> float:
+        """What `ease(drop_pa)` would infuse now (Pa): `drop_pa`, never under `floor_factor` times the literature
+        minimum, 0 when already lowered (or nothing is asked or left)."""
         if self.lowered_by_pa > 0 or drop_pa <= 0:
             return 0.0
         floor = self.settings.floor_factor * literature_minimum_pa(self.params)
         drop = min(drop_pa, self.believed_pa() - floor)
-        if drop <= 1e-6:
+        return drop if drop > 1e-6 else 0.0
+
+    def ease(self, drop_pa: float) -> float:
+        """Infuse `drop_for(drop_pa)` off the suction, once; the drop in Pa. The search's last resort on an oocyte it
+        cannot turn (search.py)."""
+        drop = self.drop_for(drop_pa)
+        if drop <= 0:
             return 0.0
         self._pump("infuse", drop)
         self.lowered_by_pa = drop

@@ -629,11 +629,11 @@ class OutOfPlaneSearch:
         judging 22's 10 9, 23's 11 2 and 11 5 (elongated zonae, ellipticity 0.18-0.20; μH 0.14-0.20): the tip's
         ceiling did not turn them at the line's suction. It stays lowered for the cycles after the find (their Fh
         is the control's belief) until the end. Not every stall: 27's 13 2 did not turn 16 Pa lower either."""
-        suction = self.ctx.state.mechanics.suction
-        if suction is None or not self.ctx.state.search.resweep_results:
-            return False
+        suction, drop_pa = self.ctx.state.mechanics.suction, self.search_s.stall_suction_drop_pa
+        if suction is None or not self.ctx.state.search.resweep_results or suction.drop_for(drop_pa) <= 0:
+            return False              # decided before leaving: else the tip leaves twice, here and in sweep_again
         self.leave()
-        dropped = suction.ease(self.search_s.stall_suction_drop_pa)
+        dropped = suction.ease(drop_pa)
         if dropped <= 0:
             return False
         self.notes.append(f"the suction lowered by {dropped:.1f} Pa at cycle {self.cycles}")
