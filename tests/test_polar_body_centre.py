@@ -93,3 +93,31 @@ def test_train_centre_refuses_impossible_settings_with_a_clear_error(tmp_path, c
     assert main(["train-centre", "--images", "4", "--out", str(tmp_path / "no" / "such" / "x.pt")]) == 2
     err = capsys.readouterr().err
     assert "does not exist" in err and "no/such" in err
+
+
+def test_training_frames_draw_hard_bodies_and_a_tip_beside_them_on_their_shares() -> None:
+    """`training_polar_body`: nothing but the elevation at shares 0 (the frames of the earlier recipe), the HARD_BODY
+    corner and a body within reach of the tip at shares 1; the tip then presses within the spread of the body."""
+    from rig.emulated import render_frame
+
+    plain, near = pc.training_polar_body(np.random.default_rng(3), 0.0, 0.0)
+    assert set(plain) == {"elevation_deg"} and not near and abs(plain["elevation_deg"]) <= 6.0
+    for seed in range(5):
+        body, near = pc.training_polar_body(np.random.default_rng(seed), 1.0, 1.0)
+        assert near and abs(body["azimuth_deg"]) <= pc.NEAR_TIP_AZIMUTH_DEG
+        assert all(lo <= body[k] <= hi for k, (lo, hi) in pc.HARD_BODY.items())
+        _, truth = render_frame(600_000 + seed, polar_body=body, tip_near_polar_body_deg=pc.NEAR_TIP_SPREAD_DEG)
+        z, (bx, by), (tx, ty) = truth["zona"], truth["polar_body_px"], truth["injection_tip_px"]
+        body_deg = math.degrees(math.atan2(by - z["cy_px"], bx - z["cx_px"]))
+        tip_deg = math.degrees(math.atan2(ty - z["cy_px"], tx - z["cx_px"]))
+        assert abs(tip_deg - body_deg) <= pc.NEAR_TIP_SPREAD_DEG + 3.0      # the zona's ellipse bends angles a little
+        assert abs(tip_deg) <= 65.0 + 3.0
+    with pytest.raises(ValueError, match="one places the tip"):
+        render_frame(1, injection_tip_um=(0.0, 0.0, 0.0), tip_near_polar_body_deg=30.0)
+
+
+def test_train_centre_refuses_a_share_outside_0_1(tmp_path, capsys) -> None:
+    from orient.cli import main
+
+    assert main(["train-centre", "--images", "4", "--hard-fraction", "1.5", "--out", str(tmp_path / "x.pt")]) == 2
+    assert "--hard-fraction 1.5: a share of the frames, 0..1" in capsys.readouterr().err

@@ -219,13 +219,31 @@ def _still_tip(world: World, rng: np.random.Generator) -> tuple[float, float, fl
     return float(tip[0]), float(tip[1]), float(tip[2])
 
 
+def _still_tip_near_polar_body(world: World, rng: np.random.Generator, spread_deg: float) -> tuple[float, float, float]:
+    """The injection tip pressing the zona (or just short of it) within `spread_deg` of the polar body's
+    in-plane angle, on the side the pipette reaches (3 o'clock ±65°): the closed loop's last pushes, which turn the
+    body onto its target with the tip beside it."""
+    ooc = world.oocyte
+    centre = np.asarray(ooc.centre_um, float)
+    body = np.asarray(ooc.polar_body_um(), float)
+    reach, spread = math.radians(65), math.radians(spread_deg)
+    alpha = math.atan2(body[1] - centre[1], body[0] - centre[0]) + rng.uniform(-spread, spread)
+    alpha = float(np.clip(alpha, -reach, reach))
+    u = np.array([math.cos(alpha), math.sin(alpha), 0.0])
+    depth = rng.uniform(0.3, 4.0) if rng.random() < 0.8 else -rng.uniform(1.0, 10.0)
+    sp_pt = centre + u * ooc.extent_along_um(u)
+    tip = sp_pt - ooc.surface_under(sp_pt).normal * depth
+    return float(tip[0]), float(tip[1]), float(tip[2])
+
+
 def render_still(seed: int, scenario: Scenario | dict | None = None, **overrides: Any) -> tuple[np.ndarray, dict[str, Any]]:
     """One frame and its truth for a seed: the oocyte, focus and pipette placement all vary.
 
     `overrides` are scenario sections merged over `scenario`
     (e.g. `polar_body={"elevation_deg": 0}`), plus `injection_tip_um=(x, y, z)`,
-    `suction_pa=...`, `stage_um=(x, y)`, `frame_index=...` and `style=...` (the render style,
-    bench_style.STYLES: "schematic", the default and the closed loop's, or "bench"; the truth's
+    `suction_pa=...`, `stage_um=(x, y)`, `frame_index=...`, `tip_near_polar_body_deg=...` (the tip placed
+    beside the polar body instead, within that many degrees of it: `_still_tip_near_polar_body`) and `style=...`
+    (the render style, bench_style.STYLES: "schematic", the default and the closed loop's, or "bench"; the truth's
     `render` says which, and for "bench" what was drawn).
     """
     from firmware_emulator.camera.bench_style import make_renderer
@@ -235,6 +253,9 @@ def render_still(seed: int, scenario: Scenario | dict | None = None, **overrides
     suction = overrides.pop("suction_pa", None)
     stage = overrides.pop("stage_um", (0.0, 0.0))
     frame_index = int(overrides.pop("frame_index", 0))
+    near_deg = overrides.pop("tip_near_polar_body_deg", None)
+    if tip is not None and near_deg is not None:
+        raise ValueError("render_still: injection_tip_um and tip_near_polar_body_deg both given; one places the tip")
     if isinstance(scenario, Scenario):
         raw: dict[str, Any] = scenario.to_dict()
         raw.pop("seed", None)
@@ -249,7 +270,12 @@ def render_still(seed: int, scenario: Scenario | dict | None = None, **overrides
     inputs = StaticInputs(suction=sc.holding.suction_pa if suction is None else float(suction), stage=tuple(stage))  # type: ignore[arg-type]
     world = World(sc, seed, _NullClock(), inputs)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x571]))
-    inputs.injection_tip = tuple(tip) if tip is not None else _still_tip(world, rng)  # type: ignore[assignment]
+    if tip is not None:
+        inputs.injection_tip = tuple(tip)  # type: ignore[assignment]
+    elif near_deg is not None:
+        inputs.injection_tip = _still_tip_near_polar_body(world, rng, float(near_deg))  # type: ignore[assignment]
+    else:
+        inputs.injection_tip = _still_tip(world, rng)  # type: ignore[assignment]
     world._sample = world._read_inputs()
     world.advance_to(World.SUBSTEP_S)  # one substep: contact state and forces of the placement
     renderer = make_renderer(sc, seed, style)

@@ -155,6 +155,26 @@ def refine_centre(model: CentreNet | None, frame: np.ndarray, x_px: float, y_px:
 
 # --- training ------------------------------------------------------------------------------------------------
 
+# the corner of the emulator's polar bodies (scenario: radius 5-7.5 µm, aspect 1-1.35, lobes 0-0.25) whose centre the
+# regressor read 1-3.5 px off at the closed loop's final poses (bench 11 of the hidden-mounting benches, tuning design
+# 3's oocyte 5): a share of the training frames draws its body from here (`train-centre --hard-fraction`)
+HARD_BODY = {"radius_um": (6.3, 7.5), "aspect": (1.2, 1.35), "lobes": (0.15, 0.25)}
+NEAR_TIP_AZIMUTH_DEG = 75.0   # a body beside the tip: within this of 3 o'clock, where the injection pipette reaches
+NEAR_TIP_SPREAD_DEG = 30.0    # and the tip within this of the body
+
+
+def training_polar_body(rng: np.random.Generator, hard_fraction: float, near_tip_fraction: float) -> tuple[dict, bool]:
+    """One training frame's polar body overrides (within 6° of the equator, so most are in focus; from HARD_BODY on
+    `hard_fraction` of frames; beside the injection tip on `near_tip_fraction`) and whether the tip goes beside it."""
+    body: dict = {"elevation_deg": float(rng.uniform(-6.0, 6.0))}
+    if rng.random() < hard_fraction:
+        body.update({name: float(rng.uniform(lo, hi)) for name, (lo, hi) in HARD_BODY.items()})
+    near_tip = bool(rng.random() < near_tip_fraction)
+    if near_tip:
+        body["azimuth_deg"] = float(rng.uniform(-NEAR_TIP_AZIMUTH_DEG, NEAR_TIP_AZIMUTH_DEG))
+    return body, near_tip
+
+
 
 def training_samples(frames: Iterable[tuple[np.ndarray, dict]], per_frame: int,
                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
