@@ -98,10 +98,10 @@ def test_closed_path_follows_a_ridge_and_closes() -> None:
     assert abs(int(path[0]) - int(path[-1])) <= 2
 
 
-def test_the_regressed_centre_is_averaged_with_a_clear_outline_traced_from_it() -> None:
-    """As shipped, where the regressor is sure and the outline traced from its centre is clear, the polar body's centre
-    is the two averaged (they err apart: tuning design 3's oocyte 5, 7.38 um, aspect 1.33); where the outline is not
-    clear, the regressor's alone. Fresh detections on in-focus frames of that oocyte."""
+def test_the_regressed_centre_stands_where_the_regressor_is_sure() -> None:
+    """As shipped, where the regressor is sure the polar body's centre is its own (no longer averaged with the
+    outline traced from it: with the regressor trained on hard bodies the average did not pay); elsewhere the
+    outline's. Fresh detections on in-focus frames of tuning design 3's oocyte 5 (7.38 um, aspect 1.33)."""
     from orient.experiment.design import draw_design
     from orient.vision import polar_body_centre as pbc
     from orient.vision import polar_body_refine as pbr
@@ -109,20 +109,21 @@ def test_the_regressed_centre_is_averaged_with_a_clear_outline_traced_from_it() 
 
     scenario = draw_design(3).oocytes[5].trials[0].scenario
     pipe = VisionPipeline()
-    seen: list[tuple[float, float, float, float]] = []
+    seen: list[tuple[float, float]] = []
     original = pipe._refine_pb
 
-    def spy(work, peak, stats):          # the regressor's own centre and the outline's from it, beside the result
+    def spy(work, peak, stats):          # the regressor's own centre beside the result
         out = original(work, peak, stats)
         frame, um, scale = pipe._frame
         x, y = pbr.refine_centre(pipe.mapper.model, work, peak[0], peak[1], stats)
         fx, fy = (x + 0.5) / scale - 0.5, (y + 0.5) / scale - 0.5
         fit = pbc.regress(pipe.centre_model, frame, fx, fy, um)
+        ox, oy = (out[0] + 0.5) / scale - 0.5, (out[1] + 0.5) / scale - 0.5
         if fit is not None and fit.accept(fx, fy, um):
-            rx, ry = rim.refine_centre(frame, fit.x_px, fit.y_px, um)
-            ox, oy = (out[0] + 0.5) / scale - 0.5, (out[1] + 0.5) / scale - 0.5
-            assert (ox, oy) == pytest.approx((0.5 * (fit.x_px + rx), 0.5 * (fit.y_px + ry)), abs=1e-6)
-            seen.append((fit.x_px, fit.y_px, rx, ry))
+            assert (ox, oy) == pytest.approx((fit.x_px, fit.y_px), abs=1e-6)
+            seen.append((fit.x_px, fit.y_px))
+        else:
+            assert (ox, oy) == pytest.approx(rim.refine_centre(frame, fx, fy, um), abs=1e-6)
         return out
 
     pipe._refine_pb = spy
@@ -132,4 +133,3 @@ def test_the_regressed_centre_is_averaged_with_a_clear_outline_traced_from_it() 
         pipe.reset()
         assert pipe.estimate(frame, 0.36).polar_body is not None
     assert seen, "the regressor was never sure"
-    assert any((x, y) != (rx, ry) for x, y, rx, ry in seen), "no outline was clear enough to average"

@@ -20,8 +20,8 @@ EXAMPLE = "orient train-centre --images 2800 --seed 53 --epochs 15 --out orient/
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--images", type=int, default=1400, help="emulator frames to train on (default 1400)")
-    parser.add_argument("--seed", type=int, default=50, help="seed of the frames, the crops and the weights")
+    parser.add_argument("--images", type=int, default=2800, help="emulator frames to train on (default 2800)")
+    parser.add_argument("--seed", type=int, default=53, help="seed of the frames, the crops and the weights")
     parser.add_argument("--per-frame", type=int, default=6, help="crops per visible polar body (default 6)")
     parser.add_argument("--epochs", type=int, default=15, help="passes over the crops (default 15)")
     parser.add_argument("--hard-fraction", type=float, default=0.4,

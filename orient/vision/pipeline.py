@@ -389,10 +389,9 @@ class VisionPipeline:
     def _refine_pb(self, work: np.ndarray, pb: tuple[float, float], stats: tuple[float, float]) -> tuple[float, float]:
         """The polar body's centre refined from the CNN's peak (polar_body_refine), in the frame's zona normalisation,
         then on the full-resolution frame: regressed from a crop that holds a large body whole (polar_body_centre)
-        when the regressor is sure, averaged with its outline's centre traced from there when that outline is
-        clear (polar_body_rim), else the outline's centre alone. The two err apart: on the tuning designs' still
-        frames in focus (2 x 300) the average's p99 |tangential| is 1.79 / 1.37 px against the regressor's 2.13 /
-        1.55, its p90 0.85 / 0.80 against 0.85 / 0.81 (docs/notes/final_pose_bias.md)."""
+        when the regressor is sure, else its outline's centre when the outline is clear (polar_body_rim). With the
+        regressor trained on hard bodies too (session 16), averaging it with the outline traced from its centre
+        (session 15) no longer pays on the tuning designs' still frames (docs/notes/final_pose_bias.md)."""
         x, y = pbr.refine_centre(self.mapper.model, work, pb[0], pb[1], stats)
         if self._frame is None or not (self.centre_model is not None or self.refine_polar_body_rim):
             return x, y
@@ -401,9 +400,6 @@ class VisionPipeline:
         fit = None if self.centre_model is None else pbc.regress(self.centre_model, frame, fx, fy, um_per_px)
         if fit is not None and fit.accept(fx, fy, um_per_px):
             fx, fy = fit.x_px, fit.y_px
-            if self.refine_polar_body_rim:     # a clear outline traced from there: the two centres averaged
-                rx, ry = rim.refine_centre(frame, fx, fy, um_per_px)
-                fx, fy = 0.5 * (fx + rx), 0.5 * (fy + ry)
         elif self.refine_polar_body_rim:
             fx, fy = rim.refine_centre(frame, fx, fy, um_per_px)
         else:
