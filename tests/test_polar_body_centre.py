@@ -121,3 +121,30 @@ def test_train_centre_refuses_a_share_outside_0_1(tmp_path, capsys) -> None:
 
     assert main(["train-centre", "--images", "4", "--hard-fraction", "1.5", "--out", str(tmp_path / "x.pt")]) == 2
     assert "--hard-fraction 1.5: a share of the frames, 0..1" in capsys.readouterr().err
+
+
+def test_the_shipped_regressor_reads_the_hard_bodies_centre() -> None:
+    """Evaluation seeds, bodies from the HARD_BODY corner (large, elongated, lobed) in focus at random azimuths: the
+    regressed centre's tangential error has median < 0.35 px and p90 < 1.0 px (full resolution). The regressor trained
+    without them (session 15's file) read the same frames at a median of 0.49 px and a p90 of 1.06 px."""
+    from orient.vision.pipeline import VisionPipeline
+    from rig.emulated import render_frame
+
+    cnn = VisionPipeline(refine_polar_body_rim=False, refine_polar_body_centre=False)
+    model = pc.load()
+    errs: list[float] = []
+    for seed in range(1_950_000, 1_950_024):
+        rng = np.random.default_rng(seed)
+        body = {"elevation_deg": 0.0, "azimuth_deg": float(rng.uniform(-180, 180))}
+        body.update({k: float(rng.uniform(lo, hi)) for k, (lo, hi) in pc.HARD_BODY.items()})
+        frame, truth = render_frame(seed, polar_body=body)
+        cnn.reset()
+        est = cnn.estimate(frame, truth["um_per_px"])
+        if est.polar_body is None or truth["polar_body_px"] is None:
+            continue
+        (tx, ty), z = truth["polar_body_px"], truth["zona"]
+        ux, uy = tx - z["cx_px"], ty - z["cy_px"]
+        fx, fy = pc.refine_centre(model, frame, est.polar_body.x_px, est.polar_body.y_px, truth["um_per_px"])
+        errs.append(abs(((fy - ty) * ux - (fx - tx) * uy) / math.hypot(ux, uy)))
+    assert len(errs) >= 20
+    assert np.median(errs) < 0.35 and np.percentile(errs, 90) < 1.0
