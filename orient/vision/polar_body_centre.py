@@ -175,7 +175,6 @@ def training_polar_body(rng: np.random.Generator, hard_fraction: float, near_tip
     return body, near_tip
 
 
-
 def training_samples(frames: Iterable[tuple[np.ndarray, dict]], per_frame: int,
                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Crops (N, CROP_PX, CROP_PX) and their targets (N, 2: true centre - crop centre, µm) from frames whose polar
