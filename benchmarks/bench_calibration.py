@@ -42,6 +42,12 @@ fails at 180° and 270° both ways (12 cycles, 55-150° off); three of the four 
 off; truth 0.68-0.78° on the same targets), whose in-focus reading of the polar body (refocus.py, which decides the
 verdict) sits ~1.2° from the truth in both arms while the working plane's reads ~0.3° off: both arms stop within
 tolerance of a biased reading, on either side of the 1° line; the fourth is past 4 µm. Cells show the true max.
+
+With the centre regressor retrained on hard bodies (517c1e1, session 16; `/tmp` script doing what `closed_loop` does,
+both arms at once beside other jobs, `--seeds 1 ... 30`, targets 90, 0, 180, 270): 30/30 within the bounds again;
+reached 118 and 118 of 120, at the bar **calibrated 117, truth 118**; one run at the bar one way only (bench 13 at
+180°: calibrated 0.40° but 4.08 µm, truth 0.25° and 3.84 µm; McNemar p 1.0). Bench 11 is at the bar at every target
+in both arms (calibrated 0.21-0.47°, truth 0.03-0.85°); bench 2 still fails 180° and 270° both ways.
 """
 
 from __future__ import annotations
