@@ -202,10 +202,14 @@ class CameraEmulator:
         return self.renderer.render(scene), self.world.t_s, truth
 
 
+STILL_TIP_REACH_DEG = 65.0   # a still frame's injection tip: within this of 3 o'clock, where the pipette reaches
+
+
 def _still_tip(world: World, rng: np.random.Generator) -> tuple[float, float, float]:
     """A varied injection tip placement: near the 3 o'clock side, touching or not."""
     ooc = world.oocyte
-    alpha = rng.uniform(-math.radians(65), math.radians(65))
+    reach = math.radians(STILL_TIP_REACH_DEG)
+    alpha = rng.uniform(-reach, reach)
     elev = rng.uniform(-math.radians(25), math.radians(25)) if rng.random() < 0.3 else 0.0
     u = np.array([math.cos(elev) * math.cos(alpha), math.cos(elev) * math.sin(alpha), math.sin(elev)])
     r = ooc.extent_along_um(u)
@@ -221,12 +225,12 @@ def _still_tip(world: World, rng: np.random.Generator) -> tuple[float, float, fl
 
 def _still_tip_near_polar_body(world: World, rng: np.random.Generator, spread_deg: float) -> tuple[float, float, float]:
     """The injection tip pressing the zona (or just short of it) within `spread_deg` of the polar body's
-    in-plane angle, on the side the pipette reaches (3 o'clock ±65°): the closed loop's last pushes, which turn the
-    body onto its target with the tip beside it."""
+    in-plane angle, on the side the pipette reaches (STILL_TIP_REACH_DEG): the closed loop's last pushes, which
+    turn the body onto its target with the tip beside it."""
     ooc = world.oocyte
     centre = np.asarray(ooc.centre_um, float)
     body = np.asarray(ooc.polar_body_um(), float)
-    reach, spread = math.radians(65), math.radians(spread_deg)
+    reach, spread = math.radians(STILL_TIP_REACH_DEG), math.radians(spread_deg)
     alpha = math.atan2(body[1] - centre[1], body[0] - centre[0]) + rng.uniform(-spread, spread)
     alpha = float(np.clip(alpha, -reach, reach))
     u = np.array([math.cos(alpha), math.sin(alpha), 0.0])
