@@ -142,10 +142,10 @@ def test_the_vision_models_are_settings_shared_per_process_and_a_missing_one_is_
     shipped, again = _estimator(), _estimator()
     assert shipped is not again and shipped.mapper.model is again.mapper.model       # fresh pipelines, one model
     assert shipped.centre_model is not None
-    mixed = _estimator(RunSettings().with_overrides(["vision.detector_model=polar_body_cnn_mixed.pt",
+    other = _estimator(RunSettings().with_overrides(["vision.detector_model=polar_body_cnn_schematic.pt",
                                                       "vision.centre_model=none"]))
-    want = load_model(model_path("polar_body_cnn_mixed.pt"))[0].state_dict()
-    got = mixed.mapper.model.state_dict()
-    assert all(torch.equal(got[k], want[k]) for k in want) and mixed.centre_model is None
+    want = load_model(model_path("polar_body_cnn_schematic.pt"))[0].state_dict()
+    got = other.mapper.model.state_dict()
+    assert all(torch.equal(got[k], want[k]) for k in want) and other.centre_model is None
     summary = run_emulated(6, settings=RunSettings().with_overrides(["vision.detector_model=no_such_model.pt"]))
     assert not summary["reached"] and "no_such_model.pt" in summary["fault"] and "vision" in summary["fault"]

@@ -45,3 +45,30 @@ def test_the_cytoplasm_is_its_edge_not_the_nucleus_ring(pipe: VisionPipeline) ->
     assert est.cytoplasm is not None
     ratio = _radius(est.cytoplasm.exclusion) / _radius(truth["cytoplasm"])
     assert 0.75 < ratio < 1.0                                                   # was 0.49: the nucleus's ring
+
+
+def test_the_shipped_detector_reads_the_bench_style_and_the_schematic_file_does_not() -> None:
+    """Table I on 30 held-out bench-style frames (evaluation seed 11, never tuned on): the shipped CNN, trained on
+    both render styles, scores as on 300 of them (0.977); the schematic-only file shipped before did not transfer
+    (0.49 on 300). Both on the same frames, so the test fails on the old default. Measured: 0.967 (11/0/18/1)
+    against 0.581 (10/11/8/2)."""
+    from orient.vision.dataset import evaluation_seeds
+    from orient.vision.detector import load_model
+    from orient.vision.evaluate import evaluate
+    from orient.vision.metrics import table
+    from orient.vision.models import model_path
+
+    cache: dict = {}
+
+    def bench(seed: int):
+        if seed not in cache:
+            cache[seed] = render(seed, style="bench")
+        return cache[seed]
+
+    start = evaluation_seeds(11, 30).start
+    accuracy = {}
+    for name in ("polar_body_cnn.pt", "polar_body_cnn_schematic.pt"):
+        res = evaluate(VisionPipeline(load_model(model_path(name))[0]), start, 30, renderer=bench)
+        accuracy[name] = table(res.outcomes, 0.33)["accuracy"]
+    assert accuracy["polar_body_cnn.pt"] >= 0.9, accuracy
+    assert accuracy["polar_body_cnn_schematic.pt"] < 0.75, accuracy

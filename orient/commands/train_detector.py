@@ -26,7 +26,8 @@ from typing import Callable
 
 from orient.errors import InputError
 
-EXAMPLE = "orient train-detector --images 900 --seed 0 --epochs 12 --out orient/models/polar_body_cnn.pt"
+EXAMPLE = ("orient train-detector --images 900 --seed 0 --epochs 12 --threads 1 --stage2-images 1500 --mix-bench "
+           "--out orient/models/polar_body_cnn.pt")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

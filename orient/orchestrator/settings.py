@@ -261,8 +261,8 @@ class SuctionSettings(_Settings):
 class VisionSettings(_Settings):
     """The trained models the run's vision loads (orient/vision/models.py): a file of orient/models, or a path."""
 
-    detector_model: str = _setting("polar_body_cnn.pt", why="measured: Table I 0.993 / AUC 0.993 on the closed "
-                                   "loop's frames; polar_body_cnn_mixed.pt also passes the bench style (issue 23)")
+    detector_model: str = _setting("polar_body_cnn.pt", why="measured: Table I 0.997 / AUC 1.000 schematic, 0.973 "
+                                   "/ 0.992 bench style (both styles trained); polar_body_cnn_schematic.pt: the one before")
     centre_model: str | None = _setting("polar_body_centre.pt", why="measured: tangential p90 1.77 -> 1.01 px on "
                                         "the tuning designs; None: the CNN's and the outline's centre only")
 

@@ -67,7 +67,7 @@ TEXTURE_FAILED_BELOW = 0.5
 RING_MARGIN_UM = 1.5           # the dark ring's exclusion: the ring shrunk by this (its line's half width)
 # On a run's frames (the emulator's) a polar body's centre lies up to ~3 um inside the cytoplasm's edge
 # (bench/oocyte.py's orbit; a real one lies outside it): the ring's exclusion there is shrunk by this.
-# Chosen on the bench style's frames of seed 7 with polar_body_cnn_mixed.pt (Table I, 80 frames:
+# Chosen on the bench style's frames of seed 7 with the 500-frame mixed detector of then (Table I, 80 frames:
 # margin 2.5 um 0.938, 4 um 0.963, 6 um 0.938, 8 um 0.914).
 RUN_RING_MARGIN_UM = 4.0
 # ... and searched at most this far inside the zona's outer contour (a zona <= 15 um thick and a perivitelline

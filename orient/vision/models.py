@@ -1,6 +1,6 @@
 """The trained models a run's settings name (`[vision]`), each loaded once per process and shared by its pipelines.
 
-A bare file name is one of orient/models (`polar_body_cnn.pt`, `polar_body_cnn_mixed.pt`, ...); anything with a
+A bare file name is one of orient/models (`polar_body_cnn.pt`, `polar_body_cnn_schematic.pt`, ...); anything with a
 folder in it is a path. The experiment's workers, `orient run` and a recording's session all build their vision
 from these, so a study that wants another detector changes a setting, not code.
 """
