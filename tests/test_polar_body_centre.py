@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from polar_body_truth import tangential_px
 
 from orient.vision import polar_body_centre as pc
 
@@ -49,14 +50,6 @@ def test_training_learns_from_crops_and_the_weights_round_trip(tmp_path) -> None
         pc.load(tmp_path / "junk.pt")
 
 
-def _tangential_px(truth: dict, x: float, y: float) -> float:
-    """|(x, y) - the true polar body centre| across the line from the zona's centre to it (what turns into the
-    orientation's error), full-resolution px."""
-    (tx, ty), z = truth["polar_body_px"], truth["zona"]
-    ux, uy = tx - z["cx_px"], ty - z["cy_px"]
-    return abs(((y - ty) * ux - (x - tx) * uy) / math.hypot(ux, uy))
-
-
 def test_the_shipped_regressor_finds_the_centre_better_than_the_cnn_on_fresh_frames() -> None:
     """Evaluation seeds (never trained on), large bodies in focus: the regressed centre's tangential error is below
     the CNN's refined centre's (the orientation's error is the tangential one)."""
@@ -77,8 +70,8 @@ def test_the_shipped_regressor_finds_the_centre_better_than_the_cnn_on_fresh_fra
         x, y = est.polar_body.x_px, est.polar_body.y_px
         fx, fy = pc.refine_centre(model, frame, x, y, truth["um_per_px"])
         assert type(fx) is float and type(fy) is float        # plain floats: summaries and recordings are JSON
-        errs["cnn"].append(_tangential_px(truth, x, y))
-        errs["regressed"].append(_tangential_px(truth, fx, fy))
+        errs["cnn"].append(abs(tangential_px(x, y, truth)))
+        errs["regressed"].append(abs(tangential_px(fx, fy, truth)))
     assert len(errs["cnn"]) >= 18
     assert np.median(errs["regressed"]) < 0.8 * np.median(errs["cnn"])
     assert np.percentile(errs["regressed"], 90) < np.percentile(errs["cnn"], 90)
@@ -144,6 +137,6 @@ def test_the_shipped_regressor_reads_the_hard_bodies_centre() -> None:
         if est.polar_body is None or truth["polar_body_px"] is None:
             continue
         fx, fy = pc.refine_centre(model, frame, est.polar_body.x_px, est.polar_body.y_px, truth["um_per_px"])
-        errs.append(_tangential_px(truth, fx, fy))
+        errs.append(abs(tangential_px(fx, fy, truth)))
     assert len(errs) >= 20
     assert np.median(errs) < 0.35 and np.percentile(errs, 90) < 1.0

@@ -8,6 +8,7 @@ nucleus's, at 0.57 of the cytoplasm's radius, and the polar body was searched fo
 
 from __future__ import annotations
 
+import functools
 import math
 
 import pytest
@@ -53,22 +54,15 @@ def test_the_shipped_detector_reads_the_bench_style_and_the_schematic_file_does_
     (0.49 on 300). Both on the same frames, so the test fails on the old default. Measured: 0.967 (11/0/18/1)
     against 0.581 (10/11/8/2)."""
     from orient.vision.dataset import evaluation_seeds
-    from orient.vision.detector import load_model
     from orient.vision.evaluate import evaluate
     from orient.vision.metrics import table
-    from orient.vision.models import model_path
+    from orient.vision.models import pipeline
 
-    cache: dict = {}
-
-    def bench(seed: int):
-        if seed not in cache:
-            cache[seed] = render(seed, style="bench")
-        return cache[seed]
-
+    bench = functools.lru_cache(maxsize=None)(functools.partial(render, style="bench"))   # each frame once, both files
     start = evaluation_seeds(11, 30).start
     accuracy = {}
     for name in ("polar_body_cnn.pt", "polar_body_cnn_schematic.pt"):
-        res = evaluate(VisionPipeline(load_model(model_path(name))[0]), start, 30, renderer=bench)
+        res = evaluate(pipeline(name, "polar_body_centre.pt"), start, 30, renderer=bench)
         accuracy[name] = table(res.outcomes, 0.33)["accuracy"]
     assert accuracy["polar_body_cnn.pt"] >= 0.9, accuracy
     assert accuracy["polar_body_cnn_schematic.pt"] < 0.75, accuracy

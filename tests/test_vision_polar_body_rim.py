@@ -7,6 +7,7 @@ import statistics
 
 import numpy as np
 import pytest
+from polar_body_truth import tangential_px
 
 from orient.vision import polar_body_rim as rim
 from orient.vision.detector import DEFAULT_MODEL
@@ -23,14 +24,6 @@ def oocyte4() -> dict:
     return draw_design(1).oocytes[4].trials[0].scenario
 
 
-def _tangential_px(x: float, y: float, truth: dict) -> float:
-    """Vision - truth across the zona's radius through the true polar body (what turns into orientation error)."""
-    pb, z = truth["polar_body_px"], truth["zona"]
-    ux, uy = pb[0] - z["cx_px"], pb[1] - z["cy_px"]
-    n = math.hypot(ux, uy)
-    return ((y - pb[1]) * ux - (x - pb[0]) * uy) / n
-
-
 def test_in_focus_elongated_body_centre_is_closer_than_the_cnn(oocyte4: dict) -> None:
     from rig.emulated import render_frame
 
@@ -45,8 +38,8 @@ def test_in_focus_elongated_body_centre_is_closer_than_the_cnn(oocyte4: dict) ->
         full.reset()
         a, b = cnn.estimate(frame, 0.36).polar_body, full.estimate(frame, 0.36).polar_body
         assert a is not None and b is not None
-        err_cnn.append(abs(_tangential_px(a.x_px, a.y_px, truth)))
-        err_rim.append(abs(_tangential_px(b.x_px, b.y_px, truth)))
+        err_cnn.append(abs(tangential_px(a.x_px, a.y_px, truth)))
+        err_rim.append(abs(tangential_px(b.x_px, b.y_px, truth)))
         if (a.x_px, a.y_px) != (b.x_px, b.y_px):
             accepted += 1
             assert err_rim[-1] < 2.0                      # an accepted outline lies within 2 px (0.7 um)
