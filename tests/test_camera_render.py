@@ -169,3 +169,25 @@ def test_orient_render_writes_frame_and_truth(tmp_path: Path) -> None:
     assert t["seed"] == 3 and t["scenario"] == "out_of_focus" and not t["polar_body_in_focus"]
     assert np.array_equal(img, render_frame(3, __import__("rig.emulated", fromlist=["x"]).load_scenario_file("out_of_focus"))[0])
     assert orient_main(["render", "--seed", "1", "--scenario", str(tmp_path / "none.toml"), "--out", str(out)]) == 2
+
+
+def test_a_frame_is_the_lit_transmittance_plus_noise_in_8_bits_whichever_path_renders_it() -> None:
+    """`render` lights only the boxes that changed and goes to 8 bits in one pass where no sum can be negative;
+    each frame must still be exactly convertScaleAbs(illumination × T + noise) over the whole frame."""
+    clock = SimClock()
+    world = World({"polar_body": {"elevation_deg": 0.0}}, 3, clock,
+                  StaticInputs(injection_tip=(120.0, 5.0, 0.0), suction=30.0))
+    cam = CameraEmulator(world, clock)
+    r = cam.renderer
+    for i, forced_slow in enumerate((False, False, True, True)):
+        world.inputs.injection_tip = (120.0 - 15.0 * i, 5.0, 0.0)
+        scene, _ = cam.builder.build(i)
+        r.render(scene)                       # sets the static layer and its floor
+        if forced_slow:
+            r._static_floor_dn = -1.0         # as with a dark pixel: convertScaleAbs's |x| on the whole frame
+        frame = r.render(scene)
+        lit = cv2.add(cv2.multiply(r.illum, r._T), r.frame_noise(scene.frame_index))
+        assert np.array_equal(frame, cv2.convertScaleAbs(lit)), f"frame {i}"
+    floor = r._noise_floor()
+    assert floor.shape == frame.shape
+    assert all((r.frame_noise(k) >= floor).all() for k in range(40))   # a bound on every frame's noise

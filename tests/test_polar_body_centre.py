@@ -140,3 +140,15 @@ def test_the_shipped_regressor_reads_the_hard_bodies_centre() -> None:
         errs.append(abs(tangential_px(fx, fy, truth)))
     assert len(errs) >= 20
     assert np.median(errs) < 0.35 and np.percentile(errs, 90) < 1.0
+
+
+def test_inference_folds_each_batch_norm_into_its_convolution_and_refolds_after_the_weights_change() -> None:
+    net = pc.load()
+    x = torch.from_numpy(np.random.default_rng(3).standard_normal((8, 1, pc.CROP_PX, pc.CROP_PX)).astype(np.float32))
+    with torch.inference_mode():
+        assert not any(isinstance(layer, torch.nn.BatchNorm2d) for layer in net._inference_features())
+        assert torch.allclose(net.infer(x), net(x), atol=1e-4)
+    with torch.no_grad():                         # as a training step or load_state_dict would
+        net.features[1].running_mean.add_(0.5)
+    with torch.inference_mode():
+        assert torch.allclose(net.infer(x), net(x), atol=1e-4)

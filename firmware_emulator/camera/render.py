@@ -350,6 +350,7 @@ class Renderer:
         self._tex_key: tuple | None = None
         self._static_T: np.ndarray | None = None
         self._static_I: np.ndarray | None = None
+        self._static_floor_dn = -1.0
         # look of the oocyte: per oocyte, from the camera parameters
         zc, pol, halo = cam.zona_contrast, cam.zona_polarity, cam.halo
         self.k_edge_out = 0.12 + 0.30 * zc
@@ -494,6 +495,9 @@ class Renderer:
         if key != self._static_key:
             self._static_T = self._holding_layer(scene.holding_tip_px, scene.holding_defocus_um, scene.holding_axis_rad)
             self._static_I = cv2.multiply(self.illum, self._static_T)
+            # the least static intensity plus the least noise any frame's offset can put on that pixel: >= 0
+            # lets `render` skip convertScaleAbs's |x|
+            self._static_floor_dn = float(cv2.add(self._static_I, self._noise_floor()).min())
             self._static_key = key
             self._T = self._static_T.copy()
             self._dirty = []
@@ -581,11 +585,23 @@ class Renderer:
         if self.dish is not None:  # the dish moves under everything: the whole frame is lit
             lit = cv2.multiply(self.illum, cv2.multiply(T, self.dish.layer(scene.stage_px)))
             return cv2.convertScaleAbs(cv2.add(lit, noise))
-        I = cv2.add(self._static_I, noise)
+        if self._static_floor_dn >= 0.0:   # no sum can be negative: one pass to 8 bits, the same rounding
+            frame = cv2.add(self._static_I, noise, dtype=cv2.CV_8U)
+        else:
+            frame = cv2.convertScaleAbs(cv2.add(self._static_I, noise))
         for x0, y0, x1, y1 in dirty:  # lit as the whole frame would be: illumination × T + noise
-            I[y0:y1, x0:x1] = cv2.add(cv2.multiply(self.illum[y0:y1, x0:x1], T[y0:y1, x0:x1]),
-                                      noise[y0:y1, x0:x1])
-        return cv2.convertScaleAbs(I)
+            frame[y0:y1, x0:x1] = cv2.convertScaleAbs(cv2.add(cv2.multiply(self.illum[y0:y1, x0:x1], T[y0:y1, x0:x1]),
+                                                              noise[y0:y1, x0:x1]))
+        return frame
+
+    def _noise_floor(self) -> np.ndarray:
+        """Per pixel (H × W), the least noise value any frame can put there (the pool's minimum over the offsets)."""
+        floor = self.__dict__.get("_noise_floor_dn")
+        if floor is None:
+            k = np.ones((self.noise_pad, self.noise_pad), np.uint8)   # offsets 0 .. noise_pad - 1 on each axis
+            eroded = cv2.erode(self.noise_pool, k, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+            floor = self._noise_floor_dn = np.ascontiguousarray(eroded[: self.H, : self.W])
+        return floor
 
     def frame_noise(self, frame_index: int) -> np.ndarray:
         """The frame's sensor noise (H × W, DN): the pool at the frame's seeded offset."""

@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 import torch
 from torch import nn
+from torch.nn.utils import fuse_conv_bn_eval
 
 from orient.vision.detector import max_pool2
 
@@ -58,11 +59,33 @@ class CentreNet(nn.Module):
         return self.head(self.features(x))
 
     def infer(self, x: torch.Tensor) -> torch.Tensor:
-        """`forward` for inference, the same values: the pools as two elementwise maxima (detector.max_pool2),
-        which torch's CPU max_pool2d takes several times longer over."""
-        for layer in self.features:
+        """`forward` for inference (eval mode), the same values to float32 rounding (~1e-6 µm): each batch norm
+        folded into its convolution (a quarter of the net's time) and the pools as two elementwise maxima
+        (detector.max_pool2), which torch's CPU max_pool2d takes several times longer over."""
+        for layer in self._inference_features():
             x = max_pool2(x) if isinstance(layer, nn.MaxPool2d) else layer(x)
         return self.head(x)
+
+    def _inference_features(self) -> list[nn.Module]:
+        """`features` with every BatchNorm2d folded into the convolution before it, rebuilt whenever a weight or
+        running statistic changed (tensor versions: training steps and load_state_dict bump them); in training
+        mode the layers as they are (batch statistics cannot be folded)."""
+        if self.training:
+            return list(self.features)
+        version = tuple(t._version for t in (*self.features.parameters(), *self.features.buffers()))
+        cached = self.__dict__.get("_folded")
+        if cached is not None and cached[0] == version:
+            return cached[1]
+        layers, folded = list(self.features), []
+        for i, layer in enumerate(layers):
+            if isinstance(layer, nn.BatchNorm2d):
+                continue
+            nxt = layers[i + 1] if i + 1 < len(layers) else None
+            if isinstance(layer, nn.Conv2d) and isinstance(nxt, nn.BatchNorm2d):
+                layer = fuse_conv_bn_eval(layer, nxt)
+            folded.append(layer)
+        self.__dict__["_folded"] = (version, folded)   # not a submodule: state_dict and .parameters() ignore it
+        return folded
 
 
 def crop_at(frame: np.ndarray, x_px: float, y_px: float, um_per_px: float) -> np.ndarray | None:
