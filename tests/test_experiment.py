@@ -92,6 +92,17 @@ def test_faulted_runs_are_failures_and_are_left_out_of_the_measurements() -> Non
     assert "2 of 3" in table
 
 
+def test_the_bench_time_by_state_is_a_mean_per_run_of_the_runs_without_a_fault() -> None:
+    runs = [_record("lqr", 0, 0) | {"bench_time_by_state_s": {"in_plane_cycle": 6.0, "reset_cycle": 1.0}},
+            _record("lqr", 0, 1) | {"bench_time_by_state_s": {"in_plane_cycle": 4.0, "out_of_plane_search": 5.0}},
+            _record("lqr", 1, 0, fault="x") | {"bench_time_by_state_s": {"in_plane_cycle": 100.0}},
+            _record("lqr", 1, 1)]                                       # a record made before the field
+    by_state = analyse(runs, ["lqr"])["controllers"]["lqr"]["bench_time_by_state_s"]
+    assert by_state == pytest.approx({"in_plane_cycle": 5.0, "out_of_plane_search": 2.5, "reset_cycle": 0.5})
+    row = next(line for line in format_table(analyse(runs, ["lqr"])).splitlines() if "by state" in line)
+    assert "in_plane_cycle 5.0, out_of_plane_search 2.5, reset_cycle 0.5" in row
+
+
 def test_a_small_experiment_runs_counts_faults_and_writes_json_and_plots(tmp_path: Path) -> None:
     """The harness end to end in issue 8's quick mode (`--oocytes 3 --trials 2`: spawned workers, 18 real runs
     with vision on the emulated bench, every controller; ~36 s wall on this 2-core machine); not a

@@ -228,6 +228,9 @@ def test_run_emulated_tells_observers_everything_in_clock_order_and_a_broken_one
             "d_prime_um", "P_um"} <= set(decision)
     assert summary["observer_errors"] and "observer bug" in summary["observer_errors"][0]
     assert summary["realtime_factor"] == pytest.approx(summary["sim_time_s"] / summary["wall_time_s"])
+    by_state = summary["bench_time_by_state_s"]      # where the bench time went: every state entered, all of it
+    assert set(by_state) == set(summary["states"])
+    assert sum(by_state.values()) == pytest.approx(summary["sim_time_s"]) and by_state["in_plane_cycle"] > 0
     json.dumps(summary)
 
 

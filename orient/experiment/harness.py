@@ -26,7 +26,7 @@ KEEP = ("reached", "fault", "final_error_deg", "max_deformation_um", "total_defo
         "wall_time_s", "seed", "controller", "truth", "outcome", "not_reached_reason", "slipping",
         "steps_to_zero_error", "estimated_young_modulus_kpa", "estimated_young_modulus_kpa_sd", "estimated_mu_injection",
         "estimated_mu_injection_sd", "estimated_mu_holding", "estimated_mu_holding_sd", "estimated_readings",
-        "suction_lowered_by_pa", "suction_topped_up_pa", "searches")
+        "suction_lowered_by_pa", "suction_topped_up_pa", "searches", "bench_time_by_state_s")
 # a sweep's labels of a run, and a fault campaign's (the run's fault table and whether every fault in it is
 # recoverable), copied from its task into its record (a plain experiment's tasks have none)
 LABELS = ("point", "values", "faults", "recoverable")

@@ -132,6 +132,7 @@ def analyse(records: Sequence[dict[str, Any]], controllers: Sequence[str]) -> di
         entry["stiffness_within"] = {"pct": STIFFNESS_WITHIN_PCT, "n": len(errors),
                                      "within": sum(e <= STIFFNESS_WITHIN_PCT for e in errors)}
         entry["wall_time_s"] = describe(r.get("worker_wall_s", r.get("wall_time_s")) for r in runs)
+        entry["bench_time_by_state_s"] = time_by_state([r for r in runs if r.get("fault") is None])
         out[name] = entry
     result: dict[str, Any] = {"controllers": out, "lqr_vs_pid_p": None, "lqr_vs_pid": None,
                               "lqr_vs_pid_paired_p": None, "lqr_vs_pid_paired": None}
@@ -152,6 +153,14 @@ def analyse(records: Sequence[dict[str, Any]], controllers: Sequence[str]) -> di
         result.update(lqr_vs_pid_p=welch["p"], lqr_vs_pid=welch, lqr_vs_pid_paired_p=paired["p"],
                       lqr_vs_pid_paired=paired)
     return result
+
+
+def time_by_state(runs: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """Mean bench seconds per run in each state (a state a run never entered counts 0), over the runs that carry
+    `bench_time_by_state_s` (records made before it have none): where an orientation's time goes."""
+    per = [r["bench_time_by_state_s"] for r in runs if isinstance(r.get("bench_time_by_state_s"), dict)]
+    names = sorted({k for p in per for k in p})
+    return {k: float(np.mean([p.get(k, 0.0) for p in per])) for k in names} if per else {}
 
 
 def _reason(fault: str) -> str:

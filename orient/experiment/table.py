@@ -57,6 +57,14 @@ def _p(p: float | None) -> str:
     return f"{p:.2g}" if p >= 1e-4 else f"{p:.1e}"
 
 
+def _by_state(seconds: dict[str, float] | None) -> str:
+    """'in_plane_cycle 5.1, out_of_plane_search 3.2, ...': the states that took time, longest first."""
+    if not seconds:
+        return "–"
+    items = sorted(((v, k) for k, v in seconds.items() if v >= 0.05), reverse=True)
+    return ", ".join(f"{k} {v:.1f}" for v, k in items) or "–"
+
+
 def format_table(result: dict[str, Any], controllers: Sequence[str] | None = None) -> str:
     """Rows: metrics; columns: per controller ours, then the paper's where it gives one."""
     ctrl = result["controllers"]
@@ -69,6 +77,9 @@ def format_table(result: dict[str, Any], controllers: Sequence[str] | None = Non
                      *[PAPER.get(key, {}).get(c, "") for c in paper_cols]])
         if key in MEDIAN_ROWS:
             rows.append([MEDIAN_ROWS[key], *[_median(ctrl[c].get(key), fmt) for c in names], *["" for _ in paper_cols]])
+        if key == "time_per_oocyte_s":
+            rows.append(["  of which, by state (mean s)",
+                         *[_by_state(ctrl[c].get("bench_time_by_state_s")) for c in names], *["" for _ in paper_cols]])
     rows.append(["success rate (reached, no fault)",
                  *[f"{ctrl[c]['reached']} of {ctrl[c]['runs']} ({100 * (ctrl[c]['success_rate'] or 0):.0f} %)"
                    for c in names],

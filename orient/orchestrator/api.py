@@ -24,7 +24,7 @@ from .machine import run as run_machine
 from .context import RunContext
 from .primitives import safe_state
 from .settings import RunSettings
-from .summary import result_payload, summarise
+from .summary import bench_now_s, result_payload, summarise
 from .tuning import RUN_PARAMETERS
 
 
@@ -71,6 +71,7 @@ def run_on_rig(rig: Any, *, controller: str = "lqr", target_rad: float = math.pi
     else:
         ctx.state.fault = why
         ctx.state.states.append("fault")
+        ctx.state.state_entered_s.append(bench_now_s(ctx))
         ctx.notify("on_state", "fault", why)
     summary = summarise(ctx, seed=seed, controller=controller, sim_time_s=rig.clock.now() - sim_started,
                         wall_time_s=time.perf_counter() - started,

@@ -121,6 +121,7 @@ class RunState:
     tip_path: list[dict] = field(default_factory=list)
     truth_samples: list[dict] = field(default_factory=list)
     states: list[str] = field(default_factory=list)
+    state_entered_s: list[float] = field(default_factory=list)   # bench time each of `states` was entered
     suction_pa: float | None = None
     last_error_rad: float | None = None
     observer_errors: list[str] = field(default_factory=list)

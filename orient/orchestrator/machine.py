@@ -28,6 +28,7 @@ from rig.errors import RunInterrupted
 from . import steps as st
 from .context import RunContext
 from .primitives import safe_state
+from .summary import bench_now_s
 
 Step = Callable[[RunContext], str]
 
@@ -101,6 +102,7 @@ class OrientationMachine(StateChart):
     def _record(self, name: str) -> None:
         ctx = self.ctx
         ctx.state.states.append(name)
+        ctx.state.state_entered_s.append(bench_now_s(ctx))
         ctx.notify("on_state", name, ctx.state.fault if name == "fault" else None)
         if self.on_state is not None:
             self.on_state(name, ctx)

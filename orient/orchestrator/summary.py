@@ -22,7 +22,8 @@ refocus.py), searches {count, time_s, resweeps} (the run's out-of-plane searches
 second sweeps: kept in each experiment record), focus_search (what the focus sweep before the first out-of-plane search found: its
 z_pb/x_pb and the way it put first; None when none ran, focus_search.py), search_surface_checks (each
 search cycle's look at the zona's surface at the tip's height: where, the bounds before and after,
-surface_focus.py).
+surface_focus.py), bench_time_by_state_s (bench seconds spent in each state, summed over its entries: where an
+orientation's time goes).
 """
 
 from __future__ import annotations
@@ -92,6 +93,24 @@ def mechanics(ctx: RunContext) -> dict[str, Any]:
             "suction_topped_up_pa": None if m.suction is None else m.suction.topped_up_pa}
 
 
+def bench_now_s(ctx: RunContext) -> float | None:
+    """The rig's clock now (bench seconds), or None for a rig without one."""
+    clock = getattr(ctx.rig, "clock", None)
+    return None if clock is None else float(clock.now())
+
+
+def bench_time_by_state(ctx: RunContext) -> dict[str, float]:
+    """Bench seconds spent in each state (summed over its entries, until the next state's entry or now): where an
+    orientation's time goes (issue 19). Empty for a rig without a clock."""
+    entered, now = ctx.state.state_entered_s, bench_now_s(ctx)
+    if now is None or len(entered) != len(ctx.state.states) or any(t is None for t in entered):
+        return {}
+    out: dict[str, float] = {}
+    for name, t0, t1 in zip(ctx.state.states, entered, [*entered[1:], now]):
+        out[name] = out.get(name, 0.0) + max(0.0, t1 - t0)
+    return out
+
+
 def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s: float, wall_time_s: float,
               final_truth: dict | None = None) -> dict[str, Any]:
     err = None if ctx.state.last_error_rad is None else abs(math.degrees(ctx.state.last_error_rad))
@@ -111,6 +130,7 @@ def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s:
         "target_deg": math.degrees(ctx.target_rad),
         "suction_pa": ctx.state.suction_pa,
         "states": ctx.state.states,
+        "bench_time_by_state_s": bench_time_by_state(ctx),
         "outcome": "fault" if ctx.state.fault is not None else ("reached" if ctx.state.reached else "not_reached"),
         "not_reached_reason": None if ctx.state.reached or ctx.state.fault is not None else (
             ctx.state.not_reached_reason or "target not reached"),
