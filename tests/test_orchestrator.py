@@ -8,6 +8,7 @@ from types import SimpleNamespace
 
 import pytest
 
+from orient.commands.run import _tell
 from orient.control import make_controller
 from orient.orchestrator import RunContext, run, run_emulated, summarise
 from orient.orchestrator import primitives as pr
@@ -214,7 +215,7 @@ class Broken:
         raise RuntimeError("observer bug")
 
 
-def test_run_emulated_tells_observers_everything_in_clock_order_and_a_broken_one_does_not_stop_it() -> None:
+def test_run_emulated_tells_observers_everything_in_clock_order_and_a_broken_one_does_not_stop_it(capsys) -> None:
     rec = Recorder()
     summary = run_emulated(SEED, controller="lqr", observers=[rec, Broken()], estimator=TruthVision)
     kinds = {k for k, _, _ in rec.calls}
@@ -231,6 +232,8 @@ def test_run_emulated_tells_observers_everything_in_clock_order_and_a_broken_one
     by_state = summary["bench_time_by_state_s"]      # where the bench time went: every state entered, all of it
     assert set(by_state) == set(summary["states"])
     assert sum(by_state.values()) == pytest.approx(summary["sim_time_s"]) and by_state["in_plane_cycle"] > 0
+    _tell(summary)                                      # `orient run`'s text says it too
+    assert f"bench time by state: in_plane_cycle {by_state['in_plane_cycle']:.1f} s" in capsys.readouterr().err
     json.dumps(summary)
 
 
