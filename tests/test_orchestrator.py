@@ -8,6 +8,7 @@ from types import SimpleNamespace
 
 import pytest
 
+from orient.orchestrator.settings import RunSettings
 from orient.commands.run import _tell
 from orient.control import make_controller
 from orient.orchestrator import RunContext, run, run_emulated, summarise
@@ -419,3 +420,36 @@ def test_a_turn_the_tip_cannot_have_made_ends_the_cycle_as_lost(turn_deg: float)
     first = states.index("in_plane_cycle")
     assert states[first + 1] == "detect", states       # the first cycle ends lost at the jump
     assert s["steps"] > 3
+
+
+class _FirstFitPoor:
+    """TruthVision whose first zona is 7 µm too small and off centre (the fit that put a run's tip 13 µm deep)."""
+
+    def __init__(self, bench) -> None:
+        self.truth, self.calls = TruthVision(bench), 0
+
+    def estimate(self, image, um_per_px):
+        est = self.truth.estimate(image, um_per_px)
+        self.calls += 1
+        if self.calls == 1 and est.zona is not None:
+            z = est.zona
+            est.zona = type(z)(cx_px=z.cx_px + 17.0, cy_px=z.cy_px, a_px=z.a_px - 20.0, b_px=z.b_px - 20.0,
+                               angle_deg=z.angle_deg)
+        return est
+
+
+def test_the_image_map_is_the_median_of_the_first_frames_so_one_poor_zona_fit_does_not_move_every_push() -> None:
+    with open_emulated_rig(SEED) as bench:
+        vision = _FirstFitPoor(bench)
+        ctx = RunContext(bench.rig, vision, make_controller("lqr"), math.radians(90))
+        pr.calibrate_on_held_zona(ctx)
+        truth = RunContext(bench.rig, TruthVision(bench), make_controller("lqr"), math.radians(90))
+        pr.calibrate_on_held_zona(truth)
+        one = RunContext(bench.rig, _FirstFitPoor(bench), make_controller("lqr"), math.radians(90),
+                         settings=RunSettings().merged({"calibration": {"held_zona_frames": 1}}))
+        pr.calibrate_on_held_zona(one)
+    assert vision.calls == ctx.settings.calibration.held_zona_frames == 5
+    good, poor = truth.state.calibration, one.state.calibration
+    assert ctx.state.calibration.x0_px == pytest.approx(good.x0_px, abs=0.5)   # the poor first fit outvoted
+    assert ctx.state.calibration.y0_px == pytest.approx(good.y0_px, abs=0.5)
+    assert abs(poor.x0_px - good.x0_px) > 30.0                                  # alone, it is 37 px (13 µm) off

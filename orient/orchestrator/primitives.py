@@ -10,6 +10,7 @@ refocus and the surface look.
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import replace
 
 from orient.calibration import ImageCalibration
@@ -47,6 +48,24 @@ def observe(ctx: RunContext) -> Observation:
     if ctx.observers:
         ctx.notify("on_estimate", estimate_payload(obs))
     return obs
+
+
+def calibrate_on_held_zona(ctx: RunContext) -> None:
+    """The image ↔ bench map from the held zona, as a user finds it (orient/calibration.py), over the first
+    `calibration.held_zona_frames` frames: the median of each frame's holding-tip pixel. One frame's fit alone was
+    once 7 µm too small and off centre (the vision pipeline's first frame, a body far out of focus), which put the
+    tip 13 µm off and every push of the run that much deeper than commanded. No zona in any: left to `observe`."""
+    if ctx.rig.camera is None:
+        raise OrchestratorError("no camera on this rig")
+    found = []
+    for _ in range(ctx.settings.calibration.held_zona_frames):
+        est = ctx.estimator.estimate(ctx.rig.camera.grab().image, ctx.um_per_px)
+        zona = getattr(est, "zona", None)
+        if zona is not None:
+            found.append(ImageCalibration.from_held_zona(zona, ctx.um_per_px, ctx.camera_rotation_rad))
+    if found:
+        ctx.state.calibration = replace(found[0], x0_px=statistics.median(c.x0_px for c in found),
+                                        y0_px=statistics.median(c.y0_px for c in found))
 
 
 def observe_polar_body(ctx: RunContext) -> Observation:

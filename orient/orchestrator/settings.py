@@ -88,6 +88,14 @@ class AspirateSettings(_Settings):
 
 
 @dataclass(frozen=True)
+class CalibrationSettings(_Settings):
+    """The image ↔ bench map found on the held zona at the first look (primitives.calibrate_on_held_zona)."""
+
+    held_zona_frames: int = _setting(5, 1, 100, why="measured: one poor first zona fit (58 × 49 µm of 65 × 57) put "
+                                     "the holding tip 13 µm off and every push that much deeper (sweep 40, point 22)")
+
+
+@dataclass(frozen=True)
 class CycleSettings(_Settings):
     """The in-plane cycles (cycle.py) and the run's cycle budget (steps.py)."""
 
@@ -272,6 +280,7 @@ class RunSettings:
     """Every setting of a run, by concern; `RunSettings()` is the shipped configuration."""
 
     aspirate: AspirateSettings = field(default_factory=AspirateSettings)
+    calibration: CalibrationSettings = field(default_factory=CalibrationSettings)
     cycle: CycleSettings = field(default_factory=CycleSettings)
     settle: SettleSettings = field(default_factory=SettleSettings)
     refocus: RefocusSettings = field(default_factory=RefocusSettings)

@@ -18,7 +18,7 @@ from orient.planning.path import CyclePlan, PlanningError
 from .context import OrchestratorError, RunContext
 from .cycle import hold_lost, plan_cycle, run_cycle
 from .focus_search import order_search_directions
-from .primitives import (command_tip, current_tip_um, lose_polar_body, observe, observe_polar_body,
+from .primitives import (calibrate_on_held_zona, command_tip, current_tip_um, lose_polar_body, observe, observe_polar_body,
                          remaining_rad, retract)
 from .search import search_out_of_plane
 from .settle import focused_rest
@@ -74,6 +74,8 @@ def watch_the_hold(ctx: RunContext) -> None:
 
 
 def step_detect(ctx: RunContext) -> str:
+    if ctx.state.calibration is None:
+        calibrate_on_held_zona(ctx)
     obs = observe_polar_body(ctx)
     if obs.ellipse is None:
         raise OrchestratorError("vision: no zona in view")
