@@ -33,11 +33,18 @@ def test_a_session_killed_at_random_moments_is_readable_up_to_a_second_before(tm
     for i in range(3):
         run_dir = tmp_path / str(i)
         run_dir.mkdir()
-        wrong, figures = one(run_dir, 1 + i, "SIGKILL", 1.0 + rng.uniform(0.0, 3.0))
-        print(f"kill {i}: {figures}")
-        assert not wrong, wrong
-        path = run_dir / f"run_{1 + i}.mcap"
-        rec = read_recording(path)
+        after_s = 1.0 + rng.uniform(0.0, 3.0)
+        for _ in range(3):
+            wrong, figures = one(run_dir, 1 + i, "SIGKILL", after_s)
+            print(f"kill {i} at {after_s:.2f} s: {figures}")
+            assert not wrong, wrong
+            path = run_dir / f"run_{1 + i}.mcap"
+            rec = read_recording(path)
+            if not rec.closed:
+                break
+            # the kill came after the run had closed its file, while the process tore the bench down (a quick
+            # machine): not the moment this test is about, so the same run again, killed earlier
+            after_s *= 0.5
         assert rec.truncated and not rec.closed and "open footer" in rec.problem
         report = subprocess.run([sys.executable, "-m", "orient", "report", str(path), "--out", str(run_dir / "r")],
                                 capture_output=True, text=True)
