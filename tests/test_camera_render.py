@@ -188,6 +188,6 @@ def test_a_frame_is_the_lit_transmittance_plus_noise_in_8_bits_whichever_path_re
         frame = r.render(scene)
         lit = cv2.add(cv2.multiply(r.illum, r._T), r.frame_noise(scene.frame_index))
         assert np.array_equal(frame, cv2.convertScaleAbs(lit)), f"frame {i}"
-    floor = r._noise_floor()
+    floor = r.noise_floor
     assert floor.shape == frame.shape
     assert all((r.frame_noise(k) >= floor).all() for k in range(40))   # a bound on every frame's noise

@@ -384,6 +384,10 @@ class Renderer:
         # shot + read noise, pre-scaled by the (smooth) noise level of the illumination;
         # each frame takes the pool at a random offset of < noise_pad px
         self.noise_pool *= cv2.copyMakeBorder(std, 0, self.noise_pad, 0, self.noise_pad, cv2.BORDER_REFLECT)
+        # per pixel (H × W), the least noise any frame's offset can put there: the pool's minimum over the offsets
+        k = np.ones((self.noise_pad, self.noise_pad), np.uint8)   # offsets 0 .. noise_pad - 1 on each axis
+        floor = cv2.erode(self.noise_pool, k, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+        self.noise_floor = np.ascontiguousarray(floor[: self.H, : self.W])
 
     def _build_cytoplasm_texture(self, rng: np.random.Generator, a_px: float) -> None:
         n = int(2 * a_px + 40) | 1
@@ -497,7 +501,7 @@ class Renderer:
             self._static_I = cv2.multiply(self.illum, self._static_T)
             # the least static intensity plus the least noise any frame's offset can put on that pixel: >= 0
             # lets `render` skip convertScaleAbs's |x|
-            self._static_floor_dn = float(cv2.add(self._static_I, self._noise_floor()).min())
+            self._static_floor_dn = float(cv2.add(self._static_I, self.noise_floor).min())
             self._static_key = key
             self._T = self._static_T.copy()
             self._dirty = []
@@ -593,15 +597,6 @@ class Renderer:
             frame[y0:y1, x0:x1] = cv2.convertScaleAbs(cv2.add(cv2.multiply(self.illum[y0:y1, x0:x1], T[y0:y1, x0:x1]),
                                                               noise[y0:y1, x0:x1]))
         return frame
-
-    def _noise_floor(self) -> np.ndarray:
-        """Per pixel (H × W), the least noise value any frame can put there (the pool's minimum over the offsets)."""
-        floor = self.__dict__.get("_noise_floor_dn")
-        if floor is None:
-            k = np.ones((self.noise_pad, self.noise_pad), np.uint8)   # offsets 0 .. noise_pad - 1 on each axis
-            eroded = cv2.erode(self.noise_pool, k, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-            floor = self._noise_floor_dn = np.ascontiguousarray(eroded[: self.H, : self.W])
-        return floor
 
     def frame_noise(self, frame_index: int) -> np.ndarray:
         """The frame's sensor noise (H × W, DN): the pool at the frame's seeded offset."""

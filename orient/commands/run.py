@@ -207,9 +207,11 @@ def _tell(s: dict) -> None:
         f"final error (vision) {f(s['final_error_deg'])}°, max d' {f(s['max_deformation_um'])} µm, "
         f"total d' {f(s['total_deformation_um'])} µm",
     ]
-    by_state = sorted(((v, k) for k, v in (s.get("bench_time_by_state_s") or {}).items() if v >= 0.05), reverse=True)
+    from orient.orchestrator.summary import time_by_state_text
+
+    by_state = time_by_state_text(s.get("bench_time_by_state_s"), " s")
     if by_state:
-        lines.append("bench time by state: " + ", ".join(f"{k} {v:.1f} s" for v, k in by_state))
+        lines.append(f"bench time by state: {by_state}")
     if s.get("truth"):
         t = s["truth"]
         lines.append(f"truth: final error {f(t['final_error_deg'])}°, max deformation {f(t['max_deformation_um'])} µm, "

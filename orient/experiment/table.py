@@ -58,11 +58,10 @@ def _p(p: float | None) -> str:
 
 
 def _by_state(seconds: dict[str, float] | None) -> str:
-    """'in_plane_cycle 5.1, out_of_plane_search 3.2, ...': the states that took time, longest first."""
-    if not seconds:
-        return "–"
-    items = sorted(((v, k) for k, v in seconds.items() if v >= 0.05), reverse=True)
-    return ", ".join(f"{k} {v:.1f}" for v, k in items) or "–"
+    """The mean bench seconds per state as `orient run` says them (summary.time_by_state_text), or a dash."""
+    from orient.orchestrator.summary import time_by_state_text
+
+    return time_by_state_text(seconds) or "–"
 
 
 def format_table(result: dict[str, Any], controllers: Sequence[str] | None = None) -> str:

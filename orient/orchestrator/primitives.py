@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import statistics
+from typing import Any
 from dataclasses import replace
 
 from orient.calibration import ImageCalibration
@@ -19,12 +20,17 @@ from .context import Observation, OrchestratorError, RunContext, wrap
 from .observer import jsonable
 from .turn_check import rejected
 
-def observe(ctx: RunContext) -> Observation:
-    """Grab a frame and run vision on it; the result in the bench frame."""
+def look(ctx: RunContext) -> tuple[Any, Any]:
+    """Grab a frame and run vision on it: (frame, estimate), in image pixels."""
     if ctx.rig.camera is None:
         raise OrchestratorError("no camera on this rig")
     frame = ctx.rig.camera.grab()
-    est = ctx.estimator.estimate(frame.image, ctx.um_per_px)
+    return frame, ctx.estimator.estimate(frame.image, ctx.um_per_px)
+
+
+def observe(ctx: RunContext) -> Observation:
+    """Grab a frame and run vision on it; the result in the bench frame."""
+    frame, est = look(ctx)
     zona = getattr(est, "zona", None)
     if zona is None:
         obs = Observation(frame.t_s, None, None, None)
@@ -55,12 +61,9 @@ def calibrate_on_held_zona(ctx: RunContext) -> None:
     `calibration.held_zona_frames` frames: the median of each frame's holding-tip pixel. One frame's fit alone was
     once 7 µm too small and off centre (the vision pipeline's first frame, a body far out of focus), which put the
     tip 13 µm off and every push of the run that much deeper than commanded. No zona in any: left to `observe`."""
-    if ctx.rig.camera is None:
-        raise OrchestratorError("no camera on this rig")
     found = []
     for _ in range(ctx.settings.calibration.held_zona_frames):
-        est = ctx.estimator.estimate(ctx.rig.camera.grab().image, ctx.um_per_px)
-        zona = getattr(est, "zona", None)
+        zona = getattr(look(ctx)[1], "zona", None)
         if zona is not None:
             found.append(ImageCalibration.from_held_zona(zona, ctx.um_per_px, ctx.camera_rotation_rad))
     if found:

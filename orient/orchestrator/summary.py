@@ -111,6 +111,13 @@ def bench_time_by_state(ctx: RunContext) -> dict[str, float]:
     return out
 
 
+def time_by_state_text(seconds: dict[str, float] | None, unit: str = "") -> str:
+    """'in_plane_cycle 5.1, out_of_plane_search 3.2, ...' (each followed by `unit`): the states that took time
+    (0.05 s or more), longest first; empty when none did."""
+    items = sorted(((v, k) for k, v in (seconds or {}).items() if v >= 0.05), reverse=True)
+    return ", ".join(f"{k} {v:.1f}{unit}" for v, k in items)
+
+
 def summarise(ctx: RunContext, *, seed: int | None, controller: str, sim_time_s: float, wall_time_s: float,
               final_truth: dict | None = None) -> dict[str, Any]:
     err = None if ctx.state.last_error_rad is None else abs(math.degrees(ctx.state.last_error_rad))
